@@ -1,0 +1,1 @@
+"""The ``peac`` command: parses, calls the library, prints."""

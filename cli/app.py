@@ -1,0 +1,67 @@
+"""The typer application and the decorator every command is registered with.
+
+Commands live one per module in ``cli/commands/``; each registers itself with
+``@command()``. The decorator turns a ``PeacError`` (or an OS error such as a full
+disk) into one line on stderr and a non-zero exit code, never a traceback.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import typer
+from rich.console import Console
+
+from peac import __version__
+from peac.errors import PeacError
+
+app = typer.Typer(
+    name="peac",
+    help="Benchmark toolkit for robot perceptual adaptation (ROPA) on the PEAC dataset.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+    rich_markup_mode=None,
+)
+console = Console()
+err_console = Console(stderr=True)
+
+
+def fail(message: str, code: int = 2) -> typer.Exit:
+    """Print ``error: message`` on stderr and return the Exit to raise."""
+    err_console.print(f"error: {message}", markup=False, highlight=False, soft_wrap=True)
+    return typer.Exit(code)
+
+
+def command(*args, **kwargs):
+    """``app.command`` plus one-line error handling."""
+
+    def decorate(fn):
+        @functools.wraps(fn)
+        def wrapper(*a, **k):
+            try:
+                return fn(*a, **k)
+            except PeacError as exc:
+                raise fail(str(exc), exc.exit_code) from None
+            except KeyboardInterrupt:
+                raise fail("interrupted; rerun the same command to resume", 130) from None
+            except OSError as exc:
+                where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
+                raise fail(f"{where}{exc.strerror or exc}", 1) from None
+
+        return app.command(*args, **kwargs)(wrapper)
+
+    return decorate
+
+
+def _version(value: bool):
+    if value:
+        typer.echo(f"peac {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: bool = typer.Option(False, "--version", callback=_version, is_eager=True, help="Print the version and exit."),
+):
+    """Benchmark toolkit for robot perceptual adaptation (ROPA) on the PEAC dataset."""

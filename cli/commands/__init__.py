@@ -1,0 +1,1 @@
+"""One module per ``peac`` command; ``cli.main`` imports them all."""

@@ -1,0 +1,191 @@
+"""Index a dataset root: one row per frame, with paths, lux and the labelled box.
+
+``build_index`` scans a root laid out as ``configs/layout.toml`` describes;
+``load_index`` does the same but keeps the result as parquet in a cache folder and
+reuses it while the root's files are unchanged. Images are read lazily, one frame
+at a time, by ``read_color`` and ``read_depth``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pandas as pd
+
+from peac.atomic import atomic_path
+from peac.errors import PeacError
+from peac.layout import Layout
+from peac.lux import normalize_lux
+
+INDEX_COLUMNS = [
+    "scenario", "instance", "frame", "timestamp_s", "color_path", "depth_path",
+    "lux", "lux_norm", "has_box", "box_x", "box_y", "box_w", "box_h",
+]
+INDEX_VERSION = "1"
+
+
+def read_lux_table(path: Path, layout: Layout) -> pd.DataFrame:
+    """``lux.csv`` -> frame, timestamp_s, lux (raw). Raises PeacError naming the file."""
+    df = _read_csv(path)
+    cols = {layout.lux_frame_column: "frame", layout.lux_time_column: "timestamp_s", layout.lux_column: "lux"}
+    missing = [c for c in cols if c not in df.columns]
+    if missing:
+        raise PeacError(f"missing column(s) {', '.join(missing)}", path=path)
+    df = df[list(cols)].rename(columns=cols)
+    for col in ("frame", "timestamp_s", "lux"):
+        values = pd.to_numeric(df[col], errors="coerce")
+        bad = values.isna() & df[col].notna() | df[col].isna()
+        if bad.any():
+            row = int(np.flatnonzero(bad.to_numpy())[0]) + 2
+            raise PeacError(f"line {row}: {col} is missing or not a number", path=path)
+        df[col] = values
+    if (df["lux"] < 0).any():
+        row = int(np.flatnonzero((df["lux"] < 0).to_numpy())[0]) + 2
+        raise PeacError(f"line {row}: lux is negative", path=path)
+    if (df["frame"] % 1 != 0).any():
+        raise PeacError("frame numbers must be whole numbers", path=path)
+    df["frame"] = df["frame"].astype(np.int64)
+    if df["frame"].duplicated().any():
+        dup = int(df.loc[df["frame"].duplicated(), "frame"].iloc[0])
+        raise PeacError(f"frame {dup} appears twice", path=path)
+    return df.sort_values("frame", kind="stable").reset_index(drop=True)
+
+
+def read_boxes_table(path: Path, layout: Layout) -> pd.DataFrame:
+    """``boxes.csv`` -> frame, x, y, w, h in pixels (converted from x1,y1,x2,y2 if so configured)."""
+    df = _read_csv(path)
+    cols = [layout.boxes_frame_column, *layout.box_columns]
+    missing = [c for c in cols if c not in df.columns]
+    if missing:
+        raise PeacError(f"missing column(s) {', '.join(missing)}", path=path)
+    df = df[cols].copy()
+    for col in cols:
+        values = pd.to_numeric(df[col], errors="coerce")
+        if values.isna().any():
+            row = int(np.flatnonzero(values.isna().to_numpy())[0]) + 2
+            raise PeacError(f"line {row}: {col} is missing or not a number", path=path)
+        df[col] = values
+    a, b, c, d = (df[col].to_numpy(np.float64) for col in layout.box_columns)
+    if layout.box_format == "xyxy":
+        c, d = c - a, d - b
+    out = pd.DataFrame({"frame": df[layout.boxes_frame_column].astype(np.int64), "x": a, "y": b, "w": c, "h": d})
+    if out["frame"].duplicated().any():
+        dup = int(out.loc[out["frame"].duplicated(), "frame"].iloc[0])
+        raise PeacError(f"frame {dup} has more than one box (one person per frame)", path=path)
+    return out.sort_values("frame", kind="stable").reset_index(drop=True)
+
+
+def instance_index(root: Path, scenario: int, instance: int, layout: Layout) -> pd.DataFrame:
+    """The index rows of one instance (strict: a broken lux or box file raises)."""
+    inst_dir = layout.instance_dir(root, scenario, instance)
+    lux_path, box_path = inst_dir / layout.lux_file, inst_dir / layout.boxes_file
+    if not lux_path.is_file():
+        raise PeacError("missing lux file", path=lux_path)
+    if not box_path.is_file():
+        raise PeacError("missing box file", path=box_path)
+    lux = read_lux_table(lux_path, layout)
+    boxes = read_boxes_table(box_path, layout).rename(
+        columns={"x": "box_x", "y": "box_y", "w": "box_w", "h": "box_h"}
+    )
+    df = lux.merge(boxes, on="frame", how="left")
+    df.insert(0, "instance", instance)
+    df.insert(0, "scenario", scenario)
+    df["color_path"] = [str(layout.color_path(inst_dir, f)) for f in df["frame"]]
+    df["depth_path"] = [str(layout.depth_path(inst_dir, f)) for f in df["frame"]]
+    df["lux_norm"] = normalize_lux(df["lux"].to_numpy(), layout)
+    df["has_box"] = df["box_w"].notna()
+    return df[INDEX_COLUMNS]
+
+
+def build_index(root: str | Path, layout: Layout | None = None) -> pd.DataFrame:
+    """Scan ``root``: one row per frame of every instance, sorted by (scenario, instance, frame)."""
+    root = Path(root)
+    layout = layout or Layout.load()
+    if not root.is_dir():
+        raise PeacError("dataset root is not a folder", path=root)
+    parts = [
+        instance_index(root, s, i, layout)
+        for s in layout.scenarios(root)
+        for i in layout.instances(root, s)
+    ]
+    if not parts:
+        raise PeacError("no scenario or instance folders found (see configs/layout.toml)", path=root)
+    df = pd.concat(parts, ignore_index=True)
+    df = df.astype({"scenario": np.int64, "instance": np.int64, "frame": np.int64})
+    return df
+
+
+def root_fingerprint(root: str | Path, layout: Layout) -> str:
+    """A hash of what the index depends on: the layout and each instance's tables and image folders."""
+    root = Path(root).resolve()
+    h = hashlib.sha256()
+    h.update(INDEX_VERSION.encode())
+    h.update(repr(sorted(vars(layout).items())).encode())
+    h.update(str(root).encode())
+    for s in layout.scenarios(root):
+        for i in layout.instances(root, s):
+            inst = layout.instance_dir(root, s, i)
+            for name in (layout.lux_file, layout.boxes_file):
+                h.update(_stat_key(inst / name))
+            for pattern in (layout.color_pattern, layout.depth_pattern):
+                sub = pattern.rpartition("/")[0]
+                h.update(_stat_key(inst / sub if sub else inst))
+    return h.hexdigest()[:16]
+
+
+def load_index(root: str | Path, layout: Layout | None = None, cache_dir: str | Path | None = None) -> pd.DataFrame:
+    """``build_index``, cached as ``CACHE/index/<fingerprint>.parquet`` when ``cache_dir`` is given."""
+    layout = layout or Layout.load()
+    if cache_dir is None:
+        return build_index(root, layout)
+    target = Path(cache_dir) / "index" / f"{root_fingerprint(root, layout)}.parquet"
+    if target.is_file():
+        try:
+            return pd.read_parquet(target)
+        except Exception:  # a damaged cache file is rebuilt, never trusted
+            pass
+    df = build_index(root, layout)
+    with atomic_path(target) as tmp:
+        df.to_parquet(tmp, index=False)
+    return df
+
+
+def read_color(path: str | Path) -> np.ndarray:
+    """A color frame as HxWx3 uint8 BGR (OpenCV order)."""
+    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if img is None:
+        raise PeacError("cannot read color image (missing, truncated or not an image)", path=path)
+    return img
+
+
+def read_depth(path: str | Path) -> np.ndarray:
+    """A depth frame as HxW uint16 in the dataset's depth unit (millimetres); 0 = no reading."""
+    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise PeacError("cannot read depth image (missing, truncated or not an image)", path=path)
+    if img.dtype != np.uint16 or img.ndim != 2:
+        raise PeacError(f"depth image must be single-channel 16-bit, found {img.dtype} with shape {img.shape}", path=path)
+    return img
+
+
+def _read_csv(path: Path) -> pd.DataFrame:
+    try:
+        return pd.read_csv(path, dtype=str, skipinitialspace=True, keep_default_na=True)
+    except FileNotFoundError:
+        raise PeacError("file not found", path=path) from None
+    except pd.errors.EmptyDataError:
+        raise PeacError("file is empty (no header row)", path=path) from None
+    except (pd.errors.ParserError, UnicodeDecodeError) as exc:
+        raise PeacError(f"not a readable CSV ({str(exc).splitlines()[0]})", path=path) from None
+
+
+def _stat_key(path: Path) -> bytes:
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        return f"{path}:missing".encode()
+    return f"{path}:{st.st_size}:{st.st_mtime_ns}".encode()
