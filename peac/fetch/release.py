@@ -1,0 +1,172 @@
+"""``fetch_release``: download the selected archives, verify, unpack into place, check."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import requests
+
+from peac.check import CheckReport, check_dataset
+from peac.errors import PeacError
+from peac.fetch.destination import downloads_dir
+from peac.fetch.download import download, rejected_path, sha256_of
+from peac.fetch.registry import Archive, Lock, Registry, RetryPolicy
+from peac.fetch.unpack import unpack_into_place
+from peac.layout import Layout
+
+
+@dataclass(frozen=True)
+class ArchiveStatus:
+    archive: Archive
+    path: Path
+    sha256: str
+    downloaded: bool  # False: it was already there and verified
+    verified_by: str  # "registry", "given", "lock", or "computed" (nothing to verify against)
+
+
+@dataclass
+class FetchResult:
+    root: Path
+    archives: list[ArchiveStatus]
+    unpacked: bool  # False: the root was already unpacked from exactly these archives
+    report: CheckReport | None
+    warnings: list[str] = field(default_factory=list)
+
+
+def fetch_release(
+    registry: Registry,
+    dest: Path,
+    names: list[str] | None = None,
+    *,
+    layout: Layout | None = None,
+    policy: RetryPolicy | None = None,
+    progress: bool = False,
+    console=None,
+    warn: Callable[[str], None] | None = None,
+    check: bool = True,
+    full_check: bool = False,
+) -> FetchResult:
+    """Bring ``dest/<registry.root>`` up to date with the selected archives.
+
+    ``progress``: a bar per download (bytes, rate, time left) on ``console`` (default
+    stderr), and one while checking. ``warn`` receives each warning as one line. Raises PeacError (one line) when an
+    archive cannot be downloaded, verified or safely unpacked; a problem in the
+    unpacked data is reported in ``result.report`` instead.
+    """
+    dest = Path(dest)
+    layout = layout or Layout.load()
+    policy = policy or registry.policy
+    warnings: list[str] = []
+
+    def say(text: str) -> None:
+        warnings.append(text)
+        if warn is not None:
+            warn(text)
+
+    selected = registry.select(names)
+    dest.mkdir(parents=True, exist_ok=True)
+    lock = Lock.load(dest)
+    root = dest / registry.root
+    if root.exists() and registry.root not in lock.roots:
+        raise PeacError(f"exists but was not unpacked by peac fetch (no record in {lock.path.name}); "
+                        "move it away or fetch into another destination", path=root)
+    session = requests.Session()
+    with _download_bars(progress, console) as bars:
+        statuses = [_obtain(a, dest, lock, policy, session, bars, say, registry.hash_source) for a in selected]
+
+    built_from = dict(lock.roots.get(registry.root, {}))
+    wanted = _previous_still_valid(built_from, {s.archive.file for s in statuses}, dest, say)
+    wanted.update({s.archive.file: s.sha256 for s in statuses})
+    unpacked = not (root.is_dir() and built_from == wanted)
+    if unpacked:
+        unpack_into_place([downloads_dir(dest) / f for f in sorted(wanted)], root, layout, registry.dataset)
+        lock.roots[registry.root] = wanted
+        lock.save()
+    report = None
+    if check:
+        scen = sorted({s for st in statuses for s in st.archive.scenarios})
+        scenarios = scen if scen and all(st.archive.scenarios for st in statuses) and names else None
+        report = check_dataset(root, layout, full=full_check, scenarios=scenarios, progress=progress)
+    return FetchResult(root, statuses, unpacked, report, warnings)
+
+
+@contextlib.contextmanager
+def _download_bars(show: bool, console):
+    if not show:
+        yield None
+        return
+    from rich.console import Console
+    from rich.progress import BarColumn, DownloadColumn, Progress, TextColumn, TimeRemainingColumn, TransferSpeedColumn
+
+    bars = Progress(
+        TextColumn("{task.description}"), BarColumn(), DownloadColumn(), TransferSpeedColumn(), TimeRemainingColumn(),
+        console=console or Console(stderr=True), transient=True,
+    )
+    with bars:
+        yield bars
+
+
+def _obtain(archive: Archive, dest: Path, lock: Lock, policy, session, progress, say, hash_source) -> ArchiveStatus:
+    target = downloads_dir(dest) / archive.file
+    expected, source = archive.sha256, hash_source
+    if not expected and lock.sha256(archive.file):
+        expected, source = lock.sha256(archive.file), "lock"
+    if target.is_file():
+        digest = sha256_of(target)
+        if expected and digest == expected and (not archive.size or target.stat().st_size == archive.size):
+            return ArchiveStatus(archive, target, digest, False, source)
+        if not expected:
+            return _computed(archive, target, digest, lock, say, downloaded=False)
+        os.replace(target, rejected_path(target))
+        say(f"{target}: no longer matches its sha256 {expected}; moved aside to {rejected_path(target).name} and downloading again")
+    got = download(archive.urls, target, size=archive.size, sha256=expected, policy=policy, session=session, progress=progress)
+    if not expected:
+        return _computed(archive, target, got.sha256, lock, say, downloaded=True)
+    if source == "given":
+        lock.record(archive, got.sha256, got.size, "given")
+        lock.save()
+    return ArchiveStatus(archive, target, got.sha256, True, source)
+
+
+def _computed(archive, target, digest, lock, say, downloaded) -> ArchiveStatus:
+    lock.record(archive, digest, target.stat().st_size, "computed")
+    lock.save()
+    say(
+        f"{target}: NOT verified, no published sha256; computed {digest} and recorded it in "
+        f"{lock.path} so later fetches are verified against it"
+    )
+    return ArchiveStatus(archive, target, digest, downloaded, "computed")
+
+
+def _previous_still_valid(built_from: dict[str, str], fetching: set[str], dest: Path, say) -> dict[str, str]:
+    """Archives an earlier fetch unpacked into the same root stay in it if still on disk and intact."""
+    keep = {}
+    for file, digest in built_from.items():
+        if file in fetching:
+            continue
+        path = downloads_dir(dest) / file
+        if path.is_file() and sha256_of(path) == digest:
+            keep[file] = digest
+        else:
+            say(f"{path}: unpacked earlier but missing or changed; leaving it out of the dataset")
+    return keep
+
+
+def default_root(dest: Path | None = None, registry: Registry | None = None) -> Path:
+    """Where ``peac fetch`` puts the release's dataset root (``DEST/PEAC`` with the shipped registry)."""
+    from peac.fetch.destination import data_dir
+    from peac.fetch.registry import load_registry
+
+    return data_dir(dest) / (registry or load_registry()).root
+
+
+def fetch_error_if_unusable(result: FetchResult) -> None:
+    if result.report is not None and not result.report.ok:
+        raise PeacError(
+            f"downloaded and verified, but peac check found {len(result.report.problems)} problem(s) in the data",
+            path=result.root,
+        )

@@ -1,0 +1,199 @@
+"""Safe unpacking of tar (gz, bz2, xz) and zip archives into place.
+
+Every member is checked before anything is written: no absolute path, no ``..``, no
+link pointing out of the tree, no device or other special file. Archives are unpacked
+into a temporary folder beside the dataset root, which is renamed into place only
+when all of them unpacked, so a half-unpacked dataset never has the root's name and
+a previous good root survives any failure.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import lzma
+import os
+import posixpath
+import shutil
+import stat
+import tarfile
+import tempfile
+import zipfile
+import zlib
+from pathlib import Path
+
+from peac.dataset import DatasetInfo, write_dataset_info
+from peac.errors import PeacError
+from peac.layout import Layout
+
+_MAGIC = (
+    (b"\x1f\x8b", "tar"),  # gzip
+    (b"BZh", "tar"),
+    (b"\xfd7zXZ\x00", "tar"),
+    (b"PK\x03\x04", "zip"),
+    (b"PK\x05\x06", "zip"),  # empty zip
+)
+_DAMAGED = (tarfile.TarError, EOFError, zipfile.BadZipFile, zipfile.LargeZipFile, zlib.error, lzma.LZMAError)
+
+
+def archive_kind(path: Path) -> str:
+    """"tar" or "zip", from the file's first bytes (not its name)."""
+    with open(path, "rb") as fh:
+        head = fh.read(512)
+    for magic, kind in _MAGIC:
+        if head.startswith(magic):
+            return kind
+    if head[257:262] == b"ustar":
+        return "tar"
+    if head.lstrip()[:16].lower().startswith((b"<!doctype html", b"<html", b"<head")):
+        raise PeacError("is an HTML page, not an archive", path=path)
+    if not head:
+        raise PeacError("is empty, not an archive", path=path)
+    raise PeacError("is not a tar (gz, bz2, xz) or zip archive", path=path)
+
+
+def _check_name(name: str, archive: Path) -> str:
+    if name.startswith(("/", "\\")) or (len(name) > 1 and name[1] == ":"):
+        raise PeacError(f"unsafe archive: member {name!r} has an absolute path", path=archive)
+    norm = posixpath.normpath(name.replace("\\", "/"))
+    if norm == ".." or norm.startswith("../"):
+        raise PeacError(f"unsafe archive: member {name!r} would land outside the destination", path=archive)
+    if ".." in name.replace("\\", "/").split("/"):
+        # inside after all, but through a ".." that a symlinked folder could redirect
+        raise PeacError(f"unsafe archive: member {name!r} has '..' in its path", path=archive)
+    return norm
+
+
+def _check_link(name: str, target: str, archive: Path, hard: bool = False) -> None:
+    if target.startswith("/") or (len(target) > 1 and target[1] == ":"):
+        raise PeacError(f"unsafe archive: link {name!r} points to an absolute path {target!r}", path=archive)
+    base = "" if hard else posixpath.dirname(posixpath.normpath(name))
+    resolved = posixpath.normpath(posixpath.join(base, target))
+    if resolved == ".." or resolved.startswith("../"):
+        raise PeacError(f"unsafe archive: link {name!r} points outside the tree ({target!r})", path=archive)
+
+
+def _tar_members(tf: tarfile.TarFile, archive: Path) -> int:
+    total = 0
+    for m in tf.getmembers():
+        _check_name(m.name, archive)
+        if m.ischr() or m.isblk():
+            raise PeacError(f"unsafe archive: member {m.name!r} is a device file", path=archive)
+        if m.isfifo() or not (m.isfile() or m.isdir() or m.issym() or m.islnk()):
+            raise PeacError(f"unsafe archive: member {m.name!r} is a special file", path=archive)
+        if m.issym() or m.islnk():
+            _check_link(m.name, m.linkname, archive, hard=m.islnk())
+        total += m.size if m.isfile() else 0
+    return total
+
+
+def _zip_members(zf: zipfile.ZipFile, archive: Path) -> int:
+    total = 0
+    for info in zf.infolist():
+        _check_name(info.filename, archive)
+        mode = info.external_attr >> 16
+        if stat.S_ISCHR(mode) or stat.S_ISBLK(mode):
+            raise PeacError(f"unsafe archive: member {info.filename!r} is a device file", path=archive)
+        if stat.S_ISFIFO(mode) or stat.S_ISSOCK(mode):
+            raise PeacError(f"unsafe archive: member {info.filename!r} is a special file", path=archive)
+        if stat.S_ISLNK(mode):
+            _check_link(info.filename, zf.read(info).decode("utf-8", "replace"), archive)
+        total += info.file_size
+    return total
+
+
+def _extract_zip(zf: zipfile.ZipFile, into: Path) -> None:
+    for info in zf.infolist():
+        out = into / _check_name(info.filename, Path(zf.filename or ""))
+        mode = info.external_attr >> 16
+        if info.is_dir():
+            out.mkdir(parents=True, exist_ok=True)
+        elif stat.S_ISLNK(mode):
+            out.parent.mkdir(parents=True, exist_ok=True)
+            os.symlink(zf.read(info).decode("utf-8"), out)
+        else:
+            out.parent.mkdir(parents=True, exist_ok=True)
+            with zf.open(info) as src, open(out, "wb") as dst:  # the CRC is checked on read
+                shutil.copyfileobj(src, dst, 1 << 20)
+
+
+def extract(archive: Path, into: Path) -> None:
+    """Check every member of ``archive``, then unpack it into the folder ``into``."""
+    archive, into = Path(archive), Path(into)
+    kind = archive_kind(archive)
+    try:
+        if kind == "tar":
+            with tarfile.open(archive, "r:*") as tf:
+                _ensure_space(_tar_members(tf, archive), into, archive)
+                # the "data" filter repeats the safety rules inside the standard library
+                tf.extractall(into, filter="data")
+        else:
+            with zipfile.ZipFile(archive) as zf:
+                _ensure_space(_zip_members(zf, archive), into, archive)
+                _extract_zip(zf, into)
+    except PeacError:
+        raise
+    except tarfile.FilterError as exc:
+        raise PeacError(f"unsafe archive: {exc}", path=archive) from None
+    except _DAMAGED as exc:
+        raise PeacError(f"truncated or damaged archive ({type(exc).__name__}: {exc})", path=archive) from None
+    except OSError as exc:
+        if exc.errno == errno.ENOSPC:
+            raise PeacError("no space left on the device while unpacking", path=archive) from None
+        if exc.errno is None:  # gzip.BadGzipFile and kin: damaged data, not a failing disk
+            raise PeacError(f"truncated or damaged archive ({type(exc).__name__}: {exc})", path=archive) from None
+        raise
+
+
+def _ensure_space(needed: int, into: Path, archive: Path) -> None:
+    free = shutil.disk_usage(into).free
+    if needed > free:
+        raise PeacError(f"not enough free space to unpack: needs {needed} bytes, {free} free", path=archive)
+
+
+def _content_root(folder: Path, layout: Layout) -> Path:
+    """Step into a single wrapping folder (``PEAC/...``) unless it is already the dataset root."""
+    for _ in range(3):
+        if (folder / "dataset.toml").exists() or layout.scenarios(folder):
+            return folder
+        entries = list(folder.iterdir())
+        if len(entries) != 1 or not entries[0].is_dir() or entries[0].is_symlink():
+            return folder
+        folder = entries[0]
+    return folder
+
+
+def unpack_into_place(
+    archives: list[Path], root: Path, layout: Layout | None = None, dataset: DatasetInfo | None = None
+) -> Path:
+    """Unpack ``archives`` together as the dataset ``root``, replacing a previous root only on success."""
+    root = Path(root)
+    layout = layout or Layout()
+    root.parent.mkdir(parents=True, exist_ok=True)
+    work = Path(tempfile.mkdtemp(prefix=f".{root.name}.unpack-", dir=root.parent))
+    try:
+        for archive in archives:
+            extract(archive, work)
+        content = _content_root(work, layout)
+        if dataset is not None and not (content / "dataset.toml").exists():
+            write_dataset_info(content, dataset)
+        _swap_into_place(content, root)
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    return root
+
+
+def _swap_into_place(new: Path, root: Path) -> None:
+    if not root.exists():
+        os.rename(new, root)
+        return
+    old = Path(tempfile.mkdtemp(prefix=f".{root.name}.old-", dir=root.parent))
+    os.rmdir(old)
+    os.rename(root, old)
+    try:
+        os.rename(new, root)
+    except BaseException:
+        os.rename(old, root)
+        raise
+    with contextlib.suppress(OSError):
+        shutil.rmtree(old)
