@@ -1,0 +1,11 @@
+"""The six feature modalities of Table 1: HOG, LDB ("LBP") and GIST on the color and the depth image.
+
+```python
+fx = FeatureExtractor.from_config_file()          # the [descriptors] table of configs/features.toml
+feats = fx.compute(color, depth, boxes, camera)   # {name: (k, width) float32}, in MODALITIES order
+```
+"""
+
+from peac.features.extractor import EXTRACTOR_VERSION, MODALITIES, FeatureExtractor, normalize_rows
+
+__all__ = ["EXTRACTOR_VERSION", "MODALITIES", "FeatureExtractor", "normalize_rows"]

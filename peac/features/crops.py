@@ -1,0 +1,82 @@
+"""Resample a box of a frame to a descriptor's fixed patch size.
+
+Every descriptor sees its crop through this one rule, the fast batched path and the
+per-crop reference alike, so the two differ only in how they compute the descriptor:
+
+- The frame is kept as a Gaussian pyramid (``cv2.pyrDown``), built lazily, once per frame.
+- A box is read from the level ``L = floor(log2(s))`` where ``s`` is the geometric mean
+  of the box-to-patch size ratios (``L = 0`` when the box is less than twice the patch),
+  so the last resampling step shrinks by less than 2 and bilinear sampling does not alias.
+- Patch pixel centres are mapped onto the box (sub-pixel, no rounding of the box) and
+  sampled bilinearly; pixels outside the frame take the nearest border pixel
+  (border replication), so boxes may reach outside the image, or lie wholly outside it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+
+# Pyramid levels stop once the smaller side would drop below this many pixels.
+_MIN_LEVEL_SIDE = 8
+
+
+class Pyramid:
+    """The Gaussian pyramid of one image; level ``L`` has pixel ``i`` centred on level-0 ``i * 2**L``."""
+
+    def __init__(self, image: np.ndarray):
+        self._levels = [np.ascontiguousarray(image)]
+
+    @property
+    def image(self) -> np.ndarray:
+        return self._levels[0]
+
+    def max_level(self) -> int:
+        h, w = self._levels[0].shape[:2]
+        return max(0, int(math.floor(math.log2(max(1, min(h, w)) / _MIN_LEVEL_SIDE))))
+
+    def level(self, index: int) -> np.ndarray:
+        while len(self._levels) <= index:
+            self._levels.append(cv2.pyrDown(self._levels[-1]))
+        return self._levels[index]
+
+
+def level_for(box_w: float, box_h: float, patch: tuple[int, int], max_level: int) -> int:
+    """The pyramid level a ``box_w x box_h`` box is read from for a ``patch = (w, h)`` patch."""
+    return int(levels_for(np.array([box_w]), np.array([box_h]), patch, max_level)[0])
+
+
+def levels_for(box_w: np.ndarray, box_h: np.ndarray, patch: tuple[int, int], max_level: int) -> np.ndarray:
+    ratio = np.sqrt((box_w / patch[0]) * (box_h / patch[1]))
+    level = np.floor(np.log2(np.maximum(ratio, 1.0))).astype(np.int64)
+    return np.clip(level, 0, max_level)
+
+
+def sample_patches(pyramid: Pyramid, boxes: np.ndarray, patch: tuple[int, int]) -> np.ndarray:
+    """All boxes ``(k, 4)`` x, y, w, h in level-0 pixels -> ``(k, h, w[, c])`` patches of the image's dtype."""
+    boxes = np.asarray(boxes, np.float64).reshape(-1, 4)
+    image = pyramid.image
+    pw, ph = patch
+    out = np.empty((len(boxes), ph, pw) + image.shape[2:], dtype=image.dtype)
+    x, y = boxes[:, 0], boxes[:, 1]
+    bw, bh = np.maximum(boxes[:, 2], 1.0), np.maximum(boxes[:, 3], 1.0)
+    levels = levels_for(bw, bh, patch, pyramid.max_level())
+    scale = 1.0 / (1 << levels)
+    sx, sy = bw / pw, bh / ph
+    # patch pixel u (centre) -> level-0 x + (u + 0.5) * sx - 0.5 -> level L: that times 2**-L
+    matrices = np.zeros((len(boxes), 2, 3))
+    matrices[:, 0, 0] = sx * scale
+    matrices[:, 0, 2] = (x + 0.5 * sx - 0.5) * scale
+    matrices[:, 1, 1] = sy * scale
+    matrices[:, 1, 2] = (y + 0.5 * sy - 0.5) * scale
+    flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
+    for i, level in enumerate(levels.tolist()):
+        out[i] = cv2.warpAffine(pyramid.level(level), matrices[i], patch, flags=flags, borderMode=cv2.BORDER_REPLICATE)
+    return out
+
+
+def sample_patch(pyramid: Pyramid, box, patch: tuple[int, int]) -> np.ndarray:
+    """One box ``(x, y, w, h)`` in level-0 pixels -> a ``patch = (w, h)`` image."""
+    return sample_patches(pyramid, np.asarray(box, np.float64)[None], patch)[0]

@@ -1,0 +1,241 @@
+"""``FeatureExtractor``: the six modalities for the k proposal boxes of one frame.
+
+Per frame the shared work is done once (grey image, the depth image, one lazily built
+pyramid per image); each descriptor then resamples the k boxes to its patch size and
+computes all k descriptors in one batch. Each modality block is finally L2-normalized
+per row (see ``normalize_rows``), so all six share one value range without any
+training-set statistics.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+from threadpoolctl import ThreadpoolController
+
+from peac.config import default_config_path, load_config
+from peac.dataset import Camera
+from peac.errors import PeacError
+from peac.features.crops import Pyramid, sample_patches
+from peac.features.depth_image import DepthParams, depth_to_image
+from peac.features.gist import GistBank, GistParams, gist_batch
+from peac.features.hog import HogParams, hog_batch
+from peac.features.ldb import LdbLayout, LdbParams, ldb_batch
+
+# Bump whenever any descriptor's output values change.
+EXTRACTOR_VERSION = "1"
+
+MODALITIES: list[tuple[str, str]] = [
+    ("HOG", "color"), ("LBP", "color"), ("GIST", "color"),
+    ("HOG-D", "depth"), ("LBP-D", "depth"), ("GIST-D", "depth"),
+]
+
+_SECTIONS: dict[str, type] = {"hog": HogParams, "ldb": LdbParams, "gist": GistParams, "depth": DepthParams}
+# Rows whose norm is below this are treated as the zero vector (and stay zero).
+MIN_NORM = 1e-12
+
+
+@dataclass(frozen=True)
+class DescriptorParams:
+    hog: HogParams
+    ldb: LdbParams
+    gist: GistParams
+    depth: DepthParams
+
+    @classmethod
+    def from_config(cls, config: dict[str, Any], source: object | None = None) -> "DescriptorParams":
+        """Parse a ``[descriptors]`` table; anything unknown or unusable is a one-line PeacError."""
+        if not isinstance(config, dict):
+            raise PeacError("[descriptors] must be a table", path=source)
+        unknown = sorted(set(config) - set(_SECTIONS))
+        if unknown:
+            raise PeacError(f"unknown [descriptors] table(s): {', '.join(unknown)}", path=source)
+        parsed = {}
+        for name, kind in _SECTIONS.items():
+            parsed[name] = _parse_section(kind, name, config.get(name, {}), source)
+        params = cls(**parsed)
+        problems = [p for section in parsed.values() for p in section.problems()]
+        if problems:
+            raise PeacError(f"bad [descriptors]: {'; '.join(problems)}", path=source)
+        return params
+
+    def to_config(self) -> dict[str, Any]:
+        """The complete table, defaults filled in: what the cache records and hashes."""
+        out = {}
+        for name in _SECTIONS:
+            section = getattr(self, name)
+            out[name] = {f.name: _plain(getattr(section, f.name)) for f in fields(section)}
+        return out
+
+
+def _parse_section(kind: type, name: str, table: Any, source: object | None):
+    if not isinstance(table, dict):
+        raise PeacError(f"[descriptors.{name}] must be a table", path=source)
+    known = {f.name: f for f in fields(kind)}
+    unknown = sorted(set(table) - set(known))
+    if unknown:
+        raise PeacError(f"unknown key(s) in [descriptors.{name}]: {', '.join(unknown)}", path=source)
+    defaults = kind()
+    values = {}
+    for key, value in table.items():
+        default = getattr(defaults, key)
+        try:
+            values[key] = _coerce(value, default)
+        except (TypeError, ValueError):
+            raise PeacError(f"descriptors.{name}.{key} must be like {_plain(default)!r}, not {value!r}", path=source) from None
+    return kind(**values)
+
+
+def _coerce(value: Any, default: Any) -> Any:
+    if isinstance(default, tuple):
+        if not isinstance(value, (list, tuple)):
+            raise TypeError
+        return tuple(_coerce(v, default[0]) for v in value)
+    if isinstance(default, bool) or not isinstance(value, (int, float)) or isinstance(value, bool):
+        raise TypeError
+    if isinstance(default, int):
+        if isinstance(value, float) and not value.is_integer():
+            raise ValueError
+        return int(value)
+    if isinstance(default, float):
+        number = float(value)
+        if not math.isfinite(number):
+            raise ValueError
+        return number
+    raise TypeError
+
+
+def _plain(value: Any) -> Any:
+    return list(value) if isinstance(value, tuple) else value
+
+
+def normalize_rows(block: np.ndarray) -> np.ndarray:
+    """Each row divided by its L2 norm; a zero row stays zero. Returns float32."""
+    block = np.asarray(block, np.float64)
+    norms = np.sqrt(np.einsum("ij,ij->i", block, block))
+    scale = np.where(norms > MIN_NORM, 1.0 / np.maximum(norms, MIN_NORM), 0.0)
+    return (block * scale[:, None]).astype(np.float32)
+
+
+@dataclass
+class Frame:
+    """The per-frame images every descriptor reads: BGR and grey color, and the depth image."""
+
+    color: Pyramid
+    grey: Pyramid
+    depth: Pyramid
+
+
+class FeatureExtractor:
+    """The six descriptors with the parameters of one ``[descriptors]`` table.
+
+    ``compute`` is the one call a caller needs; ``prepare`` and ``modality`` are its two
+    steps, public so that a benchmark can time each descriptor on its own.
+    """
+
+    def __init__(self, config: dict[str, Any] | None = None, *, source: object | None = None):
+        self.params = DescriptorParams.from_config(config or {}, source)
+        self.config = self.params.to_config()
+        self.version = EXTRACTOR_VERSION
+        self._hog = self.params.hog.descriptor()
+        self._ldb = LdbLayout.build(self.params.ldb)
+        self._gist = GistBank.build(self.params.gist)
+        widths = {"HOG": self.params.hog.width, "LBP": self.params.ldb.width, "GIST": self.params.gist.width}
+        self.modalities: list[tuple[str, str, int]] = [
+            (name, sensor, widths[name.removesuffix("-D")]) for name, sensor in MODALITIES
+        ]
+
+    def __reduce__(self):
+        # OpenCV's HOG object does not pickle; rebuild from the table (process pools, Dask).
+        return (type(self), (self.config,))
+
+    @classmethod
+    def from_config_file(cls, path: str | Path | None = None) -> "FeatureExtractor":
+        """From the ``[descriptors]`` table of ``configs/features.toml``, or of the file at ``path``."""
+        source = Path(path) if path is not None else default_config_path("features")
+        config = load_config("features", path)
+        if "descriptors" not in config:
+            raise PeacError("no [descriptors] table", path=source)
+        return cls(config["descriptors"], source=source)
+
+    # -- per-frame shared work ------------------------------------------------------------
+    def prepare(self, color: np.ndarray, depth: np.ndarray, camera: Camera) -> Frame:
+        """Check the two images and build what every descriptor of this frame reads."""
+        if not (isinstance(color, np.ndarray) and color.dtype == np.uint8 and color.ndim == 3 and color.shape[2] == 3):
+            raise PeacError(f"color image must be (H, W, 3) uint8, not {_describe(color)}")
+        if not (isinstance(depth, np.ndarray) and depth.dtype == np.uint16 and depth.ndim == 2):
+            raise PeacError(f"depth image must be (H, W) uint16, not {_describe(depth)}")
+        if color.shape[:2] != depth.shape:
+            raise PeacError(f"color is {color.shape[1]}x{color.shape[0]} but depth is {depth.shape[1]}x{depth.shape[0]}")
+        if not camera.depth_unit_m > 0:
+            raise PeacError(f"camera depth_unit_m must be positive, not {camera.depth_unit_m!r}")
+        grey = cv2.cvtColor(color, cv2.COLOR_BGR2GRAY)
+        depth8 = depth_to_image(depth, camera.depth_unit_m, self.params.depth)
+        return Frame(Pyramid(color), Pyramid(grey), Pyramid(depth8))
+
+    # -- one modality, all boxes ----------------------------------------------------------
+    def modality(self, name: str, frame: Frame, boxes: np.ndarray) -> np.ndarray:
+        """The raw (not yet normalized) ``(k, width)`` block of modality ``name``."""
+        depth = name.endswith("-D")
+        kind = name.removesuffix("-D")
+        if kind == "HOG":
+            source = frame.depth if depth else frame.color
+            patches = sample_patches(source, boxes, self.params.hog.window)
+            return hog_batch(self._hog, patches, self.params.hog.width)
+        source = frame.depth if depth else frame.grey
+        if kind == "LBP":
+            p = self.params.ldb.patch
+            return ldb_batch(self._ldb, sample_patches(source, boxes, (p, p)))
+        if kind == "GIST":
+            return gist_batch(self._gist, sample_patches(source, boxes, self.params.gist.patch))
+        raise KeyError(f"unknown modality {name!r}")
+
+    def compute(self, color: np.ndarray, depth: np.ndarray, boxes: np.ndarray, camera: Camera) -> dict[str, np.ndarray]:
+        """All six modalities for ``boxes`` ``(k, 4)`` x, y, w, h: ``{name: (k, width) float32}``, L2-normalized rows."""
+        boxes = check_boxes(boxes)
+        with one_blas_thread():
+            frame = self.prepare(color, depth, camera)
+            return {name: normalize_rows(self.modality(name, frame, boxes)) for name, _, _ in self.modalities}
+
+    def describe(self) -> dict[str, Any]:
+        """What a cache records about the features: the config, the dims, the version."""
+        return {
+            "extractor_version": self.version,
+            "descriptors": self.config,
+            "modalities": [list(m) for m in self.modalities],
+        }
+
+
+@lru_cache(maxsize=1)
+def _controller() -> ThreadpoolController:
+    return ThreadpoolController()
+
+
+def one_blas_thread():
+    """A context with BLAS on one thread: the GIST products are small, and OpenBLAS threads
+    on small products cost far more than they save (extraction is parallel across processes)."""
+    return _controller().limit(limits=1, user_api="blas")
+
+
+def check_boxes(boxes: Any) -> np.ndarray:
+    """``(k, 4)`` finite x, y, w, h as float64 (the crop rule reads a side below one pixel as one)."""
+    arr = np.asarray(boxes, dtype=np.float64)
+    if arr.size == 0:
+        return np.zeros((0, 4), np.float64)
+    if arr.ndim != 2 or arr.shape[1] != 4:
+        raise PeacError(f"boxes must be (k, 4) x, y, w, h, not shape {arr.shape}")
+    if not np.isfinite(arr).all():
+        raise PeacError("boxes hold a NaN or infinite value")
+    return arr
+
+
+def _describe(a: Any) -> str:
+    if isinstance(a, np.ndarray):
+        return f"{a.dtype} array of shape {a.shape}"
+    return type(a).__name__

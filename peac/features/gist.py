@@ -1,0 +1,257 @@
+"""GIST (Oliva-Torralba), as in their reference code, on small grey patches, batched.
+
+Per crop (resampled to ``patch = (w, h)`` grey pixels, values 0-255):
+
+1. Prefilter: ``log(1 + I)``, padded by at least 5 pixels (symmetric) to an even square
+   of a size FFTs handle fast (36 for a 24-pixel patch); whitened
+   by subtracting its Gaussian low-pass ``exp(-(fx^2 + fy^2) / s^2)``, ``s = fc / sqrt(ln 2)``
+   (fx, fy in cycles per padded side, ``fc = 4``); divided by ``0.2 +`` the local standard
+   deviation (the same low-pass of the squared result); cropped back.
+2. Gabor bank in the frequency domain, on the prefiltered patch padded by ``boundary``
+   pixels (symmetric): scale ``s`` (0-based) is centred on ``0.3 / 1.85**s`` cycles per
+   pixel, orientation ``o`` on angle ``pi * o / orientations``; transfer function
+   ``exp(-3.5 (f / f_s - 1)^2 - 2 pi (16 n_o^2 / 32^2) dtheta^2)``.
+3. Energy ``|ifft(F G)|`` over the patch (the boundary cut away), averaged over a
+   ``grid x grid`` grid: ``scales x orientations x grid^2`` values (512 by default),
+   ordered ``(scale, orientation, row, column)``.
+
+A crop with no contrast at all (one grey value) has no structure to describe: its GIST
+is zero, which the whitening gives in exact arithmetic and floating point only nearly.
+
+The batched path transforms all crops of a frame with one FFT, then, per filter, takes
+the inverse transform as two matrix products restricted to the frequencies where the
+filter exceeds ``SUPPORT_FLOOR`` and to the patch pixels (the boundary is never formed),
+in single precision, for all crops at once. It matches the per-crop double-precision
+FFT computation to about 1e-5 (the tests pin 1e-4 on normalized vectors).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.fft
+
+PREFILTER_PAD = 5  # pixels of symmetric padding before whitening, as in the reference code
+# Transfer-function values below this are dropped by the batched path (their share of a
+# response is below 1e-5 of the largest term).
+SUPPORT_FLOOR = 1e-5
+CHUNK = 32  # crops per batch: bounds the scratch arrays (under 1 MB with the defaults)
+
+
+@dataclass(frozen=True)
+class GistParams:
+    patch: tuple[int, int] = (24, 24)  # width, height
+    boundary: int = 4
+    scales: int = 4
+    orientations: int = 8
+    grid: int = 4
+    prefilter_fc: float = 4.0
+
+    @property
+    def width(self) -> int:
+        return self.scales * self.orientations * self.grid * self.grid
+
+    def problems(self) -> list[str]:
+        out = []
+        if len(self.patch) != 2 or min(self.patch) < self.grid or min(self.patch) < 2:
+            out.append("gist.patch must be two integers no smaller than gist.grid")
+        if self.boundary < 0 or (len(self.patch) == 2 and self.boundary > min(self.patch)):
+            out.append("gist.boundary must be between 0 and the patch side")
+        if self.scales < 1 or self.orientations < 1 or self.grid < 1:
+            out.append("gist.scales, gist.orientations and gist.grid must be positive")
+        if self.prefilter_fc <= 0:
+            out.append("gist.prefilter_fc must be positive")
+        return out
+
+
+def prefilter_size(patch: tuple[int, int]) -> int:
+    """The square whitening grid: the padded patch, grown to an even size FFTs handle fast."""
+    n = max(patch) + 2 * PREFILTER_PAD
+    while n % 2 or scipy.fft.next_fast_len(n, real=True) != n:
+        n += 1
+    return n
+
+
+def prefilter_transfer(n: int, fc: float) -> np.ndarray:
+    """The whitening low-pass on an ``n x n`` grid, in FFT order."""
+    f = np.fft.fftfreq(n) * n
+    s1 = fc / math.sqrt(math.log(2.0))
+    return np.exp(-(f[:, None] ** 2 + f[None, :] ** 2) / s1**2)
+
+
+def gabor_bank(params: GistParams) -> np.ndarray:
+    """``(scales * orientations, h + 2b, w + 2b)`` transfer functions in FFT order."""
+    w, h = params.patch
+    ny, nx = h + 2 * params.boundary, w + 2 * params.boundary
+    fy = np.fft.fftfreq(ny)[:, None]
+    fx = np.fft.fftfreq(nx)[None, :]
+    radius = np.hypot(fx, fy)
+    angle = np.arctan2(np.broadcast_to(fy, radius.shape), np.broadcast_to(fx, radius.shape))
+    n_o = params.orientations
+    sharp = 16.0 * n_o**2 / 32.0**2
+    bank = []
+    for s in range(params.scales):
+        centre = 0.3 / 1.85**s
+        for o in range(n_o):
+            dtheta = angle + math.pi * o / n_o
+            dtheta = dtheta + 2 * math.pi * (dtheta < -math.pi) - 2 * math.pi * (dtheta > math.pi)
+            bank.append(np.exp(-10.0 * 0.35 * (radius / centre - 1.0) ** 2 - 2.0 * sharp * math.pi * dtheta**2))
+    return np.stack(bank)
+
+
+def grid_edges(size: int, n: int) -> np.ndarray:
+    """Block edges ``fix(linspace(0, size, n + 1))`` as in the reference code."""
+    return np.floor(np.linspace(0, size, n + 1) + 1e-9).astype(np.int64)
+
+
+def averaging_matrix(size: int, n: int) -> np.ndarray:
+    """``(size, n)``: column j averages the pixels of block j along one axis."""
+    edges = grid_edges(size, n)
+    m = np.zeros((size, n))
+    for j in range(n):
+        m[edges[j] : edges[j + 1], j] = 1.0 / (edges[j + 1] - edges[j])
+    return m
+
+
+def inverse_dft_rows(n: int, offset: int, size: int, freqs: np.ndarray) -> np.ndarray:
+    """``(len(freqs), size)``: the inverse DFT of length ``n`` from ``freqs`` to samples ``offset..offset+size-1``."""
+    samples = np.arange(offset, offset + size)
+    return np.exp(2j * np.pi * np.outer(freqs, samples) / n) / n
+
+
+@dataclass(frozen=True)
+class GaborTerm:
+    """One filter, restricted to the box of frequencies where its transfer function is not negligible.
+
+    Indices refer to the centred spectrum (``fftshift``), where that box is contiguous.
+    """
+
+    rows: slice
+    cols: slice
+    transfer: np.ndarray  # (r, c) float32
+    to_x: np.ndarray  # (c, w) complex64: inverse DFT along x onto the patch columns
+    to_y: np.ndarray  # (r, h) complex64: inverse DFT along y onto the patch rows
+
+
+@dataclass(frozen=True)
+class GistBank:
+    params: GistParams
+    prefilter: np.ndarray = field(repr=False)  # (n, n) float32
+    terms: tuple[GaborTerm, ...] = field(repr=False)
+    average_x: np.ndarray = field(repr=False)  # (w, grid) float32
+    average_y: np.ndarray = field(repr=False)  # (h, grid) float32
+    # Scratch arrays for CHUNK crops, made on first use and reused by every filter and frame:
+    # fresh arrays every frame cost page faults that rival the arithmetic, and one filter
+    # at a time keeps its intermediate results in cache.
+    _scratch: dict = field(default_factory=dict, repr=False, compare=False)
+
+    def scratch(self) -> dict[str, np.ndarray]:
+        if not self._scratch:
+            w, h = self.params.patch
+            support = max(t.transfer.size for t in self.terms)
+            rows = max(t.transfer.shape[0] for t in self.terms)
+            self._scratch.update(
+                z=np.empty(CHUNK * support, np.complex64),
+                along_x=np.empty(CHUNK * rows * w, np.complex64),
+                along_x_t=np.empty(CHUNK * rows * w, np.complex64),
+                response=np.empty((CHUNK * w, h), np.complex64),
+                energy=np.empty((CHUNK * w, h), np.float32),
+                square=np.empty((CHUNK * w, h), np.float32),
+            )
+        return self._scratch
+
+    @classmethod
+    def build(cls, params: GistParams) -> "GistBank":
+        w, h = params.patch
+        b = params.boundary
+        gabor = gabor_bank(params)
+        ny, nx = gabor.shape[1:]
+        terms = []
+        for g in gabor:
+            centred = np.fft.fftshift(g)
+            keep = centred > SUPPORT_FLOOR
+            r = np.flatnonzero(keep.any(axis=1))
+            c = np.flatnonzero(keep.any(axis=0))
+            rows, cols = slice(r[0], r[-1] + 1), slice(c[0], c[-1] + 1)
+            fy = np.arange(rows.start, rows.stop) - ny // 2
+            fx = np.arange(cols.start, cols.stop) - nx // 2
+            terms.append(
+                GaborTerm(
+                    rows,
+                    cols,
+                    centred[rows, cols].astype(np.float32),
+                    inverse_dft_rows(nx, b, w, fx).astype(np.complex64),
+                    inverse_dft_rows(ny, b, h, fy).astype(np.complex64),
+                )
+            )
+        pre = prefilter_transfer(prefilter_size(params.patch), params.prefilter_fc)
+        return cls(
+            params,
+            pre.astype(np.float32),
+            tuple(terms),
+            averaging_matrix(w, params.grid).astype(np.float32),
+            averaging_matrix(h, params.grid).astype(np.float32),
+        )
+
+
+def _prefilter(images: np.ndarray, transfer: np.ndarray, patch: tuple[int, int]) -> np.ndarray:
+    """Whitening and local contrast normalization of ``(k, h, w)`` float32 log images."""
+    w, h = patch
+    n, p = transfer.shape[0], PREFILTER_PAD
+    x = np.pad(images, [(0, 0), (p, n - h - p), (p, n - w - p)], mode="symmetric")
+    # the low-pass is real and symmetric, so real input stays real: half-spectrum transforms
+    half = transfer[:, : n // 2 + 1]
+    x = x - scipy.fft.irfft2(scipy.fft.rfft2(x) * half, s=(n, n))
+    local = np.sqrt(np.abs(scipy.fft.irfft2(scipy.fft.rfft2(x * x) * half, s=(n, n))))
+    x = x / (0.2 + local)
+    return x[:, p : p + h, p : p + w]
+
+
+def gist_batch(bank: GistBank, patches: np.ndarray) -> np.ndarray:
+    """``(k, h, w)`` uint8 grey patches -> ``(k, width)`` float32 GIST."""
+    prm = bank.params
+    k = len(patches)
+    out = np.zeros((k, len(bank.terms), prm.grid, prm.grid), np.float32)
+    if k == 0:
+        return out.reshape(0, prm.width)
+    flat = patches.reshape(k, prm.patch[0] * prm.patch[1])
+    live = np.flatnonzero(flat.max(axis=1) != flat.min(axis=1))  # crops with some contrast
+    if len(live) == 0:
+        return out.reshape(k, prm.width)
+    for start in range(0, len(live), CHUNK):
+        rows = live[start : start + CHUNK]
+        out[rows] = _gabor_energy(bank, patches[rows])
+    return out.reshape(k, prm.width)
+
+
+def _gabor_energy(bank: GistBank, patches: np.ndarray) -> np.ndarray:
+    """``(n, h, w)`` uint8 patches with contrast -> ``(n, filters, grid, grid)`` mean energies."""
+    prm = bank.params
+    n, (w, h), b = len(patches), prm.patch, prm.boundary
+    x = _prefilter(np.log1p(patches.astype(np.float32)), bank.prefilter, prm.patch)
+    spectrum = np.fft.fftshift(scipy.fft.fft2(np.pad(x, [(0, 0), (b, b), (b, b)], mode="symmetric")), axes=(1, 2))
+    # The inverse FFT of each filter as two small matrix products over the filter's support
+    # only, evaluated on the patch pixels only (the boundary is never formed).
+    work = bank.scratch()
+    response = work["response"][: n * w]  # (n * w, h), x-major, reused by every filter
+    energy, square = work["energy"][: n * w], work["square"][: n * w]
+    grid = np.empty((n, len(bank.terms), prm.grid, prm.grid), np.float32)
+    for f, term in enumerate(bank.terms):
+        r, c = term.transfer.shape
+        z = work["z"][: n * r * c].reshape(n, r, c)
+        along_x = work["along_x"][: n * r * w].reshape(n * r, w)
+        along_x_t = work["along_x_t"][: n * w * r].reshape(n * w, r)
+        np.multiply(spectrum[:, term.rows, term.cols], term.transfer, out=z)  # (n, r, c)
+        np.matmul(z.reshape(n * r, c), term.to_x, out=along_x)  # (n * r, w)
+        np.copyto(along_x_t.reshape(n, w, r), along_x.reshape(n, r, w).transpose(0, 2, 1))
+        np.matmul(along_x_t, term.to_y, out=response)
+        # |z| as sqrt(re^2 + im^2) in place: numpy's complex abs (hypot) is several times slower
+        np.square(response.real, out=energy)
+        np.square(response.imag, out=square)
+        np.add(energy, square, out=energy)
+        np.sqrt(energy, out=energy)
+        cells = (energy @ bank.average_y).reshape(n, w, prm.grid)  # (n, w, grid rows)
+        grid[:, f] = cells.transpose(0, 2, 1) @ bank.average_x  # (n, grid rows, grid cols)
+    return grid

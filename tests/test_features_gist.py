@@ -1,0 +1,83 @@
+"""GIST: the batched path matches the per-crop FFT reference, and responds to orientation and scale as it should."""
+
+import cv2
+import numpy as np
+import pytest
+
+from peac.features.extractor import normalize_rows
+from peac.features.gist import GistBank, GistParams, gist_batch
+from tests.reference_descriptors import reference_gist, reference_normalize
+
+TOLERANCE = 1e-4  # on L2-normalized vectors (float32 and the dropped filter tails)
+
+
+def grating(size, period, vertical_stripes=True):
+    w, h = size
+    yy, xx = np.mgrid[0:h, 0:w]
+    t = xx if vertical_stripes else yy
+    return np.round(127.5 + 100 * np.sin(2 * np.pi * t / period)).astype(np.uint8)
+
+
+@pytest.mark.parametrize(
+    "params", [GistParams(), GistParams(patch=(32, 48), boundary=8), GistParams(patch=(30, 26), boundary=3, grid=3)]
+)
+def test_batched_matches_reference(params):
+    rng = np.random.default_rng(5)
+    w, h = params.patch
+    patches = np.stack([cv2.GaussianBlur(x, (3, 3), 1.0) for x in rng.integers(0, 256, (5, h, w), dtype=np.uint8)])
+    fast = gist_batch(GistBank.build(params), patches)
+    ref = np.stack([reference_gist(p, params) for p in patches])
+    assert fast.shape == (5, params.width) and fast.dtype == np.float32
+    np.testing.assert_allclose(fast, ref, rtol=1e-3, atol=1e-5)
+    np.testing.assert_allclose(normalize_rows(fast), np.stack([reference_normalize(r) for r in ref]), atol=TOLERANCE)
+
+
+def test_default_width_is_512():
+    assert GistParams().width == 4 * 8 * 16 == 512
+
+
+def energy_by_orientation(values, params):
+    return values.reshape(params.scales, params.orientations, -1).sum(axis=(0, 2))
+
+
+def test_orientation_selectivity_on_gratings():
+    params = GistParams()
+    bank = GistBank.build(params)
+    vertical = gist_batch(bank, grating(params.patch, 4.0, vertical_stripes=True)[None])[0]
+    horizontal = gist_batch(bank, grating(params.patch, 4.0, vertical_stripes=False)[None])[0]
+    # stripes varying along x excite orientation 0, along y orientation n/2 (90 degrees)
+    assert np.argmax(energy_by_orientation(vertical, params)) == 0
+    assert np.argmax(energy_by_orientation(horizontal, params)) == params.orientations // 2
+    e = energy_by_orientation(vertical, params)
+    assert e[0] > 5 * e[params.orientations // 2]
+
+
+def test_scale_selectivity_on_gratings():
+    params = GistParams()
+    bank = GistBank.build(params)
+    by_scale = []
+    for period in (1 / 0.3, 1 / 0.088):  # the centres of scales 0 and 2
+        values = gist_batch(bank, grating(params.patch, period)[None])[0]
+        by_scale.append(np.argmax(values.reshape(params.scales, -1).sum(axis=1)))
+    assert by_scale == [0, 2]
+
+
+def test_flat_patch_is_zero_and_matches_reference():
+    params = GistParams()
+    flat = np.full((1, 24, 24), 90, np.uint8)
+    assert not gist_batch(GistBank.build(params), flat).any()
+    assert not reference_gist(flat[0], params).any()
+
+
+def test_many_crops_are_processed_in_bounded_chunks():
+    from peac.features.gist import CHUNK
+
+    params = GistParams()
+    bank = GistBank.build(params)
+    rng = np.random.default_rng(9)
+    patches = rng.integers(0, 256, (CHUNK + 6, 24, 24), dtype=np.uint8)
+    patches[3] = 40  # a flat crop among them
+    whole = gist_batch(bank, patches)
+    assert not whole[3].any()
+    np.testing.assert_allclose(whole[-6:], gist_batch(bank, patches[-6:]), rtol=1e-5, atol=1e-7)
+    np.testing.assert_allclose(whole[:2], np.stack([reference_gist(p, params) for p in patches[:2]]), rtol=1e-3, atol=1e-5)
