@@ -1,0 +1,395 @@
+"""The ROPA estimator: objective (4) fitted by Algorithm 1, decided by rule (5)."""
+
+from __future__ import annotations
+
+import inspect
+import os
+import time
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+
+from ropa import solver
+from ropa.groups import GroupLayout
+from ropa.threads import single_thread_if
+
+SCORE_CHUNK_ROWS = 256     # rows per block when scoring: the block stays in L2 for every column
+SMALL_FIT_D = 1024         # below this many features the solver's products run on one BLAS thread
+SMALL_SCORE = 1 << 20      # below this many entries of X, scoring runs on one BLAS thread
+PARALLEL_ROWS = 8192       # from this many rows, scoring is split over the cores
+
+
+class NotFittedError(ValueError, AttributeError):
+    """The model is used before ``fit`` (or ``load``)."""
+
+
+class ROPA:
+    """Robot perceptual adaptation (Siva & Zhang): multisensory fusion with lux calibration.
+
+    Parameters
+    ----------
+    alpha : weight of the modality and sensor norms R_M + R_S on W.
+    beta : weight of the context norm R_C on V.
+    tol : stop each part when its objective changes by less than ``tol`` relative.
+    max_iter : iteration cap for each part.
+    calibrate : learn V and use rule (5) with the calibration term; ``False`` gives the
+        same model without it (objective (2), V = 0), as the paper's baselines decide.
+    eps : group norms are floored at ``eps`` times the largest initial group norm.
+    solver : "auto" (dual when n < d, else primal), "primal" or "dual".
+    verbose : show progress bars for the data pass and the iterations.
+    """
+
+    def __init__(self, alpha: float = 0.1, beta: float = 0.1, tol: float = 1e-8, max_iter: int = 500,
+                 calibrate: bool = True, eps: float = 1e-12, solver: str = "auto", verbose: bool = False):
+        self.alpha = alpha
+        self.beta = beta
+        self.tol = tol
+        self.max_iter = max_iter
+        self.calibrate = calibrate
+        self.eps = eps
+        self.solver = solver
+        self.verbose = verbose
+
+    # --- scikit-learn style parameters -------------------------------------------------
+    @classmethod
+    def _param_names(cls) -> list[str]:
+        return [p for p in inspect.signature(cls.__init__).parameters if p != "self"]
+
+    def get_params(self, deep: bool = True) -> dict:
+        return {name: getattr(self, name) for name in self._param_names()}
+
+    def set_params(self, **params) -> "ROPA":
+        valid = self._param_names()
+        for name, value in params.items():
+            if name not in valid:
+                raise ValueError(f"ROPA has no parameter {name!r}; valid: {', '.join(valid)}")
+            setattr(self, name, value)
+        return self
+
+    def __repr__(self) -> str:
+        args = ", ".join(f"{k}={v!r}" for k, v in self.get_params().items())
+        return f"ROPA({args})"
+
+    # --- fit ------------------------------------------------------------------------------
+    def fit(self, X, y, E=None, modalities=None) -> "ROPA":
+        """Learn W, b and (with ``calibrate``) V from X (n, d), labels y (n,) and context E (n, s)."""
+        self._check_params()
+        X = _check_X(X)
+        n, d = X.shape
+        layout = GroupLayout.from_modalities(modalities, d)
+        y, c = _check_y(y, n)
+        E = _check_E(E, n, required=self.calibrate, name="E")
+        if self.calibrate:
+            flat = [p for p in range(E.shape[1]) if np.ptp(E[:, p]) == 0]
+            if flat:
+                raise ValueError(f"E: context column(s) {flat} are constant; calibration needs a varying context")
+        norms = _row_sq_norms(X)
+        if not np.any(norms > 0):
+            raise ValueError("X: every row is zero")
+
+        with single_thread_if(d < SMALL_FIT_D):
+            return self._fit(X, y, c, E, layout)
+
+    def _fit(self, X, y, c, E, layout) -> "ROPA":
+        n, d = X.shape
+        start = time.perf_counter()
+        Y, b = solver.label_residuals(y, c)
+        form = self.solver if self.solver != "auto" else ("dual" if n < d else "primal")
+        ws, vs = solver.data_statistics(X, Y - b, E, layout, form, self.calibrate, progress=self.verbose)
+        t_stats = time.perf_counter() - start
+        wres = solver.solve_w(ws, layout, float(self.alpha), float(self.tol), int(self.max_iter),
+                              float(self.eps), progress=self.verbose)
+        t_w = time.perf_counter() - start - t_stats
+        s = 0 if E is None else E.shape[1]
+        if self.calibrate:
+            vres = solver.solve_v(vs, float(self.beta), float(self.tol), int(self.max_iter), float(self.eps),
+                                  progress=self.verbose)
+            V, obj_v, n_iter_v = vres.value, np.asarray(vres.objective), vres.n_iter
+        else:
+            V, obj_v, n_iter_v = np.zeros((s, d)), np.zeros(0), 0
+
+        self.modalities_ = layout.as_list()
+        self.sensors_ = list(layout.sensors)
+        self.layout_ = layout
+        self.n_classes_ = c
+        self.n_features_in_ = d
+        self.n_context_ = s
+        self.W_ = wres.value
+        self.b_ = b
+        self.V_ = V
+        self.objective_W_ = np.asarray(wres.objective)
+        self.objective_V_ = obj_v
+        self.n_iter_W_ = wres.n_iter
+        self.n_iter_V_ = n_iter_v
+        self.n_iter_ = max(wres.n_iter, n_iter_v)
+        self.objective_ = _total_objective(self.objective_W_, self.objective_V_, self.n_iter_)
+        self.solver_info_ = dict(wres.info, n_iter_W=wres.n_iter, n_iter_V=n_iter_v)
+        self.fit_time_ = {"statistics_s": t_stats, "W_s": t_w, "total_s": time.perf_counter() - start}
+        self.meta_ = {}
+        self._prepare_scoring()
+        return self
+
+    def _check_params(self) -> None:
+        for name in ("alpha", "beta", "tol", "eps"):
+            v = getattr(self, name)
+            if not np.isfinite(v) or v < 0:
+                raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
+        if int(self.max_iter) < 0:
+            raise ValueError(f"max_iter must be >= 0, got {self.max_iter!r}")
+        if self.solver not in ("auto", "primal", "dual"):
+            raise ValueError(f"solver must be 'auto', 'primal' or 'dual', got {self.solver!r}")
+
+    # --- rule (5) -----------------------------------------------------------------------
+    def decision_function(self, X, E=None) -> np.ndarray:
+        """(n, c) scores by rule (5): x^T ((1 + V^T e) * w_i) + b_i.
+
+        Computed in X's precision (float32 features give float32 scores). Inputs are
+        checked for shape only; NaN features give NaN scores.
+        """
+        self._require_fitted()
+        X = np.asarray(X)
+        if X.ndim != 2 or X.shape[1] != self.n_features_in_:
+            raise ValueError(f"X: expected shape (n, {self.n_features_in_}), got {X.shape}")
+        if X.dtype not in (np.float32, np.float64):
+            X = X.astype(np.float64)
+        calibrated = self.calibrate and self.n_context_ > 0
+        if calibrated:
+            E = _check_E(E, X.shape[0], required=True, name="E", finite=False)
+            if E.shape[1] != self.n_context_:
+                raise ValueError(f"E: expected {self.n_context_} context column(s), got {E.shape[1]}")
+        with single_thread_if(X.size < SMALL_SCORE):
+            return self._scores(X, E, calibrated)
+
+    def _scores(self, X, E, calibrated: bool) -> np.ndarray:
+        W, b, VW, antisym = self._plans[X.dtype]
+        n = X.shape[0]
+        if not calibrated:
+            return _finish(X @ W, b, antisym)
+        E = E.astype(X.dtype, copy=False)
+        Vt = self._Vt[X.dtype]
+        if n and (E == E[0]).all():
+            # one context, e.g. one frame: fold the calibration into the weights once
+            scale = 1 + E[0] @ Vt
+            return _finish(X @ (W * (scale if W.ndim == 1 else scale[:, None])), b, antisym)
+        # Proposals of one frame share its context: within a run of equal context rows,
+        # (5) is one weight vector u = (1 + V^T e) * w, so each row costs one dot product.
+        if n == 0:
+            return _finish(X @ W, b, antisym)
+        change = np.flatnonzero(np.any(E[1:] != E[:-1], axis=1)) + 1
+        starts = np.concatenate([[0], change, [n]])
+        if len(starts) - 1 <= max(1, n // 8):
+            out = np.empty((n,) + W.shape[1:], dtype=X.dtype)
+            # scoring streams X once, bound by memory bandwidth: large batches are split
+            # into contiguous parts scored side by side, each on one BLAS thread
+            parts = _WORKERS if n >= PARALLEL_ROWS else 1
+            bounds = np.linspace(0, len(starts) - 1, parts + 1).astype(int)
+            jobs = [(X, E, Vt, W, starts[bounds[k]:bounds[k + 1] + 1], out) for k in range(parts)]
+            with single_thread_if(True):
+                if parts == 1:
+                    _score_runs(*jobs[0])
+                else:
+                    list(_executor().map(lambda job: _score_runs(*job), jobs))
+            return _finish(out, b, antisym)
+        # a context per row: score against W and each V_p * W in row blocks kept in cache
+        k = W.reshape(len(W), -1).shape[1]
+        M = np.concatenate([W.reshape(len(W), -1), VW], axis=1)    # (d, k (1 + s))
+        out = np.empty((n, k), dtype=X.dtype)
+        for a0 in range(0, n, SCORE_CHUNK_ROWS):
+            P = X[a0:a0 + SCORE_CHUNK_ROWS] @ M
+            S = P[:, :k].copy()
+            Ec = E[a0:a0 + SCORE_CHUNK_ROWS]
+            for p in range(self.n_context_):
+                S += Ec[:, p:p + 1] * P[:, k * (p + 1):k * (p + 2)]
+            out[a0:a0 + SCORE_CHUNK_ROWS] = S
+        return _finish(out[:, 0] if W.ndim == 1 else out, b, antisym)
+
+    def predict(self, X, E=None) -> np.ndarray:
+        """The class of largest score by rule (5)."""
+        return np.argmax(self.decision_function(X, E), axis=1)
+
+    def _prepare_scoring(self) -> None:
+        # With w_0 = -w_1 (two one-hot classes) only the class-1 column is scored.
+        antisym = self.n_classes_ == 2 and np.array_equal(self.W_[:, 0], -self.W_[:, 1])
+        self._plans, self._Vt = {}, {}
+        for dt in (np.dtype(np.float32), np.dtype(np.float64)):
+            W = (self.W_[:, 1] if antisym else self.W_).astype(dt)
+            Wm = W.reshape(len(W), -1)
+            VW = np.concatenate([self.V_[p][:, None] * Wm for p in range(self.V_.shape[0])], axis=1) \
+                if self.V_.shape[0] else np.zeros((len(W), 0), dt)
+            self._plans[dt] = (np.ascontiguousarray(W), self.b_.astype(dt), np.ascontiguousarray(VW.astype(dt)), antisym)
+            self._Vt[dt] = self.V_.astype(dt)
+
+    # --- what the figures show ---------------------------------------------------------
+    def sensor_importance(self, E, label: int = 1) -> np.ndarray:
+        """(n, l) per-sensor weight along a run (Fig. 3-5), columns aligned with ``sensors_``.
+
+        For context e: u = (1 + V^T e) * w_label, then ||u[sensor k]||_2, normalized so each
+        row sums to one. Computed in closed form per sensor (s x s quadratics), without
+        forming u for every row.
+        """
+        self._require_fitted()
+        E = _check_E(E, None, required=True, name="E")
+        s = self.V_.shape[0]
+        if E.shape[1] != s and not (s == 0 or not self.calibrate):
+            raise ValueError(f"E: expected {s} context column(s), got {E.shape[1]}")
+        w2 = self.W_[:, self._label(label)] ** 2
+        out = np.empty((E.shape[0], self.layout_.n_sensors))
+        for k in range(self.layout_.n_sensors):
+            cols = self.layout_.sensor_columns(k)
+            sq = np.full(E.shape[0], w2[cols].sum())
+            if self.calibrate and s:
+                Vk = self.V_[:, cols]
+                lin = Vk @ w2[cols]                      # (s,)
+                quad = (Vk * w2[cols]) @ Vk.T            # (s, s)
+                sq = sq + 2 * E @ lin + np.einsum("np,pq,nq->n", E, quad, E)
+            out[:, k] = np.sqrt(np.maximum(sq, 0.0))
+        return _normalize_rows(out)
+
+    def modality_importance(self, label: int = 1) -> np.ndarray:
+        """(m,) ||w_label^j||_2 per modality, summing to one, aligned with ``modalities_`` (Fig. 6)."""
+        self._require_fitted()
+        return _normalize_rows(np.sqrt(self.layout_.modality_sq_norms(self.W_[:, self._label(label)]))[None])[0]
+
+    def modality_calibration(self) -> np.ndarray:
+        """(m,) ||V[:, cols_j]||_F per modality, summing to one, aligned with ``modalities_`` (Fig. 6).
+
+        All zeros when there is no calibration (``calibrate=False`` or V driven to zero).
+        """
+        self._require_fitted()
+        if self.V_.shape[0] == 0:
+            return np.zeros(self.layout_.n_modalities)
+        sq = self.layout_.modality_sq_norms(self.V_.T).sum(axis=1)
+        return _normalize_rows(np.sqrt(sq)[None])[0]
+
+    def _label(self, label: int) -> int:
+        if not 0 <= int(label) < self.n_classes_:
+            raise ValueError(f"label {label} is not a class of this model (0..{self.n_classes_ - 1})")
+        return int(label)
+
+    # --- persistence --------------------------------------------------------------------
+    def save(self, path, extra_meta: dict | None = None):
+        """Write the model as one .npz (numpy arrays and JSON metadata, no pickle); returns its path."""
+        from ropa.io import save_model
+
+        self._require_fitted()
+        return save_model(self, path, extra_meta)
+
+    @classmethod
+    def load(cls, path) -> "ROPA":
+        """Read a model written by ``save``; its ``extra_meta`` comes back as ``meta_``."""
+        from ropa.io import load_model
+
+        return load_model(cls, path)
+
+    def _require_fitted(self) -> None:
+        if not hasattr(self, "W_"):
+            raise NotFittedError("this ROPA model is not fitted yet; call fit(X, y, E, modalities) or ROPA.load(path)")
+
+
+# --- scoring ------------------------------------------------------------------------------
+_WORKERS = max(1, min(4, os.cpu_count() or 1))
+_pool = None
+
+
+def _executor() -> ThreadPoolExecutor:
+    global _pool
+    if _pool is None:
+        _pool = ThreadPoolExecutor(max_workers=_WORKERS, thread_name_prefix="ropa-score")
+    return _pool
+
+
+def _score_runs(X, E, Vt, W, starts, out) -> None:
+    """Rows starts[r]..starts[r+1] share a context: one vector u = (1 + V^T e) * w per run."""
+    for r0 in range(0, len(starts) - 1, 1024):
+        runs = starts[r0:r0 + 1025]
+        scale = 1 + E[runs[:-1]] @ Vt                       # (runs, d): 1 + V^T e per run
+        U = scale * W if W.ndim == 1 else scale[:, :, None] * W
+        for u, a0, a1 in zip(U, runs[:-1], runs[1:]):
+            np.matmul(X[a0:a1], u, out=out[a0:a1])
+
+
+# --- input checks -----------------------------------------------------------------------
+def _check_X(X) -> np.ndarray:
+    X = np.asarray(X)
+    if X.ndim != 2:
+        raise ValueError(f"X: expected a 2-D array (n, d), got shape {X.shape}")
+    if X.shape[0] == 0 or X.shape[1] == 0:
+        raise ValueError(f"X: empty array of shape {X.shape}")
+    if X.dtype not in (np.float32, np.float64):
+        if not (np.issubdtype(X.dtype, np.number) or X.dtype == bool):
+            raise ValueError(f"X: expected numbers, got dtype {X.dtype}")
+        X = X.astype(np.float64)
+    for a in range(0, X.shape[0], solver.CHUNK_ROWS):
+        block = X[a:a + solver.CHUNK_ROWS]
+        if not np.isfinite(block).all():
+            row = a + int(np.nonzero(~np.isfinite(block).all(axis=1))[0][0])
+            raise ValueError(f"X: NaN or inf in row {row}")
+    return X
+
+
+def _check_y(y, n: int) -> tuple[np.ndarray, int]:
+    y = np.asarray(y)
+    if y.ndim != 1 or y.shape[0] != n:
+        raise ValueError(f"y: expected shape ({n},) to match X, got {y.shape}")
+    if y.dtype == bool:
+        y = y.astype(np.int64)
+    if not np.issubdtype(y.dtype, np.number) or not np.all(np.isfinite(y)) or np.any(y != np.round(y)):
+        raise ValueError("y: expected integer class labels 0..c-1")
+    y = y.astype(np.int64)
+    classes = np.unique(y)
+    if len(classes) < 2:
+        raise ValueError(f"y: a single class ({classes[0]}); need at least two")
+    if classes[0] != 0 or classes[-1] != len(classes) - 1:
+        raise ValueError(f"y: classes must be 0..c-1 with each present, got {classes.tolist()}")
+    return y, len(classes)
+
+
+def _check_E(E, n: int | None, required: bool, name: str, finite: bool = True):
+    if E is None:
+        if required:
+            raise ValueError(f"{name}: the context (n, s) is required when calibrate=True")
+        return None
+    E = np.asarray(E)
+    if E.ndim == 1:
+        E = E[:, None]
+    if E.ndim != 2 or (n is not None and E.shape[0] != n):
+        raise ValueError(f"{name}: expected shape ({n if n is not None else 'n'}, s), got {E.shape}")
+    if not np.issubdtype(E.dtype, np.number):
+        raise ValueError(f"{name}: expected numbers, got dtype {E.dtype}")
+    E = E.astype(np.float64, copy=False)
+    if finite and not np.isfinite(E).all():
+        row = int(np.nonzero(~np.isfinite(E).all(axis=1))[0][0])
+        raise ValueError(f"{name}: NaN or inf in row {row}")
+    return E
+
+
+def _row_sq_norms(X) -> np.ndarray:
+    out = np.empty(X.shape[0])
+    for a in range(0, X.shape[0], solver.CHUNK_ROWS):
+        block = np.asarray(X[a:a + solver.CHUNK_ROWS], dtype=np.float64)
+        out[a:a + len(block)] = np.einsum("ij,ij->i", block, block)
+    return out
+
+
+def _total_objective(obj_w: np.ndarray, obj_v: np.ndarray, n_iter: int) -> np.ndarray:
+    """(4) = F + J at every iteration; a part that stopped earlier keeps its last value."""
+    def padded(a):
+        if a.size == 0:
+            return np.zeros(n_iter + 1)
+        return np.concatenate([a, np.full(n_iter + 1 - a.size, a[-1])])
+    return padded(obj_w) + padded(obj_v)
+
+
+def _finish(S: np.ndarray, b: np.ndarray, antisym: bool) -> np.ndarray:
+    if antisym:
+        # class 1 from its column; class 0 from w_0 = -w_1
+        out = np.empty((S.shape[0], 2), dtype=S.dtype)
+        np.subtract(b[0], S, out=out[:, 0])
+        np.add(S, b[1], out=out[:, 1])
+        return out
+    return S + b
+
+
+def _normalize_rows(M: np.ndarray) -> np.ndarray:
+    tot = M.sum(axis=1, keepdims=True)
+    return np.divide(M, tot, out=np.zeros_like(M), where=tot > 0)

@@ -1,0 +1,402 @@
+"""Algorithm 1 of the paper: iteratively reweighted least squares for objective (4).
+
+Objective (4) is the sum of two independent convex problems,
+
+    F(W) = ||Y - (X W + 1 b^T)||_F^2 + alpha (R_M(W) + R_S(W))      (the W part)
+    J(V) = ||G - E V||_F^2 + beta R_C(V)                              (the V part)
+
+so each is solved on its own by the majorize-minimize steps of Algorithm 1 (steps
+numbered as in the paper). Shapes follow the code convention: X (n, d), Y (n, c),
+E (n, s), W (d, c), V (s, d), G (n, d).
+
+How it stays fast (n = 128,000, d = 5,308 in Scenario I):
+- one pass over X (in float64 chunks, so float32 input is never copied whole) forms
+  X^T X, X^T (Y - 1 b^T) and, for step 1, E^T G and ||G||_F^2; G itself is never stored;
+- D^i + D_hat^i is diagonal and constant on each modality block: m scalars per class;
+- with two one-hot classes, y_0 - b_0 = -(y_1 - b_1), so w_0 = -w_1 at every step and
+  one solve serves both classes;
+- primal form (n >= d): each step-7 solve is conjugate gradients warm-started at the
+  previous w_i and preconditioned by a Cholesky factor of X^T X + diag(d_ref), first the
+  factor of step 2 and refactored only when CG slows down. Warm-started CG can only lower the
+  quadratic surrogate, so the objective still never rises (Theorem 1) even though the
+  solve is iterative;
+- dual form (n < d): Woodbury, w_i = D^-1 X^T (I + X D^-1 X^T)^-1 (y_i - b_i), where
+  X D^-1 X^T = sum_j X_j X_j^T / lambda_j is assembled from the m per-modality Gram
+  matrices formed once;
+- the V part needs only s x s solves on E^T E and E^T G (s x d).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.linalg as sla
+
+from ropa.groups import GroupLayout
+
+CHUNK_ROWS = 4096          # rows per float64 chunk of the data pass (about 170 MB at d = 5,308)
+CG_RTOL = 1e-11            # step-7 CG stops at ||residual|| <= CG_RTOL ||rhs||
+CG_MAXITER = 200
+REFACTOR_CG_ITERS = 30     # refactor the preconditioner when CG needs more steps than this
+
+
+# --------------------------------------------------------------------------------------
+# data statistics (one pass over X)
+# --------------------------------------------------------------------------------------
+def representativeness(X: np.ndarray) -> np.ndarray:
+    """Step 1: G, row i = pinv(x_i) = x_i / ||x_i||^2; a zero row stays zero.
+
+    The paper's x_i^T (x_i x_i^T)^-1 is singular as written; the Moore-Penrose inverse of
+    the vector x_i is what satisfies g^i x_i = 1.
+    """
+    X = np.asarray(X, dtype=np.float64)
+    sq = np.einsum("ij,ij->i", X, X)
+    inv = np.divide(1.0, sq, out=np.zeros_like(sq), where=sq > 0)
+    return X * inv[:, None]
+
+
+def label_residuals(y: np.ndarray, n_classes: int) -> tuple[np.ndarray, np.ndarray]:
+    """One-hot Y (n, c) and b = Y^T 1_n / n, the label means (fixed, as in (1))."""
+    Y = np.zeros((len(y), n_classes))
+    Y[np.arange(len(y)), y] = 1.0
+    b = Y.mean(axis=0)
+    return Y, b
+
+
+@dataclass
+class WStatistics:
+    """What the W part needs of the data; formed once."""
+
+    form: str                      # "primal" (X^T X) or "dual" (per-modality X_j X_j^T)
+    XtR: np.ndarray                # (d, c) X^T (Y - 1 b^T)
+    rtr: np.ndarray                # (c,) ||y_i - b_i||^2
+    A: np.ndarray | None = None    # (d, d) X^T X, primal
+    K: list | None = None          # m arrays (n, n) X_j X_j^T, dual
+    X: np.ndarray | None = None    # (n, d) float64 X, dual (for X^T beta and residuals)
+    R: np.ndarray | None = None    # (n, c) Y - 1 b^T, dual
+
+
+@dataclass
+class VStatistics:
+    """What the V part needs of the data; G is never stored."""
+
+    EtE: np.ndarray                # (s, s)
+    EtG: np.ndarray                # (s, d)
+    gsq: float                     # ||G||_F^2 = sum over nonzero rows of 1 / ||x_i||^2
+
+
+def gram(X: np.ndarray, chunk_rows: int = CHUNK_ROWS, progress: bool = False) -> np.ndarray:
+    """X^T X accumulated in float64 over row chunks: the floor any exact solver pays."""
+    A = np.zeros((X.shape[1], X.shape[1]))
+    for Xc in _chunks(X, chunk_rows, progress, "X^T X"):
+        A += Xc.T @ Xc
+    return A
+
+
+def data_statistics(X, R, E, layout: GroupLayout, form: str, calibrate: bool,
+                    chunk_rows: int = CHUNK_ROWS, progress: bool = False) -> tuple[WStatistics, VStatistics | None]:
+    """One pass over X for everything both parts need (step 1 included)."""
+    n, d = X.shape
+    c = R.shape[1]
+    XtR = np.zeros((d, c))
+    vs = None
+    if calibrate:
+        s = E.shape[1]
+        vs = VStatistics(EtE=E.T @ E, EtG=np.zeros((s, d)), gsq=0.0)
+    if form == "dual":
+        X64 = np.asarray(X, dtype=np.float64)
+        XtR = X64.T @ R
+        K = [X64[:, sl] @ X64[:, sl].T for sl in layout.slices()]
+        if calibrate:
+            G = representativeness(X64)
+            vs.EtG = E.T @ G
+            vs.gsq = float(np.einsum("ij,ij->", G, G))
+        ws = WStatistics("dual", XtR, np.einsum("ij,ij->j", R, R), K=K, X=X64, R=R)
+        return ws, vs
+    A = np.zeros((d, d))
+    for i, Xc in enumerate(_chunks(X, chunk_rows, progress, "X^T X")):
+        rows = slice(i * chunk_rows, i * chunk_rows + len(Xc))
+        A += Xc.T @ Xc
+        XtR += Xc.T @ R[rows]
+        if calibrate:
+            Gc = representativeness(Xc)
+            vs.EtG += E[rows].T @ Gc
+            vs.gsq += float(np.einsum("ij,ij->", Gc, Gc))
+    return WStatistics("primal", XtR, np.einsum("ij,ij->j", R, R), A=A), vs
+
+
+def _chunks(X, chunk_rows, progress, label):
+    starts = range(0, X.shape[0], chunk_rows)
+    if progress:
+        from tqdm import tqdm
+
+        starts = tqdm(starts, desc=label, unit="chunk", leave=False)
+    for a in starts:
+        yield np.asarray(X[a:a + chunk_rows], dtype=np.float64)
+
+
+# --------------------------------------------------------------------------------------
+# objective (4), its two parts
+# --------------------------------------------------------------------------------------
+def group_penalty(W: np.ndarray, layout: GroupLayout) -> float:
+    """R_M(W) + R_S(W): per class, the L2 norms of the modality blocks plus those of the sensors."""
+    msq = layout.modality_sq_norms(W)
+    return float(np.sqrt(msq).sum() + np.sqrt(layout.sensor_sq_norms(msq)).sum())
+
+
+def context_penalty(V: np.ndarray) -> float:
+    """R_C(V): the L2 norms of the rows of V (one per context variable)."""
+    return float(np.sqrt(np.einsum("pj,pj->p", V, V)).sum())
+
+
+def objective_w(W: np.ndarray, st: WStatistics, layout: GroupLayout, alpha: float) -> float:
+    """F(W), the W part of (4): ||Y - X W - 1 b^T||_F^2 + alpha (R_M + R_S)."""
+    if st.form == "dual":
+        resid = st.R - st.X @ W
+        fit = float(np.einsum("ij,ij->", resid, resid))
+    else:
+        # sum_i ||r_i||^2 - 2 w_i^T X^T r_i + w_i^T X^T X w_i, from the statistics alone
+        fit = float(st.rtr.sum() - 2.0 * np.einsum("dc,dc->", W, st.XtR) + np.einsum("dc,dc->", W, st.A @ W))
+    return fit + alpha * group_penalty(W, layout)
+
+
+def objective_v(V: np.ndarray, st: VStatistics, beta: float) -> float:
+    """J(V), the V part of (4): ||G - E V||_F^2 + beta R_C(V)."""
+    fit = st.gsq - 2.0 * np.einsum("pd,pd->", V, st.EtG) + np.einsum("pd,pd->", V, st.EtE @ V)
+    return float(fit) + beta * context_penalty(V)
+
+
+# --------------------------------------------------------------------------------------
+# Algorithm 1, step by step
+# --------------------------------------------------------------------------------------
+def initialize_w(st: WStatistics, classes: list[int], state: "WSolveState | None" = None) -> np.ndarray:
+    """Step 2 (W): the unregularized least squares solution of (1), min ||Y - X W - 1 b^T||.
+
+    Where X^T X (or X X^T in the dual form) is singular, the smallest ridge that lets
+    Cholesky succeed gives the minimum-norm solution to working precision.
+    """
+    if st.form == "dual":
+        Kall = sum(st.K)
+        factor = _cholesky_with_ridge(Kall)
+        beta = sla.cho_solve(factor, st.R[:, classes], check_finite=False)
+        cols = st.X.T @ beta
+    else:
+        factor = _cholesky_with_ridge(st.A)
+        cols = sla.cho_solve(factor, st.XtR[:, classes], check_finite=False)
+        if state is not None:
+            state.factor = factor          # the first preconditioner of step 7
+            state.n_factorizations += 1
+    return _full_w(cols, classes, st.XtR.shape[1])
+
+
+def initialize_v(st: VStatistics) -> np.ndarray:
+    """Step 2 (V): the least squares solution of (3), min ||G - E V||_F (minimum norm)."""
+    return np.linalg.lstsq(st.EtE, st.EtG, rcond=None)[0]
+
+
+def modality_weights(W: np.ndarray, layout: GroupLayout, eps: float) -> np.ndarray:
+    """Step 4: D^i, diagonal, 1 / (2 ||w_i^j||_2) on modality j's columns, eq. (6).
+
+    Returned as one value per modality and class, (m, c): D^i is never formed densely.
+    """
+    return 0.5 / np.maximum(np.sqrt(layout.modality_sq_norms(W)), eps)
+
+
+def sensor_weights(W: np.ndarray, layout: GroupLayout, eps: float) -> np.ndarray:
+    """Step 5: D_hat^i, diagonal, 1 / (2 ||w_i^k||_2) on sensor k's columns, eq. (6).
+
+    Returned per modality (the value of the sensor holding it), (m, c).
+    """
+    ssq = layout.sensor_sq_norms(layout.modality_sq_norms(W))
+    return (0.5 / np.maximum(np.sqrt(ssq), eps))[layout.sensor_index]
+
+
+def context_weights(V: np.ndarray, eps: float) -> np.ndarray:
+    """Step 6: D_tilde, s x s diagonal, 1 / (2 ||v^p||_2) for context variable p, eq. (8).
+
+    The same for every feature column j, so all d columns share one s x s system.
+    """
+    return 0.5 / np.maximum(np.sqrt(np.einsum("pj,pj->p", V, V)), eps)
+
+
+@dataclass
+class WSolveState:
+    """The preconditioner of the step-7 CG: a Cholesky factor of X^T X + diag(d_ref).
+
+    It starts as the factor of step 2 (d_ref = 0) and is shared by the classes; it is
+    replaced only when CG on the current D needs more than REFACTOR_CG_ITERS steps.
+    """
+
+    factor: tuple | None = None
+    n_factorizations: int = 0
+    n_cg: int = 0
+
+
+def update_w(W: np.ndarray, lam: np.ndarray, st: WStatistics, layout: GroupLayout,
+             classes: list[int], state: WSolveState) -> np.ndarray:
+    """Step 7, eq. (7): w_i = (X^T X + alpha D^i + alpha D_hat^i)^-1 X^T (y_i - b_i).
+
+    ``lam`` (m, c) holds alpha (D^i + D_hat^i) per modality block.
+    """
+    cols = []
+    for i in classes:
+        if st.form == "dual":
+            cols.append(_update_w_dual(lam[:, i], st, layout, i))
+        else:
+            cols.append(_update_w_primal(W[:, i], layout.expand(lam[:, i]), st, i, state))
+    return _full_w(np.stack(cols, axis=1), classes, W.shape[1])
+
+
+def _update_w_primal(w0, dg, st, i, state: WSolveState) -> np.ndarray:
+    w, done = w0, False
+    if state.factor is not None:
+        w, it, done = _pcg(st.A, dg, st.XtR[:, i], w0, state.factor, maxiter=REFACTOR_CG_ITERS)
+        state.n_cg += it
+    if not done:
+        # D has moved too far from the factor's: refactor at the current D and go on from w
+        M = st.A.copy()
+        M[np.diag_indices_from(M)] += dg
+        state.factor = sla.cho_factor(M, lower=False, overwrite_a=True, check_finite=False)
+        state.n_factorizations += 1
+        w, it, _ = _pcg(st.A, dg, st.XtR[:, i], w, state.factor)
+        state.n_cg += it
+    return w
+
+
+def _update_w_dual(lam_i, st, layout, i) -> np.ndarray:
+    # Woodbury: (X^T X + D)^-1 X^T r = D^-1 X^T (I + X D^-1 X^T)^-1 r, D = diag(expand(lam_i))
+    n = st.X.shape[0]
+    M = np.eye(n)
+    for Kj, lj in zip(st.K, lam_i):
+        M += Kj / lj
+    beta = sla.cho_solve(sla.cho_factor(M, check_finite=False), st.R[:, i], check_finite=False)
+    return (st.X.T @ beta) / layout.expand(lam_i)
+
+
+def update_v(d_tilde: np.ndarray, st: VStatistics, beta: float) -> np.ndarray:
+    """Step 8, eq. (9): v_j = (E^T E + beta D_tilde)^-1 E^T g_j, all columns j at once."""
+    M = st.EtE + np.diag(beta * d_tilde)
+    return sla.cho_solve(sla.cho_factor(M, check_finite=False), st.EtG, check_finite=False)
+
+
+# --------------------------------------------------------------------------------------
+# the two loops
+# --------------------------------------------------------------------------------------
+@dataclass
+class PartResult:
+    value: np.ndarray              # W (d, c) or V (s, d)
+    objective: list[float]         # at the initialisation, then after every iteration
+    n_iter: int
+    info: dict = field(default_factory=dict)
+
+
+def solve_w(st: WStatistics, layout: GroupLayout, alpha: float, tol: float, max_iter: int,
+            eps: float, progress: bool = False) -> PartResult:
+    """Algorithm 1 on the W part: steps 2, 4, 5, 7 until the relative change of F < tol."""
+    c = st.XtR.shape[1]
+    classes = _independent_classes(st)
+    state = WSolveState()
+    W = initialize_w(st, classes, state)
+    floor = _floor(eps, np.sqrt(layout.modality_sq_norms(W)))
+    obj = [objective_w(W, st, layout, alpha)]
+    it = 0
+    steps = _steps(max_iter if alpha > 0 else 0, progress, "W (Algorithm 1)")
+    for it in steps:
+        lam = alpha * (modality_weights(W, layout, floor) + sensor_weights(W, layout, floor))
+        W = update_w(W, lam, st, layout, classes, state)
+        obj.append(objective_w(W, st, layout, alpha))
+        if _converged(obj, tol):
+            break
+    n_iter = len(obj) - 1
+    info = {"form": st.form, "classes_solved": len(classes), "n_classes": c,
+            "n_factorizations": state.n_factorizations, "n_cg_iterations": state.n_cg}
+    return PartResult(W, obj, n_iter, info)
+
+
+def solve_v(st: VStatistics, beta: float, tol: float, max_iter: int, eps: float,
+            progress: bool = False) -> PartResult:
+    """Algorithm 1 on the V part: steps 1 (in the statistics), 2, 6, 8 until the relative change of J < tol."""
+    V = initialize_v(st)
+    floor = _floor(eps, np.sqrt(np.einsum("pj,pj->p", V, V)))
+    obj = [objective_v(V, st, beta)]
+    for _ in _steps(max_iter if beta > 0 else 0, progress, "V (Algorithm 1)"):
+        V = update_v(context_weights(V, floor), st, beta)
+        obj.append(objective_v(V, st, beta))
+        if _converged(obj, tol):
+            break
+    return PartResult(V, obj, len(obj) - 1)
+
+
+# --------------------------------------------------------------------------------------
+# helpers
+# --------------------------------------------------------------------------------------
+def _independent_classes(st: WStatistics) -> list[int]:
+    """Classes needing their own solve: with c = 2, y_0 - b_0 = -(y_1 - b_1) gives w_0 = -w_1."""
+    return [1] if st.XtR.shape[1] == 2 else list(range(st.XtR.shape[1]))
+
+
+def _full_w(cols: np.ndarray, classes: list[int], c: int) -> np.ndarray:
+    if c == 2 and classes == [1]:
+        return np.column_stack([-cols[:, 0], cols[:, 0]])
+    return np.ascontiguousarray(cols)
+
+
+def _pcg(A, dg, rhs, x0, factor, rtol=CG_RTOL, maxiter=CG_MAXITER) -> tuple[np.ndarray, int, bool]:
+    """Preconditioned conjugate gradients on (A + diag(dg)) x = rhs, warm-started at x0.
+
+    Every CG iterate from x0 lowers the quadratic 0.5 x^T M x - rhs^T x, so the
+    majorization argument of Theorem 1 holds however early CG stops.
+    """
+    x = x0.copy()
+    r = rhs - (A @ x + dg * x)
+    stop = rtol * np.linalg.norm(rhs)
+    if np.linalg.norm(r) <= stop:
+        return x, 0, True
+    z = sla.cho_solve(factor, r, check_finite=False)
+    p = z.copy()
+    rz = r @ z
+    for k in range(1, maxiter + 1):
+        q = A @ p + dg * p
+        a = rz / (p @ q)
+        x += a * p
+        r -= a * q
+        if np.linalg.norm(r) <= stop:
+            return x, k, True
+        z = sla.cho_solve(factor, r, check_finite=False)
+        rz_new = r @ z
+        p = z + (rz_new / rz) * p
+        rz = rz_new
+    return x, maxiter, False
+
+
+def _cholesky_with_ridge(M: np.ndarray):
+    scale = float(np.mean(np.diag(M))) or 1.0
+    for ridge in (0.0, 1e-13, 1e-11, 1e-9, 1e-7):
+        try:
+            B = M.copy()
+            B[np.diag_indices_from(B)] += ridge * scale
+            return sla.cho_factor(B, overwrite_a=True, check_finite=False)
+        except np.linalg.LinAlgError:
+            continue
+    raise ValueError("X: the Gram matrix is numerically singular even with a ridge; check the features")
+
+
+def _floor(eps: float, norms: np.ndarray) -> float:
+    """The norm floor: eps relative to the largest initial group norm (never zero)."""
+    top = float(np.max(norms)) if norms.size else 0.0
+    return eps * top if top > 0 else eps
+
+
+def _converged(obj: list[float], tol: float) -> bool:
+    prev, cur = obj[-2], obj[-1]
+    return abs(prev - cur) <= tol * max(abs(prev), np.finfo(float).tiny)
+
+
+def _steps(max_iter, progress, label):
+    steps = range(max_iter)
+    if progress:
+        from tqdm import tqdm
+
+        steps = tqdm(steps, desc=label, unit="iter", leave=False)
+    return steps

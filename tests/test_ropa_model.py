@@ -1,0 +1,205 @@
+"""The ROPA estimator: rule (5), the figures' weights, input checks, parameters, save/load."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from peac.errors import PeacError
+from ropa import NotFittedError, ROPA
+
+MODS = [("HOG", "color", 8), ("LBP", "color", 6), ("HOG-D", "depth", 5), ("GIST-D", "depth", 7)]
+D = 26
+
+
+def data(n=160, c=2, s=1, seed=0):
+    rng = np.random.default_rng(seed)
+    X = rng.random((n, D))
+    y = rng.integers(0, c, size=n)
+    y[:c] = np.arange(c)
+    X[:, :3] += 0.8 * y[:, None]
+    E = rng.random((n, s))
+    X[:, 8:14] *= (1 + E[:, :1])                   # a context-dependent block
+    return X, y, E
+
+
+@pytest.fixture(scope="module")
+def fitted():
+    X, y, E = data()
+    return ROPA(alpha=0.1, beta=0.1).fit(X, y, E, MODS), X, y, E
+
+
+def rule5(model, X, E):
+    """Rule (5) written out: x^T (diag(e^T V) w_i + w_i) + b_i, one sample at a time."""
+    out = np.empty((len(X), model.W_.shape[1]))
+    for r in range(len(X)):
+        for i in range(model.W_.shape[1]):
+            w = model.W_[:, i]
+            out[r, i] = X[r] @ (np.diag(E[r] @ model.V_) @ w + w) + model.b_[i]
+    return out
+
+
+def test_learned_attributes(fitted):
+    m, X, y, E = fitted
+    assert m.W_.shape == (D, 2) and m.b_.shape == (2,) and m.V_.shape == (1, D)
+    np.testing.assert_allclose(m.b_, np.bincount(y) / len(y))
+    assert len(m.objective_) == m.n_iter_ + 1
+    np.testing.assert_allclose(m.objective_[-1], m.objective_W_[-1] + m.objective_V_[-1])
+    assert m.modalities_ == MODS and m.sensors_ == ["color", "depth"]
+    assert (m.predict(X, E) == y).mean() > 0.9
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_decision_function_is_rule_5(fitted, dtype):
+    m, X, y, E = fitted
+    ref = rule5(m, X, E)
+    rtol = 1e-10 if dtype == np.float64 else 1e-4
+    got = m.decision_function(X.astype(dtype), E)
+    assert got.dtype == dtype
+    np.testing.assert_allclose(got, ref, rtol=rtol, atol=rtol)
+    # one frame: every proposal shares the context (the folded fast path)
+    frame = np.repeat(E[:1], 32, axis=0)
+    np.testing.assert_allclose(m.decision_function(X[:32].astype(dtype), frame), rule5(m, X[:32], frame),
+                               rtol=rtol, atol=rtol)
+    np.testing.assert_array_equal(m.predict(X, E), ref.argmax(axis=1))
+    # frames of 8 proposals sharing a context (the per-run path), with runs of uneven length
+    frames = np.repeat(E[:20], 8, axis=0)
+    frames[5] = 0.123
+    np.testing.assert_allclose(m.decision_function(X.astype(dtype), frames), rule5(m, X, frames),
+                               rtol=rtol, atol=rtol)
+
+
+def test_three_classes_three_contexts_rule_5():
+    X, y, E = data(n=150, c=3, s=3, seed=4)
+    m = ROPA().fit(X, y, E, MODS)
+    assert m.W_.shape == (D, 3) and m.V_.shape == (3, D)
+    np.testing.assert_allclose(m.decision_function(X, E), rule5(m, X, E), rtol=1e-10, atol=1e-10)
+    frames = np.repeat(E[:15], 10, axis=0)
+    np.testing.assert_allclose(m.decision_function(X, frames), rule5(m, X, frames), rtol=1e-10, atol=1e-10)
+
+
+def test_calibrate_false_is_rule_5_without_the_term(fitted):
+    _, X, y, E = fitted
+    m = ROPA(calibrate=False).fit(X, y, E, MODS)
+    assert np.all(m.V_ == 0) and m.objective_V_.size == 0
+    np.testing.assert_allclose(m.decision_function(X, E), X @ m.W_ + m.b_, rtol=1e-12)
+    np.testing.assert_allclose(m.decision_function(X), X @ m.W_ + m.b_, rtol=1e-12)
+    np.testing.assert_allclose(m.objective_, m.objective_W_)
+    assert np.all(m.modality_calibration() == 0)
+    # the W part does not depend on the calibration switch
+    full = ROPA(calibrate=True).fit(X, y, E, MODS)
+    np.testing.assert_allclose(full.W_, m.W_)
+    # no context needed at all without calibration
+    np.testing.assert_allclose(ROPA(calibrate=False).fit(X, y, None, MODS).W_, m.W_)
+
+
+def test_figure_weights(fitted):
+    m, X, y, E = fitted
+    Eq = np.array([[0.0], [0.5], [1.0]])
+    got = m.sensor_importance(Eq)
+    for r, e in enumerate(Eq):
+        u = (1 + e @ m.V_) * m.W_[:, 1]
+        ref = np.array([np.linalg.norm(u[:14]), np.linalg.norm(u[14:])])
+        np.testing.assert_allclose(got[r], ref / ref.sum(), rtol=1e-10)
+    imp = m.modality_importance()
+    ref = np.array([np.linalg.norm(m.W_[a:b, 1]) for a, b in [(0, 8), (8, 14), (14, 19), (19, 26)]])
+    np.testing.assert_allclose(imp, ref / ref.sum())
+    cal = m.modality_calibration()
+    ref = np.array([np.linalg.norm(m.V_[:, a:b]) for a, b in [(0, 8), (8, 14), (14, 19), (19, 26)]])
+    np.testing.assert_allclose(cal, ref / ref.sum())
+    assert imp.shape == cal.shape == (len(m.modalities_),)
+
+
+def test_zero_rows_and_int_labels_are_handled():
+    X, y, E = data(seed=2)
+    X[[3, 10]] = 0.0                                # a blank crop: G's row is zero
+    m = ROPA().fit(X, y.astype(np.int32), E, MODS)
+    assert np.all(np.isfinite(m.W_)) and np.all(np.isfinite(m.V_))
+
+
+@pytest.mark.parametrize("change,message", [
+    (lambda X, y, E, M: (X, y, np.full_like(E, 0.4), M), "constant"),
+    (lambda X, y, E, M: (X, y, E, [("HOG", "color", 0)] + M[1:] + [("x", "depth", 8)]), "width 0"),
+    (lambda X, y, E, M: (np.where(np.arange(D) == 2, np.nan, X), y, E, M), "X: NaN or inf in row 0"),
+    (lambda X, y, E, M: (np.where(np.arange(D) == 2, np.inf, X), y, E, M), "X: NaN or inf"),
+    (lambda X, y, E, M: (X, y, np.where(np.arange(len(E))[:, None] == 5, np.nan, E), M), "E: NaN or inf in row 5"),
+    (lambda X, y, E, M: (X, y[:-1], E, M), "y: expected shape"),
+    (lambda X, y, E, M: (X, y, E[:-1], M), "E: expected shape"),
+    (lambda X, y, E, M: (X[:, :-1], y, E, M), "widths sum to 26 but X has 25"),
+    (lambda X, y, E, M: (X, np.zeros_like(y), E, M), "single class"),
+    (lambda X, y, E, M: (X, y + 1, E, M), "classes must be 0..c-1"),
+    (lambda X, y, E, M: (X, y, None, M), "context (n, s) is required"),
+    (lambda X, y, E, M: (np.zeros_like(X), y, E, M), "every row is zero"),
+    (lambda X, y, E, M: (X, y, E, M[:2] + [("HOG", "depth", 12)]), "duplicate names HOG"),
+    (lambda X, y, E, M: (X[0], y, E, M), "2-D array"),
+])
+def test_degenerate_input_is_refused(change, message):
+    X, y, E = data()
+    with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        ROPA().fit(*change(X, y, E, MODS))
+
+
+def test_before_fit_and_bad_inputs_at_predict(fitted):
+    m, X, _, E = fitted
+    fresh = ROPA()
+    for call in (lambda: fresh.decision_function(X, E), lambda: fresh.predict(X, E), fresh.modality_importance,
+                 lambda: fresh.sensor_importance(E), lambda: fresh.save("x")):
+        with pytest.raises(NotFittedError, match="not fitted"):
+            call()
+    with pytest.raises(ValueError, match=r"expected shape \(n, 26\)"):
+        m.decision_function(X[:, :5], E)
+    with pytest.raises(ValueError, match="context"):
+        m.decision_function(X, None)
+
+
+def test_params():
+    m = ROPA(alpha=0.3)
+    p = m.get_params()
+    assert p["alpha"] == 0.3 and p["beta"] == 0.1 and p["tol"] == 1e-8 and p["max_iter"] == 500 and p["calibrate"] is True
+    assert m.set_params(beta=2.0, calibrate=False) is m and m.beta == 2.0 and m.calibrate is False
+    assert ROPA(**m.get_params()).get_params() == m.get_params()
+    with pytest.raises(ValueError, match="no parameter 'gamma'"):
+        m.set_params(gamma=1)
+    with pytest.raises(ValueError, match="alpha must be"):
+        ROPA(alpha=-1).fit(*data(), MODS)
+
+
+def test_save_load_roundtrip(fitted, tmp_path):
+    m, X, y, E = fitted
+    path = m.save(tmp_path / "model", extra_meta={"feature_config_hash": "abc123"})
+    assert path.name == "model.npz"
+    back = ROPA.load(tmp_path / "model")
+    assert back.meta_ == {"feature_config_hash": "abc123"}
+    assert back.get_params() == m.get_params() and back.modalities_ == m.modalities_
+    for name in ("W_", "b_", "V_", "objective_", "objective_W_", "objective_V_"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(m, name))
+    assert back.n_iter_ == m.n_iter_
+    np.testing.assert_array_equal(back.decision_function(X, E), m.decision_function(X, E))
+    np.testing.assert_array_equal(back.sensor_importance(E), m.sensor_importance(E))
+    # plain numpy reads it without pickle; the same model gives the same bytes
+    with np.load(path, allow_pickle=False) as z:
+        assert {"W", "V", "meta"} <= set(z.files)
+    again = m.save(tmp_path / "again.npz", extra_meta={"feature_config_hash": "abc123"})
+    assert again.read_bytes() == path.read_bytes()
+
+
+def test_load_refuses_bad_files(tmp_path):
+    with pytest.raises(PeacError, match="no saved ROPA model"):
+        ROPA.load(tmp_path / "missing")
+    bad = tmp_path / "bad.npz"
+    bad.write_bytes(b"not a zip")
+    with pytest.raises(PeacError, match="bad.npz"):
+        ROPA.load(bad)
+    np.savez(tmp_path / "other.npz", W=np.zeros(3))
+    with pytest.raises(PeacError, match="missing"):
+        ROPA.load(tmp_path / "other.npz")
+
+
+def test_batched_scoring_split_over_workers_is_rule_5(fitted, monkeypatch):
+    import ropa.model as model_module
+
+    m, X, y, E = fitted
+    monkeypatch.setattr(model_module, "PARALLEL_ROWS", 16)
+    monkeypatch.setattr(model_module, "_WORKERS", 3)
+    frames = np.repeat(E[:40], 4, axis=0)
+    np.testing.assert_allclose(m.decision_function(X, frames), rule5(m, X, frames), rtol=1e-10, atol=1e-10)

@@ -1,0 +1,140 @@
+"""Algorithm 1 against CVXPY on both sub-problems, and Theorem 1 (the objective never rises)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ropa import ROPA
+from ropa import solver
+from ropa.groups import GroupLayout
+
+cp = pytest.importorskip("cvxpy")
+
+MODS = [("HOG", "color", 6), ("LBP", "color", 9), ("GIST", "color", 5), ("HOG-D", "depth", 7), ("GIST-D", "depth", 8)]
+D = sum(w for _, _, w in MODS)
+
+
+def problem(n, c, s, seed, mods=MODS):
+    rng = np.random.default_rng(seed)
+    d = sum(w for _, _, w in mods)
+    X = np.abs(rng.normal(size=(n, d)))
+    X[:, : mods[0][2]] += 0.5 * rng.normal(size=(n, 1))
+    y = rng.integers(0, c, size=n)
+    y[:c] = np.arange(c)
+    X[np.arange(n), y] += 1.0                      # some label signal
+    E = rng.random((n, s))
+    return X, y, E
+
+
+def cvxpy_w(X, y, c, mods, alpha):
+    layout = GroupLayout.from_modalities(mods, X.shape[1])
+    Y, b = solver.label_residuals(y, c)
+    W = cp.Variable((X.shape[1], c))
+    pen = 0
+    for i in range(c):
+        pen += sum(cp.norm(W[sl, i], 2) for sl in layout.slices())
+        for k in range(layout.n_sensors):
+            pen += cp.norm(W[layout.sensor_columns(k), i], 2)
+    prob = cp.Problem(cp.Minimize(cp.sum_squares(Y - X @ W - np.ones((len(y), 1)) @ b[None]) + alpha * pen))
+    prob.solve()
+    return prob.value
+
+
+def cvxpy_v(X, E, beta):
+    G = solver.representativeness(X)
+    V = cp.Variable((E.shape[1], X.shape[1]))
+    pen = sum(cp.norm(V[p, :], 2) for p in range(E.shape[1]))
+    prob = cp.Problem(cp.Minimize(cp.sum_squares(G - E @ V) + beta * pen))
+    prob.solve()
+    return prob.value
+
+
+CASES = [
+    # n, c, s, alpha, beta: n > d and n < d, c = 2 and 3, s = 1 and 3
+    (120, 2, 1, 0.1, 0.1),
+    (120, 3, 3, 1.0, 0.01),
+    (25, 2, 3, 0.5, 0.1),
+    (25, 3, 1, 0.1, 0.5),
+]
+
+
+@pytest.mark.parametrize("n,c,s,alpha,beta", CASES)
+def test_both_parts_match_cvxpy(n, c, s, alpha, beta):
+    X, y, E = problem(n, c, s, seed=n + c + s)
+    m = ROPA(alpha=alpha, beta=beta, tol=1e-13, max_iter=5000).fit(X, y, E, MODS)
+    assert m.solver_info_["form"] == ("dual" if n < D else "primal")
+    ref_w, ref_v = cvxpy_w(X, y, c, MODS, alpha), cvxpy_v(X, E, beta)
+    assert m.objective_W_[-1] == pytest.approx(ref_w, rel=1e-6)
+    assert m.objective_V_[-1] == pytest.approx(ref_v, rel=1e-6)
+    # both forms reach the same optimum
+    other = ROPA(alpha=alpha, beta=beta, tol=1e-13, max_iter=5000,
+                 solver="primal" if n < D else "dual").fit(X, y, E, MODS)
+    assert other.objective_W_[-1] == pytest.approx(ref_w, rel=1e-6)
+
+
+def test_large_alpha_drives_groups_to_zero_and_matches_cvxpy():
+    X, y, E = problem(150, 2, 1, seed=7)
+    # a weak, noisy modality block next to the informative ones
+    X[:, 6:15] = np.random.default_rng(1).random((150, 9)) * 0.05
+    alpha = 30.0
+    m = ROPA(alpha=alpha, beta=200.0, tol=1e-14, max_iter=20000).fit(X, y, E, MODS)
+    norms = np.sqrt(m.layout_.modality_sq_norms(m.W_[:, 1]))
+    assert norms.min() < 1e-6 * norms.max()                      # some group is driven to zero
+    assert m.solver_info_["n_factorizations"] > 1                # D moved far: the CG preconditioner was renewed
+    assert np.linalg.norm(m.V_) < 1e-6                           # beta large: V vanishes
+    assert m.objective_W_[-1] == pytest.approx(cvxpy_w(X, y, 2, MODS, alpha), rel=1e-6)
+    assert m.objective_V_[-1] == pytest.approx(cvxpy_v(X, E, 200.0), rel=1e-6)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_objective_never_rises(seed):
+    rng = np.random.default_rng(100 + seed)
+    n = [40, 200, 15, 300, 80, 25][seed]
+    c = 2 + seed % 2
+    s = 1 + 2 * (seed % 3 == 0)
+    X, y, E = problem(n, c, s, seed=seed)
+    alpha, beta = 10 ** rng.uniform(-2, 1.5), 10 ** rng.uniform(-2, 1)
+    m = ROPA(alpha=alpha, beta=beta, tol=0.0, max_iter=60).fit(X, y, E, MODS)
+    for obj in (m.objective_W_, m.objective_V_, m.objective_):
+        steps = np.diff(obj)
+        # a rise larger than the rounding of the objective's evaluation is a bug
+        assert np.all(steps <= 1e-12 * np.abs(obj[:-1])), (seed, steps.max())
+    assert m.objective_W_[-1] < m.objective_W_[0]
+    assert len(m.objective_) == m.n_iter_ + 1
+
+
+def test_two_classes_share_one_solve():
+    X, y, E = problem(100, 2, 1, seed=3)
+    m = ROPA().fit(X, y, E, MODS)
+    assert m.solver_info_["classes_solved"] == 1
+    np.testing.assert_array_equal(m.W_[:, 0], -m.W_[:, 1])
+    # and the shortcut is the solution of the full problem: both classes solved separately
+    Y, b = solver.label_residuals(y, 2)
+    st_w, _ = solver.data_statistics(X, Y - b, None, m.layout_, "primal", calibrate=False)
+    w_full = solver.initialize_w(st_w, [0, 1])
+    np.testing.assert_allclose(w_full[:, 0], -w_full[:, 1], rtol=1e-9, atol=1e-12)
+
+
+def test_representativeness_is_the_pseudo_inverse():
+    X = np.array([[3.0, 4.0, 0.0], [0.0, 0.0, 0.0], [1.0, 0.0, 1.0]])
+    G = solver.representativeness(X)
+    np.testing.assert_allclose(G[0], [3 / 25, 4 / 25, 0])
+    np.testing.assert_array_equal(G[1], 0.0)                      # a zero row stays zero
+    np.testing.assert_allclose(np.einsum("ij,ij->i", G, X), [1.0, 0.0, 1.0])
+    np.testing.assert_allclose(G[2], np.linalg.pinv(X[2:3]).ravel())
+
+
+def test_statistics_match_dense_formulas():
+    X, y, E = problem(90, 3, 2, seed=11)
+    layout = GroupLayout.from_modalities(MODS, D)
+    Y, b = solver.label_residuals(y, 3)
+    ws, vs = solver.data_statistics(X.astype(np.float32), Y - b, E, layout, "primal", True, chunk_rows=16)
+    X32 = X.astype(np.float32).astype(np.float64)
+    np.testing.assert_allclose(ws.A, X32.T @ X32, rtol=1e-12)
+    np.testing.assert_allclose(ws.XtR, X32.T @ (Y - b), rtol=1e-10, atol=1e-12)
+    G = solver.representativeness(X32)
+    np.testing.assert_allclose(vs.EtG, E.T @ G, rtol=1e-12)
+    assert vs.gsq == pytest.approx(float((G * G).sum()), rel=1e-12)
+    np.testing.assert_allclose(b, np.bincount(y) / len(y))
+    np.testing.assert_allclose(solver.gram(X32, chunk_rows=7), X32.T @ X32, rtol=1e-12)
