@@ -1,0 +1,269 @@
+"""The interface every method of Table 1 implements, ROPA included.
+
+A method is a small class registered under its Table-1 name (``baselines.registry``).
+It declares what it consumes:
+
+- ``"features"``: cached descriptor blocks of a ``FeatureSet`` (``modalities`` names them);
+- ``"crops"``: color and depth crops of the proposal rows, read from the dataset root;
+- ``"frames"``: whole color frames, read from the dataset root.
+
+Whatever it consumes, it returns one score per proposal row of the ``FeatureSet`` it is
+given (``score``: > 0 means "person"), so evaluation turns every method's scores into
+frame decisions the same way and every method is judged by the same metric on the
+same frames.
+
+A trained method is saved as a folder: ``method.json`` (name, class, parameters, the
+feature config hash it was trained on, modalities, training log) and the learned arrays
+in ``.npz`` files written without pickle, so loading a model file cannot run code.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import time
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, ClassVar
+
+import numpy as np
+import pandas as pd
+
+from peac.atomic import atomic_path, write_json
+from peac.errors import PeacError
+
+if TYPE_CHECKING:  # the cache module is only needed for the type
+    from peac.cache import FeatureSet
+
+CONSUMES = ("features", "crops", "frames")
+METHOD_FILE = "method.json"
+ARRAYS_FILE = "arrays.npz"
+FORMAT_VERSION = 1
+
+
+@dataclass
+class MethodData:
+    """What a method learns from or scores.
+
+    ``features`` has one row per proposal (``keys`` columns: scenario, instance, frame,
+    proposal, x, y, w, h, iou, label, has_person, lux, lux_norm, timestamp_s). Methods that
+    read crops or frames also get the dataset ``root`` and its frame ``index``
+    (``peac.index``: color_path, depth_path per (scenario, instance, frame)).
+    """
+
+    features: "FeatureSet"
+    root: Path | None = None
+    index: pd.DataFrame | None = None
+
+
+class Method:
+    """Base class of every method. Subclasses set the class variables and implement
+    ``fit``, ``score`` and the two state hooks ``_state`` / ``_set_state``."""
+
+    name: ClassVar[str]
+    consumes: ClassVar[str]
+    modalities: ClassVar[tuple[str, ...]] = ()
+    #: hyper-parameters and their defaults; ``__init__`` accepts exactly these keys.
+    defaults: ClassVar[dict[str, Any]] = {}
+    #: one line for ``peac methods``
+    summary: ClassVar[str] = ""
+    #: pretrained methods learn nothing from the cache, so their files carry no feature hash
+    pretrained: ClassVar[bool] = False
+
+    def __init__(self, **params):
+        unknown = sorted(set(params) - set(self.defaults))
+        if unknown:
+            known = ", ".join(sorted(self.defaults)) or "none"
+            raise PeacError(f"[methods.{self.name}]: unknown parameter(s) {', '.join(unknown)} (known: {known})")
+        self.params: dict[str, Any] = {**self.defaults, **params}
+        self.config_hash_: str | None = None
+        self.modalities_: list[tuple[str, str, int]] = []
+        self.log_: dict[str, Any] = {}
+        self.fitted_ = False
+
+    # --- description ----------------------------------------------------------------
+    @classmethod
+    def availability(cls, params: dict | None = None) -> str | None:
+        """None if the method can run with ``params``; else why not (what to install or pass)."""
+        return None
+
+    @property
+    def display_name(self) -> str:
+        """The name in reports (e.g. "mCNN (from scratch)")."""
+        return self.name
+
+    def __repr__(self) -> str:
+        args = ", ".join(f"{k}={v!r}" for k, v in sorted(self.params.items()))
+        return f"{type(self).__name__}({args})"
+
+    # --- learning and scoring ---------------------------------------------------------
+    def fit(self, data: MethodData) -> "Method":
+        """Learn from ``data`` (the Scenario I training split); returns self."""
+        reason = self.availability(self.params)
+        if reason:
+            raise PeacError(f"method {self.name} is not available: {reason}")
+        # refuse a cache without the needed blocks before any work
+        self.modalities_ = select_modalities(data.features, self.modalities)[1] if self.modalities else []
+        start = time.perf_counter()
+        self._fit(data)
+        self.log_["fit_seconds"] = time.perf_counter() - start
+        self.log_["train_rows"] = int(len(data.features.y))
+        self.config_hash_ = None if self.pretrained else data.features.config_hash
+        self.fitted_ = True
+        return self
+
+    def _fit(self, data: MethodData) -> None:
+        raise NotImplementedError
+
+    def score(self, data: MethodData) -> np.ndarray:
+        """(n_rows,) float64, one per proposal row; > 0 means classified as a person."""
+        self._require_fitted()
+        self._check_hash(data)
+        scores = np.asarray(self._score(data), dtype=np.float64).reshape(-1)
+        if scores.shape[0] != len(data.features.y):
+            raise RuntimeError(f"{self.name} returned {scores.shape[0]} scores for {len(data.features.y)} rows")
+        return scores
+
+    def _score(self, data: MethodData) -> np.ndarray:
+        raise NotImplementedError
+
+    def training_log(self) -> dict:
+        """JSON-able figures of the fit: time, iterations, objective per iteration, ..."""
+        return dict(self.log_)
+
+    def modality_weights(self) -> dict[str, float] | None:
+        """Normalized weight per modality, for methods that learn one (ROPA, Fusion, SRAL)."""
+        return None
+
+    # --- persistence ------------------------------------------------------------------
+    def save(self, folder: str | Path) -> None:
+        """Write ``method.json`` and the learned arrays into ``folder`` (no pickle)."""
+        self._require_fitted()
+        folder = Path(folder)
+        folder.mkdir(parents=True, exist_ok=True)
+        arrays, state = self._state()
+        if arrays:
+            write_npz(folder / ARRAYS_FILE, arrays)
+        self._save_extra(folder)
+        write_json(folder / METHOD_FILE, {
+            "format": FORMAT_VERSION,
+            "name": self.name,
+            "class": f"{type(self).__module__}:{type(self).__qualname__}",
+            "display_name": self.display_name,
+            "consumes": self.consumes,
+            "params": _jsonable(self.params),
+            "config_hash": self.config_hash_,
+            "modalities": [list(m) for m in self.modalities_],
+            "state": _jsonable(state),
+            "training_log": _jsonable(self.log_),
+        })
+
+    @classmethod
+    def load(cls, folder: str | Path) -> "Method":
+        """Rebuild a saved method of this class from ``folder``."""
+        folder = Path(folder)
+        meta = read_method_json(folder)
+        if meta.get("name") != cls.name:
+            raise PeacError(f"holds method {meta.get('name')!r}, not {cls.name!r}", path=folder / METHOD_FILE)
+        method = cls(**meta.get("params", {}))
+        method.config_hash_ = meta.get("config_hash")
+        method.modalities_ = [tuple(m) for m in meta.get("modalities", [])]
+        method.log_ = dict(meta.get("training_log", {}))
+        arrays = read_npz(folder / ARRAYS_FILE) if (folder / ARRAYS_FILE).is_file() else {}
+        method._set_state(arrays, meta.get("state", {}), folder)
+        method.fitted_ = True
+        return method
+
+    def _state(self) -> tuple[dict[str, np.ndarray], dict]:
+        """The learned arrays and JSON-able extras to save."""
+        return {}, {}
+
+    def _save_extra(self, folder: Path) -> None:
+        """Hook for methods whose model writes its own files (ROPA)."""
+
+    def _set_state(self, arrays: dict[str, np.ndarray], state: dict, folder: Path) -> None:
+        """Restore what ``_state`` (and ``_save_extra``) wrote."""
+
+    # --- helpers for subclasses -------------------------------------------------------
+    def _require_fitted(self) -> None:
+        if not self.fitted_:
+            raise PeacError(f"method {self.name} is not fitted yet; call fit() or load a saved model")
+
+    def _check_hash(self, data: MethodData) -> None:
+        got = data.features.config_hash
+        if self.config_hash_ is not None and got != self.config_hash_:
+            raise PeacError(
+                f"method {self.name} was trained on feature config {self.config_hash_}, "
+                f"these features are {got}; retrain it on this cache"
+            )
+
+
+# --- feature blocks ---------------------------------------------------------------------
+def select_modalities(features: "FeatureSet", names: tuple[str, ...] | list[str]) -> tuple[np.ndarray, list[tuple[str, str, int]]]:
+    """The columns of ``names`` (in that order) and their layout; a missing one is a PeacError."""
+    layout = [tuple(m) for m in features.modalities]
+    have = {m[0]: i for i, m in enumerate(layout)}
+    missing = [n for n in names if n not in have]
+    if missing:
+        where = features.meta.get("cache_dir") if isinstance(features.meta, dict) else None
+        held = ", ".join(m[0] for m in layout) or "none"
+        raise PeacError(
+            f"feature cache {features.config_hash} holds modalities {held}; missing {', '.join(missing)}",
+            path=where,
+        )
+    starts = np.cumsum([0] + [int(m[2]) for m in layout])
+    if [m[0] for m in layout[: len(names)]] == list(names):  # the common case: a prefix, no copy
+        return features.X[:, : starts[len(names)]], layout[: len(names)]
+    cols = np.concatenate([np.arange(starts[have[n]], starts[have[n] + 1]) for n in names])
+    return features.X[:, cols], [layout[have[n]] for n in names]
+
+
+# --- files --------------------------------------------------------------------------------
+def write_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
+    """An ``.npz`` with fixed member timestamps, so equal arrays give equal bytes."""
+    with atomic_path(path) as tmp:
+        with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+            for key in sorted(arrays):
+                buf = io.BytesIO()
+                np.lib.format.write_array(buf, np.ascontiguousarray(arrays[key]), allow_pickle=False)
+                info = zipfile.ZipInfo(f"{key}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+                info.compress_type = zipfile.ZIP_DEFLATED
+                zf.writestr(info, buf.getvalue())
+
+
+def read_npz(path: Path) -> dict[str, np.ndarray]:
+    try:
+        with np.load(path, allow_pickle=False) as npz:
+            return {k: npz[k] for k in npz.files}
+    except (OSError, ValueError, zipfile.BadZipFile) as exc:
+        raise PeacError(f"not a readable array file ({exc})", path=path) from None
+
+
+def read_method_json(folder: Path) -> dict:
+    path = Path(folder) / METHOD_FILE
+    try:
+        meta = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise PeacError("no saved method here (method.json missing)", path=folder) from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise PeacError(f"not valid JSON ({exc})", path=path) from None
+    if not isinstance(meta, dict) or "name" not in meta:
+        raise PeacError("not a saved method (no 'name')", path=path)
+    if meta.get("format") != FORMAT_VERSION:
+        raise PeacError(f"method file format {meta.get('format')!r}, this peac reads {FORMAT_VERSION}", path=path)
+    return meta
+
+
+def _jsonable(obj):
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, Path):
+        return str(obj)
+    return obj

@@ -1,0 +1,117 @@
+"""The methods decided by rule (5) of the paper: ROPA, the six single-modality
+baselines, and Fusion (all six blocks, no calibration; the ablation the paper lacks).
+
+All wrap ``ropa.ROPA`` and expose the fitted model as ``model_`` so reports can draw
+its sensor and modality weights. The score of a row is the margin of rule (5):
+score_person - score_other.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import ClassVar
+
+import numpy as np
+
+from baselines.base import Method, MethodData, select_modalities
+from baselines.registry import register
+
+ALL_MODALITIES = ("HOG", "LBP", "GIST", "HOG-D", "LBP-D", "GIST-D")
+PERSON = 1
+MODEL_STEM = "ropa"
+
+
+class RuleFiveMethod(Method):
+    """A ``ropa.ROPA`` model on some modality blocks, with or without calibration."""
+
+    consumes = "features"
+    calibrate: ClassVar[bool] = False
+    defaults = {"alpha": 0.1, "beta": 0.1, "tol": 1e-8, "max_iter": 500}
+
+    def _model(self):
+        from ropa import ROPA
+
+        p = self.params
+        return ROPA(alpha=float(p["alpha"]), beta=float(p["beta"]), tol=float(p["tol"]),
+                    max_iter=int(p["max_iter"]), calibrate=self.calibrate)
+
+    def _fit(self, data: MethodData) -> None:
+        X, layout = select_modalities(data.features, self.modalities)
+        fs = data.features
+        self.model_ = self._model().fit(X, fs.y, fs.E, modalities=[tuple(m) for m in layout])
+        self.log_["n_iter"] = int(self.model_.n_iter_)
+        self.log_["objective"] = [float(v) for v in np.asarray(self.model_.objective_, dtype=np.float64)]
+        weights = self.modality_weights()
+        if weights is not None:
+            self.log_["modality_weights"] = weights
+
+    def _score(self, data: MethodData) -> np.ndarray:
+        X, _ = select_modalities(data.features, self.modalities)
+        S = np.asarray(self.model_.decision_function(X, data.features.E), dtype=np.float64)
+        others = np.delete(S, PERSON, axis=1)
+        return S[:, PERSON] - others.max(axis=1)
+
+    def modality_weights(self) -> dict[str, float] | None:
+        if len(self.modalities) < 2 or not hasattr(self, "model_"):
+            return None
+        return named(self.model_.modality_importance(), self.modalities)
+
+    # ROPA writes its own npz + JSON; the method folder holds it beside method.json
+    def _save_extra(self, folder: Path) -> None:
+        self.model_.save(folder / MODEL_STEM, extra_meta={"method": self.name})
+
+    def _set_state(self, arrays, state, folder: Path) -> None:
+        from ropa import ROPA
+
+        self.model_ = ROPA.load(folder / MODEL_STEM)
+
+
+def named(values, names: tuple[str, ...]) -> dict[str, float]:
+    """A modality -> weight dict from whatever the model returns (a dict or an array in block order)."""
+    if isinstance(values, dict):
+        return {str(k): float(v) for k, v in values.items()}
+    arr = np.asarray(values, dtype=np.float64).reshape(-1)
+    return {n: float(v) for n, v in zip(names, arr)}
+
+
+@register
+class ROPAMethod(RuleFiveMethod):
+    name = "ROPA"
+    modalities = ALL_MODALITIES
+    calibrate = True
+    summary = "objective (4), Algorithm 1, rule (5) with the lux calibration V"
+
+    def modality_calibration(self) -> dict[str, float]:
+        return named(self.model_.modality_calibration(), self.modalities)
+
+    def _fit(self, data: MethodData) -> None:
+        super()._fit(data)
+        self.log_["modality_calibration"] = self.modality_calibration()
+
+
+def _single(modality: str) -> type[RuleFiveMethod]:
+    cls = type(
+        f"Single{modality.replace('-', '')}",
+        (RuleFiveMethod,),
+        {
+            "name": modality,
+            "modalities": (modality,),
+            "summary": f"{modality} block only, rule (5) without calibration",
+            "__module__": __name__,
+            "__doc__": f"The paper's single-modality baseline on the {modality} block.",
+        },
+    )
+    cls.__qualname__ = cls.__name__
+    return register(cls)
+
+
+SingleHOG, SingleLBP, SingleGIST, SingleHOGD, SingleLBPD, SingleGISTD = (_single(m) for m in ALL_MODALITIES)
+
+
+@register
+class FusionMethod(RuleFiveMethod):
+    """All six blocks by objective (4) without the calibration term."""
+
+    name = "Fusion"
+    modalities = ALL_MODALITIES
+    summary = "all six blocks, objective (4) and rule (5) without calibration"

@@ -1,0 +1,87 @@
+"""Scoring proposal rows with a frame detector's boxes, so detectors are judged like the rest.
+
+Each proposal of a frame gets the confidence of the best detection that overlaps it
+with IoU >= ``iou_min`` (0.5, the usual detection criterion), minus the detector's
+decision threshold: > 0 exactly when a confident detection covers the proposal. A
+proposal that no detection overlaps gets ``floor - threshold - 1``, strictly below any
+matched score (``floor`` is the lowest confidence the detector reports), so the
+scores still rank proposals for curves. Evaluation then reads these scores exactly as
+it reads a classifier's margins.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from baselines.base import Method, MethodData
+from peac.crops import iter_frames
+
+IOU_MIN = 0.5
+
+
+def iou_matrix(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """IoU of every box in ``a`` (k, 4) with every box in ``b`` (m, 4), boxes as x, y, w, h."""
+    a = np.asarray(a, dtype=np.float64).reshape(-1, 4)
+    b = np.asarray(b, dtype=np.float64).reshape(-1, 4)
+    ax2, ay2 = a[:, 0] + a[:, 2], a[:, 1] + a[:, 3]
+    bx2, by2 = b[:, 0] + b[:, 2], b[:, 1] + b[:, 3]
+    iw = np.minimum(ax2[:, None], bx2[None]) - np.maximum(a[:, 0][:, None], b[:, 0][None])
+    ih = np.minimum(ay2[:, None], by2[None]) - np.maximum(a[:, 1][:, None], b[:, 1][None])
+    inter = np.clip(iw, 0, None) * np.clip(ih, 0, None)
+    union = (a[:, 2] * a[:, 3])[:, None] + (b[:, 2] * b[:, 3])[None] - inter
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = np.where(union > 0, inter / union, 0.0)
+    return out
+
+
+def match_scores(
+    proposals: np.ndarray,
+    boxes: np.ndarray,
+    confidences: np.ndarray,
+    threshold: float,
+    floor: float,
+    iou_min: float = IOU_MIN,
+) -> np.ndarray:
+    """Scores of one frame's proposals (k, 4) given its detections (m, 4) and their confidences (m,)."""
+    proposals = np.asarray(proposals, dtype=np.float64).reshape(-1, 4)
+    unmatched = float(floor) - float(threshold) - 1.0
+    out = np.full(len(proposals), unmatched)
+    confidences = np.asarray(confidences, dtype=np.float64).reshape(-1)
+    if len(proposals) == 0 or len(confidences) == 0:
+        return out
+    overlap = iou_matrix(proposals, boxes) >= iou_min
+    best = np.where(overlap, confidences[None, :], -np.inf).max(axis=1)
+    hit = np.isfinite(best)
+    out[hit] = best[hit] - float(threshold)
+    return out
+
+
+class FrameDetector(Method):
+    """Base of the pretrained frame detectors: detect people in each color frame, then
+    score that frame's proposal rows by ``match_scores``. Subclasses implement ``detect``
+    and say their decision ``threshold`` and lowest reported confidence ``floor``."""
+
+    consumes = "frames"
+    pretrained = True
+
+    def detect(self, image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(m, 4) boxes x, y, w, h in the image's pixels and their (m,) confidences."""
+        raise NotImplementedError
+
+    @property
+    def threshold(self) -> float:
+        raise NotImplementedError
+
+    @property
+    def floor(self) -> float:
+        raise NotImplementedError
+
+    def _fit(self, data: MethodData) -> None:
+        """Nothing to learn; subclasses may record what they need from the training frames."""
+
+    def _score(self, data: MethodData) -> np.ndarray:
+        out = np.empty(len(data.features.y))
+        for fr, image in iter_frames(data.features.keys, data.index, desc=f"{self.name} frames", root=data.root):
+            boxes, conf = self.detect(image)
+            out[fr.rows] = match_scores(fr.boxes, boxes, conf, self.threshold, self.floor)
+        return out

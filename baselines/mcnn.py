@@ -1,0 +1,234 @@
+"""mCNN (Eitel et al. 2015): a two-stream CNN on color crops and jet-rendered depth crops.
+
+As the paper describes: each stream (color; depth rendered as a jet colormap image) is
+trained first on its own, with its own classifier head; then the heads are dropped and
+a fully connected fusion layer and a softmax are trained on the two streams' features
+(the streams are kept fixed in that stage). The original streams start from ImageNet
+weights, which cannot be downloaded here: this one trains from scratch, and its
+display name says so.
+
+Sized for a CPU: 32 x 64 crops (width x height), three conv blocks of 8, 16 and 32
+channels per stream. The
+proposal rows are heavily unbalanced (one person among ~30 proposals), so training
+keeps every person row and a seeded sample of ``neg_per_pos`` other rows per person
+row, at most ``max_train_rows`` rows in all. Seeded and deterministic
+(``torch.use_deterministic_algorithms``). The score is the log-odds of the softmax,
+log p(person) - log p(other), > 0 when p(person) > 0.5. PyTorch is the optional
+extra ``peac[deep]``.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+from contextlib import contextmanager
+
+import cv2
+import numpy as np
+from tqdm import tqdm
+
+from baselines.base import Method, MethodData
+from baselines.registry import register
+from peac.crops import read_crops
+
+SCORE_CHUNK = 4096  # rows whose crops are held in memory at once when scoring
+
+
+def render_depth_jet(depth: np.ndarray) -> np.ndarray:
+    """(n, h, w) uint16 depth crops -> (n, h, w, 3) uint8 BGR jet images.
+
+    Each crop's valid readings are stretched to 0..255 (the paper normalizes each depth
+    image before the colormap); missing readings (0) map to the colormap's lowest colour.
+    """
+    d = depth.astype(np.float32)
+    valid = d > 0
+    big = np.where(valid, d, np.inf).reshape(len(d), -1).min(axis=1)
+    small = np.where(valid, d, -np.inf).reshape(len(d), -1).max(axis=1)
+    lo = np.where(np.isfinite(big), big, 0)[:, None, None]
+    hi = np.where(np.isfinite(small), small, 1)[:, None, None]
+    scaled = np.where(valid, (d - lo) / np.maximum(hi - lo, 1.0) * 254 + 1, 0)
+    gray = np.clip(np.rint(scaled), 0, 255).astype(np.uint8)
+    n, h, w = gray.shape
+    jet = cv2.applyColorMap(gray.reshape(n * h, w), cv2.COLORMAP_JET)  # one call for all crops
+    return jet.reshape(n, h, w, 3)
+
+
+def to_tensor_input(bgr: np.ndarray) -> np.ndarray:
+    """(n, h, w, 3) uint8 BGR -> (n, 3, h, w) float32 RGB centred on 0."""
+    return np.ascontiguousarray(bgr[..., ::-1].transpose(0, 3, 1, 2), dtype=np.float32) / 255.0 - 0.5
+
+
+def _build(size: tuple[int, int], width: int):
+    import torch
+    import torch.nn as nn
+
+    w, h = size
+
+    class Stream(nn.Module):
+        def __init__(self):
+            super().__init__()
+            layers, cin = [], 3
+            for cout in (width, 2 * width, 4 * width):
+                layers += [nn.Conv2d(cin, cout, 3, padding=1), nn.ReLU(), nn.MaxPool2d(2)]
+                cin = cout
+            self.conv = nn.Sequential(*layers)
+            self.fc = nn.Sequential(nn.Flatten(), nn.Linear(cin * (h // 8) * (w // 8), 128), nn.ReLU())
+            self.head = nn.Linear(128, 2)  # used only while the stream is trained alone
+
+        def features(self, x):
+            return self.fc(self.conv(x))
+
+        def forward(self, x):
+            return self.head(self.features(x))
+
+    class Net(nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.color = Stream()
+            self.depth = Stream()
+            self.fusion = nn.Sequential(nn.Linear(256, 64), nn.ReLU(), nn.Linear(64, 2))
+
+        def forward(self, c, d):
+            return self.fusion(torch.cat([self.color.features(c), self.depth.features(d)], dim=1))
+
+    return Net()
+
+
+def stream_features(stream, x, flip: bool, batch: int = 512):
+    """A stream's 128 features of every image (mirrored when ``flip``), in batches."""
+    import torch
+
+    return torch.cat([stream.features(x[s : s + batch].flip(3) if flip else x[s : s + batch]) for s in range(0, len(x), batch)])
+
+
+@contextmanager
+def _deterministic(threads: int):
+    import torch
+
+    was_det, was_threads = torch.are_deterministic_algorithms_enabled(), torch.get_num_threads()
+    torch.use_deterministic_algorithms(True)
+    torch.set_num_threads(threads)
+    try:
+        yield torch
+    finally:
+        torch.use_deterministic_algorithms(was_det)
+        torch.set_num_threads(was_threads)
+
+
+@register
+class MCNNMethod(Method):
+    name = "mCNN"
+    consumes = "crops"
+    defaults = {
+        "crop_width": 32, "crop_height": 64, "width": 8,
+        "stream_epochs": 4, "fusion_epochs": 4, "batch_size": 64, "lr": 1e-3, "weight_decay": 1e-4,
+        "neg_per_pos": 3, "max_train_rows": 6000, "seed": 0, "threads": 0,
+    }
+    summary = "two-stream CNN (color, jet depth) + fusion layer, PyTorch, from scratch"
+
+    @classmethod
+    def availability(cls, params: dict | None = None) -> str | None:
+        if importlib.util.find_spec("torch") is None:
+            return "PyTorch is not installed (pip install 'peac[deep]')"
+        return None
+
+    @property
+    def display_name(self) -> str:
+        return "mCNN (from scratch)"
+
+    @property
+    def _size(self) -> tuple[int, int]:
+        return int(self.params["crop_width"]), int(self.params["crop_height"])
+
+    def _threads(self) -> int:
+        return int(self.params["threads"]) or max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
+
+    def training_rows(self, y: np.ndarray) -> np.ndarray:
+        """Every person row and a seeded sample of the others (see the module docstring)."""
+        p = self.params
+        rng = np.random.default_rng(int(p["seed"]))
+        pos, neg = np.flatnonzero(y == 1), np.flatnonzero(y != 1)
+        cap = int(p["max_train_rows"])
+        if len(pos) > cap // 2:
+            pos = np.sort(rng.choice(pos, cap // 2, replace=False))
+        n_neg = min(len(neg), max(int(p["neg_per_pos"]) * max(len(pos), 1), 1), cap - len(pos))
+        neg = np.sort(rng.choice(neg, n_neg, replace=False))
+        return np.sort(np.concatenate([pos, neg]))
+
+    def _inputs(self, data: MethodData, rows: np.ndarray | None, progress: bool = True):
+        color, depth = read_crops(data.features.keys, data.index, self._size, rows=rows, progress=progress, root=data.root)
+        return to_tensor_input(color), to_tensor_input(render_depth_jet(depth))
+
+    def _fit(self, data: MethodData) -> None:
+        p = self.params
+        rows = self.training_rows(np.asarray(data.features.y))
+        c_np, d_np = self._inputs(data, rows)
+        y_np = (np.asarray(data.features.y)[rows] == 1).astype(np.int64)
+        self.log_.update({"fit_rows": int(len(rows)), "fit_person_rows": int(y_np.sum()), "epoch_loss": {}})
+        with _deterministic(self._threads()) as torch:
+            torch.manual_seed(int(p["seed"]))
+            gen = torch.Generator().manual_seed(int(p["seed"]))
+            net = _build(self._size, int(p["width"]))
+            c, d, y = torch.from_numpy(c_np), torch.from_numpy(d_np), torch.from_numpy(y_np)
+            loss_fn = torch.nn.CrossEntropyLoss()
+
+            def train(params, forward, inputs, epochs, stage):
+                opt = torch.optim.Adam(params, lr=float(p["lr"]), weight_decay=float(p["weight_decay"]))
+                losses = []
+                for _ in tqdm(range(int(epochs)), desc=f"mCNN {stage}", unit="epoch", leave=False):
+                    order = torch.randperm(len(y), generator=gen)
+                    total = 0.0
+                    for s in range(0, len(y), int(p["batch_size"])):
+                        idx = order[s : s + int(p["batch_size"])]
+                        flip = torch.rand(len(idx), generator=gen) < 0.5  # mirrored images, as in the paper
+                        opt.zero_grad()
+                        loss = loss_fn(forward(inputs, idx, flip), y[idx])
+                        loss.backward()
+                        opt.step()
+                        total += float(loss.detach()) * len(idx)
+                    losses.append(total / len(y))
+                self.log_["epoch_loss"][stage] = losses
+
+            def images(x, idx, flip):
+                batch = x[idx]
+                return torch.where(flip[:, None, None, None], batch.flip(3), batch)
+
+            net.train()
+            train(net.color.parameters(), lambda x, i, f: net.color(images(x, i, f)), c, p["stream_epochs"], "color stream")
+            train(net.depth.parameters(), lambda x, i, f: net.depth(images(x, i, f)), d, p["stream_epochs"], "depth stream")
+            # the streams stay fixed while the fusion layer learns: their features (of each
+            # image and of its mirror) are computed once instead of every epoch
+            net.eval()
+            with torch.no_grad():
+                feats = torch.stack([
+                    torch.cat([stream_features(net.color, c, flip), stream_features(net.depth, d, flip)], dim=1)
+                    for flip in (False, True)
+                ])
+            net.fusion.train()
+            train(net.fusion.parameters(), lambda x, i, f: net.fusion(torch.where(f[:, None], x[1, i], x[0, i])),
+                  feats, p["fusion_epochs"], "fusion")
+            net.eval()
+        self.net_ = net
+        self.log_["threads"] = self._threads()
+
+    def _score(self, data: MethodData) -> np.ndarray:
+        n = len(data.features.y)
+        out = np.empty(n)
+        with _deterministic(self._threads()) as torch, torch.no_grad():
+            for s in tqdm(range(0, n, SCORE_CHUNK), desc="mCNN scoring", unit="chunk", leave=False):
+                rows = np.arange(s, min(s + SCORE_CHUNK, n))
+                c_np, d_np = self._inputs(data, rows, progress=False)
+                logp = torch.log_softmax(self.net_(torch.from_numpy(c_np), torch.from_numpy(d_np)), dim=1)
+                out[rows] = (logp[:, 1] - logp[:, 0]).double().numpy()
+        return out
+
+    def _state(self):
+        return {k: v.detach().cpu().numpy() for k, v in self.net_.state_dict().items()}, {}
+
+    def _set_state(self, arrays, state, folder) -> None:
+        import torch
+
+        net = _build(self._size, int(self.params["width"]))
+        net.load_state_dict({k: torch.from_numpy(np.array(v)) for k, v in arrays.items()})
+        net.eval()
+        self.net_ = net

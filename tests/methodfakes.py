@@ -1,0 +1,62 @@
+"""Proposal rows of a fake dataset root, as a ``FeatureSet``, for the method tests.
+
+The rows match the frames of a root written by ``tests.fakedata`` (so crops and frames
+can be read), with small modality blocks whose values depend on the label, so the
+linear methods have something to learn.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from baselines.base import MethodData
+from baselines.matching import iou_matrix
+from peac.cache import FeatureSet
+from peac.index import build_index
+
+LAYOUT = [("HOG", "color", 6), ("LBP", "color", 5), ("GIST", "color", 4),
+          ("HOG-D", "depth", 5), ("LBP-D", "depth", 4), ("GIST-D", "depth", 3)]
+PROPOSALS = 4
+
+
+def rows_for_index(index: pd.DataFrame, seed: int = 0, proposals: int = PROPOSALS) -> pd.DataFrame:
+    """``proposals`` boxes per frame: the first on the labelled person (jittered), the rest random."""
+    rng = np.random.default_rng(seed)
+    recs = []
+    for _, fr in index.iterrows():
+        img_w, img_h = 64.0, 48.0
+        person = np.array([fr.box_x, fr.box_y, fr.box_w, fr.box_h]) if fr.has_box else None
+        for p in range(proposals):
+            if p == 0 and person is not None:
+                box = person + rng.normal(0, 0.5, 4)
+            else:
+                w, h = rng.uniform(8, 20), rng.uniform(16, 30)
+                box = np.array([rng.uniform(0, img_w - w), rng.uniform(0, img_h - h), w, h])
+            iou = float(iou_matrix(box, person)[0, 0]) if person is not None else 0.0
+            recs.append({
+                "scenario": int(fr.scenario), "instance": int(fr.instance), "frame": int(fr.frame),
+                "proposal": p, "x": box[0], "y": box[1], "w": box[2], "h": box[3], "iou": iou,
+                "label": int(iou >= 0.5), "has_person": bool(fr.has_box), "lux": float(fr.lux),
+                "lux_norm": float(fr.lux_norm), "timestamp_s": float(fr.timestamp_s),
+            })
+    return pd.DataFrame(recs)
+
+
+def features_for(keys: pd.DataFrame, seed: int = 0, config_hash: str = "feedfacecafe", layout=LAYOUT, root=None) -> FeatureSet:
+    rng = np.random.default_rng(1000 + seed)
+    d = sum(w for _, _, w in layout)
+    shift = np.random.default_rng(7).normal(0, 1.5, d)  # the same person direction for every split
+    y = keys["label"].to_numpy(np.int64)
+    X = (rng.normal(size=(len(keys), d)) + y[:, None] * shift).astype(np.float32)
+    E = keys[["lux_norm"]].to_numpy(np.float64)
+    meta = {"source": "recorded", "root": str(root) if root else ""}
+    return FeatureSet(X=X, y=y, E=E, keys=keys.reset_index(drop=True), modalities=list(layout), config_hash=config_hash, meta=meta)
+
+
+def method_data(root, seed: int = 0, scenarios=None, **kw) -> MethodData:
+    """MethodData of every frame of ``root`` (or of ``scenarios``), with the root and its index."""
+    index = build_index(root)
+    sub = index if scenarios is None else index[index["scenario"].isin(scenarios)]
+    keys = rows_for_index(sub, seed=seed)
+    return MethodData(features_for(keys, seed=seed, root=root, **kw), root=root, index=index)

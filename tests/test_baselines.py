@@ -1,0 +1,202 @@
+"""The method interface and registry, the rule-(5) methods, plug-ins, the documented
+example, bad input, and ``peac methods``."""
+
+from __future__ import annotations
+
+import json
+import re
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+import baselines.registry as registry
+from baselines.base import MethodData, select_modalities
+from baselines.registry import TABLE1_ORDER, get_method, load_method, load_methods, load_plugins
+from peac.errors import PeacError
+from tests.fakedata import write_fake_dataset
+from tests.methodfakes import LAYOUT, features_for, method_data, rows_for_index
+
+RULE5 = ["ROPA", "HOG", "LBP", "GIST", "HOG-D", "LBP-D", "GIST-D", "Fusion"]
+DOC = Path(__file__).resolve().parents[1] / "docs" / "adding-a-method.md"
+
+
+@pytest.fixture(scope="module")
+def split(tmp_path_factory):
+    root = write_fake_dataset(tmp_path_factory.mktemp("base") / "peac", instances={1: 3, 2: 1, 3: 1}, n_frames=10)
+    return method_data(root, seed=0, scenarios=[1]), method_data(root, seed=1, scenarios=[2, 3])
+
+
+@pytest.fixture
+def clean_registry():
+    """Undo plug-in registrations made by a test."""
+    before = dict(load_methods())
+    yield
+    registry.METHODS.clear()
+    registry.METHODS.update(before)
+
+
+def test_registry_holds_table1_in_order():
+    assert list(load_methods())[: len(TABLE1_ORDER)] == list(TABLE1_ORDER)
+    for name, cls in load_methods().items():
+        assert cls.name == name and cls.consumes in ("features", "crops", "frames")
+    assert get_method("LBP-D").modalities == ("LBP-D",)
+    assert get_method("Fusion").modalities == get_method("ROPA").modalities
+    with pytest.raises(PeacError, match="unknown method 'Nope'; known: ROPA, HOG"):
+        get_method("Nope")
+    with pytest.raises(PeacError, match=r"\[methods.ROPA\]: unknown parameter\(s\) gamma"):
+        get_method("ROPA")(gamma=1)
+
+
+@pytest.mark.parametrize("name", RULE5)
+def test_rule5_methods_fit_score_round_trip(split, tmp_path, name):
+    train, test = split
+    method = get_method(name)().fit(train)
+    model = method.model_
+    assert model.calibrate is (name == "ROPA")
+    scores = method.score(test)
+    y = test.features.y
+    assert scores.shape == (len(y),) and scores.dtype == np.float64
+    assert scores[y == 1].mean() > scores[y == 0].mean()
+    # the score is the margin of rule (5): score_person - score_other
+    X, _ = select_modalities(test.features, method.modalities)
+    S = model.decision_function(X, test.features.E)
+    np.testing.assert_allclose(scores, S[:, 1] - S[:, 0])
+    assert (scores > 0).tolist() == (model.predict(X, test.features.E) == 1).tolist()
+    log = method.training_log()
+    assert log["n_iter"] == model.n_iter_ and log["fit_seconds"] > 0 and len(log["objective"]) >= 1
+    if len(method.modalities) > 1:
+        weights = method.modality_weights()
+        assert list(weights) == list(method.modalities) and all(v >= 0 for v in weights.values())
+    else:
+        assert method.modality_weights() is None
+    method.save(tmp_path / name)
+    meta = json.loads((tmp_path / name / "method.json").read_text())
+    assert meta["name"] == name and meta["config_hash"] == train.features.config_hash
+    assert [m[0] for m in meta["modalities"]] == list(method.modalities)
+    again = load_method(tmp_path / name, expected_hash=train.features.config_hash)
+    assert type(again) is type(method)
+    np.testing.assert_array_equal(again.score(test), scores)
+
+
+def test_ropa_uses_all_six_with_calibration(split):
+    train, _ = split
+    method = get_method("ROPA")().fit(train)
+    assert method.model_.alpha == 0.1 and method.model_.beta == 0.1
+    assert [m[0] for m in method.modalities_] == [m[0] for m in LAYOUT]
+    assert set(method.training_log()["modality_calibration"]) == {m[0] for m in LAYOUT}
+
+
+def test_saving_twice_gives_the_same_bytes(split, tmp_path):
+    train, _ = split
+    for folder in ("a", "b"):
+        get_method("SRAL")().fit(train).save(tmp_path / folder)
+    assert (tmp_path / "a" / "arrays.npz").read_bytes() == (tmp_path / "b" / "arrays.npz").read_bytes()
+
+
+def test_missing_modality_is_one_line(split):
+    train, _ = split
+    keys = train.features.keys
+    only_color = features_for(keys, layout=LAYOUT[:3])
+    with pytest.raises(PeacError, match="holds modalities HOG, LBP, GIST; missing HOG-D, LBP-D, GIST-D") as err:
+        get_method("Fusion")().fit(MethodData(only_color))
+    assert "\n" not in str(err.value)
+    get_method("GIST")().fit(MethodData(only_color))  # what a single-modality method needs is there
+
+
+def test_model_from_another_feature_config_is_refused(split, tmp_path):
+    train, test = split
+    get_method("HOG")().fit(train).save(tmp_path / "hog")
+    with pytest.raises(PeacError, match=r"method.json: HOG was trained on feature config feedfacecafe, the cache is 0123abcd"):
+        load_method(tmp_path / "hog", expected_hash="0123abcd")
+    loaded = load_method(tmp_path / "hog")
+    other = features_for(test.features.keys, seed=1, config_hash="0123abcd")
+    with pytest.raises(PeacError, match="trained on feature config feedfacecafe, these features are 0123abcd"):
+        loaded.score(MethodData(other))
+
+
+def test_broken_model_folders(tmp_path):
+    with pytest.raises(PeacError, match="method.json missing"):
+        load_method(tmp_path)
+    (tmp_path / "method.json").write_text("{not json")
+    with pytest.raises(PeacError, match="method.json: not valid JSON"):
+        load_method(tmp_path)
+    (tmp_path / "method.json").write_text(json.dumps({"format": 1, "name": "Ghost"}))
+    with pytest.raises(PeacError, match="method 'Ghost' is not registered .*PEAC_METHODS"):
+        load_method(tmp_path)
+
+
+def test_score_before_fit_is_refused(split):
+    with pytest.raises(PeacError, match="not fitted yet"):
+        get_method("SRAL")().score(split[1])
+
+
+def doc_example() -> str:
+    blocks = re.findall(r"```python\n(.*?)```", DOC.read_text(), flags=re.S)
+    assert blocks, "docs/adding-a-method.md has no python example"
+    return blocks[0]
+
+
+def test_documented_plugin_runs(split, tmp_path, monkeypatch, clean_registry):
+    code = doc_example()
+    assert len([ln for ln in code.splitlines() if ln.strip()]) <= 16
+    (tmp_path / "mymethods.py").write_text(code)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.delitem(sys.modules, "mymethods", raising=False)
+    monkeypatch.setenv("PEAC_METHODS", "mymethods:MeanGap")
+    assert list(load_methods())[-1] == "MeanGap"  # plug-ins come after the Table-1 rows
+    train, test = split
+    method = get_method("MeanGap")().fit(train)
+    scores = method.score(test)
+    y = test.features.y
+    assert scores[y == 1].mean() > 0 > scores[y == 0].mean()
+    method.save(tmp_path / "mg")
+    np.testing.assert_array_equal(load_method(tmp_path / "mg").score(test), scores)
+    out = run_cli(["methods", "--json"], monkeypatch)
+    row = {r["name"]: r for r in json.loads(out)}["MeanGap"]
+    assert row["consumes"] == "features" and row["modalities"] == ["HOG"] and row["available"]
+
+
+def test_bad_plugin_spec_is_one_line(monkeypatch, clean_registry):
+    with pytest.raises(PeacError, match=r"PEAC_METHODS: cannot import nomodule_xyz for 'nomodule_xyz:X'"):
+        load_plugins("nomodule_xyz:X")
+    with pytest.raises(PeacError, match="'just_a_name' is not of the form module:Class"):
+        load_plugins("just_a_name")
+    with pytest.raises(PeacError, match="'json:dumps' is not a baselines.base.Method subclass"):
+        load_plugins("json:dumps")
+    with pytest.raises(PeacError, match="json has no Nope"):
+        load_plugins("json:Nope")
+
+
+def run_cli(args, monkeypatch, code=0) -> str:
+    from cli.app import console
+    from cli.main import app
+
+    monkeypatch.setattr(console, "width", 200)
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == code, result.output
+    return result.output
+
+
+def test_peac_methods_table(monkeypatch, tmp_path):
+    out = run_cli(["methods"], monkeypatch)
+    for name in TABLE1_ORDER:
+        assert re.search(rf"│ {re.escape(name)}\s+│", out), name
+    assert "mCNN (from scratch)" in out and "HOG-SVM (pretrained)" in out
+    assert re.search(r"│ YOLO\s+│.*no: no weights supplied: pass --yolo-weights FILE", out)
+    rows = {r["name"]: r for r in json.loads(run_cli(["methods", "--json"], monkeypatch))}
+    assert rows["SRAL"]["consumes"] == "features" and rows["mCNN"]["consumes"] == "crops"
+    assert rows["HOG-SVM"]["consumes"] == "frames" and rows["HOG-SVM"]["available"]
+    weights = tmp_path / "w.onnx"
+    weights.write_bytes(b"x")
+    rows = {r["name"]: r for r in json.loads(run_cli(["methods", "--json", "--yolo-weights", str(weights)], monkeypatch))}
+    assert rows["YOLO"]["available"] and rows["YOLO"]["display_name"] == "YOLO (w)"
+
+
+def test_keys_of_fake_rows_match_the_cache_contract(split):
+    keys = split[0].features.keys
+    assert list(keys.columns) == list(rows_for_index(split[0].index.head(1)).columns)
+    assert {"scenario", "instance", "frame", "proposal", "x", "y", "w", "h", "iou", "label",
+            "has_person", "lux", "lux_norm", "timestamp_s"} == set(keys.columns)

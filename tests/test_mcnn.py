@@ -1,0 +1,97 @@
+"""mCNN: jet rendering, training on crops of a tiny root, determinism, save/load, availability."""
+
+from __future__ import annotations
+
+import importlib.util
+
+import cv2
+import numpy as np
+import pytest
+
+from baselines.mcnn import render_depth_jet
+from baselines.registry import get_method, load_method
+from peac.crops import read_crops
+from peac.index import build_index
+from tests.fakedata import write_fake_dataset
+from tests.methodfakes import method_data
+
+pytestmark = pytest.mark.deep
+torch = pytest.importorskip("torch")
+
+TINY = {"stream_epochs": 6, "fusion_epochs": 6, "width": 4, "batch_size": 16, "lr": 3e-3, "threads": 1}
+
+
+def paint_people(root):
+    """Make the labelled person visible: a bright, near block in color and depth."""
+    index = build_index(root)
+    for _, fr in index[index["has_box"]].iterrows():
+        x, y, w, h = (int(round(v)) for v in (fr.box_x, fr.box_y, fr.box_w, fr.box_h))
+        color = cv2.imread(fr.color_path)
+        color[y : y + h, x : x + w] = (230, 230, 230)
+        cv2.imwrite(fr.color_path, color)
+        depth = cv2.imread(fr.depth_path, cv2.IMREAD_UNCHANGED)
+        depth[y : y + h, x : x + w] = 300
+        cv2.imwrite(fr.depth_path, depth)
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    root = write_fake_dataset(tmp_path_factory.mktemp("mcnn") / "peac", instances={1: 3, 2: 1}, n_frames=8)
+    paint_people(root)
+    return method_data(root, scenarios=[1]), method_data(root, seed=1, scenarios=[2])
+
+
+def test_render_depth_jet():
+    depth = np.array([[[0, 1000], [2000, 3000]]], np.uint16)
+    jet = render_depth_jet(depth)
+    assert jet.shape == (1, 2, 2, 3) and jet.dtype == np.uint8
+    lut = cv2.applyColorMap(np.arange(256, dtype=np.uint8)[None], cv2.COLORMAP_JET)[0]
+    np.testing.assert_array_equal(jet[0, 0, 0], lut[0])      # no reading
+    np.testing.assert_array_equal(jet[0, 0, 1], lut[1])      # nearest valid
+    np.testing.assert_array_equal(jet[0, 1, 1], lut[255])    # farthest valid
+
+
+def test_read_crops_in_row_order(tiny):
+    train, _ = tiny
+    keys = train.features.keys
+    color, depth = read_crops(keys, train.index, (8, 16), progress=False)
+    assert color.shape == (len(keys), 16, 8, 3) and depth.shape == (len(keys), 16, 8)
+    person = (keys["proposal"] == 0).to_numpy() & keys["has_person"].to_numpy()
+    assert color[person].mean() > 200 and np.median(depth[person]) == 300
+    rows = np.array([5, 1])
+    c2, d2 = read_crops(keys, train.index, (8, 16), rows=rows, progress=False)
+    np.testing.assert_array_equal(c2, color[rows])
+    np.testing.assert_array_equal(d2, depth[rows])
+
+
+def test_fit_score_deterministic_and_round_trip(tiny, tmp_path):
+    train, test = tiny
+    method = get_method("mCNN")(**TINY).fit(train)
+    assert method.display_name == "mCNN (from scratch)"
+    losses = method.training_log()["epoch_loss"]
+    assert list(losses) == ["color stream", "depth stream", "fusion"]
+    assert losses["color stream"][-1] < losses["color stream"][0]
+    scores = method.score(test)
+    y = test.features.y
+    assert scores.shape == (len(y),)
+    assert scores[y == 1].min() > scores[y == 0].max()  # the painted person is learned
+    again = get_method("mCNN")(**TINY).fit(train)
+    np.testing.assert_array_equal(again.score(test), scores)  # seeded and deterministic
+    method.save(tmp_path / "m")
+    loaded = load_method(tmp_path / "m", expected_hash=train.features.config_hash)
+    np.testing.assert_array_equal(loaded.score(test), scores)
+
+
+def test_negatives_are_subsampled():
+    method = get_method("mCNN")(neg_per_pos=3, max_train_rows=100)
+    y = np.zeros(1000, np.int64)
+    y[::50] = 1
+    rows = method.training_rows(y)
+    assert (y[rows] == 1).sum() == 20 and (y[rows] == 0).sum() == 60
+    np.testing.assert_array_equal(rows, method.training_rows(y))
+
+
+def test_unavailable_without_torch(monkeypatch):
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "torch" else real(name, *a))
+    assert "pip install 'peac[deep]'" in get_method("mCNN").availability({})
