@@ -1,0 +1,276 @@
+"""Vectorized ray casting from one camera centre against simple solids.
+
+A frame is rendered as a visibility buffer: one pass finds, per pixel, the distance
+``t`` to the nearest surface and which primitive it belongs to; normals and materials
+are then evaluated once per visible pixel. Every solid is culled to the screen
+rectangle its bounding sphere projects to, so small objects cost little.
+
+World frame: x right, y up, z forward (metres). Rays are unit vectors.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+INF = np.float32(np.inf)
+
+
+@dataclass
+class Material:
+    """Diffuse surface: RGB albedo, near-infrared albedo, optional emission, texture."""
+
+    albedo: tuple[float, float, float]
+    albedo_ir: float = 0.5
+    emission: float = 0.0  # luminance in cd/m^2 (lamps); 0 = not a light
+    texture: str = ""  # "" | "rock" | "gravel" | "grass" | "bark" | "plaster" | "asphalt" | "foliage"
+    label: int = 0  # 0 scene, 1 person, 2 distractor
+
+
+@dataclass
+class Prim:
+    kind: str  # "plane" | "box" | "cylinder" | "ellipsoid"
+    material: Material
+    # plane: axis (0,1,2), value, bounds lo/hi (3,), optional hole lo/hi (3,)
+    # box: lo/hi (3,)
+    # cylinder (vertical): centre (x, z), radius, y0, y1
+    # ellipsoid: centre (3,), radii (3,), rotation R (3x3, columns = local axes in world)
+    params: dict = field(default_factory=dict)
+    shadow: bool = False  # casts a sun shadow (large solids only: shadow rays are not culled)
+    _p32: dict | None = field(default=None, repr=False, compare=False)
+
+    def params32(self) -> dict:
+        """The parameters as float32 arrays (cached), for casting float32 rays."""
+        if self._p32 is None:
+            self._p32 = {k: (v.astype(np.float32) if isinstance(v, np.ndarray) else v) for k, v in self.params.items()}
+        return self._p32
+
+    def bounding_sphere(self) -> tuple[np.ndarray, float] | None:
+        p = self.params
+        if self.kind == "plane":
+            return None
+        if self.kind == "box":
+            c = (p["lo"] + p["hi"]) / 2
+            return c, float(np.linalg.norm(p["hi"] - p["lo"]) / 2)
+        if self.kind == "cylinder":
+            c = np.array([p["x"], (p["y0"] + p["y1"]) / 2, p["z"]])
+            return c, float(np.hypot(p["r"], (p["y1"] - p["y0"]) / 2))
+        return np.asarray(p["c"]), float(np.max(p["radii"]))
+
+
+def plane(axis, value, lo, hi, material, hole_lo=None, hole_hi=None, shadow=False) -> Prim:
+    params = {"axis": axis, "value": float(value), "lo": np.asarray(lo, float), "hi": np.asarray(hi, float)}
+    if hole_lo is not None:
+        params["hole_lo"], params["hole_hi"] = np.asarray(hole_lo, float), np.asarray(hole_hi, float)
+    return Prim("plane", material, params, shadow)
+
+
+def box(lo, hi, material, shadow=False) -> Prim:
+    return Prim("box", material, {"lo": np.asarray(lo, float), "hi": np.asarray(hi, float)}, shadow)
+
+
+def cylinder(x, z, r, y0, y1, material, shadow=False) -> Prim:
+    return Prim("cylinder", material, {"x": float(x), "z": float(z), "r": float(r), "y0": float(y0), "y1": float(y1)}, shadow)
+
+
+def ellipsoid(c, radii, material, R=None, shadow=False) -> Prim:
+    R = np.eye(3) if R is None else np.asarray(R, float)
+    return Prim("ellipsoid", material, {"c": np.asarray(c, float), "radii": np.asarray(radii, float), "R": R}, shadow)
+
+
+def segment_ellipsoid(a, b, thickness, material, overlap=1.12) -> Prim:
+    """An ellipsoid spanning the limb segment a-b (long axis along it)."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    axis = b - a
+    length = float(np.linalg.norm(axis))
+    ey = axis / length
+    ex = np.array([1.0, 0.0, 0.0]) - ey[0] * ey
+    ex /= np.linalg.norm(ex)
+    ez = np.cross(ex, ey)
+    R = np.stack([ex, ey, ez], axis=1)
+    return ellipsoid((a + b) / 2, (thickness[0], length / 2 * overlap, thickness[1]), material, R)
+
+
+# --- intersection kernels: o is (3,), d is (..., 3); return t (inf = miss) ---------------
+
+
+def _hit_plane(o, d, p):
+    ax = p["axis"]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (p["value"] - o[..., ax]) / d[..., ax]
+    t = np.where(t > 1e-4, t, INF)
+    hit = o + t[..., None] * d
+    ok = np.ones(t.shape, bool)
+    for k in range(3):
+        if k == ax:
+            continue
+        ok &= (hit[..., k] >= p["lo"][k]) & (hit[..., k] <= p["hi"][k])
+    if "hole_lo" in p:
+        inside = np.ones(t.shape, bool)
+        for k in range(3):
+            if k == ax:
+                continue
+            inside &= (hit[..., k] > p["hole_lo"][k]) & (hit[..., k] < p["hole_hi"][k])
+        ok &= ~inside
+    return np.where(ok, t, INF)
+
+
+def _hit_box(o, d, p):
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = 1.0 / d
+        t0 = (p["lo"] - o) * inv
+        t1 = (p["hi"] - o) * inv
+    near, far = np.minimum(t0, t1), np.maximum(t0, t1)
+    # a ray parallel to a slab gives nan there (0 * inf); fmax/fmin ignore it
+    tn = np.fmax(np.fmax(near[..., 0], near[..., 1]), near[..., 2])
+    tf = np.fmin(np.fmin(far[..., 0], far[..., 1]), far[..., 2])
+    ok = (tf >= tn) & (tf > 1e-4)
+    t = np.where(tn > 1e-4, tn, tf)
+    return np.where(ok, t, INF)
+
+
+def _hit_cylinder(o, d, p):
+    ox, oz = o[..., 0] - p["x"], o[..., 2] - p["z"]
+    dx, dz = d[..., 0], d[..., 2]
+    a = dx * dx + dz * dz
+    b = 2 * (ox * dx + oz * dz)
+    c = ox * ox + oz * oz - p["r"] ** 2
+    disc = b * b - 4 * a * c
+    with np.errstate(invalid="ignore", divide="ignore"):
+        sq = np.sqrt(np.maximum(disc, 0))
+        t = (-b - sq) / (2 * a)
+    y = o[..., 1] + t * d[..., 1]
+    ok = (disc > 0) & (t > 1e-4) & (y >= p["y0"]) & (y <= p["y1"])
+    return np.where(ok, t, INF)
+
+
+def _hit_ellipsoid(o, d, p):
+    R, r = p["R"], p["radii"]
+    ol = ((o - p["c"]) @ R) / r
+    dl = (d @ R) / r
+    a = np.sum(dl * dl, axis=-1)
+    b = 2 * np.sum(dl * ol, axis=-1)
+    c = np.sum(ol * ol, axis=-1) - 1.0
+    disc = b * b - 4 * a * c
+    with np.errstate(invalid="ignore"):
+        t = (-b - np.sqrt(np.maximum(disc, 0))) / (2 * a)
+    return np.where((disc > 0) & (t > 1e-4), t, INF)
+
+
+def hit_distance(prim: Prim, o: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """Distance along rays to ``prim`` (inf = miss); ``o`` and ``d`` broadcast against each other."""
+    return _KERNELS[prim.kind](o, d, prim.params)
+
+
+_KERNELS = {"plane": _hit_plane, "box": _hit_box, "cylinder": _hit_cylinder, "ellipsoid": _hit_ellipsoid}
+
+
+def normals(prim: Prim, hit: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """Unit surface normals at hit points (N, 3), facing the incoming rays."""
+    p = prim.params
+    n = np.zeros_like(hit)
+    if prim.kind == "plane":
+        n[:, p["axis"]] = 1.0
+    elif prim.kind == "box":
+        c, h = (p["lo"] + p["hi"]) / 2, (p["hi"] - p["lo"]) / 2
+        q = (hit - c) / h
+        ax = np.argmax(np.abs(q), axis=1)
+        n[np.arange(len(hit)), ax] = np.sign(q[np.arange(len(hit)), ax])
+    elif prim.kind == "cylinder":
+        n[:, 0] = hit[:, 0] - p["x"]
+        n[:, 2] = hit[:, 2] - p["z"]
+    else:
+        R, r = p["R"], p["radii"]
+        local = ((hit - p["c"]) @ R) / (r * r)
+        n = local @ R.T
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+    flip = np.einsum("ij,ij->i", n, d) > 0
+    n[flip] *= -1
+    return n
+
+
+def project_sphere(c, radius, cam) -> tuple[int, int, int, int] | None:
+    """Screen rectangle (y0, y1, x0, x1) that a sphere covers, or None if behind or off-screen."""
+    rel = cam.world_to_cam(np.asarray(c, float))
+    z = rel[2]
+    if z + radius <= 0.05:
+        return None
+    if z - radius <= 0.05 or np.linalg.norm(rel) <= radius * 1.01:
+        return 0, cam.height, 0, cam.width
+    # angular radius of the sphere, widened for the perspective stretch at the image edges
+    span = radius / np.sqrt(max(z * z - radius * radius, 1e-9))
+    xn, yn = rel[0] / z, rel[1] / z
+    grow = 1.0 + 0.5 * (xn * xn + yn * yn)
+    x0 = int(np.floor(cam.cx + cam.fx * (xn - span * grow * (1 + abs(xn))))) - 1
+    x1 = int(np.ceil(cam.cx + cam.fx * (xn + span * grow * (1 + abs(xn))))) + 2
+    y0 = int(np.floor(cam.cy + cam.fy * (yn - span * grow * (1 + abs(yn))))) - 1
+    y1 = int(np.ceil(cam.cy + cam.fy * (yn + span * grow * (1 + abs(yn))))) + 2
+    x0, x1 = max(x0, 0), min(x1, cam.width)
+    y0, y1 = max(y0, 0), min(y1, cam.height)
+    if x0 >= x1 or y0 >= y1:
+        return None
+    return y0, y1, x0, x1
+
+
+def plane_rect(prim: Prim, cam) -> tuple[int, int, int, int] | None:
+    """Screen rectangle of a bounded plane: None when wholly behind the camera, the bounding
+    box of its projected corners when wholly in front, else the whole image."""
+    p = prim.params
+    ax = p["axis"]
+    others = [k for k in range(3) if k != ax]
+    corners = []
+    for a in (p["lo"][others[0]], p["hi"][others[0]]):
+        for b in (p["lo"][others[1]], p["hi"][others[1]]):
+            c = np.empty(3)
+            c[ax], c[others[0]], c[others[1]] = p["value"], a, b
+            corners.append(cam.world_to_cam(c))
+    q = np.array(corners)
+    if np.all(q[:, 2] <= 0.05):
+        return None
+    if np.any(q[:, 2] <= 0.05):
+        return 0, cam.height, 0, cam.width
+    u = cam.cx + cam.fx * q[:, 0] / q[:, 2]
+    v = cam.cy + cam.fy * q[:, 1] / q[:, 2]
+    x0, x1 = max(int(np.floor(u.min())) - 1, 0), min(int(np.ceil(u.max())) + 2, cam.width)
+    y0, y1 = max(int(np.floor(v.min())) - 1, 0), min(int(np.ceil(v.max())) + 2, cam.height)
+    if x0 >= x1 or y0 >= y1:
+        return None
+    return y0, y1, x0, x1
+
+
+def cast(prims: list[Prim], cam, dirs: np.ndarray, track_from: int | None = None):
+    """Nearest hit per pixel: ``t`` (H, W) float32 (inf = sky) and primitive index (H, W) int32 (-1 = sky).
+
+    With ``track_from``, also the nearest distance to primitives ``prims[track_from:]`` alone
+    (e.g. the person's silhouette as if nothing stood in front of it).
+    """
+    h, w = dirs.shape[:2]
+    tbuf = np.full((h, w), INF, np.float32)
+    ibuf = np.full((h, w), -1, np.int32)
+    track = np.full((h, w), INF, np.float32) if track_from is not None else None
+    # single precision halves the memory traffic; distances stay exact to well under a mm
+    o = cam.origin.astype(np.float32)
+    dirs = dirs.astype(np.float32, copy=False)
+    for k, prim in enumerate(prims):
+        sphere = prim.bounding_sphere()
+        if sphere is None:
+            rect = plane_rect(prim, cam)
+            if rect is None:
+                continue
+        else:
+            rect = project_sphere(sphere[0], sphere[1], cam)
+            if rect is None:
+                continue
+        y0, y1, x0, x1 = rect
+        t = _KERNELS[prim.kind](o, dirs[y0:y1, x0:x1], prim.params32()).astype(np.float32, copy=False)
+        tb = tbuf[y0:y1, x0:x1]
+        closer = t < tb
+        if closer.any():
+            tb[closer] = t[closer]
+            ibuf[y0:y1, x0:x1][closer] = k
+        if track is not None and k >= track_from:
+            np.minimum(track[y0:y1, x0:x1], t, out=track[y0:y1, x0:x1])
+    if track is not None:
+        return tbuf, ibuf, track
+    return tbuf, ibuf

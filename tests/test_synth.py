@@ -1,0 +1,204 @@
+"""Synthetic PEAC: layout, determinism, resume, physics, realism and the command line."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pandas as pd
+import pytest
+from scipy.stats import spearmanr
+from typer.testing import CliRunner
+
+import peac.synth.writer as writer
+from peac.dataset import read_dataset_info
+from peac.errors import PeacError
+from peac.index import build_index, read_depth
+from peac.synth import PRESETS, Preset, synthesize
+from peac.synth.camera import intrinsics
+from peac.synth.realism import realism
+from peac.synth.render import Renderer
+from peac.synth.scenes import build_scene
+
+TINY = Preset("tiny", 96, 72, 4.0, {1: 2, 2: 1, 3: 1}, (4, 6))
+
+
+@pytest.fixture(scope="module")
+def mini_root(tmp_path_factory) -> Path:
+    return synthesize(tmp_path_factory.mktemp("synth") / "mini", preset="mini", seed=0, jobs=2, progress=False)
+
+
+@pytest.fixture
+def tiny(monkeypatch):
+    monkeypatch.setitem(PRESETS, "tiny", TINY)
+    return "tiny"
+
+
+def _files(root: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def test_mini_is_a_valid_dataset_root(mini_root):
+    df = build_index(mini_root)
+    per = df.groupby(["scenario", "instance"]).size()
+    assert per.groupby(level=0).size().to_dict() == {1: 4, 2: 2, 3: 2}
+    assert per.between(28, 32).all()
+    info = read_dataset_info(mini_root)
+    assert info.source == "synthetic" and info.extra["preset"] == "mini" and info.extra["seed"] == 0
+    assert (info.camera.width, info.camera.height, info.fps) == (160, 120, 4.0)
+    one = df[(df.scenario == 1) & (df.instance == 1)]
+    assert np.allclose(np.diff(one.timestamp_s), 1 / info.fps)
+    meta = json.loads((mini_root / "scenario1" / "instance_01" / "meta.json").read_text())
+    assert {"time_of_day", "date", "robot", "scene", "lighting"} <= set(meta)
+    assert meta["robot"] in ("husky", "jackal")
+    depth = read_depth(df.depth_path.iloc[0])
+    assert depth.shape == (120, 160)
+    valid = depth[depth > 0]
+    assert valid.size and valid.min() >= 450 and valid.max() <= 8800  # the sensor's range, plus noise
+
+
+def test_boxes_are_the_visible_person_inside_the_image(mini_root):
+    df = build_index(mini_root)
+    b = df[df.has_box]
+    assert len(b) > 0.5 * len(df)
+    assert (b.box_x >= 0).all() and (b.box_y >= 0).all() and (b.box_w > 0).all() and (b.box_h > 0).all()
+    assert (b.box_x + b.box_w <= 160).all() and (b.box_y + b.box_h <= 120).all()
+    for (s, i), rows in df.groupby(["scenario", "instance"]):
+        truth = pd.read_csv(mini_root / f"scenario{s}" / f"instance_{i:02d}" / "truth.csv")
+        merged = rows.merge(truth, on="frame")
+        assert (merged.loc[merged.has_box, "visible_fraction"] >= 0.15).all()
+        assert merged.distance_m.between(1.4, 6.1).all()
+
+
+def test_same_seed_same_bytes_whatever_jobs(tmp_path, tiny):
+    a = synthesize(tmp_path / "a", preset=tiny, seed=5, jobs=1, progress=False)
+    b = synthesize(tmp_path / "b", preset=tiny, seed=5, jobs=2, progress=False)
+    c = synthesize(tmp_path / "c", preset=tiny, seed=6, jobs=1, progress=False)
+    fa, fb, fc = _files(a), _files(b), _files(c)
+    assert len(fa) > 40 and fa == fb
+    common = fa.keys() & fc.keys()
+    assert {k.split("/")[1] for k in common if "/" in k} == {k.split("/")[1] for k in fa if "/" in k}
+    assert all(fa[k] != fc[k] for k in common if k.endswith(".png"))
+
+
+def test_mini_instance_rerendered_alone_is_identical(mini_root, tmp_path):
+    job = next(j for j in writer.plan(PRESETS["mini"], 0) if (j.scenario, j.instance) == (2, 1))
+    again = writer.render_instance(tmp_path, PRESETS["mini"], 0, job)
+    orig = mini_root / "scenario2" / "instance_01"
+    assert _files(again) == _files(orig)
+
+
+def test_interrupted_run_resumes_and_complete_run_does_nothing(tmp_path, tiny, monkeypatch):
+    root = tmp_path / "r"
+    real = writer.render_instance
+    calls = []
+
+    def dies_on_third(*args, **kwargs):
+        calls.append(args[3])
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(writer, "render_instance", dies_on_third)
+    with pytest.raises(KeyboardInterrupt):
+        synthesize(root, preset=tiny, seed=1, progress=False)
+    monkeypatch.setattr(writer, "render_instance", real)
+    assert not (root / "dataset.toml").exists()
+    done = sorted(p.name for p in (root / "scenario1").iterdir())
+    assert done == ["instance_01", "instance_02"]
+    (root / "scenario2").mkdir()
+    (root / "scenario2" / ".instance_01.partial-999").mkdir()  # a crashed worker's leftovers
+    mtime = (root / "scenario1" / "instance_01" / "lux.csv").stat().st_mtime_ns
+    synthesize(root, preset=tiny, seed=1, progress=False)
+    assert not (root / "scenario2" / ".instance_01.partial-999").exists()
+    assert (root / "scenario1" / "instance_01" / "lux.csv").stat().st_mtime_ns == mtime
+    fresh = synthesize(tmp_path / "fresh", preset=tiny, seed=1, progress=False)
+    assert _files(root) == _files(fresh)
+    stamp = (root / "dataset.toml").stat().st_mtime_ns
+    synthesize(root, preset=tiny, seed=1, progress=False)
+    assert (root / "dataset.toml").stat().st_mtime_ns == stamp
+    with pytest.raises(PeacError, match="seed 1 \\(asked for 2\\)"):
+        synthesize(root, preset=tiny, seed=2, progress=False)
+    with pytest.raises(PeacError, match="preset 'tiny' \\(asked for 'mini'\\)"):
+        synthesize(root, preset="mini", seed=1, progress=False)
+
+
+def test_refuses_a_folder_that_is_not_a_synthetic_root(tmp_path, tiny, fake_root):
+    with pytest.raises(PeacError, match="recorded dataset"):
+        synthesize(fake_root, preset=tiny, progress=False)
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "notes.txt").write_text("mine")
+    with pytest.raises(PeacError, match="not empty"):
+        synthesize(other, preset=tiny, progress=False)
+    with pytest.raises(PeacError, match="unknown preset"):
+        synthesize(tmp_path / "x", preset="huge", progress=False)
+
+
+def _noon_campus_frame(direct_scale: float) -> tuple[np.ndarray, np.ndarray]:
+    scene = build_scene(3, 2, 10, 4.0, 3, np.random.default_rng([9, 3, 2]))  # the middle of the day
+    assert scene.sky.direct > 20000
+    scene.sky.direct *= direct_scale
+    f = Renderer(scene, intrinsics(160, 120)).frame(5, np.random.default_rng(0))
+    return f.color, f.depth
+
+
+def test_sunlight_erases_depth_and_brightens_color():
+    holes, brightness = [], []
+    for scale in (0.0, 0.05, 1.0):
+        color, depth = _noon_campus_frame(scale)
+        holes.append(float(np.mean(depth == 0)))
+        brightness.append(float(color.mean()))
+    assert holes[0] < holes[1] < holes[2]
+    assert brightness[0] < brightness[1] < brightness[2]
+
+
+def test_color_mean_follows_lux_and_dark_frames_are_black(mini_root):
+    df = build_index(mini_root).iloc[::3]
+    means = np.array([cv2.imread(p).mean() for p in df.color_path])
+    rho, _ = spearmanr(df.lux, means)
+    assert rho > 0.6
+    dark = means[df.lux.to_numpy() < 5]
+    assert dark.size and dark.max() < 30
+
+
+def test_scenario_three_runs_from_dawn_to_night(mini_root):
+    metas = [json.loads((mini_root / "scenario3" / f"instance_{i:02d}" / "meta.json").read_text()) for i in (1, 2)]
+    assert metas[0]["time_of_day"] < metas[0]["sunrise"]
+    assert metas[1]["time_of_day"] > metas[1]["sunset"] and metas[1]["period"] == "night"
+    assert metas[1]["street_lights_on"]
+    lux = [pd.read_csv(mini_root / "scenario3" / f"instance_{i:02d}" / "lux.csv").lux.median() for i in (1, 2)]
+    assert lux[1] < 50
+
+
+def test_mine_portals_make_fast_lux_changes(mini_root):
+    for i in (1, 2, 3, 4):
+        lux = pd.read_csv(mini_root / "scenario1" / f"instance_{i:02d}" / "lux.csv").lux.to_numpy()
+        assert lux.max() / max(lux.min(), 0.1) > 10  # a decade within a few seconds' walk
+
+
+def test_hog_people_detector_finds_the_synthetic_person(mini_root):
+    r = realism(mini_root, every=2)
+    assert r.well_lit_frames >= 20 and r.dark_frames >= 5
+    assert r.well_lit_rate >= 0.5
+    assert r.dark_rate < 0.2
+
+
+def test_cli_synth(tmp_path, tiny):
+    import cli.main  # noqa: F401  (registers the commands)
+    from cli.app import app
+
+    runner = CliRunner()
+    out = tmp_path / "cli"
+    res = runner.invoke(app, ["synth", str(out), "--preset", tiny, "--seed", "3", "--no-progress"])
+    assert res.exit_code == 0, res.output
+    assert "4 instances" in res.output and (out / "dataset.toml").is_file()
+    res = runner.invoke(app, ["synth", str(out), "--preset", tiny, "--seed", "4", "--no-progress"])
+    assert res.exit_code == 2
+    assert res.stderr.startswith("error: ") and "seed 3 (asked for 4)" in res.stderr
+    assert "Traceback" not in res.output
+    res = runner.invoke(app, ["synth", str(tmp_path / "y"), "--preset", "huge"])
+    assert res.exit_code == 2 and "unknown preset 'huge'" in res.stderr
