@@ -1,0 +1,479 @@
+"""Person-shaped region proposals from the color and the depth image, without the ground truth.
+
+A person standing on the ground at distance Z appears as a box of height ``fy * H / Z``
+whose bottom lies on the ground line of that distance. The generator searches that family
+of windows at a few distances and scores every window with two independent cues, computed
+on a small copy of the frame:
+
+- depth: how much of the window's core lies at the window's distance, against its sides
+  (a person is a narrow upright blob; a wall or the floor is not), after removing the
+  ground plane fitted in the same depth image; the best windows are then fitted to the
+  blob's extent;
+- color: how much the core differs from its sides in color and edge energy, for windows
+  standing on the ground line.
+
+The ground plane (camera height and pitch) is fitted from the depth image whenever enough
+floor is visible and kept for the frames that follow, so a frame whose depth is blinded by
+sunlight still puts its color windows on the ground. Each sensor gets a share of the fixed
+budget by how usable its image is (valid depth pixels; light in the color image), so a
+black color frame or an empty depth frame still yields good regions from the other sensor.
+All scores are integral-image lookups at precomputed window corners: a few milliseconds
+per 640x480 frame, deterministic for a given frame order.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+from typing import Any
+
+import cv2
+import numpy as np
+
+from peac.dataset import Camera
+from peac.errors import PeacError
+
+VERSION = "2"
+
+_KERNEL3 = np.ones((3, 3), np.uint8)
+_MIN_FLOOR_ROWS = 8  # work-image rows that must agree on a floor plane
+_MIN_FLOOR_PIXELS = 60  # and at least this many depth readings
+# inverse depth histogram for the floor votes: 0.4-10 m in steps of 3 %
+_LOG_INV_MIN, _LOG_INV_STEP = float(np.log(0.1)), float(np.log(1.03))
+_INV_BINS = int(np.ceil((np.log(2.5) - np.log(0.1)) / np.log(1.03)))
+_GROUND_MEMORY = 60  # the ground is the median of this many last floor fits (the mount is rigid)
+
+# Frames whose normalized lux is below this count as dark in the recall report: under
+# about 60 lux (0.5 on the log mapping over 0.1-40,000 lux) an ungained color camera
+# sees a dark, noisy image.
+DARK_LUX_NORM = 0.5
+
+
+@dataclass(frozen=True)
+class ProposalConfig:
+    """The ``[proposals]`` table of ``configs/features.toml``."""
+
+    per_frame: int = 32
+    work_width: int = 160
+    person_height_m: float = 1.75
+    aspects: tuple[float, ...] = (0.33, 0.45)
+    min_distance_m: float = 1.2
+    max_distance_m: float = 8.0
+    distances: int = 14
+    camera_height_m: float = 0.7
+    stride: float = 0.25
+    depth_tolerance: float = 0.12
+    min_depth_share: float = 0.1
+    nms_iou: float = 0.55
+
+    @classmethod
+    def from_dict(cls, cfg: dict[str, Any] | None, source: str = "[proposals]") -> "ProposalConfig":
+        cfg = dict(cfg or {})
+        unknown = sorted(set(cfg) - {f.name for f in fields(cls)})
+        if unknown:
+            raise PeacError(f"[proposals] has unknown key(s) {', '.join(unknown)}", path=source)
+        try:
+            values = {}
+            for key, value in cfg.items():
+                if key == "aspects":
+                    values[key] = tuple(float(a) for a in value)
+                elif isinstance(value, (list, dict, bool)):
+                    raise TypeError(f"{key} must be a number")
+                else:
+                    values[key] = type(getattr(cls, key))(value)
+            out = cls(**values)
+        except (TypeError, ValueError) as exc:
+            raise PeacError(f"[proposals] has a bad value ({exc})", path=source) from None
+        checks = [
+            (out.per_frame >= 1, "per_frame must be at least 1"),
+            (32 <= out.work_width <= 1280, "work_width must be in 32..1280"),
+            (0 < out.min_distance_m < out.max_distance_m, "need 0 < min_distance_m < max_distance_m"),
+            (out.distances >= 2, "distances must be at least 2"),
+            (out.person_height_m > 0 and out.camera_height_m > 0, "heights must be positive"),
+            (len(out.aspects) >= 1 and all(0 < a < 2 for a in out.aspects), "aspects must be in (0, 2)"),
+            (0 < out.stride <= 1, "stride must be in (0, 1]"),
+            (0 < out.depth_tolerance < 1, "depth_tolerance must be in (0, 1)"),
+            (0 <= out.min_depth_share <= 0.5, "min_depth_share must be in [0, 0.5]"),
+            (0 < out.nms_iou <= 1, "nms_iou must be in (0, 1]"),
+        ]
+        for ok, message in checks:
+            if not ok:
+                raise PeacError(f"[proposals] {message}", path=source)
+        return out
+
+
+def box_iou(boxes: np.ndarray, box) -> np.ndarray:
+    """IoU of each x,y,w,h row of ``boxes`` with one x,y,w,h ``box``."""
+    boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
+    return _pairwise_iou(boxes, np.asarray(box, dtype=np.float64).reshape(1, 4))[:, 0]
+
+
+def _pairwise_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    ix = np.minimum(a[:, None, 0] + a[:, None, 2], b[None, :, 0] + b[None, :, 2]) - np.maximum(a[:, None, 0], b[None, :, 0])
+    iy = np.minimum(a[:, None, 1] + a[:, None, 3], b[None, :, 1] + b[None, :, 3]) - np.maximum(a[:, None, 1], b[None, :, 1])
+    inter = np.clip(ix, 0, None) * np.clip(iy, 0, None)
+    union = (a[:, 2] * a[:, 3])[:, None] + (b[:, 2] * b[:, 3])[None, :] - inter
+    return np.where(union > 0, inter / np.where(union > 0, union, 1.0), 0.0)
+
+
+class _Regions:
+    """Corner indices of many boxes in an integral image, for vectorized box means."""
+
+    def __init__(self, boxes: np.ndarray, width: int, height: int):
+        x0 = np.clip(np.round(boxes[:, 0]), 0, width).astype(np.intp)
+        y0 = np.clip(np.round(boxes[:, 1]), 0, height).astype(np.intp)
+        x1 = np.clip(np.round(boxes[:, 0] + boxes[:, 2]), 0, width).astype(np.intp)
+        y1 = np.clip(np.round(boxes[:, 1] + boxes[:, 3]), 0, height).astype(np.intp)
+        stride = width + 1
+        self.corners = np.stack([y1 * stride + x1, y0 * stride + x1, y1 * stride + x0, y0 * stride + x0])
+        area = ((x1 - x0) * (y1 - y0)).astype(np.float32)
+        self.inv_area = np.where(area > 0, 1.0 / np.maximum(area, 1), 0.0).astype(np.float32)
+
+    def mean(self, ii: np.ndarray, sel: np.ndarray | None = None) -> np.ndarray:
+        flat = ii.ravel()
+        c = self.corners if sel is None else self.corners[:, sel]
+        inv = self.inv_area if sel is None else self.inv_area[sel]
+        return (flat[c[0]] - flat[c[1]] - flat[c[2]] + flat[c[3]]) * inv
+
+
+class _WindowSet:
+    """The person windows of one distance with their core and side bands."""
+
+    def __init__(self, boxes: np.ndarray, width: int, height: int):
+        self.boxes = boxes
+        self.bottom = boxes[:, 1] + boxes[:, 3]
+        w = boxes[:, 2]
+        core = np.stack([boxes[:, 0] + 0.25 * w, boxes[:, 1], 0.5 * w, boxes[:, 3]], 1)
+        left = np.stack([boxes[:, 0] - 0.5 * w, boxes[:, 1], 0.5 * w, boxes[:, 3]], 1)
+        right = np.stack([boxes[:, 0] + w, boxes[:, 1], 0.5 * w, boxes[:, 3]], 1)
+        self.core, self.left, self.right = (_Regions(b, width, height) for b in (core, left, right))
+
+    def contrast(self, ii: np.ndarray, sel: np.ndarray | None = None) -> np.ndarray:
+        """Core mean minus the mean of the two side bands."""
+        return self.core.mean(ii, sel) - 0.5 * (self.left.mean(ii, sel) + self.right.mean(ii, sel))
+
+
+@dataclass(frozen=True)
+class Ground:
+    """Floor plane as inverse depth per image row: ``1/Z = slope * (v - cy) + offset`` (full-frame rows)."""
+
+    slope: float
+    offset: float
+
+    @classmethod
+    def level(cls, camera: Camera, height_m: float) -> "Ground":
+        return cls(1.0 / (camera.fy * height_m), 0.0)
+
+    def feet_row(self, camera: Camera, z: float) -> float:
+        """The image row of the ground at distance ``z``."""
+        return camera.cy + (1.0 / z - self.offset) / self.slope
+
+
+class ProposalGenerator:
+    """``gen(color, depth) -> (per_frame, 4) float32`` boxes x, y, w, h in full-frame pixels.
+
+    The ground plane is the median of the floor fits of the frames seen so far, so feed
+    one generator an instance's frames in order (a new generator per instance).
+    """
+
+    def __init__(self, config: ProposalConfig | dict | None, camera: Camera):
+        self.cfg = config if isinstance(config, ProposalConfig) else ProposalConfig.from_dict(config)
+        self.camera = camera
+        self.scale = min(1.0, self.cfg.work_width / camera.width)
+        self.work_size = (max(8, int(round(camera.width * self.scale))), max(8, int(round(camera.height * self.scale))))
+        self.z = np.geomspace(self.cfg.min_distance_m, self.cfg.max_distance_m, self.cfg.distances)
+        self._heights = camera.fy * self.cfg.person_height_m / self.z * self.scale  # work pixels
+        ww, wh = self.work_size
+        self._sets = [_WindowSet(b, ww, wh) for b in self._window_grid()]
+        self._fallback = _clip_boxes(self._fallback_windows(), ww, wh)
+        self.default_ground = Ground.level(camera, self.cfg.camera_height_m)
+        self.ground = self.default_ground
+        self._fits: list[tuple[float, float]] = []
+        self._rows = ((np.arange(wh) + 0.5) / self.scale - 0.5).astype(np.float32)  # full-frame row of each work row
+        # ground-plane hypotheses: camera height 0.3-1.6 m, pitch -15..15 degrees
+        heights, pitches = np.meshgrid(np.arange(0.3, 1.6001, 0.03), np.radians(np.arange(-15, 15.01, 1.0)))
+        self._hyp_slope = (np.cos(pitches) / (camera.fy * heights)).ravel()
+        self._hyp_offset = (np.sin(pitches) / heights).ravel()
+        # each hypothesis' expected inverse-depth bin on every work row (_INV_BINS, an empty bin, above its horizon)
+        expected = self._hyp_slope[:, None] * (self._rows[None, :] - camera.cy) + self._hyp_offset[:, None]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            b = np.floor((np.log(expected) - _LOG_INV_MIN) / _LOG_INV_STEP)
+        valid_b = np.isfinite(b) & (b >= 0) & (b < _INV_BINS)
+        self._hyp_rows = np.broadcast_to(np.arange(len(self._rows))[None, :], b.shape).copy()
+        self._hyp_bins = np.where(valid_b, b, _INV_BINS).astype(np.intp)
+
+    # --- candidate windows ---------------------------------------------------------
+    def _window_grid(self) -> list[np.ndarray]:
+        """Per distance: windows (work pixels, x, y, w, h) of person size over the whole frame.
+
+        The depth cue searches these; its best windows are then fitted to their blob, so
+        a coarse step is enough here.
+        """
+        ww, wh = self.work_size
+        grids = []
+        for h in self._heights:
+            rows = []
+            for aspect in self.cfg.aspects:
+                w = max(2.0, h * aspect)
+                xs = _positions(-0.25 * w, ww - 0.75 * w, max(1.0, w * self.cfg.stride * 1.5))
+                ys = _positions(-0.3 * h, wh - 0.7 * h, max(1.0, h * self.cfg.stride))
+                gx, gy = np.meshgrid(xs, ys)
+                rows.append(np.stack([gx.ravel(), gy.ravel(), np.full(gx.size, w), np.full(gx.size, h)], 1))
+            grids.append(np.concatenate(rows))
+        return grids
+
+    def _ground_windows(self, k: int) -> np.ndarray:
+        """Windows of distance ``k`` standing on the current ground line (a few heights around it)."""
+        ww, wh = self.work_size
+        h = self._heights[k]
+        feet = (self.ground.feet_row(self.camera, self.z[k]) + 0.5) * self.scale - 0.5
+        if not -0.3 * h <= feet - h <= wh - 0.5 * h:
+            return np.zeros((0, 4))
+        rows = []
+        for aspect in self.cfg.aspects:
+            w = max(2.0, h * aspect)
+            xs = _positions(-0.25 * w, ww - 0.75 * w, max(1.0, w * self.cfg.stride))
+            for dy in (-0.06, 0.0, 0.06) if self._fits else (-0.2, -0.12, -0.06, 0.0, 0.06, 0.12):
+                rows.append(np.stack([xs, np.full(len(xs), feet - h * (1 + dy)), np.full(len(xs), w), np.full(len(xs), h)], 1))
+        return np.concatenate(rows)
+
+    def _fallback_windows(self) -> np.ndarray:
+        """Image-relative windows (fractions of the frame height), so every frame gets its full budget."""
+        ww, wh = self.work_size
+        rows = []
+        for frac in (1.0, 0.8, 0.6, 0.45, 0.3):
+            h = wh * frac
+            w = h * self.cfg.aspects[0]
+            gx, gy = np.meshgrid(_positions(0, ww - w, max(1.0, w * 0.5)), _positions(0, wh - h, max(1.0, h * 0.25)))
+            rows.append(np.stack([gx.ravel(), gy.ravel(), np.full(gx.size, w), np.full(gx.size, h)], 1))
+        return np.concatenate(rows)
+
+    def reset(self) -> None:
+        """Forget the fitted ground plane (a new instance, another robot)."""
+        self.ground = self.default_ground
+        self._fits = []
+
+    # --- one frame -----------------------------------------------------------------
+    def __call__(self, color: np.ndarray, depth: np.ndarray) -> np.ndarray:
+        ww, wh = self.work_size
+        small = cv2.resize(color, (ww, wh), interpolation=cv2.INTER_AREA)
+        depth_m = cv2.resize(depth, (ww, wh), interpolation=cv2.INTER_NEAREST).astype(np.float32)
+        depth_m *= np.float32(self.camera.depth_unit_m)
+        valid = depth_m > 0
+        q_depth = float(valid.mean())
+        ycc = cv2.cvtColor(small, cv2.COLOR_BGR2YCrCb)
+        q_color = float(np.clip((ycc[..., 0].mean() - 8.0) / 30.0, 0.0, 1.0))
+
+        floor = self._fit_ground(depth_m, valid)
+        if q_depth > 0.02:
+            depth_boxes, depth_scores, depth_masks = self._depth_candidates(depth_m, valid & ~floor)
+        else:
+            depth_boxes, depth_scores, depth_masks = np.zeros((0, 4)), np.zeros(0), {}
+        color_boxes, color_scores = self._color_candidates(ycc)
+
+        # a crisp person-shaped blob makes depth worth more, however few its readings
+        q_depth = max(q_depth, float(depth_scores.max(initial=0.0)))
+        share = max(q_depth, 1e-3) / (max(q_depth, 1e-3) + max(q_color, 1e-3))
+        share = float(np.clip(share, self.cfg.min_depth_share, 1 - self.cfg.min_depth_share))
+        n = self.cfg.per_frame
+        n_depth = int(round(n * share)) if len(depth_boxes) else 0
+        chosen = np.zeros((0, 4))
+        if n_depth:
+            chosen = _greedy_nms(depth_boxes[:, :4], depth_scores, n_depth, self.cfg.nms_iou, chosen, depth_boxes[:, 4])
+            chosen = self._refine(chosen, depth_masks)
+        chosen = _greedy_nms(color_boxes, color_scores, n - len(chosen), self.cfg.nms_iou, chosen[:, :4])
+        if len(chosen) < n:  # both cues exhausted: image-relative windows, then repeats
+            chosen = _greedy_nms(self._fallback, np.zeros(len(self._fallback)), n - len(chosen), self.cfg.nms_iou, chosen)
+        if len(chosen) < n:
+            chosen = np.concatenate([chosen, np.resize(np.concatenate([chosen, self._fallback]), (n - len(chosen), 4))])
+        boxes = (chosen[:n, :4] + np.array([0.5, 0.5, 0, 0])) / self.scale - np.array([0.5, 0.5, 0, 0])
+        return _clip_boxes(boxes, self.camera.width, self.camera.height).astype(np.float32)
+
+    def _fit_ground(self, depth_m: np.ndarray, valid: np.ndarray) -> np.ndarray:
+        """Find the floor in the depth image, update the ground plane, return the floor pixels.
+
+        On a flat floor the inverse depth grows linearly down the image; its slope and
+        offset give camera height and pitch. Each row with enough readings votes, with
+        its median inverse depth, for the plausible planes it lies on (camera 0.3-1.6 m
+        high, pitch within 15 degrees); the best-supported plane, refined by least squares
+        on its rows, is accepted when enough rows agree. The ground used is the median of
+        the last accepted planes, so one odd frame (a wall filling the view) cannot move it.
+        """
+        cam = self.camera
+        inv = np.where(valid, 1.0 / np.maximum(depth_m, 1e-3), np.inf).astype(np.float32)
+        rows_idx, cols_idx = np.nonzero(valid)
+        if len(rows_idx) >= _MIN_FLOOR_PIXELS:
+            # votes: a histogram of (row, log inverse depth) over the valid pixels
+            bins = np.floor((np.log(inv[rows_idx, cols_idx]) - _LOG_INV_MIN) / _LOG_INV_STEP).astype(np.intp)
+            inside = (bins >= 0) & (bins < _INV_BINS)
+            wh = valid.shape[0]
+            hist = np.bincount(rows_idx[inside] * _INV_BINS + bins[inside], minlength=wh * _INV_BINS).reshape(wh, _INV_BINS)
+            near = hist.copy()  # +-1 bin: within about 3-6 % of the expected depth
+            near[:, 1:] += hist[:, :-1]
+            near[:, :-1] += hist[:, 1:]
+            hist = np.concatenate([near, np.zeros((wh, 1), near.dtype)], 1)  # the last bin: "no floor here"
+            support = hist[self._hyp_rows, self._hyp_bins].sum(1)  # (hypotheses,)
+            best = int(np.argmax(support))
+            rows_hit = (hist[self._hyp_rows[best], self._hyp_bins[best]] > 0).sum()
+            if support[best] >= _MIN_FLOOR_PIXELS and rows_hit >= _MIN_FLOOR_ROWS:
+                v = self._rows[rows_idx].astype(np.float64) - cam.cy
+                y = inv[rows_idx, cols_idx].astype(np.float64)
+                e = self._hyp_slope[best] * v + self._hyp_offset[best]
+                near = np.abs(y - e) <= 0.06 * np.maximum(e, 1e-6)
+                slope, offset = np.polyfit(v[near], y[near], 1)
+                pitch = np.arctan2(offset, slope * cam.fy) if slope > 0 else np.inf
+                if slope > 0 and abs(pitch) <= np.radians(16) and 0.25 <= np.cos(pitch) / (slope * cam.fy) <= 1.7:
+                    self._fits.append((float(slope), float(offset)))
+                    del self._fits[: -_GROUND_MEMORY]
+                    slope, offset = np.median(np.asarray(self._fits), axis=0)
+                    self.ground = Ground(float(slope), float(offset))
+        g = self.ground
+        expected = g.slope * (self._rows - cam.cy) + g.offset
+        with np.errstate(invalid="ignore"):
+            return valid & (expected[:, None] > 0) & (np.abs(inv - expected[:, None]) <= 0.15 * np.maximum(expected[:, None], 0.05))
+
+    def _depth_candidates(self, depth_m: np.ndarray, objects: np.ndarray):
+        boxes, scores, masks = [], [], {}
+        tol = self.cfg.depth_tolerance
+        for k, (z, ws) in enumerate(zip(self.z, self._sets)):
+            mask = (objects & (np.abs(depth_m - z) <= tol * z)).astype(np.uint8)
+            if not mask.any():
+                continue
+            ii = cv2.integral(mask, sdepth=cv2.CV_32F)
+            # a person stands in front of what is beside it; a wall seen at an angle has
+            # nearer parts of itself on one side, so anything nearer beside the core counts against
+            ii_near = cv2.integral((objects & (depth_m < (1 - tol) * z)).astype(np.uint8), sdepth=cv2.CV_32F)
+            near = np.maximum(ws.left.mean(ii_near), ws.right.mean(ii_near))
+            score = ws.contrast(ii) - near
+            keep = np.flatnonzero(score > 0.15)
+            if not len(keep):
+                continue
+            masks[k] = mask
+            boxes.append(np.concatenate([ws.boxes[keep], np.full((len(keep), 1), k)], 1))
+            scores.append(score[keep])
+        if not boxes:
+            return np.zeros((0, 5)), np.zeros(0), {}
+        return np.concatenate(boxes), np.concatenate(scores), masks
+
+    def _refine(self, chosen: np.ndarray, masks: dict[int, np.ndarray]) -> np.ndarray:
+        """The chosen depth windows, led by the boxes of the blobs they found.
+
+        A blob is the connected component (after closing the small gaps structured light
+        leaves on limbs) that covers most of the window's core; its box, cut to a margin
+        around the window so a wall or the floor it touches cannot run away with it,
+        fits a person of any height or gait better than a window of fixed shape.
+        """
+        hh, ww = self.work_size[1], self.work_size[0]
+        labelled: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        extra = []
+        for x, y, w, h, k in chosen:
+            k = int(k)
+            if k not in labelled:
+                closed = cv2.dilate(masks[k], _KERNEL3)
+                _, labels, stats, _ = cv2.connectedComponentsWithStats(closed, connectivity=8)
+                labelled[k] = (labels, stats)
+            labels, stats = labelled[k]
+            cx0, cx1 = int(max(0, x + 0.25 * w)), int(min(ww, x + 0.75 * w + 1))
+            cy0, cy1 = int(max(0, y)), int(min(hh, y + h + 1))
+            core = labels[cy0:cy1, cx0:cx1]
+            if core.size == 0:
+                continue
+            counts = np.bincount(core.ravel(), minlength=len(stats))
+            counts[0] = 0
+            best = int(np.argmax(counts))
+            if counts[best] == 0:
+                continue
+            bx, by, bw, bh = (float(v) for v in stats[best, :4])
+            bx, by, bw, bh = bx + 1, by + 1, max(1.0, bw - 2), max(1.0, bh - 2)  # undo the dilation
+            x0, y0 = max(bx, x - 0.5 * w), max(by, y - 0.25 * h)
+            x1, y1 = min(bx + bw, x + 1.5 * w), min(by + bh, y + 1.25 * h)
+            if x1 - x0 >= 2 and y1 - y0 >= 2:
+                extra.append((x0, y0, x1 - x0, y1 - y0))
+        refined = _clip_boxes(np.asarray(extra, dtype=np.float64).reshape(-1, 4), ww, hh)
+        merged = _greedy_nms(refined, np.zeros(len(refined)), len(chosen), 0.85, np.zeros((0, 4)))
+        return _greedy_nms(chosen[:, :4], np.zeros(len(chosen)), len(chosen) - len(merged), 0.85, merged)[: len(chosen)]
+
+    def _color_candidates(self, ycc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        gray = ycc[..., 0]
+        gx = cv2.Sobel(gray, cv2.CV_32F, 1, 0, ksize=3)
+        gy = cv2.Sobel(gray, cv2.CV_32F, 0, 1, ksize=3)
+        energy = cv2.magnitude(gx, gy)
+        chans = [cv2.integral(ycc[..., c], sdepth=cv2.CV_32F) for c in range(3)]
+        ii_e = cv2.integral(energy, sdepth=cv2.CV_32F)
+        scale_e = float(energy.mean()) + 1.0
+        ww, wh = self.work_size
+        # ground-plane prior: each window's bottom sits on the ground line of its distance
+        boxes = np.concatenate([self._ground_windows(k) for k in range(len(self.z))])
+        if not len(boxes):
+            return np.zeros((0, 4)), np.zeros(0)
+        ws = _WindowSet(boxes, ww, wh)
+        contrast = np.zeros(len(boxes), np.float32)
+        for c, ii in enumerate(chans):
+            d = ws.contrast(ii)
+            contrast += d * d * (1.0 if c == 0 else 2.0)  # chroma counts double: shading changes luma
+        edges = ws.contrast(ii_e) / scale_e
+        return boxes, np.sqrt(contrast) / 30.0 + 0.5 * edges
+
+
+def _positions(lo: float, hi: float, step: float) -> np.ndarray:
+    """Evenly stepped positions from ``lo`` to ``hi``; the midpoint when the range is empty."""
+    if hi < lo:
+        return np.array([(lo + hi) / 2])
+    return np.arange(lo, hi + 1e-6, step)
+
+
+def _greedy_nms(boxes, scores, n: int, iou: float, kept, extra=None) -> np.ndarray:
+    """Add up to ``n`` boxes to ``kept``, best first, skipping any that overlaps a kept one.
+
+    Boxes are compared clipped to nothing: callers pass what they will emit. ``extra``
+    (one value per box) rides along as a fifth column.
+    """
+    kept = np.asarray(kept, dtype=np.float64)
+    width = 4 if extra is None else 5
+    kept = kept.reshape(-1, kept.shape[1] if kept.size else width)[:, :width] if kept.size else np.zeros((0, width))
+    if n <= 0 or len(boxes) == 0:
+        return kept
+    # only the best few can be picked: suppression rarely removes more than a few per pick
+    order = np.argsort(-np.asarray(scores), kind="stable")[: max(64, 16 * n)]
+    cand = np.asarray(boxes, dtype=np.float64)[order]
+    alive = np.ones(len(cand), bool)
+    if len(kept):
+        alive &= _pairwise_iou(cand, kept[:, :4]).max(1) <= iou
+    overlap = _pairwise_iou(cand, cand) > iou
+    picked = []
+    for i in range(len(cand)):
+        if alive[i]:
+            picked.append(i)
+            if len(picked) == n:
+                break
+            alive &= ~overlap[i]
+    new = cand[picked]
+    if extra is not None:
+        new = np.concatenate([new, np.asarray(extra, dtype=np.float64)[order][picked, None]], 1)
+    return np.concatenate([kept, new]) if len(kept) else new
+
+
+def _clip_boxes(boxes: np.ndarray, width: float, height: float) -> np.ndarray:
+    """x, y, w, h boxes cut to the image (at least one pixel wide and high)."""
+    boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
+    x0 = np.clip(boxes[:, 0], 0, width - 1)
+    y0 = np.clip(boxes[:, 1], 0, height - 1)
+    x1 = np.clip(boxes[:, 0] + boxes[:, 2], x0 + 1, None).clip(None, width)
+    y1 = np.clip(boxes[:, 1] + boxes[:, 3], y0 + 1, None).clip(None, height)
+    return np.stack([x0, y0, x1 - x0, y1 - y0], 1)
+
+
+def proposal_recall(keys, iou_threshold: float = 0.5, dark_below: float = DARK_LUX_NORM) -> dict[str, float | int]:
+    """Recall of labelled persons from a cache's key columns (frame, iou, has_person, lux_norm).
+
+    A person counts as found in a frame when some proposal overlaps its box with IoU at
+    least ``iou_threshold``; counts and recall overall, in bright and in dark frames.
+    """
+    per_frame = keys[keys["has_person"].astype(bool)].groupby("frame").agg(iou=("iou", "max"), lux=("lux_norm", "first"))
+    hit = per_frame["iou"].to_numpy() >= iou_threshold
+    dark = per_frame["lux"].to_numpy() < dark_below
+    out: dict[str, float | int] = {}
+    for name, sel in (("all", np.ones(len(hit), bool)), ("bright", ~dark), ("dark", dark)):
+        n, k = int(sel.sum()), int(hit[sel].sum())
+        out[f"persons_{name}"], out[f"found_{name}"] = n, k
+        out[f"recall_{name}"] = k / n if n else float("nan")
+    return out

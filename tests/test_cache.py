@@ -1,0 +1,133 @@
+"""The feature cache: schema, deterministic writing, selective loading, clear refusals."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+
+import peac.cache as cache_mod
+from peac.cache import (
+    KEY_COLUMNS,
+    ROW_GROUP_ROWS,
+    InstanceWriter,
+    cache_hash,
+    cache_instances,
+    feature_cache_dir,
+    load_feature_config,
+    load_features,
+    resolve_feature_config,
+)
+from peac.errors import PeacError
+from tests.test_extract import TinyExtractor, run, write_config
+from tests.fakedata import write_fake_dataset
+
+MODS = [("HOG", "color", 3), ("LBP-D", "depth", 2)]
+
+
+def rows(frame: int, k: int = 32) -> tuple[dict, dict]:
+    rng = np.random.default_rng(frame)
+    keys = {
+        "scenario": np.full(k, 1), "instance": np.full(k, 2), "frame": np.full(k, frame), "proposal": np.arange(k),
+        "timestamp_s": np.full(k, frame / 30), "x": rng.random(k), "y": rng.random(k), "w": rng.random(k) + 1,
+        "h": rng.random(k) + 1, "iou": rng.random(k), "label": np.zeros(k, np.int8), "has_person": np.ones(k, bool),
+        "lux": np.full(k, 10.0), "lux_norm": np.full(k, 0.5),
+    }
+    return keys, {"HOG": rng.random((k, 3), dtype=np.float32), "LBP-D": rng.random((k, 2), dtype=np.float32)}
+
+
+def write(path, batches, frames=70):
+    with InstanceWriter(path, MODS, {"frames": frames}) as w:
+        pending = [rows(f) for f in range(frames)]
+        i = 0
+        for size in batches:
+            part = pending[i : i + size]
+            i += size
+            keys = {c: np.concatenate([p[0][c] for p in part]) for c in KEY_COLUMNS}
+            feats = {m: np.concatenate([p[1][m] for p in part]) for m, _, _ in MODS}
+            w.write(keys, feats)
+    return path.read_bytes()
+
+
+def test_schema_row_groups_and_bytes_do_not_depend_on_batching(tmp_path):
+    one = write(tmp_path / "a.parquet", [70])
+    many = write(tmp_path / "b.parquet", [1, 3, 33, 2, 31])
+    assert one == many
+    f = pq.ParquetFile(tmp_path / "a.parquet")
+    assert [f.metadata.row_group(i).num_rows for i in range(f.num_row_groups)] == [ROW_GROUP_ROWS, ROW_GROUP_ROWS, 70 * 32 - 2 * ROW_GROUP_ROWS]
+    schema = f.schema_arrow
+    assert schema.names == KEY_COLUMNS + ["HOG", "LBP-D"]
+    assert schema.field("HOG").type == pa.list_(pa.float32(), 3)
+    assert schema.field("frame").type == pa.int64() and schema.field("iou").type == pa.float32()
+    assert json.loads(schema.metadata[b"peac"]) == {"frames": 70}
+    assert b"pandas" not in schema.metadata
+
+
+def test_load_selects_instances_and_modalities_reading_only_their_columns(tmp_path, monkeypatch):
+    root = write_fake_dataset(tmp_path / "data", instances={1: 2, 2: 1}, n_frames=3, size=(64, 48))
+    summary = run(root, tmp_path / "cache", write_config(tmp_path / "f.toml", variant=0))
+    asked = []
+    real = pq.read_table
+    monkeypatch.setattr(cache_mod.pq, "read_table", lambda path, columns=None, **kw: asked.append(columns) or real(path, columns=columns, **kw))
+    fs = load_features(summary.cache_dir, instances=[(1, 2), (2, 1)], modalities=["GIST-D", "HOG"])
+    assert asked == [KEY_COLUMNS + ["GIST-D", "HOG"]] * 2
+    assert fs.X.shape == (2 * 3 * 32, 4 + 12) and fs.X.dtype == np.float32
+    assert fs.modalities == [("GIST-D", "depth", 4), ("HOG", "color", 12)]
+    assert fs.y.dtype == np.int64 and fs.E.shape == (fs.X.shape[0], 1) and fs.E.dtype == np.float64
+    assert fs.keys[["scenario", "instance"]].drop_duplicates().values.tolist() == [[1, 2], [2, 1]]
+    assert list(fs.keys.columns) == KEY_COLUMNS
+    assert fs.config_hash == summary.cache_dir.name
+    assert fs.meta["dataset_source"] == "recorded" and len(fs.meta["instances"]) == 2
+    # the blocks are the stored columns, in the order asked for
+    raw = pq.read_table(summary.cache_dir / "scenario2" / "instance_01.parquet", columns=["HOG", "GIST-D"])
+    np.testing.assert_array_equal(fs.X[96:, 4:], np.asarray(raw.column("HOG").to_pylist(), np.float32))
+    np.testing.assert_array_equal(fs.X[96:, :4], np.asarray(raw.column("GIST-D").to_pylist(), np.float32))
+    assert fs.columns("HOG") == slice(4, 16)
+    assert len(load_features(summary.cache_dir, scenarios=[1]).keys) == 2 * 3 * 32
+    table = cache_instances(summary.cache_dir)
+    assert table[["scenario", "instance", "rows", "frames"]].values.tolist() == [[1, 1, 96, 3], [1, 2, 96, 3], [2, 1, 96, 3]]
+
+
+def test_refusals_are_one_line_errors(tmp_path):
+    root = write_fake_dataset(tmp_path / "data", instances={1: 1}, n_frames=2, size=(64, 48))
+    cache = tmp_path / "cache"
+    summary = run(root, cache, write_config(tmp_path / "f.toml", variant=0))
+    with pytest.raises(PeacError, match="no feature cache here"):
+        load_features(cache / "0123456789ab")
+    with pytest.raises(PeacError, match=r"cache lacks modality HOG-X \(it holds HOG, LBP, GIST, HOG-D, LBP-D, GIST-D\)"):
+        load_features(summary.cache_dir, modalities=["HOG", "HOG-X"])
+    with pytest.raises(PeacError, match="not cached: scenario 3 instance 1"):
+        load_features(summary.cache_dir, instances=[(3, 1)])
+    other = run(root, cache, write_config(tmp_path / "g.toml", variant=1))
+    stray = summary.cache_dir / "scenario1" / "instance_02.parquet"
+    stray.write_bytes((other.cache_dir / "scenario1" / "instance_01.parquet").read_bytes())
+    with pytest.raises(PeacError, match="another feature config") as err:
+        load_features(summary.cache_dir)
+    assert "\n" not in str(err.value) and str(stray) in str(err.value)
+
+
+def test_hash_ignores_spelled_out_defaults_but_not_changes(tmp_path):
+    shipped = load_feature_config()
+    fx = TinyExtractor({})
+    base = cache_hash(resolve_feature_config(shipped, fx), fx.version)
+    # the shipped tables spell out the defaults: leaving them away names the same cache
+    assert cache_hash(resolve_feature_config(dict(shipped, proposals={}, labels={}), fx), fx.version) == base
+    changed = dict(shipped, labels={"iou_threshold": 0.6})
+    assert cache_hash(resolve_feature_config(changed, fx), fx.version) != base
+    assert cache_hash(resolve_feature_config(shipped, fx), "other-version") != base
+    with pytest.raises(PeacError, match=r"\[proposals\] has unknown key\(s\) per_frames"):
+        resolve_feature_config(dict(shipped, proposals={"per_frames": 3}), fx)
+
+
+def test_feature_cache_dir_names_the_folder_extract_writes(tmp_path):
+    pytest.importorskip("peac.features")
+    from peac.features import FeatureExtractor
+
+    cfg = load_feature_config()
+    fx = FeatureExtractor(cfg["descriptors"])
+    expected = tmp_path / cache_hash(resolve_feature_config(cfg, fx), fx.version)
+    assert feature_cache_dir(tmp_path, cfg) == expected
+    assert feature_cache_dir(tmp_path) == expected

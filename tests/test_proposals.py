@@ -1,0 +1,124 @@
+"""Region proposals: a fixed budget, from either sensor alone, deterministic, and their recall."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pandas as pd
+import pytest
+
+from peac.dataset import Camera
+from peac.errors import PeacError
+from peac.proposals import ProposalConfig, ProposalGenerator, box_iou, proposal_recall
+
+CAM = Camera()
+
+
+def render(rng, z: float, lateral: float, camera_height: float = 0.72, person_height: float = 1.75):
+    """A floor, a background wall of blocks, a post at its own distance and a person: color, depth, box."""
+    h, w = CAM.height, CAM.width
+    v = np.arange(h, dtype=np.float64)[:, None].repeat(w, 1)
+    depth = np.zeros((h, w))
+    below = v > CAM.cy + 1
+    depth[below] = CAM.fy * camera_height / (v[below] - CAM.cy)
+    depth[depth > 7.0] = 0.0  # beyond the sensor's range
+    color = cv2.resize(rng.integers(50, 210, (h // 16, w // 16, 3)).astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST)
+
+    def paint(x_m, width_m, top_m, bottom_m, dist, rgb):
+        u0, u1 = CAM.cx + CAM.fx * (x_m - width_m / 2) / dist, CAM.cx + CAM.fx * (x_m + width_m / 2) / dist
+        v0, v1 = CAM.cy - CAM.fy * (top_m - camera_height) / dist, CAM.cy - CAM.fy * (bottom_m - camera_height) / dist
+        sl = (slice(int(max(v0, 0)), int(min(v1, h))), slice(int(max(u0, 0)), int(min(u1, w))))
+        depth[sl] = dist + rng.normal(0, 0.01 * dist, depth[sl].shape)
+        color[sl] = rgb
+        return u0, v0, u1, v1
+
+    paint(rng.uniform(-2, 2), 0.2, 2.4, 0.0, rng.uniform(2, 6), (90, 90, 95))  # a post
+    color_p = tuple(int(c) for c in rng.integers(0, 255, 3))
+    u0, v0, u1, v1 = paint(lateral, 0.45, person_height * 0.87, 0.0, z, color_p)  # torso and legs
+    paint(lateral, 0.2, person_height, person_height * 0.87, z, (60, 80, 120))  # head
+    box = np.array([max(u0, 0), max(v0 - CAM.fy * 0.13 * person_height / z, 0), 0, 0])
+    box[2], box[3] = min(u1, w) - box[0], min(v1, h) - box[1]
+    return color, (depth * 1000).astype(np.uint16), box
+
+
+def scenes(n: int, seed: int):
+    rng = np.random.default_rng(seed)
+    for _ in range(n):
+        z = rng.uniform(1.6, 6.0)
+        yield render(rng, z, rng.uniform(-0.35, 0.35) * z)
+
+
+def recall(gen, frames, darken=False, blind=False) -> float:
+    hits = []
+    for color, depth, box in frames:
+        if darken:  # no light: the color camera returns noise around black
+            color = np.random.default_rng(0).integers(0, 6, color.shape).astype(np.uint8)
+        if blind:  # sunlight: the structured-light depth loses nearly every reading
+            depth = np.where(np.random.default_rng(1).random(depth.shape) < 0.03, depth, 0).astype(np.uint16)
+        boxes = gen(color, depth)
+        assert boxes.shape == (32, 4) and boxes.dtype == np.float32
+        hits.append(box_iou(boxes, box).max() >= 0.5)
+    return float(np.mean(hits))
+
+
+@pytest.fixture(scope="module")
+def frames():
+    return list(scenes(24, seed=3))
+
+
+def test_both_sensors_and_either_sensor_alone_find_the_person(frames):
+    gen = ProposalGenerator({}, CAM)
+    assert recall(gen, frames) >= 0.95
+    assert recall(ProposalGenerator({}, CAM), frames, darken=True) >= 0.95
+    # the ground plane fitted while depth worked carries the color windows when it fails
+    gen = ProposalGenerator({}, CAM)
+    gen(*frames[0][:2])
+    assert recall(gen, frames, blind=True) >= 0.9
+
+
+def test_ground_plane_is_fitted_from_depth(frames):
+    gen = ProposalGenerator({"camera_height_m": 1.5}, CAM)
+    gen(*frames[0][:2])
+    height = 1.0 / (gen.ground.slope * CAM.fy)
+    assert height == pytest.approx(0.72, abs=0.03) and abs(gen.ground.offset) < 0.01
+    gen.reset()
+    assert 1.0 / (gen.ground.slope * CAM.fy) == pytest.approx(1.5)
+
+
+def test_fixed_budget_inside_the_image_and_deterministic(frames):
+    color, depth, _ = frames[5]
+    a = ProposalGenerator({"per_frame": 7}, CAM)(color, depth)
+    b = ProposalGenerator({"per_frame": 7}, CAM)(color, depth)
+    assert a.shape == (7, 4) and a.tobytes() == b.tobytes()
+    assert (a[:, :2] >= 0).all() and (a[:, 2:] >= 1).all()
+    assert (a[:, 0] + a[:, 2] <= CAM.width + 1e-3).all() and (a[:, 1] + a[:, 3] <= CAM.height + 1e-3).all()
+    # both sensors dead: still the full budget, from the person-shaped prior
+    blank = ProposalGenerator({}, CAM)(np.zeros_like(color), np.zeros_like(depth))
+    assert blank.shape == (32, 4) and np.isfinite(blank).all()
+    tiny = Camera(width=64, height=48, cx=31.5, cy=23.5)
+    assert ProposalGenerator({}, tiny)(color[:48, :64], depth[:48, :64]).shape == (32, 4)
+
+
+def test_iou_and_recall_counts():
+    boxes = np.array([[0, 0, 10, 10], [5, 0, 10, 10], [20, 20, 5, 5]], float)
+    np.testing.assert_allclose(box_iou(boxes, (0, 0, 10, 10)), [1.0, 50 / 150, 0.0])
+    keys = pd.DataFrame(
+        {
+            "frame": [0, 0, 1, 1, 2, 2, 3, 3],
+            "iou": [0.2, 0.6, 0.1, 0.3, 0.9, 0.0, 0.0, 0.0],
+            "has_person": [True, True, True, True, True, True, False, False],
+            "lux_norm": [0.9, 0.9, 0.1, 0.1, 0.2, 0.2, 0.5, 0.5],
+        }
+    )
+    r = proposal_recall(keys, 0.5)
+    assert (r["persons_all"], r["found_all"], r["persons_bright"], r["found_bright"], r["persons_dark"], r["found_dark"]) == (3, 2, 1, 1, 2, 1)
+    assert r["recall_dark"] == 0.5 and r["recall_bright"] == 1.0
+
+
+def test_bad_config_is_refused():
+    with pytest.raises(PeacError, match=r"\[proposals\] per_frame must be at least 1"):
+        ProposalConfig.from_dict({"per_frame": 0}, source="f.toml")
+    with pytest.raises(PeacError, match="unknown key"):
+        ProposalConfig.from_dict({"boxes": 3})
+    with pytest.raises(PeacError, match="bad value"):
+        ProposalConfig.from_dict({"stride": "wide"})
