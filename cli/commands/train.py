@@ -1,0 +1,33 @@
+"""``peac train``: fit the selected methods on the Scenario I training split."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+
+from cli.app import command, console
+from peac.experiment.protocol import load_experiment_config
+from peac.experiment.train import train
+
+
+@command("train")
+def train_command(
+    cache: Path = typer.Option(..., "--cache", help="Feature cache (CACHE/ or CACHE/<hash>/) written by `peac extract`."),
+    out: Path = typer.Option(..., "--out", help="Run folder to write the models, training log and config into."),
+    methods: Optional[List[str]] = typer.Option(None, "--methods", "-m", help="Methods to train, e.g. ROPA,SRAL (default: all registered)."),
+    config: Optional[Path] = typer.Option(None, "--config", help="Experiment config (default: configs/experiment.toml)."),
+    set_: Optional[List[str]] = typer.Option(None, "--set", help="Override one config value: TABLE.KEY=VALUE (repeatable)."),
+    features: Optional[Path] = typer.Option(None, "--features", help="Feature config naming the cache (default: configs/features.toml)."),
+    yolo_weights: Optional[Path] = typer.Option(None, "--yolo-weights", help="YOLOv5/YOLOv8 ONNX file for the YOLO baseline."),
+):
+    """Train every selected method on about 4,000 frames of Scenario I; write the models into RUN/."""
+    cfg = load_experiment_config(config, set_ or [])
+    result = train(cache, out, cfg, methods=methods, feature_config_path=features, yolo_weights=yolo_weights)
+    for name in result.trained:
+        console.print(f"trained {name} in {result.seconds[name]:.1f} s", markup=False, highlight=False)
+    for name, reason in result.not_run.items():
+        console.print(f"not run {name}: {reason}", markup=False, highlight=False)
+    console.print(f"{result.train_frames} training frames ({result.train_rows} proposal rows) -> {result.run_dir}",
+                  markup=False, highlight=False)

@@ -1,0 +1,190 @@
+"""The report's figures, drawn only from the CSVs eval and sweep write.
+
+``redraw(report_dir)`` redraws every figure whose CSV is present, so a figure can be
+restyled or regenerated without recomputing anything. Figures use matplotlib's
+object API (no pyplot state) and carry no timestamp in their metadata.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from matplotlib.figure import Figure
+
+from peac.atomic import atomic_path
+from peac.evaluate.names import FIG6_CSV, FIGURES_DIR, LIGHT_CSV, SWEEP_CSV, WEIGHTS_DIR, weights_method
+from peac.evaluate.tables import ROMAN
+
+SENSOR_COLORS = {"color": "#d95f02", "depth": "#1b6ac9"}
+LUX_COLOR = "#7f7f7f"
+_WEIGHTS_FILE = re.compile(r"scenario(?P<s>\d+)_instance(?P<i>\d+)\.csv")
+
+
+def _save(fig: Figure, path: Path) -> Path:
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=120, metadata={"Software": None}, bbox_inches="tight")
+    return path
+
+
+def scenario_title(s: int, names: dict[int, str] | None = None) -> str:
+    names = names if names is not None else _scenario_names()
+    label = f"Scenario {ROMAN.get(int(s), s)}"
+    return f"{label} ({names[int(s)]})" if int(s) in names else label
+
+
+def _scenario_names() -> dict[int, str]:
+    try:
+        from peac.layout import Layout
+
+        return dict(Layout.load().scenario_names)
+    except Exception:  # a figure title must never stop a report
+        return {}
+
+
+def draw_sensor_weights(csv_paths: list[Path], png: Path, scenario: int, method: str = "ROPA") -> Path:
+    """Fig. 3-5, bottom rows: normalized lux and each sensor's weight over time, one panel per run."""
+    csv_paths = sorted(csv_paths)
+    n = len(csv_paths)
+    fig = Figure(figsize=(9, 1.9 * n + 0.9))
+    axes = fig.subplots(n, 1, squeeze=False)[:, 0]
+    for ax, path in zip(axes, csv_paths):
+        t = pd.read_csv(path)
+        m = _WEIGHTS_FILE.fullmatch(path.name)
+        time = t["timestamp_s"].to_numpy() - float(t["timestamp_s"].iloc[0])
+        ax.fill_between(time, 0, t["lux_norm"], color=LUX_COLOR, alpha=0.15, lw=0)
+        ax.plot(time, t["lux_norm"], color="#444444", lw=1.0, ls="--", label="normalized lux")
+        for col in [c for c in t.columns if c.endswith("_weight")]:
+            sensor = col[: -len("_weight")]
+            ax.plot(time, t[col], color=SENSOR_COLORS.get(sensor), lw=1.6, label=f"{sensor} sensor weight")
+        ax.set_ylim(0, 1.02)
+        ax.set_xlim(time[0], time[-1] if len(time) > 1 and time[-1] > time[0] else time[0] + 1)
+        ax.set_ylabel("weight / lux")
+        ax.set_title(f"instance {int(m.group('i'))}" if m else path.stem, fontsize=9, loc="left")
+        ax.grid(alpha=0.3)
+    axes[-1].set_xlabel("time since the start of the run (s)")
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="upper right", ncol=len(labels), fontsize=8, frameon=False, bbox_to_anchor=(0.99, 1.0))
+    fig.suptitle(f"{scenario_title(scenario)}: {method} sensor weights along each test run", x=0.01, ha="left", y=1.0 + 0.12 / n)
+    fig.tight_layout()
+    return _save(fig, png)
+
+
+def draw_fig6(csv_path: Path, png: Path, method: str = "ROPA") -> Path:
+    """Fig. 6: how important each modality is, and how much it is calibrated by the context."""
+    t = pd.read_csv(csv_path)
+    fig = Figure(figsize=(9, 3.4))
+    axes = fig.subplots(1, 2)
+    colors = [SENSOR_COLORS.get(s, "#555555") for s in t["sensor"]]
+    for ax, col, title in (
+        (axes[0], "importance", "modality importance  (||w_j||, normalized)"),
+        (axes[1], "calibration", "modality calibration  (||V_j||, normalized)"),
+    ):
+        ax.bar(t["modality"], t[col], color=colors)
+        ax.set_title(title, fontsize=10)
+        ax.set_xlabel("feature modality")
+        ax.set_ylabel("share (sums to 1)")
+        top = float(np.nanmax(t[col])) if len(t) and np.isfinite(np.nanmax(t[col])) else 1.0
+        ax.set_ylim(0, max(top * 1.15, 1e-9))
+        ax.grid(axis="y", alpha=0.3)
+    from matplotlib.patches import Patch
+
+    handles = [Patch(color=c, label=f"{s} sensor") for s, c in SENSOR_COLORS.items() if s in set(t["sensor"])]
+    axes[1].legend(handles=handles, fontsize=8, frameon=False)
+    fig.suptitle(f"Fig. 6: {method} feature modality analysis (trained on Scenario I)")
+    fig.tight_layout()
+    return _save(fig, png)
+
+
+def draw_light(csv_path: Path, png: Path) -> Path:
+    """Frame accuracy per bin of normalized lux, one line per method; frame counts underneath."""
+    t = pd.read_csv(csv_path)
+    fig = Figure(figsize=(9.5, 5.2))
+    ax, axn = fig.subplots(2, 1, sharex=True, gridspec_kw={"height_ratios": [3, 1]})
+    methods = list(dict.fromkeys(t["method"]))
+    cmap = _method_colors(methods)
+    first = t[t["method"] == methods[0]] if methods else t
+    width = float((first["lux_high"] - first["lux_low"]).iloc[0]) if len(first) else 0.1
+    for name in methods:
+        m = t[t["method"] == name]
+        centre = (m["lux_low"] + m["lux_high"]) / 2
+        style = {"lw": 2.6, "zorder": 5} if name == "ROPA" else {"lw": 1.3}
+        ax.plot(centre, 100 * m["frame_accuracy"], marker="o", ms=3.5, color=cmap[name], label=name, **style)
+    ax.set_ylabel("frame accuracy (%)")
+    ax.set_ylim(0, 102)
+    ax.grid(alpha=0.3)
+    ax.set_title("Frame accuracy against light (all test frames pooled per lux bin)")
+    ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), fontsize=8, frameon=False)
+    axn.bar((first["lux_low"] + first["lux_high"]) / 2, first["n_frames"], width=width * 0.9, color="#bbbbbb")
+    axn.set_ylabel("test frames")
+    axn.set_xlabel("normalized lux (0 = dark, 1 = bright sunlight)")
+    axn.set_xlim(0, 1)
+    axn.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    return _save(fig, png)
+
+
+def draw_sweep(csv_path: Path, png: Path) -> Path:
+    """Fig. 7: cross-validated frame accuracy over the alpha x beta grid, as a heat map."""
+    t = pd.read_csv(csv_path)
+    method = str(t["method"].iloc[0]) if "method" in t.columns and len(t) else "ROPA"
+    alphas = sorted(t["alpha"].unique())
+    betas = sorted(t["beta"].unique())
+    grid = np.full((len(alphas), len(betas)), np.nan)
+    for r in t.itertuples():
+        grid[alphas.index(r.alpha), betas.index(r.beta)] = 100 * r.frame_accuracy
+    fig = Figure(figsize=(1.3 * len(betas) + 3.0, 1.0 * len(alphas) + 1.8))
+    ax = fig.subplots()
+    im = ax.imshow(grid, cmap="viridis", origin="lower", aspect="auto")
+    ax.set_xticks(range(len(betas)), [f"{b:g}" for b in betas])
+    ax.set_yticks(range(len(alphas)), [f"{a:g}" for a in alphas])
+    ax.set_xlabel("beta (calibration regularization)")
+    ax.set_ylabel("alpha (fusion regularization)")
+    finite = grid[np.isfinite(grid)]
+    mid = (finite.min() + finite.max()) / 2 if finite.size else 0
+    for i in range(len(alphas)):
+        for j in range(len(betas)):
+            if np.isfinite(grid[i, j]):
+                ax.text(j, i, f"{grid[i, j]:.1f}", ha="center", va="center", fontsize=9,
+                        color="black" if grid[i, j] > mid else "white")
+    fig.colorbar(im, ax=ax, label="frame accuracy (%)")
+    folds = int(t["folds"].iloc[0]) if "folds" in t.columns and len(t) else None
+    how = f"{folds}-fold cross-validation by instance" if folds else "cross-validation by instance"
+    ax.set_title(f"Fig. 7: {method} on Scenario I training instances\n({how})", fontsize=10)
+    fig.tight_layout()
+    return _save(fig, png)
+
+
+def _method_colors(methods: list[str]) -> dict[str, tuple]:
+    from matplotlib import colormaps
+
+    # ten distinct colors first, then the light shades of the same palette
+    palette = list(colormaps["tab10"].colors) + list(colormaps["tab20"].colors[1::2])
+    return {name: palette[k % len(palette)] for k, name in enumerate(methods)}
+
+
+def redraw(report_dir: str | Path) -> list[Path]:
+    """Draw every figure whose CSV is in ``report_dir``; returns the PNGs written."""
+    report_dir = Path(report_dir)
+    out_dir = report_dir / FIGURES_DIR
+    method = weights_method(report_dir)
+    written = []
+    by_scenario: dict[int, list[Path]] = {}
+    for path in sorted((report_dir / WEIGHTS_DIR).glob("scenario*_instance*.csv")):
+        m = _WEIGHTS_FILE.fullmatch(path.name)
+        if m:
+            by_scenario.setdefault(int(m.group("s")), []).append(path)
+    for old in out_dir.glob("weights_scenario*.png"):
+        if int(old.stem.removeprefix("weights_scenario")) not in by_scenario:
+            old.unlink()
+    for s, paths in sorted(by_scenario.items()):
+        written.append(draw_sensor_weights(paths, out_dir / f"weights_scenario{s}.png", s, method))
+    if (report_dir / FIG6_CSV).is_file():
+        written.append(draw_fig6(report_dir / FIG6_CSV, out_dir / "fig6_modalities.png", method))
+    if (report_dir / LIGHT_CSV).is_file() and len(pd.read_csv(report_dir / LIGHT_CSV)):
+        written.append(draw_light(report_dir / LIGHT_CSV, out_dir / "accuracy_vs_light.png"))
+    if (report_dir / SWEEP_CSV).is_file():
+        written.append(draw_sweep(report_dir / SWEEP_CSV, report_dir / FIGURES_DIR / "fig7_sweep.png"))
+    return written

@@ -1,0 +1,171 @@
+"""The metrics of the report (defined in docs/metrics.md).
+
+Everything starts from one table of scored proposals (one row per proposal, with the
+frame keys, ``iou``, ``label``, ``has_person``, ``timestamp_s``, ``lux_norm`` and the
+method's ``score``). ``frame_decisions`` turns it into one decision per frame, the same
+way for every method; the other functions compute per-instance figures from those
+tables and summarize them over instances.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+FRAME_KEYS = ["scenario", "instance", "frame"]
+INSTANCE_KEYS = ["scenario", "instance"]
+
+# Per-instance figures that ``summarize`` averages over instances.
+INSTANCE_METRICS = (
+    "frame_accuracy",
+    "proposal_accuracy",
+    "balanced_accuracy",
+    "losses",
+    "longest_gap_s",
+)
+INSTANCE_COLUMNS = ["scenario", "instance", "n_frames", "n_person_frames", "n_proposals", *INSTANCE_METRICS]
+
+
+def frame_decisions(rows: pd.DataFrame, iou_threshold: float = 0.5) -> pd.DataFrame:
+    """One row per frame: the best-scoring proposal and whether the frame is right.
+
+    The decision is "person at the best-scoring proposal" when that score is > 0, else
+    "no person". Ties go to the lowest proposal number. ``hit`` marks a labelled person
+    found (IoU >= ``iou_threshold``); ``correct`` is ``hit`` on labelled frames and
+    "no person" on unlabelled ones.
+    """
+    need = FRAME_KEYS + ["proposal", "timestamp_s", "lux_norm", "has_person", "iou", "score"]
+    missing = [c for c in need if c not in rows.columns]
+    if missing:
+        raise ValueError(f"scored rows lack column(s) {', '.join(missing)}")
+    order = rows.sort_values(FRAME_KEYS + ["score", "proposal"], ascending=[True, True, True, False, True], kind="stable")
+    best = order.drop_duplicates(FRAME_KEYS, keep="first")
+    out = best[FRAME_KEYS + ["timestamp_s", "lux_norm", "has_person"]].copy()
+    out["has_person"] = out["has_person"].astype(bool)
+    out["best_proposal"] = best["proposal"].to_numpy()
+    out["best_score"] = best["score"].to_numpy(dtype=np.float64)
+    out["best_iou"] = best["iou"].to_numpy(dtype=np.float64)
+    decided = out["best_score"].to_numpy() > 0
+    out["decision_person"] = decided
+    hit = out["has_person"].to_numpy() & decided & (out["best_iou"].to_numpy() >= iou_threshold)
+    out["hit"] = hit
+    out["correct"] = np.where(out["has_person"].to_numpy(), hit, ~decided)
+    return out.reset_index(drop=True)
+
+
+def proposal_scores(rows: pd.DataFrame) -> tuple[float, float]:
+    """(accuracy, balanced accuracy) of the proposals' person / not-person classification.
+
+    Balanced accuracy is the mean recall over the classes present (one class only: its recall).
+    """
+    pred = rows["score"].to_numpy(dtype=np.float64) > 0
+    truth = rows["label"].to_numpy() == 1
+    if len(truth) == 0:
+        return float("nan"), float("nan")
+    accuracy = float(np.mean(pred == truth))
+    recalls = [float(np.mean(pred[truth == cls] == cls)) for cls in (True, False) if np.any(truth == cls)]
+    return accuracy, float(np.mean(recalls))
+
+
+def frame_durations(timestamps: np.ndarray) -> np.ndarray:
+    """How long each frame is on screen: the time to the next frame; the last one gets the median step."""
+    t = np.asarray(timestamps, dtype=np.float64)
+    if len(t) < 2:
+        return np.zeros(len(t))
+    step = np.diff(t)
+    return np.append(step, np.median(step))
+
+
+def following(frames: pd.DataFrame, max_gap_s: float = 1.0) -> tuple[int, float]:
+    """(losses, longest gap in s) of one instance's frame decisions.
+
+    Over the labelled frames in time order, a gap is a maximal run without a hit; its
+    length is the summed duration of its frames (unlabelled frames in between neither end
+    the run nor add to it). A loss is a gap longer than ``max_gap_s``.
+    """
+    f = frames.sort_values("timestamp_s", kind="stable")
+    dur = frame_durations(f["timestamp_s"].to_numpy())
+    labelled = f["has_person"].to_numpy(dtype=bool)
+    hit = f["hit"].to_numpy(dtype=bool)[labelled]
+    dur = dur[labelled]
+    if not np.any(~hit):
+        return 0, 0.0
+    run = np.cumsum(hit)  # misses between two hits share a run number
+    gaps = np.bincount(run[~hit], weights=dur[~hit])
+    gaps = gaps[np.bincount(run[~hit]) > 0]
+    return int(np.sum(gaps > max_gap_s)), float(gaps.max())
+
+
+def instance_metrics(rows: pd.DataFrame, frames: pd.DataFrame, max_gap_s: float = 1.0) -> pd.DataFrame:
+    """One row per instance: frame, proposal and balanced accuracy, losses and the longest gap."""
+    records = []
+    row_groups = dict(iter(rows.groupby(INSTANCE_KEYS, sort=True)))
+    for key, f in frames.groupby(INSTANCE_KEYS, sort=True):
+        p_acc, b_acc = proposal_scores(row_groups[key])
+        losses, longest = following(f, max_gap_s)
+        records.append(
+            {
+                "scenario": int(key[0]),
+                "instance": int(key[1]),
+                "n_frames": int(len(f)),
+                "n_person_frames": int(f["has_person"].sum()),
+                "n_proposals": int(len(row_groups[key])),
+                "frame_accuracy": float(f["correct"].mean()),
+                "proposal_accuracy": p_acc,
+                "balanced_accuracy": b_acc,
+                "losses": losses,
+                "longest_gap_s": longest,
+            }
+        )
+    return pd.DataFrame.from_records(records, columns=INSTANCE_COLUMNS)
+
+
+
+def bootstrap_interval(values: np.ndarray, samples: int, confidence: float, rng: np.random.Generator) -> tuple[float, float]:
+    """Percentile interval of the mean, resampling the values (instances) with replacement."""
+    v = np.asarray(values, dtype=np.float64)
+    if len(v) == 0:
+        return float("nan"), float("nan")
+    if len(v) == 1 or samples <= 0:
+        return float(v.mean()), float(v.mean())
+    means = v[rng.integers(0, len(v), size=(samples, len(v)))].mean(axis=1)
+    tail = (1.0 - confidence) / 2.0
+    lo, hi = np.quantile(means, [tail, 1.0 - tail])
+    return float(lo), float(hi)
+
+
+def summarize(per_instance: pd.DataFrame, samples: int = 1000, confidence: float = 0.95, seed: int = 0) -> dict:
+    """Mean over instances, spread (sample std) and bootstrap interval of every instance metric.
+
+    The bootstrap draws depend only on ``seed`` and the number of instances, so methods
+    scored on the same instances are resampled identically (a paired comparison).
+    """
+    out = {"n_instances": int(len(per_instance))}
+    for name in INSTANCE_METRICS:
+        v = per_instance[name].to_numpy(dtype=np.float64)
+        v = v[~np.isnan(v)]
+        rng = np.random.default_rng([seed, len(v)])
+        lo, hi = bootstrap_interval(v, samples, confidence, rng)
+        out[name] = {
+            "mean": float(v.mean()) if len(v) else float("nan"),
+            "std": float(v.std(ddof=1)) if len(v) > 1 else 0.0,
+            "ci_low": lo,
+            "ci_high": hi,
+        }
+    out["losses"]["total"] = int(per_instance["losses"].sum())
+    out["longest_gap_s"]["max"] = float(per_instance["longest_gap_s"].max()) if len(per_instance) else float("nan")
+    return out
+
+
+def accuracy_by_light(frames: pd.DataFrame, bins: int = 10) -> pd.DataFrame:
+    """Frame accuracy of all the given frames pooled per equal-width bin of normalized lux."""
+    edges = np.linspace(0.0, 1.0, bins + 1)
+    lux = frames["lux_norm"].to_numpy(dtype=np.float64)
+    ok = ~np.isnan(lux)
+    which = np.clip(np.floor(lux[ok] * bins).astype(np.int64), 0, bins - 1)
+    correct = frames["correct"].to_numpy(dtype=np.float64)[ok]
+    n = np.bincount(which, minlength=bins)
+    k = np.bincount(which, weights=correct, minlength=bins)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        acc = np.where(n > 0, k / np.maximum(n, 1), np.nan)
+    return pd.DataFrame({"lux_low": edges[:-1], "lux_high": edges[1:], "n_frames": n, "frame_accuracy": acc})

@@ -1,0 +1,31 @@
+"""The file names of a report folder, shared by the runners, the figures and report.md."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+TABLE1_CSV = "table1.csv"
+TABLE1_MD = "table1.md"
+PER_INSTANCE_CSV = "per_instance.csv"
+RESULTS_FILE = "results.json"
+REPORT_MD = "report.md"
+WEIGHTS_DIR = "weights"
+FIG6_CSV = "fig6_modalities.csv"
+LIGHT_CSV = "accuracy_vs_light.csv"
+SWEEP_CSV = "fig7_sweep.csv"
+SWEEP_FOLDS_CSV = "fig7_sweep_folds.csv"
+FIGURES_DIR = "figures"
+
+
+def read_results(report_dir: str | Path) -> dict | None:
+    path = Path(report_dir) / RESULTS_FILE
+    if not path.is_file():
+        return None
+    return json.loads(path.read_text(encoding="utf-8"))
+
+
+def weights_method(report_dir: str | Path) -> str:
+    """The method whose weights the report's CSVs hold (results.json says; ROPA by default)."""
+    results = read_results(report_dir)
+    return (results or {}).get("weights_method") or "ROPA"

@@ -1,0 +1,187 @@
+"""The experiment protocol: the config, the train/test split, and the training frames.
+
+The paper trains on about 4,000 frames of Scenario I and tests on five held-out
+Scenario I instances and on every instance of Scenarios II and III. ``make_split``
+applies that rule to whatever instances a cache holds; ``select_training_frames``
+picks at most ``train_frames`` frames spread evenly over the training instances and
+evenly in time within each.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterable
+
+import numpy as np
+import pandas as pd
+
+from peac.config import default_config_path, load_config, merge
+from peac.errors import PeacError
+
+Instance = tuple[int, int]  # (scenario, instance)
+
+
+# --- the config -------------------------------------------------------------------------
+def parse_override(item: str) -> dict[str, Any]:
+    """``"a.b=VALUE"`` -> ``{"a": {"b": VALUE}}``; VALUE is read as TOML, else kept as a string."""
+    key, sep, raw = item.partition("=")
+    key = key.strip()
+    if not sep or not key or any(not part for part in key.split(".")):
+        raise PeacError(f"--set {item!r}: expected TABLE.KEY=VALUE")
+    try:
+        value = tomllib.loads(f"v = {raw.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw.strip()
+    out: dict[str, Any] = value
+    for part in reversed(key.split(".")):
+        out = {part: out}
+    return out
+
+
+def load_experiment_config(path: str | Path | None = None, overrides: Iterable[str] = ()) -> dict[str, Any]:
+    """The shipped ``configs/experiment.toml`` merged with the user's file and ``--set`` items.
+
+    A user's file only needs the values it changes; everything else keeps its default.
+    """
+    cfg = load_config("experiment")
+    if path is not None:
+        cfg = merge(cfg, load_config("experiment", path))
+    for item in overrides:
+        cfg = merge(cfg, parse_override(item))
+    Protocol.from_config(cfg, source=str(path or default_config_path("experiment")))
+    return cfg
+
+
+@dataclass(frozen=True)
+class Protocol:
+    train_scenario: int = 1
+    train_frames: int = 4000
+    held_out: int = 5
+    test_scenarios: tuple[int, ...] = (2, 3)
+    iou_threshold: float = 0.5
+    bootstrap_samples: int = 1000
+    confidence: float = 0.95
+    seed: int = 0
+    max_gap_s: float = 1.0
+    light_bins: int = 10
+
+    @classmethod
+    def from_config(cls, cfg: dict[str, Any], source: str = "experiment config") -> "Protocol":
+        p, m = cfg.get("protocol", {}), cfg.get("metrics", {})
+        d = cls()
+        try:
+            out = cls(
+                train_scenario=int(p.get("train_scenario", d.train_scenario)),
+                train_frames=int(p.get("train_frames", d.train_frames)),
+                held_out=int(p.get("held_out", d.held_out)),
+                test_scenarios=tuple(int(s) for s in p.get("test_scenarios", d.test_scenarios)),
+                iou_threshold=float(m.get("iou_threshold", d.iou_threshold)),
+                bootstrap_samples=int(m.get("bootstrap_samples", d.bootstrap_samples)),
+                confidence=float(m.get("confidence", d.confidence)),
+                seed=int(m.get("seed", d.seed)),
+                max_gap_s=float(m.get("max_gap_s", d.max_gap_s)),
+                light_bins=int(m.get("light_bins", d.light_bins)),
+            )
+        except (TypeError, ValueError) as exc:
+            raise PeacError(f"bad value in [protocol] or [metrics] ({exc})", path=source) from None
+        checks = [
+            (out.train_frames >= 1, "protocol.train_frames must be at least 1"),
+            (out.held_out >= 1, "protocol.held_out must be at least 1"),
+            (0 < out.iou_threshold <= 1, "metrics.iou_threshold must be in (0, 1]"),
+            (0 < out.confidence < 1, "metrics.confidence must be in (0, 1)"),
+            (out.bootstrap_samples >= 0, "metrics.bootstrap_samples must be >= 0"),
+            (out.max_gap_s >= 0, "metrics.max_gap_s must be >= 0"),
+            (out.light_bins >= 1, "metrics.light_bins must be at least 1"),
+            (out.train_scenario not in out.test_scenarios, "protocol.test_scenarios must not hold the training scenario"),
+        ]
+        for ok, message in checks:
+            if not ok:
+                raise PeacError(message, path=source)
+        return out
+
+
+def method_params(cfg: dict[str, Any], name: str) -> dict[str, Any]:
+    """The ``[methods.NAME]`` table (empty when the config sets nothing for it)."""
+    return dict(cfg.get("methods", {}).get(name, {}))
+
+
+# --- the split --------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Split:
+    train: tuple[Instance, ...]
+    test: tuple[Instance, ...]
+    rule: str  # how the held-out instances were chosen, for the report
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"train": [list(i) for i in self.train], "test": [list(i) for i in self.test], "rule": self.rule}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "Split":
+        return cls(tuple(tuple(map(int, i)) for i in d["train"]), tuple(tuple(map(int, i)) for i in d["test"]), str(d["rule"]))
+
+    def test_scenarios(self) -> list[int]:
+        return sorted({s for s, _ in self.test})
+
+
+def make_split(instances: Iterable[Instance], protocol: Protocol, where: object = None) -> Split:
+    """Hold out the last ``held_out`` training-scenario instances (the last half when fewer
+    than ``2 * held_out`` exist); every instance of the test scenarios is a test instance."""
+    instances = sorted({(int(s), int(i)) for s, i in instances})
+    own = [x for x in instances if x[0] == protocol.train_scenario]
+    if len(own) < 2:
+        raise PeacError(
+            f"scenario {protocol.train_scenario} has {len(own)} instance(s) here; training and a held-out test need at least 2",
+            path=where,
+        )
+    if len(own) >= 2 * protocol.held_out:
+        k = protocol.held_out
+        rule = f"the last {k} of {len(own)} scenario {protocol.train_scenario} instances held out"
+    else:
+        k = max(1, len(own) // 2)
+        rule = (f"only {len(own)} scenario {protocol.train_scenario} instances (fewer than {2 * protocol.held_out}): "
+                f"the last half ({k}) held out")
+    others = [x for x in instances if x[0] in protocol.test_scenarios]
+    return Split(train=tuple(own[:-k]), test=tuple(own[-k:] + others), rule=rule)
+
+
+# --- the training frames ----------------------------------------------------------------
+def frame_quotas(counts: list[int], total: int) -> list[int]:
+    """Frames to take per instance: equal shares of ``total``, an instance with fewer frames
+    than its share gives the rest to the others (so the sum is min(total, sum(counts)))."""
+    quotas = [0] * len(counts)
+    left = int(total)
+    order = sorted(range(len(counts)), key=lambda i: (counts[i], i))
+    for pos, i in enumerate(order):
+        share = left // (len(order) - pos)
+        quotas[i] = min(counts[i], share)
+        left -= quotas[i]
+    # integer division can leave a remainder; hand it out in instance order
+    for i in range(len(counts)):
+        extra = min(left, counts[i] - quotas[i])
+        quotas[i] += extra
+        left -= extra
+    return quotas
+
+
+def evenly_spaced(n: int, k: int) -> np.ndarray:
+    """``k`` distinct indices of ``range(n)``, one at the centre of each of ``k`` equal stretches."""
+    if k >= n:
+        return np.arange(n)
+    return np.floor((np.arange(k) + 0.5) * n / k).astype(np.int64)
+
+
+def select_training_frames(keys: pd.DataFrame, max_frames: int) -> np.ndarray:
+    """A boolean mask over ``keys`` rows: every proposal of the chosen training frames."""
+    frames = keys[["scenario", "instance", "frame"]].drop_duplicates().sort_values(["scenario", "instance", "frame"])
+    groups = [g["frame"].to_numpy() for _, g in frames.groupby(["scenario", "instance"], sort=True)]
+    names = [k for k, _ in frames.groupby(["scenario", "instance"], sort=True)]
+    quotas = frame_quotas([len(g) for g in groups], max_frames)
+    chosen = pd.DataFrame(
+        [(s, i, int(f)) for (s, i), g, q in zip(names, groups, quotas) for f in g[evenly_spaced(len(g), q)]],
+        columns=["scenario", "instance", "frame"],
+    )
+    chosen["_take"] = True
+    merged = keys[["scenario", "instance", "frame"]].merge(chosen, how="left", on=["scenario", "instance", "frame"])
+    return merged["_take"].notna().to_numpy()

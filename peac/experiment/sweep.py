@@ -1,0 +1,149 @@
+"""``peac sweep``: Fig. 7, cross-validated accuracy over a grid of alpha and beta.
+
+Folds are made of whole Scenario I training instances (never of frames, so a fold never
+validates on frames next to ones it trained on): instance k of the sorted training
+instances goes to fold k mod folds. Each grid point trains on the training frames of the
+other folds and is scored by frame accuracy on the training frames of the held-out fold,
+averaged per instance, then over instances.
+
+OUT/ receives ``fig7_sweep.csv`` (one row per grid point), ``fig7_sweep_folds.csv`` (one
+row per grid point and validation instance) and ``figures/fig7_sweep.png``; when OUT is
+a report folder, its ``report.md`` is rendered again with Fig. 7 in it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from peac.errors import PeacError
+from peac.evaluate import metrics
+from peac.evaluate.figures import draw_sweep
+from peac.evaluate.names import FIGURES_DIR, RESULTS_FILE, SWEEP_CSV, SWEEP_FOLDS_CSV
+from peac.evaluate.report import render_report
+from peac.evaluate.tables import write_csv
+from peac.experiment.data import MethodInputs, cached_instances, load_training_set, resolve_cache_dir, subset
+from peac.experiment.evaluation import ROW_COLUMNS
+from peac.experiment.progress import progress_bar
+from peac.experiment.protocol import Protocol, make_split, method_params
+
+
+@dataclass
+class SweepResult:
+    out_dir: Path
+    grid: pd.DataFrame
+    best: dict[str, float]
+
+
+def sweep_settings(cfg: dict[str, Any], where: str = "experiment config") -> tuple[str, list[float], list[float], int]:
+    s = cfg.get("sweep", {})
+    try:
+        method = str(s.get("method", "ROPA"))
+        alphas = [float(a) for a in s.get("alphas", [0.01, 0.1, 1.0])]
+        betas = [float(b) for b in s.get("betas", [0.01, 0.1, 1.0])]
+        folds = int(s.get("folds", 3))
+    except (TypeError, ValueError) as exc:
+        raise PeacError(f"bad value in [sweep] ({exc})", path=where) from None
+    if not alphas or not betas or min(alphas + betas) <= 0:
+        raise PeacError("[sweep] alphas and betas must be non-empty lists of positive numbers", path=where)
+    if folds < 2:
+        raise PeacError("[sweep] folds must be at least 2", path=where)
+    return method, alphas, betas, folds
+
+
+def assign_folds(instances: list[tuple[int, int]], folds: int) -> list[list[tuple[int, int]]]:
+    """Round-robin over the sorted instances; at most one fold per instance."""
+    instances = sorted(instances)
+    k = min(folds, len(instances))
+    return [instances[f::k] for f in range(k)]
+
+
+def sweep(
+    cache: str | Path,
+    out: str | Path,
+    cfg: dict[str, Any],
+    feature_config_path: str | Path | None = None,
+    progress: bool = True,
+) -> SweepResult:
+    from baselines.registry import get_method
+    protocol = Protocol.from_config(cfg)
+    name, alphas, betas, n_folds = sweep_settings(cfg)
+    cache_dir = resolve_cache_dir(cache, feature_config_path)
+    split = make_split(cached_instances(cache_dir), protocol, where=cache_dir)
+    if len(split.train) < 2:
+        raise PeacError(f"cross-validation by instance needs at least 2 training instances, the split has {len(split.train)}",
+                        path=cache_dir)
+    folds = assign_folds(list(split.train), n_folds)
+    cls = get_method(name)
+    base = method_params(cfg, name)
+    features = load_training_set(cache_dir, split.train, protocol.train_frames)
+    inst_of_row = list(zip(features.keys["scenario"].to_numpy(), features.keys["instance"].to_numpy()))
+    fold_of_row = np.empty(len(inst_of_row), dtype=np.int64)
+    lookup = {inst: f for f, members in enumerate(folds) for inst in members}
+    fold_of_row[:] = [lookup[(int(s), int(i))] for s, i in inst_of_row]
+    inputs = MethodInputs(cache_root=Path(cache_dir).parent)
+
+    fast = _shares_statistics(cls)
+    records = []
+    with progress_bar(progress, f"sweep {name}", total=len(alphas) * len(betas) * len(folds)) as bar:
+        if fast:
+            bar.describe(f"sweep: {len(folds)} folds x ({len(alphas)} W + {len(betas)} V solves)")
+            margins = _ropa_margins(cls, {**cls.defaults, **base}, features, fold_of_row, alphas, betas)
+        for f in range(len(folds)):
+            valid_part = subset(features, fold_of_row == f)
+            rows = valid_part.keys[ROW_COLUMNS].copy()
+            if not fast:
+                train_part = subset(features, fold_of_row != f)
+            for alpha in alphas:
+                for beta in betas:
+                    if fast:
+                        rows["score"] = margins[f][(alpha, beta)]
+                    else:
+                        bar.describe(f"sweep fold {f + 1} alpha={alpha:g} beta={beta:g}")
+                        method = cls(**{**base, "alpha": alpha, "beta": beta})
+                        method.fit(inputs(train_part, cls.consumes))
+                        rows["score"] = method.score(inputs(valid_part, cls.consumes))
+                    frames = metrics.frame_decisions(rows, protocol.iou_threshold)
+                    for (s, i), g in frames.groupby(["scenario", "instance"], sort=True):
+                        records.append({"alpha": alpha, "beta": beta, "fold": f + 1, "scenario": int(s), "instance": int(i),
+                                        "n_frames": int(len(g)), "frame_accuracy": float(g["correct"].mean())})
+                    bar.advance()
+
+    per_fold = pd.DataFrame.from_records(records).sort_values(["alpha", "beta", "scenario", "instance"], kind="stable")
+    grid = (
+        per_fold.groupby(["alpha", "beta"], sort=True)["frame_accuracy"]
+        .agg(frame_accuracy="mean", std=lambda v: float(np.std(v, ddof=1)) if len(v) > 1 else 0.0, n_instances="count")
+        .reset_index()
+    )
+    grid.insert(0, "method", name)
+    grid["folds"] = len(folds)
+    out = Path(out)
+    write_csv(out / SWEEP_FOLDS_CSV, per_fold.reset_index(drop=True))
+    write_csv(out / SWEEP_CSV, grid)
+    draw_sweep(out / SWEEP_CSV, out / FIGURES_DIR / "fig7_sweep.png")
+    if (out / RESULTS_FILE).is_file():
+        render_report(out)
+    top = grid.loc[grid["frame_accuracy"].idxmax()]
+    return SweepResult(out_dir=out, grid=grid, best={"alpha": float(top["alpha"]), "beta": float(top["beta"]),
+                                                     "frame_accuracy": float(top["frame_accuracy"])})
+
+
+def _shares_statistics(cls) -> bool:
+    """Whether ``cls`` is ROPA itself (rule (5) with calibration on its modality blocks), whose
+    grid can share one data pass per fold (``sweep_ropa``)."""
+    from baselines.linear import RuleFiveMethod
+
+    return issubclass(cls, RuleFiveMethod) and cls.calibrate and bool(cls.modalities) and cls.consumes == "features"
+
+
+def _ropa_margins(cls, params, features, fold_of_row, alphas, betas):
+    from baselines.base import select_modalities
+    from peac.experiment.sweep_ropa import ropa_cv_margins
+
+    X, layout = select_modalities(features, cls.modalities)
+    return ropa_cv_margins(X, features.y, features.E, fold_of_row, [tuple(m) for m in layout], alphas, betas,
+                           tol=float(params["tol"]), max_iter=int(params["max_iter"]))

@@ -1,0 +1,83 @@
+"""The alpha-beta grid of ROPA over cross-validation folds, with the data work shared.
+
+Objective (4) splits into a W part that depends on alpha only and a V part that depends
+on beta only, and both are solved from statistics of the data (X^T X or the per-modality
+Gram matrices, X^T (Y - 1 b^T), E^T E, E^T G). So per fold W is solved once per alpha and
+V once per beta, and every (alpha, beta) is scored from those: |alphas| + |betas| solves
+instead of |alphas| x |betas| fits. In the primal form (training rows >= d) the
+statistics are sums over rows: each fold's block is formed once, and a fold's training
+statistics are the total minus its own block, so X^T X costs one pass over the data for
+the whole sweep. The margins are those ``ROPA(alpha, beta).fit`` gives (a parity test
+pins it).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def _block_statistics(X, y, E, layout):
+    """Additive statistics of some rows: X^T X, X^T Y, X^T 1, Y^T 1, n, E^T E, E^T G, ||G||^2."""
+    from ropa import solver
+
+    Y, _ = solver.label_residuals(y, 2)
+    ws, vs = solver.data_statistics(X, Y, E, layout, "primal", True)  # Y uncentred: X^T Y, made exact below
+    return {"A": ws.A, "XtY": ws.XtR, "Xt1": np.asarray(X, dtype=np.float64).sum(axis=0), "ysum": Y.sum(axis=0),
+            "n": len(y), "EtE": vs.EtE, "EtG": vs.EtG, "gsq": vs.gsq}
+
+
+def _training_statistics(blocks: list[dict], skip: int):
+    """W and V statistics of every block but ``skip``, with the label means b of those rows."""
+    from ropa import solver
+
+    keep = [b for k, b in enumerate(blocks) if k != skip]
+    tot = {key: sum(b[key] for b in keep) for key in keep[0]}
+    b = tot["ysum"] / tot["n"]
+    XtR = tot["XtY"] - np.outer(tot["Xt1"], b)                 # X^T (Y - 1 b^T)
+    rtr = tot["ysum"] * (1 - 2 * b) + tot["n"] * b ** 2        # ||y_i - b_i||^2 for one-hot y
+    ws = solver.WStatistics("primal", XtR, rtr, A=tot["A"])
+    vs = solver.VStatistics(EtE=tot["EtE"], EtG=tot["EtG"], gsq=float(tot["gsq"]))
+    return ws, vs, b
+
+
+def ropa_cv_margins(X, y, E, fold_of_row, modalities, alphas, betas, tol: float, max_iter: int, progress=None):
+    """fold -> {(alpha, beta): rule (5) margins (score_person - score_other) of that fold's rows},
+    each from a model trained on the other folds."""
+    from ropa import GroupLayout, ROPA
+    from ropa import solver
+
+    eps = float(ROPA().eps)
+    X = np.asarray(X)
+    y = np.asarray(y, dtype=np.int64)
+    E = np.asarray(E, dtype=np.float64)
+    d = X.shape[1]
+    layout = GroupLayout.from_modalities(modalities, d)
+    folds = sorted(int(f) for f in np.unique(fold_of_row))
+    rows = {f: np.flatnonzero(fold_of_row == f) for f in folds}
+    primal = all(len(y) - len(rows[f]) >= d for f in folds)  # the form ROPA(solver="auto") picks
+    blocks = [_block_statistics(X[rows[f]], y[rows[f]], E[rows[f]], layout) for f in folds] if primal else None
+
+    out = {}
+    for k, f in enumerate(folds):
+        if progress is not None:
+            progress(f)
+        if primal:
+            ws, vs, b = _training_statistics(blocks, k)
+        else:
+            train = np.flatnonzero(fold_of_row != f)
+            Y, b = solver.label_residuals(y[train], 2)
+            ws, vs = solver.data_statistics(X[train], Y - b, E[train], layout, "dual", True)
+        Xv = np.asarray(X[rows[f]], dtype=np.float64)
+        Ev = E[rows[f]]
+        Vs = {beta: solver.solve_v(vs, float(beta), tol, max_iter, eps).value for beta in betas}
+        grid = {}
+        for alpha in alphas:
+            W = solver.solve_w(ws, layout, float(alpha), tol, max_iter, eps).value
+            w = W[:, 1] - W[:, 0]                               # the margin's weights
+            base = Xv @ w + (b[1] - b[0])
+            for beta in betas:
+                V = Vs[beta]                                    # (s, d)
+                calib = sum(Ev[:, p] * (Xv @ (V[p] * w)) for p in range(V.shape[0]))
+                grid[(alpha, beta)] = base + calib              # x^T ((1 + V^T e) * w) + b_1 - b_0
+        out[f] = grid
+    return out

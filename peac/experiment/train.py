@@ -1,0 +1,175 @@
+"""``peac train``: fit the selected methods on the Scenario I training split.
+
+RUN/ receives
+- ``models/<NAME>/``: each trained method (``Method.save``);
+- ``run.json``: what eval needs and checks: the feature config hash and modality layout
+  trained on, the split, the number of training frames and rows, and per method whether it
+  was trained or why not;
+- ``config.json``: the exact experiment config used (defaults, file and ``--set`` merged);
+- ``training_log.json``: per method the solver's figures (objective per iteration,
+  iterations) and the wall time; the only file of a run with timings in it.
+"""
+
+from __future__ import annotations
+
+import shutil
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable
+
+from peac.atomic import write_json
+from peac.errors import PeacError
+from peac.experiment.data import MethodInputs, cached_instances, data_source, dataset_root, load_training_set, resolve_cache_dir
+from peac.experiment.progress import progress_bar
+from peac.experiment.protocol import Protocol, make_split, method_params
+
+RUN_FILE = "run.json"
+CONFIG_FILE = "config.json"
+LOG_FILE = "training_log.json"
+MODELS_DIR = "models"
+RUN_FORMAT = 1
+YOLO_PARAM = "weights"
+
+
+@dataclass
+class TrainResult:
+    run_dir: Path
+    trained: list[str] = field(default_factory=list)
+    not_run: dict[str, str] = field(default_factory=dict)
+    seconds: dict[str, float] = field(default_factory=dict)
+    train_frames: int = 0
+    train_rows: int = 0
+
+
+def choose_methods(names: Iterable[str] | None) -> list[str]:
+    """The registry names asked for (all registered ones by default), in Table-1 order."""
+    from baselines.registry import get_method, load_methods
+
+    registry = list(load_methods())
+    if not names:
+        return registry
+    asked = []
+    for n in names:
+        for part in str(n).split(","):
+            if part.strip():
+                get_method(part.strip())  # an unknown name is a PeacError listing the known ones
+                asked.append(part.strip())
+    return [n for n in registry if n in asked]
+
+
+def params_for(cfg: dict[str, Any], name: str, yolo_weights: str | Path | None) -> dict[str, Any]:
+    """``[methods.NAME]`` plus, for a method that takes ``weights``, the ``--yolo-weights`` file."""
+    from baselines.registry import get_method
+
+    params = method_params(cfg, name)
+    if yolo_weights is not None and YOLO_PARAM in get_method(name).defaults:
+        params[YOLO_PARAM] = str(Path(yolo_weights).resolve())
+    return params
+
+
+def train(
+    cache: str | Path,
+    out: str | Path,
+    cfg: dict[str, Any],
+    methods: Iterable[str] | None = None,
+    feature_config_path: str | Path | None = None,
+    yolo_weights: str | Path | None = None,
+    progress: bool = True,
+) -> TrainResult:
+    """Train ``methods`` (default: every registered one) and write RUN/ as described above."""
+    from baselines.registry import get_method
+    protocol = Protocol.from_config(cfg)
+    cache_dir = resolve_cache_dir(cache, feature_config_path)
+    split = make_split(cached_instances(cache_dir), protocol, where=cache_dir)
+    names = choose_methods(methods)
+    run_dir = Path(out)
+
+    features = load_training_set(cache_dir, split.train, protocol.train_frames)
+    n_frames = int(features.keys[["scenario", "instance", "frame"]].drop_duplicates().shape[0])
+    inputs = MethodInputs(cache_root=Path(cache_dir).parent)
+
+    models = run_dir / MODELS_DIR
+    (run_dir / RUN_FILE).unlink(missing_ok=True)  # until this run is complete, RUN/ is not a run
+    result = TrainResult(run_dir=run_dir, train_frames=n_frames, train_rows=int(len(features.y)))
+    status: dict[str, dict[str, Any]] = {}
+    logs: dict[str, Any] = {}
+    with progress_bar(progress, "training", total=len(names)) as bar:
+        for name in names:
+            bar.describe(f"training {name}")
+            cls = get_method(name)
+            params = params_for(cfg, name, yolo_weights)
+            method = cls(**params)
+            reason = cls.availability({**cls.defaults, **params})
+            target = models / name
+            if target.exists():
+                shutil.rmtree(target)  # a model left by an earlier run must not outlive this one
+            if reason:
+                result.not_run[name] = reason
+                status[name] = {"status": "not run", "reason": reason, "display_name": method.display_name}
+                bar.advance()
+                continue
+            start = time.perf_counter()
+            method.fit(inputs(features, cls.consumes))
+            seconds = time.perf_counter() - start
+            method.save(target)
+            result.trained.append(name)
+            result.seconds[name] = seconds
+            status[name] = {"status": "trained", "reason": "", "display_name": method.display_name}
+            logs[name] = {"seconds": seconds, **_solver_log(method)}
+            bar.advance()
+
+    write_json(run_dir / CONFIG_FILE, cfg)
+    write_json(run_dir / LOG_FILE, {"methods": logs})
+    write_json(run_dir / RUN_FILE, {
+        "format": RUN_FORMAT,
+        "feature_config_hash": features.config_hash,
+        "modalities": [list(m) for m in features.modalities],
+        "cache_dir": str(Path(cache_dir).resolve()),
+        "dataset_root": str(dataset_root(features) or ""),
+        "source": data_source(features),
+        "split": split.as_dict(),
+        "train_frames": n_frames,
+        "train_rows": int(len(features.y)),
+        "methods": status,
+        "method_order": names,  # JSON keys are sorted; this keeps Table-1 order
+        "yolo_weights": str(Path(yolo_weights).resolve()) if yolo_weights else "",
+    })
+    return result
+
+
+def _solver_log(method) -> dict[str, Any]:
+    """The method's own log, plus the objective per iteration of a ROPA-based model."""
+    log = dict(method.training_log())
+    model = getattr(method, "model_", None)
+    if model is not None and "objective" not in log and getattr(model, "objective_", None) is not None:
+        log["objective"] = [float(v) for v in model.objective_]
+    return log
+
+
+def read_run(run_dir: str | Path) -> dict[str, Any]:
+    """RUN/run.json; a folder that is not a finished run is a PeacError."""
+    import json
+
+    path = Path(run_dir) / RUN_FILE
+    try:
+        run = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise PeacError("not a trained run (run.json missing; run `peac train` first)", path=run_dir) from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise PeacError(f"not valid JSON ({exc})", path=path) from None
+    if not isinstance(run, dict) or run.get("format") != RUN_FORMAT:
+        raise PeacError(f"run format {run.get('format') if isinstance(run, dict) else None!r}, this peac reads {RUN_FORMAT}", path=path)
+    return run
+
+
+def read_run_config(run_dir: str | Path) -> dict[str, Any]:
+    import json
+
+    path = Path(run_dir) / CONFIG_FILE
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise PeacError("run has no config.json (run `peac train` again)", path=run_dir) from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise PeacError(f"not valid JSON ({exc})", path=path) from None

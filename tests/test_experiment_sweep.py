@@ -1,0 +1,41 @@
+"""The shared-statistics ROPA grid gives the margins ROPA's own fit and rule (5) give."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from baselines.base import MethodData
+from baselines.linear import ROPAMethod
+from peac.cache import FeatureSet
+from peac.experiment.data import subset
+from peac.experiment.sweep_ropa import ropa_cv_margins
+
+LAYOUT = [("HOG", "color", 5), ("LBP", "color", 4), ("GIST", "color", 3),
+          ("HOG-D", "depth", 4), ("LBP-D", "depth", 3), ("GIST-D", "depth", 2)]
+
+
+def feature_set(n, seed):
+    rng = np.random.default_rng(seed)
+    d = sum(w for _, _, w in LAYOUT)
+    y = (rng.random(n) < 0.3).astype(np.int64)
+    E = rng.random((n, 1))
+    X = (rng.normal(size=(n, d)) + np.outer(y * (0.5 + E[:, 0]), np.linspace(1, -1, d))).astype(np.float32)
+    keys = pd.DataFrame({"label": y, "lux_norm": E[:, 0]})
+    return FeatureSet(X=X, y=y, E=E, keys=keys, modalities=LAYOUT, config_hash="feedfacecafe", meta={})
+
+
+@pytest.mark.parametrize("n", [600, 27])  # primal (training rows >= d: shared blocks) and dual (n < d) forms
+def test_cv_margins_match_separate_fits(n):
+    fs = feature_set(n, 1)
+    fold_of_row = np.arange(n) % 3
+    alphas, betas = [0.01, 0.5], [0.1, 2.0]
+    grid = ropa_cv_margins(fs.X, fs.y, fs.E, fold_of_row, LAYOUT, alphas, betas, tol=1e-10, max_iter=300)
+    assert sorted(grid) == [0, 1, 2]
+    for f in range(3):
+        train, valid = subset(fs, fold_of_row != f), subset(fs, fold_of_row == f)
+        for alpha in alphas:
+            for beta in betas:
+                method = ROPAMethod(alpha=alpha, beta=beta, tol=1e-10, max_iter=300).fit(MethodData(train))
+                np.testing.assert_allclose(grid[f][(alpha, beta)], method.score(MethodData(valid)), rtol=1e-4, atol=1e-5)

@@ -1,0 +1,85 @@
+"""The whole pipeline through the command line on the `mini` synthetic preset:
+synthesize, check, extract, train, eval, sweep (`peac reproduce`), then a rerun that skips
+every stage, and `peac eval` again into another folder with byte-identical results.
+
+Methods are limited to the fast ones (ROPA, a single-modality baseline, the pretrained
+HOG-SVM on whole frames, and YOLO without weights, which must keep its row as not run);
+the slower baselines have their own tests.
+"""
+
+from __future__ import annotations
+
+import json
+
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+import cli.main  # noqa: F401  (registers every command)
+from cli.app import app
+
+METHODS = "ROPA,HOG,YOLO,HOG-SVM"
+TABLE1_COLUMNS = ["method", "display_name", "status", "reason"] + [
+    f"scenario{s}_{k}" for s in (1, 2, 3) for k in ("mean_pct", "ci_low_pct", "ci_high_pct", "instances")
+] + ["paper_scenario1_pct", "paper_scenario2_pct", "paper_scenario3_pct"]
+
+
+@pytest.mark.slow
+def test_reproduce_mini_end_to_end(tmp_path):
+    runner = CliRunner()
+    # a 2 x 2 grid keeps the sweep short; the shipped 3 x 3 grid runs in `make reproduce`
+    args = ["reproduce", "--out", str(tmp_path), "--preset", "mini", "--jobs", "2", "--methods", METHODS,
+            "--set", "sweep.alphas=[0.1, 1.0]", "--set", "sweep.betas=[0.1, 1.0]"]
+    first = runner.invoke(app, args)
+    assert first.exit_code == 0, first.output
+    rep = tmp_path / "reports" / "synthetic-mini"
+
+    table = pd.read_csv(rep / "table1.csv", keep_default_na=False, na_values=[""])
+    assert list(table.columns) == TABLE1_COLUMNS
+    assert table["method"].tolist() == ["ROPA", "HOG", "YOLO", "HOG-SVM"]  # Table-1 order
+    yolo = table.set_index("method").loc["YOLO"]
+    assert yolo["status"] == "not run" and "--yolo-weights" in yolo["reason"]
+    ropa = table.set_index("method").loc["ROPA"]
+    assert ropa["status"] == "ok" and ropa["paper_scenario1_pct"] == 96.91
+    for s in (1, 2, 3):
+        assert ropa[f"scenario{s}_instances"] >= 1
+        assert 0 <= ropa[f"scenario{s}_ci_low_pct"] <= ropa[f"scenario{s}_mean_pct"] <= ropa[f"scenario{s}_ci_high_pct"] <= 100
+
+    per = pd.read_csv(rep / "per_instance.csv")
+    assert list(per.columns) == ["method", "scenario", "instance", "n_frames", "n_person_frames", "n_proposals",
+                                 "frame_accuracy", "proposal_accuracy", "balanced_accuracy", "losses", "longest_gap_s"]
+    assert set(per["method"]) == {"ROPA", "HOG", "HOG-SVM"}
+    results = json.loads((rep / "results.json").read_text())
+    assert results["source"] == "synthetic"
+    assert results["split"]["train"] == [[1, 1], [1, 2]]  # mini: 4 instances of Scenario I, the last half held out
+
+    weights = sorted((rep / "weights").glob("*.csv"))
+    assert [p.name for p in weights][:2] == ["scenario1_instance03.csv", "scenario1_instance04.csv"]
+    assert list(pd.read_csv(weights[0]).columns) == ["frame", "timestamp_s", "lux", "lux_norm", "color_weight", "depth_weight"]
+    assert list(pd.read_csv(rep / "fig6_modalities.csv").columns) == ["modality", "sensor", "importance", "calibration"]
+    assert list(pd.read_csv(rep / "accuracy_vs_light.csv").columns) == ["method", "lux_low", "lux_high", "n_frames", "frame_accuracy"]
+    sweep = pd.read_csv(rep / "fig7_sweep.csv")
+    assert list(sweep.columns) == ["method", "alpha", "beta", "frame_accuracy", "std", "n_instances", "folds"]
+    assert sweep[["alpha", "beta"]].values.tolist() == [[0.1, 0.1], [0.1, 1.0], [1.0, 0.1], [1.0, 1.0]]
+    for png in ("weights_scenario1", "weights_scenario2", "weights_scenario3", "fig6_modalities", "accuracy_vs_light", "fig7_sweep"):
+        assert (rep / "figures" / f"{png}.png").is_file(), png
+    report = (rep / "report.md").read_text()
+    assert "Computed on **synthetic** data" in report and "![Fig. 7](figures/fig7_sweep.png)" in report
+
+    again = runner.invoke(app, args)
+    assert again.exit_code == 0, again.output
+    for stage in ("synthesize", "check", "extract", "train", "eval", "sweep"):
+        assert f"stage {stage}: up to date, skipped" in again.output
+
+    cache = tmp_path / "cache" / "synthetic-mini"
+    other = tmp_path / "again"
+    ev = runner.invoke(app, ["eval", "--run", str(tmp_path / "runs" / "synthetic-mini"), "--cache", str(cache), "--out", str(other)])
+    assert ev.exit_code == 0, ev.output
+    assert "Table 1" in ev.output
+    for name in ("table1.csv", "results.json", "per_instance.csv", "fig6_modalities.csv", "accuracy_vs_light.csv",
+                 "weights/scenario2_instance01.csv"):
+        assert (other / name).read_bytes() == (rep / name).read_bytes(), name
+
+    stale = runner.invoke(app, ["eval", "--run", str(tmp_path / "runs" / "synthetic-mini"), "--cache", str(tmp_path / "nocache"),
+                                "--out", str(other)])
+    assert stale.exit_code == 2 and "no such feature cache folder" in stale.output and "Traceback" not in stale.output

@@ -1,0 +1,144 @@
+"""Table 1 and report.md writers on hand-made results; figures redrawn from CSVs alone."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from peac.atomic import write_json, write_text
+from peac.evaluate.figures import redraw
+from peac.evaluate.report import render_report
+from peac.evaluate.tables import table1, table1_markdown, write_csv
+
+
+def summary(mean, lo, hi, n=5):
+    stat = {"mean": mean, "std": 0.01, "ci_low": lo, "ci_high": hi}
+    return {"n_instances": n, "frame_accuracy": stat, "proposal_accuracy": stat, "balanced_accuracy": stat,
+            "losses": {**stat, "mean": 1.5, "total": 3}, "longest_gap_s": {**stat, "mean": 2.0, "max": 4.25}}
+
+
+SUMMARIES = {"ROPA": {1: summary(0.9, 0.85, 0.95), 2: summary(0.8, 0.7, 0.9), 3: summary(0.5, 0.25, 0.75, 1)}}
+STATUS = {
+    "ROPA": {"status": "trained", "reason": "", "display_name": "ROPA"},
+    "YOLO": {"status": "not run", "reason": "no weights supplied: pass --yolo-weights FILE", "display_name": "YOLO"},
+}
+PAPER = {"ROPA": [96.91, 89.72, 79.17], "YOLO": [88.13, 77.65, 47.08]}
+
+
+def test_table1_columns_and_values():
+    t = table1(SUMMARIES, STATUS, PAPER)
+    assert list(t.columns) == [
+        "method", "display_name", "status", "reason",
+        "scenario1_mean_pct", "scenario1_ci_low_pct", "scenario1_ci_high_pct", "scenario1_instances",
+        "scenario2_mean_pct", "scenario2_ci_low_pct", "scenario2_ci_high_pct", "scenario2_instances",
+        "scenario3_mean_pct", "scenario3_ci_low_pct", "scenario3_ci_high_pct", "scenario3_instances",
+        "paper_scenario1_pct", "paper_scenario2_pct", "paper_scenario3_pct",
+    ]
+    ropa, yolo = t.iloc[0], t.iloc[1]
+    assert (ropa["scenario1_mean_pct"], ropa["scenario1_ci_low_pct"], ropa["scenario1_ci_high_pct"]) == pytest.approx((90, 85, 95))
+    assert ropa["scenario3_instances"] == 1 and ropa["paper_scenario2_pct"] == 89.72
+    assert yolo["status"] == "not run" and yolo["reason"].startswith("no weights")
+    assert np.isnan(yolo["scenario1_mean_pct"]) and yolo["paper_scenario3_pct"] == 47.08
+
+
+def test_table1_csv_bytes(tmp_path):
+    write_csv(tmp_path / "t.csv", table1(SUMMARIES, STATUS, PAPER))
+    lines = (tmp_path / "t.csv").read_bytes().decode().split("\n")
+    assert lines[1] == ("ROPA,ROPA,ok,,90.000000,85.000000,95.000000,5,80.000000,70.000000,90.000000,5,"
+                        "50.000000,25.000000,75.000000,1,96.910000,89.720000,79.170000")
+    assert lines[2] == ("YOLO,YOLO,not run,no weights supplied: pass --yolo-weights FILE,,,,0,,,,0,,,,0,"
+                        "88.130000,77.650000,47.080000")
+    assert lines[3] == "" and "\r" not in "".join(lines)
+
+
+def test_table1_markdown():
+    md = table1_markdown(table1(SUMMARIES, STATUS, PAPER)).splitlines()
+    assert md[0] == "| Method | I (this run) | II (this run) | III (this run) | I (paper) | II (paper) | III (paper) |"
+    assert md[2] == "| ROPA | 90.00 [85.0, 95.0] | 80.00 [70.0, 90.0] | 50.00 [25.0, 75.0] | 96.91 | 89.72 | 79.17 |"
+    assert md[3] == "| YOLO | not run: no weights supplied: pass --yolo-weights FILE |  |  | 88.13 | 77.65 | 47.08 |"
+
+
+def test_a_method_missing_from_the_paper_gets_dashes():
+    t = table1({"Fusion": SUMMARIES["ROPA"]}, {"Fusion": STATUS["ROPA"] | {"display_name": "Fusion"}}, PAPER)
+    assert table1_markdown(t).splitlines()[2].endswith("| - | - | - |")
+
+
+def hand_made_report(tmp_path, source="recorded"):
+    rep = tmp_path / "report"
+    results = {
+        "source": source, "dataset_root": "/data/peac", "feature_config_hash": "abcdefabcdef",
+        "modalities": [["HOG", "color", 3], ["HOG-D", "depth", 2]],
+        "protocol": {"train_scenario": 1, "train_frames": 4000, "metrics": {"iou_threshold": 0.5, "max_gap_s": 1.0}},
+        "split": {"train": [[1, 1], [1, 2]], "test": [[1, 3], [2, 1], [3, 1]], "rule": "the last half (1) held out"},
+        "train_frames": 40, "train_rows": 120, "weights_method": "ROPA",
+        "method_order": ["ROPA", "YOLO"],
+        "methods": {
+            "ROPA": {"status": "trained", "reason": "", "display_name": "ROPA",
+                     "scenarios": {str(k): v for k, v in SUMMARIES["ROPA"].items()}},
+            "YOLO": {"status": "not run", "reason": STATUS["YOLO"]["reason"], "display_name": "YOLO", "scenarios": {}},
+        },
+    }
+    write_json(rep / "results.json", results)
+    write_text(rep / "table1.md", table1_markdown(table1(SUMMARIES, STATUS, PAPER)))
+    t = np.arange(0, 4, 0.25)
+    write_csv(rep / "weights" / "scenario1_instance03.csv", pd.DataFrame({
+        "frame": np.arange(len(t)), "timestamp_s": t, "lux": 10 ** t, "lux_norm": t / 4,
+        "color_weight": t / 4, "depth_weight": 1 - t / 4}))
+    write_csv(rep / "fig6_modalities.csv", pd.DataFrame({
+        "modality": ["HOG", "HOG-D"], "sensor": ["color", "depth"], "importance": [0.7, 0.3], "calibration": [0.2, 0.8]}))
+    write_csv(rep / "accuracy_vs_light.csv", pd.DataFrame({
+        "method": ["ROPA"] * 2, "lux_low": [0.0, 0.5], "lux_high": [0.5, 1.0], "n_frames": [10, 0],
+        "frame_accuracy": [0.7, np.nan]}))
+    return rep
+
+
+def test_report_says_what_data_it_was_computed_on(tmp_path):
+    rep = hand_made_report(tmp_path, "recorded")
+    redraw(rep)
+    text = render_report(rep).read_text()
+    assert "Computed on **recorded** data" in text
+    assert "| ROPA | 90.00 [85.0, 95.0] |" in text
+    assert "- YOLO: no weights supplied: pass --yolo-weights FILE" in text
+    assert "| ROPA | I | 90.00 | 90.00 | 90.00 | 1.50 | 4.2 |" in text
+    for fig in ("figures/weights_scenario1.png", "figures/fig6_modalities.png", "figures/accuracy_vs_light.png"):
+        assert f"]({fig})" in text and (rep / fig).is_file()
+    assert "Fig. 7" not in text  # no sweep yet
+    synthetic = render_report(hand_made_report(tmp_path / "s", "synthetic")).read_text()
+    assert "Computed on **synthetic** data" in synthetic and "not measurements of the recorded" in synthetic
+
+
+def test_sweep_results_join_the_report(tmp_path):
+    rep = hand_made_report(tmp_path)
+    write_csv(rep / "fig7_sweep.csv", pd.DataFrame({
+        "method": "ROPA", "alpha": [0.1, 0.1, 1.0, 1.0], "beta": [0.1, 1.0, 0.1, 1.0],
+        "frame_accuracy": [0.9, 0.8, 0.7, 0.6], "std": 0.01, "n_instances": 5, "folds": 3}))
+    redraw(rep)
+    text = render_report(rep).read_text()
+    assert "![Fig. 7](figures/fig7_sweep.png)" in text
+    assert "Best cross-validated frame accuracy 90.00% at alpha = 0.1, beta = 0.1" in text
+
+
+def test_redraw_needs_only_the_csvs(tmp_path):
+    rep = hand_made_report(tmp_path)
+    (rep / "results.json").unlink()  # figures do not need the results, only their CSVs
+    written = sorted(p.name for p in redraw(rep))
+    assert written == ["accuracy_vs_light.png", "fig6_modalities.png", "weights_scenario1.png"]
+    for name in written:
+        assert (rep / "figures" / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_report_without_results_is_refused(tmp_path):
+    from peac.errors import PeacError
+
+    with pytest.raises(PeacError, match="no results.json"):
+        render_report(tmp_path)
+
+
+def test_results_json_round_trip_is_stable(tmp_path):
+    rep = hand_made_report(tmp_path)
+    first = (rep / "results.json").read_bytes()
+    write_json(rep / "results.json", json.loads(first))
+    assert (rep / "results.json").read_bytes() == first
