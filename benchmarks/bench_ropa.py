@@ -3,10 +3,16 @@
 Figures (each printed with the ratio it is held to):
 - training on a Scenario-I-sized problem (4,000 frames x 32 proposals = 128,000 rows,
   d = 5,308 with the default widths): fit to tol <= 3x forming X^T X once in float64;
+- the toolkit's everyday sizes, each against forming X^T X of the same X: the mini
+  preset's training split (1,952 rows, all six modalities; n < d, the dual form) with and
+  without calibration, and single-modality fits (1,952 x 1,386 and x 756, primal);
 - against CVXPY (n = 2,000, d = 300): >= 100x faster, same objective;
-- one frame's 32 proposals <= 0.2 ms on one core; batched scoring >= 1e6 proposals/s.
-Times are medians of repeats. Sizes can be reduced with PEAC_BENCH_ROPA_ROWS (rows of the
-training problem) for a quick look; the held ratios refer to the full size.
+- one frame's 32 proposals <= 0.2 ms on one core; batched scoring >= 1e6 proposals/s,
+  printed next to the memory floor (one matrix-vector pass over the same float32 rows).
+Times are medians of repeats, wall clock with the CPU time beside it (on a shared machine
+the wall clock includes waiting for a core). Sizes can be reduced with
+PEAC_BENCH_ROPA_ROWS (rows of the training problem) for a quick look; the held ratios
+refer to the full size.
 """
 
 from __future__ import annotations
@@ -54,12 +60,18 @@ def features(n_rows: int, modalities=WIDTHS, seed: int = 0):
 
 
 def _median_time(fn, repeats: int) -> float:
-    times = []
+    return _median_times(fn, repeats)[0]
+
+
+def _median_times(fn, repeats: int) -> tuple[float, float]:
+    """Median wall-clock and median CPU seconds of ``repeats`` calls."""
+    wall, cpu = [], []
     for _ in range(repeats):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         fn()
-        times.append(time.perf_counter() - t)
-    return statistics.median(times)
+        wall.append(time.perf_counter() - t)
+        cpu.append(time.process_time() - c)
+    return statistics.median(wall), statistics.median(cpu)
 
 
 def _line(label: str, value: str, held: str, ok: bool) -> None:
@@ -69,19 +81,42 @@ def _line(label: str, value: str, held: str, ok: bool) -> None:
 def bench_training(n_rows: int) -> dict:
     X, y, E = features(n_rows)
     t_gram = [_median_time(lambda: gram(X), 1)]
-    start = time.perf_counter()
+    start, start_cpu = time.perf_counter(), time.process_time()
     model = ROPA(alpha=0.1, beta=0.1, tol=1e-8, max_iter=500).fit(X, y, E, modalities=WIDTHS)
-    t_fit = time.perf_counter() - start
+    t_fit, t_fit_cpu = time.perf_counter() - start, time.process_time() - start_cpu
     t_gram.append(_median_time(lambda: gram(X), 1))
     g = statistics.median(t_gram)
     info = model.solver_info_
     print(f"  training problem: n = {n_rows:,}, d = {X.shape[1]:,}, float32 X; {info['form']} form, "
           f"W {model.n_iter_W_} iterations ({info['n_factorizations']} Cholesky, {info['n_cg_iterations']} CG steps), "
           f"V {model.n_iter_V_} iterations; data pass {model.fit_time_['statistics_s']:.1f} s, "
-          f"W iterations {model.fit_time_['W_s']:.1f} s", flush=True)
+          f"W iterations {model.fit_time_['W_s']:.1f} s; fit CPU time {t_fit_cpu:.1f} s", flush=True)
     _line("X^T X once, float64 (median of 2)", f"{g:.1f} s", "reference", True)
     _line("fit to tol=1e-8", f"{t_fit:.1f} s = {t_fit / g:.2f}x", "<= 3x X^T X", t_fit <= 3 * g)
     return {"model": model, "X": X, "E": E}
+
+
+def bench_everyday_fits(repeats: int = 3) -> None:
+    """The mini preset's Scenario-I training split (1,952 rows) and single-modality blocks."""
+    X, y, E = features(1952)
+    X = np.ascontiguousarray(X)
+    cases = [("mini, 6 modalities, ROPA()", WIDTHS, X, {}),
+             ("mini, 6 modalities, calibrate=False", WIDTHS, X, {"calibrate": False})]
+    start = 0
+    for name, sensor, w in WIDTHS[:2]:
+        cases.append((f"mini, {name} only ({w}), calibrate=False", [(name, sensor, w)],
+                      np.ascontiguousarray(X[:, start:start + w]), {"calibrate": False}))
+        start += w
+    print(f"  everyday fits (n = {len(X):,}, float32 X, tol=1e-8); median of {repeats}, CPU time beside", flush=True)
+    for label, mods, Xm, kw in cases:
+        model = ROPA(**kw)
+        g_wall, g_cpu = _median_times(lambda: gram(Xm), repeats)
+        f_wall, f_cpu = _median_times(lambda: model.fit(Xm, y, E, modalities=mods), repeats)
+        info = model.solver_info_
+        print(f"    {label}: d = {Xm.shape[1]:,}, {info['form']} form, W {model.n_iter_W_} iterations "
+              f"({info['n_factorizations']} Cholesky, {info['n_cg_iterations']} CG steps); fit {f_wall:.2f} s "
+              f"(CPU {f_cpu:.2f} s), X^T X {g_wall:.2f} s (CPU {g_cpu:.2f} s)", flush=True)
+        _line(f"{label}", f"{f_wall:.2f} s = {f_wall / g_wall:.2f}x", "<= 3x X^T X", f_wall <= 3 * g_wall)
 
 
 def bench_cvxpy(repeats: int = 3) -> None:
@@ -124,7 +159,9 @@ def bench_cvxpy(repeats: int = 3) -> None:
     _line("objective, relative difference", f"{rel:.1e}", "<= 1e-6", rel <= 1e-6)
 
 
-def bench_inference(model, X, E, repeats: int = 7) -> None:
+def bench_inference(model, X, E, repeats: int = 9) -> None:
+    from threadpoolctl import threadpool_limits
+
     frame = np.ascontiguousarray(X[:PROPOSALS])
     frame_e = E[:PROPOSALS]
     model.decision_function(frame, frame_e)
@@ -133,25 +170,31 @@ def bench_inference(model, X, E, repeats: int = 7) -> None:
         for _ in range(k):
             model.decision_function(frame, frame_e)
 
-    from threadpoolctl import threadpool_limits
-
     with threadpool_limits(1):
-        per_frame = _median_time(one_frame_batch, repeats) / 200
-    _line("one frame, 32 proposals (1 thread)", f"{per_frame * 1e3:.3f} ms", "<= 0.2 ms", per_frame <= 2e-4)
+        per_frame, per_frame_cpu = (t / 200 for t in _median_times(one_frame_batch, repeats))
+    _line("one frame, 32 proposals (1 thread)", f"{per_frame * 1e3:.3f} ms (CPU {per_frame_cpu * 1e3:.3f})",
+          "<= 0.2 ms", per_frame <= 2e-4)
     n = min(len(X), 65536)
-    batch = X[:n]
-    model.decision_function(batch, E[:n])
-    t = _median_time(lambda: model.decision_function(batch, E[:n]), repeats)
+    batch, batch_e = X[:n], E[:n]
+    w = model.W_[:, 1].astype(batch.dtype)
+    out = np.empty(n, dtype=batch.dtype)
+    model.decision_function(batch, batch_e)
+    t, t_cpu = _median_times(lambda: model.decision_function(batch, batch_e), repeats)
+    # the memory floor: one matrix-vector pass over the same rows, nothing else
+    floor, _ = _median_times(lambda: np.matmul(batch, w, out=out), repeats)
     rate = n / t
-    print(f"  batched: {n:,} proposals of {X.shape[1]:,} float32 features ({batch.nbytes / 1e9:.2f} GB), "
-          f"context per frame of 32", flush=True)
+    print(f"  batched: {n:,} proposals of {X.shape[1]:,} {batch.dtype} features ({batch.nbytes / 1e9:.2f} GB), "
+          f"context per frame of 32; median of {repeats}: {t * 1e3:.0f} ms (CPU {t_cpu * 1e3:.0f} ms); "
+          f"one pass X @ w alone: {n / floor / 1e6:.2f} M rows/s ({batch.nbytes / floor / 1e9:.1f} GB/s)", flush=True)
     _line("batched scoring", f"{rate / 1e6:.2f} M proposals/s", ">= 1 M/s", rate >= 1e6)
+    _line("batched scoring / one pass X @ w alone", f"{t / floor:.2f}x", "<= 1.5x (memory floor)", t <= 1.5 * floor)
 
 
 def run() -> None:
     n_rows = int(os.environ.get("PEAC_BENCH_ROPA_ROWS", 4000 * PROPOSALS))
     print("ROPA (timings on a shared machine are noisy; ratios are measured in the same run)", flush=True)
     trained = bench_training(n_rows)
+    bench_everyday_fits()
     bench_cvxpy()
     bench_inference(trained["model"], trained["X"], trained["E"])
 

@@ -17,6 +17,7 @@ SCORE_CHUNK_ROWS = 256     # rows per block when scoring: the block stays in L2 
 SMALL_FIT_D = 1024         # below this many features the solver's products run on one BLAS thread
 SMALL_SCORE = 1 << 20      # below this many entries of X, scoring runs on one BLAS thread
 PARALLEL_ROWS = 8192       # from this many rows, scoring is split over the cores
+RUN_BLOCK = 64             # context runs whose weight vectors are formed together (64 x d floats, in L2)
 
 
 class NotFittedError(ValueError, AttributeError):
@@ -183,7 +184,7 @@ class ROPA:
             # into contiguous parts scored side by side, each on one BLAS thread
             parts = _WORKERS if n >= PARALLEL_ROWS else 1
             bounds = np.linspace(0, len(starts) - 1, parts + 1).astype(int)
-            jobs = [(X, E, Vt, W, starts[bounds[k]:bounds[k + 1] + 1], out) for k in range(parts)]
+            jobs = [(X, E, VW, W, starts[bounds[k]:bounds[k + 1] + 1], out) for k in range(parts)]
             with single_thread_if(True):
                 if parts == 1:
                     _score_runs(*jobs[0])
@@ -298,12 +299,18 @@ def _executor() -> ThreadPoolExecutor:
     return _pool
 
 
-def _score_runs(X, E, Vt, W, starts, out) -> None:
-    """Rows starts[r]..starts[r+1] share a context: one vector u = (1 + V^T e) * w per run."""
-    for r0 in range(0, len(starts) - 1, 1024):
-        runs = starts[r0:r0 + 1025]
-        scale = 1 + E[runs[:-1]] @ Vt                       # (runs, d): 1 + V^T e per run
-        U = scale * W if W.ndim == 1 else scale[:, :, None] * W
+def _score_runs(X, E, VW, W, starts, out) -> None:
+    """Rows starts[r]..starts[r+1] share a context e: one vector u = (1 + V^T e) * w
+    = w + sum_p e_p (V_p * w) per run, one matrix-vector product over the run's rows.
+
+    Vectors are formed RUN_BLOCK runs at a time, so they stay in cache while X streams.
+    """
+    k = W.reshape(len(W), -1).shape[1]
+    VWt = VW.reshape(len(W), -1, k).transpose(1, 0, 2).reshape(-1, W.size)     # (s, d k): row p is V_p * w
+    for r0 in range(0, len(starts) - 1, RUN_BLOCK):
+        runs = starts[r0:r0 + RUN_BLOCK + 1]
+        U = (E[runs[:-1]] @ VWt).reshape((len(runs) - 1,) + W.shape)
+        U += W
         for u, a0, a1 in zip(U, runs[:-1], runs[1:]):
             np.matmul(X[a0:a1], u, out=out[a0:a1])
 

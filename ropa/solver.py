@@ -16,13 +16,20 @@ How it stays fast (n = 128,000, d = 5,308 in Scenario I):
 - with two one-hot classes, y_0 - b_0 = -(y_1 - b_1), so w_0 = -w_1 at every step and
   one solve serves both classes;
 - primal form (n >= d): each step-7 solve is conjugate gradients warm-started at the
-  previous w_i and preconditioned by a Cholesky factor of X^T X + diag(d_ref), first the
-  factor of step 2 and refactored only when CG slows down. Warm-started CG can only lower the
-  quadratic surrogate, so the objective still never rises (Theorem 1) even though the
-  solve is iterative;
+  previous w_i and preconditioned by a Cholesky factor of X^T X + diag(d_ref). The factor
+  is renewed only when D has drifted from d_ref by more than a bounded ratio (which bounds
+  the preconditioned condition number, so CG needs few steps) or CG still slows down.
+  CG stops once its surrogate gap r^T P^-1 r is a small fraction of tol |F|: solving
+  step 7 more exactly than the outer stop can see is wasted work. Warm-started CG can only
+  lower the quadratic surrogate, so the objective still never rises (Theorem 1) even
+  though the solve is iterative;
 - dual form (n < d): Woodbury, w_i = D^-1 X^T (I + X D^-1 X^T)^-1 (y_i - b_i), where
-  X D^-1 X^T = sum_j X_j X_j^T / lambda_j is assembled from the m per-modality Gram
-  matrices formed once;
+  X D^-1 X^T = sum_j X_j X_j^T / lambda_j is one weighted sum of the m per-modality Gram
+  matrices formed once (stacked (m, n, n)), then one n x n Cholesky in place;
+- the iterations run on one BLAS thread: their factorizations and matrix-vector products
+  are too small to gain from a second thread and lose badly to one on a busy machine;
+- the step-2 solution does not depend on alpha, so `solve_w_path` fits a grid of alphas
+  from one set of statistics and one step-2 factorization;
 - the V part needs only s x s solves on E^T E and E^T G (s x d).
 """
 
@@ -34,11 +41,14 @@ import numpy as np
 import scipy.linalg as sla
 
 from ropa.groups import GroupLayout
+from ropa.threads import single_thread_if
 
 CHUNK_ROWS = 4096          # rows per float64 chunk of the data pass (about 170 MB at d = 5,308)
-CG_RTOL = 1e-11            # step-7 CG stops at ||residual|| <= CG_RTOL ||rhs||
+CG_RTOL = 1e-11            # step-7 CG stops at ||residual|| <= CG_RTOL ||rhs|| ...
+CG_GAP = 1e-3              # ... or at surrogate gap r^T P^-1 r <= CG_GAP * tol * |F|
 CG_MAXITER = 200
 REFACTOR_CG_ITERS = 30     # refactor the preconditioner when CG needs more steps than this
+REFACTOR_SPREAD = 16.0     # refactor up front when D / d_ref spans more than this ratio (CG ~ sqrt of it)
 
 
 # --------------------------------------------------------------------------------------
@@ -72,7 +82,7 @@ class WStatistics:
     XtR: np.ndarray                # (d, c) X^T (Y - 1 b^T)
     rtr: np.ndarray                # (c,) ||y_i - b_i||^2
     A: np.ndarray | None = None    # (d, d) X^T X, primal
-    K: list | None = None          # m arrays (n, n) X_j X_j^T, dual
+    K: np.ndarray | None = None    # (m, n, n) X_j X_j^T stacked, dual
     X: np.ndarray | None = None    # (n, d) float64 X, dual (for X^T beta and residuals)
     R: np.ndarray | None = None    # (n, c) Y - 1 b^T, dual
 
@@ -107,11 +117,12 @@ def data_statistics(X, R, E, layout: GroupLayout, form: str, calibrate: bool,
     if form == "dual":
         X64 = np.asarray(X, dtype=np.float64)
         XtR = X64.T @ R
-        K = [X64[:, sl] @ X64[:, sl].T for sl in layout.slices()]
+        K = np.empty((layout.n_modalities, n, n))
+        for j, sl in enumerate(layout.slices()):
+            Xj = np.ascontiguousarray(X64[:, sl])
+            np.matmul(Xj, Xj.T, out=K[j])              # a symmetric rank-k product (syrk)
         if calibrate:
-            G = representativeness(X64)
-            vs.EtG = E.T @ G
-            vs.gsq = float(np.einsum("ij,ij->", G, G))
+            vs.EtG, vs.gsq = _context_statistics(X64, E)
         ws = WStatistics("dual", XtR, np.einsum("ij,ij->j", R, R), K=K, X=X64, R=R)
         return ws, vs
     A = np.zeros((d, d))
@@ -120,10 +131,18 @@ def data_statistics(X, R, E, layout: GroupLayout, form: str, calibrate: bool,
         A += Xc.T @ Xc
         XtR += Xc.T @ R[rows]
         if calibrate:
-            Gc = representativeness(Xc)
-            vs.EtG += E[rows].T @ Gc
-            vs.gsq += float(np.einsum("ij,ij->", Gc, Gc))
+            EtG, gsq = _context_statistics(Xc, E[rows])
+            vs.EtG += EtG
+            vs.gsq += gsq
     return WStatistics("primal", XtR, np.einsum("ij,ij->j", R, R), A=A), vs
+
+
+def _context_statistics(X: np.ndarray, E: np.ndarray) -> tuple[np.ndarray, float]:
+    """E^T G and ||G||_F^2 without forming G (step 1): g_i = x_i / ||x_i||^2, so
+    E^T G = (E / ||x||^2)^T X and ||g_i||^2 = 1 / ||x_i||^2 (zero rows contribute nothing)."""
+    sq = np.einsum("ij,ij->i", X, X)
+    inv = np.divide(1.0, sq, out=np.zeros_like(sq), where=sq > 0)
+    return (E * inv[:, None]).T @ X, float(inv.sum())
 
 
 def _chunks(X, chunk_rows, progress, label):
@@ -177,15 +196,15 @@ def initialize_w(st: WStatistics, classes: list[int], state: "WSolveState | None
     Cholesky succeed gives the minimum-norm solution to working precision.
     """
     if st.form == "dual":
-        Kall = sum(st.K)
-        factor = _cholesky_with_ridge(Kall)
+        factor = _cholesky_with_ridge(np.sum(st.K, axis=0))
         beta = sla.cho_solve(factor, st.R[:, classes], check_finite=False)
         cols = st.X.T @ beta
     else:
         factor = _cholesky_with_ridge(st.A)
         cols = sla.cho_solve(factor, st.XtR[:, classes], check_finite=False)
         if state is not None:
-            state.factor = factor          # the first preconditioner of step 7
+            # the first preconditioner of step 7, at d_ref = 0, for every class
+            state.seed(factor, classes)
             state.n_factorizations += 1
     return _full_w(cols, classes, st.XtR.shape[1])
 
@@ -222,55 +241,85 @@ def context_weights(V: np.ndarray, eps: float) -> np.ndarray:
 
 @dataclass
 class WSolveState:
-    """The preconditioner of the step-7 CG: a Cholesky factor of X^T X + diag(d_ref).
+    """The preconditioners of the step-7 CG: Cholesky factors of X^T X + diag(d_ref).
 
-    It starts as the factor of step 2 (d_ref = 0) and is shared by the classes; it is
-    replaced only when CG on the current D needs more than REFACTOR_CG_ITERS steps.
+    Every class starts from the factor of step 2 (d_ref = 0). A class's factor is renewed
+    at its current D when D / d_ref spans more than REFACTOR_SPREAD (the preconditioned
+    matrix then has condition number above it) or when CG needs more than
+    REFACTOR_CG_ITERS steps.
     """
 
-    factor: tuple | None = None
+    factors: dict = field(default_factory=dict)     # class -> (Cholesky factor, lam_ref (m,))
     n_factorizations: int = 0
     n_cg: int = 0
 
+    def seed(self, factor, classes) -> None:
+        for i in classes:
+            self.factors[i] = (factor, None)
+
+    def copy(self) -> "WSolveState":
+        """The same preconditioners (shared, never modified in place), fresh counters."""
+        return WSolveState(dict(self.factors))
+
 
 def update_w(W: np.ndarray, lam: np.ndarray, st: WStatistics, layout: GroupLayout,
-             classes: list[int], state: WSolveState) -> np.ndarray:
+             classes: list[int], state: WSolveState, gap: float = 0.0) -> np.ndarray:
     """Step 7, eq. (7): w_i = (X^T X + alpha D^i + alpha D_hat^i)^-1 X^T (y_i - b_i).
 
-    ``lam`` (m, c) holds alpha (D^i + D_hat^i) per modality block.
+    ``lam`` (m, c) holds alpha (D^i + D_hat^i) per modality block; ``gap`` is the
+    surrogate gap at which the primal CG may stop (0: solve to CG_RTOL).
     """
     cols = []
     for i in classes:
         if st.form == "dual":
             cols.append(_update_w_dual(lam[:, i], st, layout, i))
+            state.n_factorizations += 1
         else:
-            cols.append(_update_w_primal(W[:, i], layout.expand(lam[:, i]), st, i, state))
+            cols.append(_update_w_primal(W[:, i], lam[:, i], st, layout, i, state, gap))
     return _full_w(np.stack(cols, axis=1), classes, W.shape[1])
 
 
-def _update_w_primal(w0, dg, st, i, state: WSolveState) -> np.ndarray:
-    w, done = w0, False
-    if state.factor is not None:
-        w, it, done = _pcg(st.A, dg, st.XtR[:, i], w0, state.factor, maxiter=REFACTOR_CG_ITERS)
-        state.n_cg += it
-    if not done:
-        # D has moved too far from the factor's: refactor at the current D and go on from w
-        M = st.A.copy()
-        M[np.diag_indices_from(M)] += dg
-        state.factor = sla.cho_factor(M, lower=False, overwrite_a=True, check_finite=False)
+def _spread(lam_i: np.ndarray, lam_ref) -> float:
+    """Bound on the condition number of (A + D_ref)^-1 (A + D) for block-constant D."""
+    if lam_ref is None:
+        return np.inf
+    ratio = lam_i / lam_ref
+    return float(max(1.0, ratio.max()) / min(1.0, ratio.min()))
+
+
+def _refactor(st: WStatistics, dg: np.ndarray):
+    M = st.A.copy()
+    M[np.diag_indices_from(M)] += dg
+    # M is symmetric, so its transpose is the Fortran-ordered array LAPACK factors in place
+    return sla.cho_factor(M.T, lower=True, overwrite_a=True, check_finite=False)
+
+
+def _update_w_primal(w0, lam_i, st, layout, i, state: WSolveState, gap: float) -> np.ndarray:
+    dg = layout.expand(lam_i)
+    factor, lam_ref = state.factors.get(i, (None, None))
+    if factor is None or _spread(lam_i, lam_ref) > REFACTOR_SPREAD:
+        factor = _refactor(st, dg)
+        state.factors[i] = (factor, lam_i.copy())
         state.n_factorizations += 1
-        w, it, _ = _pcg(st.A, dg, st.XtR[:, i], w, state.factor)
+    w, it, done = _pcg(st.A, dg, st.XtR[:, i], w0, factor, gap=gap, maxiter=REFACTOR_CG_ITERS)
+    state.n_cg += it
+    if not done:
+        # CG is slow at this D after all: refactor here and go on from w
+        factor = _refactor(st, dg)
+        state.factors[i] = (factor, lam_i.copy())
+        state.n_factorizations += 1
+        w, it, _ = _pcg(st.A, dg, st.XtR[:, i], w, factor, gap=gap)
         state.n_cg += it
     return w
 
 
 def _update_w_dual(lam_i, st, layout, i) -> np.ndarray:
-    # Woodbury: (X^T X + D)^-1 X^T r = D^-1 X^T (I + X D^-1 X^T)^-1 r, D = diag(expand(lam_i))
-    n = st.X.shape[0]
-    M = np.eye(n)
-    for Kj, lj in zip(st.K, lam_i):
-        M += Kj / lj
-    beta = sla.cho_solve(sla.cho_factor(M, check_finite=False), st.R[:, i], check_finite=False)
+    # Woodbury: (X^T X + D)^-1 X^T r = D^-1 X^T (I + X D^-1 X^T)^-1 r, D = diag(expand(lam_i)),
+    # X D^-1 X^T = sum_j K_j / lambda_j: one pass over the stacked Grams, one Cholesky in place
+    M = np.tensordot(1.0 / lam_i, st.K, axes=1)
+    M[np.diag_indices_from(M)] += 1.0
+    factor = sla.cho_factor(M.T, lower=True, overwrite_a=True, check_finite=False)
+    beta = sla.cho_solve(factor, st.R[:, i], check_finite=False)
     return (st.X.T @ beta) / layout.expand(lam_i)
 
 
@@ -294,37 +343,62 @@ class PartResult:
 def solve_w(st: WStatistics, layout: GroupLayout, alpha: float, tol: float, max_iter: int,
             eps: float, progress: bool = False) -> PartResult:
     """Algorithm 1 on the W part: steps 2, 4, 5, 7 until the relative change of F < tol."""
-    c = st.XtR.shape[1]
+    with single_thread_if(True):
+        return _iterate_w(st, layout, alpha, tol, max_iter, eps, _start_w(st), progress)
+
+
+def solve_w_path(st: WStatistics, layout: GroupLayout, alphas, tol: float, max_iter: int,
+                 eps: float, progress: bool = False) -> dict:
+    """``solve_w`` for each alpha of a grid from one set of statistics: alpha -> PartResult.
+
+    Step 2 does not depend on alpha, so its solution and factorization are computed once;
+    each alpha then iterates exactly as ``solve_w`` would (same start, same first
+    preconditioner), so the results equal separate ``solve_w`` calls.
+    """
+    with single_thread_if(True):
+        start = _start_w(st)
+        return {a: _iterate_w(st, layout, float(a), tol, max_iter, eps, start, progress) for a in alphas}
+
+
+def _start_w(st: WStatistics):
     classes = _independent_classes(st)
     state = WSolveState()
     W = initialize_w(st, classes, state)
+    return classes, W, state
+
+
+def _iterate_w(st, layout, alpha, tol, max_iter, eps, start, progress) -> PartResult:
+    classes, W, state = start
+    state = state.copy()
+    n_fact0 = 1                                        # the step-2 factorization
+    c = st.XtR.shape[1]
     floor = _floor(eps, np.sqrt(layout.modality_sq_norms(W)))
     obj = [objective_w(W, st, layout, alpha)]
-    it = 0
     steps = _steps(max_iter if alpha > 0 else 0, progress, "W (Algorithm 1)")
-    for it in steps:
+    for _ in steps:
         lam = alpha * (modality_weights(W, layout, floor) + sensor_weights(W, layout, floor))
-        W = update_w(W, lam, st, layout, classes, state)
+        W = update_w(W, lam, st, layout, classes, state, gap=CG_GAP * tol * abs(obj[-1]))
         obj.append(objective_w(W, st, layout, alpha))
         if _converged(obj, tol):
             break
     n_iter = len(obj) - 1
     info = {"form": st.form, "classes_solved": len(classes), "n_classes": c,
-            "n_factorizations": state.n_factorizations, "n_cg_iterations": state.n_cg}
+            "n_factorizations": n_fact0 + state.n_factorizations, "n_cg_iterations": state.n_cg}
     return PartResult(W, obj, n_iter, info)
 
 
 def solve_v(st: VStatistics, beta: float, tol: float, max_iter: int, eps: float,
             progress: bool = False) -> PartResult:
     """Algorithm 1 on the V part: steps 1 (in the statistics), 2, 6, 8 until the relative change of J < tol."""
-    V = initialize_v(st)
-    floor = _floor(eps, np.sqrt(np.einsum("pj,pj->p", V, V)))
-    obj = [objective_v(V, st, beta)]
-    for _ in _steps(max_iter if beta > 0 else 0, progress, "V (Algorithm 1)"):
-        V = update_v(context_weights(V, floor), st, beta)
-        obj.append(objective_v(V, st, beta))
-        if _converged(obj, tol):
-            break
+    with single_thread_if(True):
+        V = initialize_v(st)
+        floor = _floor(eps, np.sqrt(np.einsum("pj,pj->p", V, V)))
+        obj = [objective_v(V, st, beta)]
+        for _ in _steps(max_iter if beta > 0 else 0, progress, "V (Algorithm 1)"):
+            V = update_v(context_weights(V, floor), st, beta)
+            obj.append(objective_v(V, st, beta))
+            if _converged(obj, tol):
+                break
     return PartResult(V, obj, len(obj) - 1)
 
 
@@ -342,29 +416,31 @@ def _full_w(cols: np.ndarray, classes: list[int], c: int) -> np.ndarray:
     return np.ascontiguousarray(cols)
 
 
-def _pcg(A, dg, rhs, x0, factor, rtol=CG_RTOL, maxiter=CG_MAXITER) -> tuple[np.ndarray, int, bool]:
+def _pcg(A, dg, rhs, x0, factor, rtol=CG_RTOL, gap=0.0, maxiter=CG_MAXITER) -> tuple[np.ndarray, int, bool]:
     """Preconditioned conjugate gradients on (A + diag(dg)) x = rhs, warm-started at x0.
 
+    Stops at ||r|| <= rtol ||rhs|| or at r^T P^-1 r <= gap: r^T M^-1 r is how far the
+    surrogate of step 7 (in units of F) is above its minimum, and P approximates M.
     Every CG iterate from x0 lowers the quadratic 0.5 x^T M x - rhs^T x, so the
     majorization argument of Theorem 1 holds however early CG stops.
     """
     x = x0.copy()
     r = rhs - (A @ x + dg * x)
     stop = rtol * np.linalg.norm(rhs)
-    if np.linalg.norm(r) <= stop:
-        return x, 0, True
     z = sla.cho_solve(factor, r, check_finite=False)
-    p = z.copy()
     rz = r @ z
+    if np.linalg.norm(r) <= stop or rz <= gap:
+        return x, 0, True
+    p = z.copy()
     for k in range(1, maxiter + 1):
         q = A @ p + dg * p
         a = rz / (p @ q)
         x += a * p
         r -= a * q
-        if np.linalg.norm(r) <= stop:
-            return x, k, True
         z = sla.cho_solve(factor, r, check_finite=False)
         rz_new = r @ z
+        if np.linalg.norm(r) <= stop or rz_new <= gap:
+            return x, k, True
         p = z + (rz_new / rz) * p
         rz = rz_new
     return x, maxiter, False
@@ -374,7 +450,7 @@ def _cholesky_with_ridge(M: np.ndarray):
     scale = float(np.mean(np.diag(M))) or 1.0
     for ridge in (0.0, 1e-13, 1e-11, 1e-9, 1e-7):
         try:
-            B = M.copy()
+            B = np.array(M, order="F")         # the layout LAPACK factors in place
             B[np.diag_indices_from(B)] += ridge * scale
             return sla.cho_factor(B, overwrite_a=True, check_finite=False)
         except np.linalg.LinAlgError:

@@ -203,3 +203,18 @@ def test_batched_scoring_split_over_workers_is_rule_5(fitted, monkeypatch):
     monkeypatch.setattr(model_module, "_WORKERS", 3)
     frames = np.repeat(E[:40], 4, axis=0)
     np.testing.assert_allclose(m.decision_function(X, frames), rule5(m, X, frames), rtol=1e-10, atol=1e-10)
+
+
+def test_frames_sharing_a_context_are_rule_5_with_three_classes(monkeypatch):
+    import ropa.model as model_module
+
+    monkeypatch.setattr(model_module, "RUN_BLOCK", 7)     # several blocks of runs, the last one short
+    X, y, E = data(n=120, c=3, s=3, seed=4)
+    m = ROPA(alpha=0.1, beta=0.1).fit(X, y, E, MODS)
+    frames = np.repeat(E[:30], 4, axis=0)                 # runs of 4 rows with one context each
+    got = m.decision_function(X, frames)
+    np.testing.assert_allclose(got, rule5(m, X, frames), rtol=1e-10, atol=1e-10)
+    X32 = X.astype(np.float32)
+    got32 = m.decision_function(X32, frames)
+    assert got32.dtype == np.float32                      # float32 rows are scored in float32
+    np.testing.assert_allclose(got32, got, rtol=1e-4, atol=1e-5)

@@ -138,3 +138,44 @@ def test_statistics_match_dense_formulas():
     assert vs.gsq == pytest.approx(float((G * G).sum()), rel=1e-12)
     np.testing.assert_allclose(b, np.bincount(y) / len(y))
     np.testing.assert_allclose(solver.gram(X32, chunk_rows=7), X32.T @ X32, rtol=1e-12)
+
+
+def test_alpha_path_equals_separate_solves():
+    X, y, E = problem(120, 2, 1, seed=5)
+    layout = GroupLayout.from_modalities(MODS, D)
+    for form, n in (("primal", 120), ("dual", 25)):
+        Y, b = solver.label_residuals(y[:n], 2)
+        ws, _ = solver.data_statistics(X[:n], Y - b, None, layout, form, calibrate=False)
+        alphas = [0.01, 0.3, 5.0]
+        path = solver.solve_w_path(ws, layout, alphas, 1e-10, 500, 1e-12)
+        assert list(path) == alphas
+        for a in alphas:
+            one = solver.solve_w(ws, layout, a, 1e-10, 500, 1e-12)
+            np.testing.assert_array_equal(path[a].value, one.value)
+            assert path[a].objective == one.objective
+            assert path[a].info == one.info
+
+
+def test_preconditioner_is_renewed_rarely_and_cg_stays_short():
+    # n > d with several modalities: after the first renewal (step 2's factor has d_ref = 0),
+    # D drifts within the allowed spread, so most iterations reuse the factor with few CG steps
+    rng = np.random.default_rng(8)
+    X, y, E = problem(400, 2, 1, seed=8)
+    X += 0.3 * rng.random(X.shape)
+    m = ROPA(alpha=5.0, tol=1e-10, max_iter=500, calibrate=False).fit(X, y, modalities=MODS)
+    info = m.solver_info_
+    assert info["form"] == "primal" and m.n_iter_W_ >= 10
+    assert info["n_factorizations"] <= 3                    # step 2, its first renewal, at most one more
+    assert info["n_cg_iterations"] <= 5 * m.n_iter_W_
+    # the CG stop at a fraction of tol |F| does not move the optimum: an exact solve agrees
+    exact = ROPA(alpha=5.0, tol=1e-14, max_iter=5000, calibrate=False).fit(X, y, modalities=MODS)
+    assert m.objective_W_[-1] == pytest.approx(exact.objective_W_[-1], rel=1e-8)
+
+
+def test_context_statistics_without_forming_g():
+    X, _, E = problem(30, 2, 2, seed=2)
+    X[4] = 0.0
+    EtG, gsq = solver._context_statistics(X, E)
+    G = solver.representativeness(X)
+    np.testing.assert_allclose(EtG, E.T @ G, rtol=1e-12)
+    assert gsq == pytest.approx(float((G * G).sum()), rel=1e-12)

@@ -70,9 +70,11 @@ def ropa_cv_margins(X, y, E, fold_of_row, modalities, alphas, betas, tol: float,
         Xv = np.asarray(X[rows[f]], dtype=np.float64)
         Ev = E[rows[f]]
         Vs = {beta: solver.solve_v(vs, float(beta), tol, max_iter, eps).value for beta in betas}
+        # step 2 of Algorithm 1 does not depend on alpha: one start serves the whole path
+        Ws = solver.solve_w_path(ws, layout, [float(a) for a in alphas], tol, max_iter, eps)
         grid = {}
         for alpha in alphas:
-            W = solver.solve_w(ws, layout, float(alpha), tol, max_iter, eps).value
+            W = Ws[float(alpha)].value
             w = W[:, 1] - W[:, 0]                               # the margin's weights
             base = Xv @ w + (b[1] - b[0])
             for beta in betas:
