@@ -9,30 +9,40 @@ on a small copy of the frame:
   (a person is a narrow upright blob; a wall or the floor is not), after removing the
   ground plane fitted in the same depth image; the best windows are then fitted to the
   blob's extent;
-- color: how much the core differs from its sides in color and edge energy, for windows
-  standing on the ground line.
+- color: how much the core differs from the visible part of its sides in color and edge
+  energy, for windows standing on the ground line (a side band beyond the image border has
+  no pixels, and counting it as black would make every border window look like an object).
 
 The ground plane (camera height and pitch) is fitted from the depth image whenever enough
 floor is visible and kept for the frames that follow, so a frame whose depth is blinded by
-sunlight still puts its color windows on the ground. Each sensor gets a share of the fixed
-budget by how usable its image is (valid depth pixels; light in the color image), so a
-black color frame or an empty depth frame still yields good regions from the other sensor.
-All scores are integral-image lookups at precomputed window corners: a few milliseconds
-per 640x480 frame, deterministic for a given frame order.
+sunlight still puts its color windows on the ground. Sunlight leaves only scattered
+readings, so a frame with few of them pools those of the last frames (the mount is rigid)
+before voting; until a few fits agree, the color windows stand on the ground lines of every
+plausible camera height (0.3-1.6 m, a tenth of a person apart) rather than one guess.
+Each sensor gets a share of the fixed budget by how usable its image is (valid depth
+pixels; light in the color image), so a black color frame or an empty depth frame still
+yields good regions from the other sensor.
+All scores are integral-image lookups at precomputed window corners: about ten
+milliseconds per 640x480 frame on one core, deterministic for a given frame order.
 """
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, fields
 from typing import Any
 
 import cv2
 import numpy as np
+import pandas as pd
+from tqdm import tqdm
 
-from peac.dataset import Camera
+from peac.dataset import Camera, read_dataset_info
 from peac.errors import PeacError
+from peac.index import build_index, read_color, read_depth
+from peac.layout import Layout
 
-VERSION = "2"
+VERSION = "3"
 
 _KERNEL3 = np.ones((3, 3), np.uint8)
 _MIN_FLOOR_ROWS = 8  # work-image rows that must agree on a floor plane
@@ -40,6 +50,8 @@ _MIN_FLOOR_PIXELS = 60  # and at least this many depth readings
 # inverse depth histogram for the floor votes: 0.4-10 m in steps of 3 %
 _LOG_INV_MIN, _LOG_INV_STEP = float(np.log(0.1)), float(np.log(1.03))
 _INV_BINS = int(np.ceil((np.log(2.5) - np.log(0.1)) / np.log(1.03)))
+_POOL_BELOW, _POOL_FRAMES = 200, 15  # frames with fewer readings pool those of up to this many frames
+_TRUSTED_FITS = 5  # floor fits before the ground plane alone places the color windows
 _GROUND_MEMORY = 60  # the ground is the median of this many last floor fits (the mount is rigid)
 
 # Frames whose normalized lux is below this count as dark in the recall report: under
@@ -126,6 +138,7 @@ class _Regions:
         stride = width + 1
         self.corners = np.stack([y1 * stride + x1, y0 * stride + x1, y1 * stride + x0, y0 * stride + x0])
         area = ((x1 - x0) * (y1 - y0)).astype(np.float32)
+        self.area = area
         self.inv_area = np.where(area > 0, 1.0 / np.maximum(area, 1), 0.0).astype(np.float32)
 
     def mean(self, ii: np.ndarray, sel: np.ndarray | None = None) -> np.ndarray:
@@ -150,6 +163,18 @@ class _WindowSet:
     def contrast(self, ii: np.ndarray, sel: np.ndarray | None = None) -> np.ndarray:
         """Core mean minus the mean of the two side bands."""
         return self.core.mean(ii, sel) - 0.5 * (self.left.mean(ii, sel) + self.right.mean(ii, sel))
+
+    def surround_contrast(self, ii: np.ndarray) -> np.ndarray:
+        """Core mean minus the mean over the visible part of the two side bands.
+
+        A band cut off by the image border has no pixels, not black ones: counting it as
+        zero would make every window at the border look like an object. A window with no
+        visible surround at all has no contrast.
+        """
+        a_left, a_right = self.left.area, self.right.area
+        total = a_left + a_right
+        side = (self.left.mean(ii) * a_left + self.right.mean(ii) * a_right) / np.maximum(total, 1.0)
+        return np.where(total > 0, self.core.mean(ii) - side, 0.0).astype(np.float32)
 
 
 @dataclass(frozen=True)
@@ -186,8 +211,11 @@ class ProposalGenerator:
         self._sets = [_WindowSet(b, ww, wh) for b in self._window_grid()]
         self._fallback = _clip_boxes(self._fallback_windows(), ww, wh)
         self.default_ground = Ground.level(camera, self.cfg.camera_height_m)
+        # camera heights searched until a floor is fitted: the fitter's range, a tenth of a person apart
+        self._prior_heights = np.arange(0.3, 1.6 + 1e-9, 0.1 * self.cfg.person_height_m)
         self.ground = self.default_ground
         self._fits: list[tuple[float, float]] = []
+        self._pool: list[tuple[np.ndarray, np.ndarray]] = []  # sparse depth readings of the last frames
         self._rows = ((np.arange(wh) + 0.5) / self.scale - 0.5).astype(np.float32)  # full-frame row of each work row
         # ground-plane hypotheses: camera height 0.3-1.6 m, pitch -15..15 degrees
         heights, pitches = np.meshgrid(np.arange(0.3, 1.6001, 0.03), np.radians(np.arange(-15, 15.01, 1.0)))
@@ -225,15 +253,25 @@ class ProposalGenerator:
         """Windows of distance ``k`` standing on the current ground line (a few heights around it)."""
         ww, wh = self.work_size
         h = self._heights[k]
-        feet = (self.ground.feet_row(self.camera, self.z[k]) + 0.5) * self.scale - 0.5
-        if not -0.3 * h <= feet - h <= wh - 0.5 * h:
+        if len(self._fits) >= _TRUSTED_FITS:  # the fitted plane, give or take a few centimetres of gait and terrain
+            feet = np.array([(self.ground.feet_row(self.camera, self.z[k]) + 0.5) * self.scale - 0.5])
+            dy = np.array([-0.06, 0.0, 0.06])
+        else:  # floor not seen often enough: every plausible camera height, a tenth of a person apart
+            feet = (self.camera.cy + self.camera.fy * self._prior_heights / self.z[k] + 0.5) * self.scale - 0.5
+            if self._fits:  # and the few planes seen so far
+                feet = np.append(feet, (self.ground.feet_row(self.camera, self.z[k]) + 0.5) * self.scale - 0.5)
+            dy = np.zeros(1)
+        # a window counts when its person, standing on the line, is at least partly in view
+        feet = feet[(feet - h >= -0.3 * h) & (feet - h <= wh - 0.5 * h)]
+        tops = (feet[:, None] - h * (1 + dy[None, :])).ravel()
+        if not len(tops):
             return np.zeros((0, 4))
         rows = []
         for aspect in self.cfg.aspects:
             w = max(2.0, h * aspect)
             xs = _positions(-0.25 * w, ww - 0.75 * w, max(1.0, w * self.cfg.stride))
-            for dy in (-0.06, 0.0, 0.06) if self._fits else (-0.2, -0.12, -0.06, 0.0, 0.06, 0.12):
-                rows.append(np.stack([xs, np.full(len(xs), feet - h * (1 + dy)), np.full(len(xs), w), np.full(len(xs), h)], 1))
+            gy, gx = np.meshgrid(tops, xs, indexing="ij")  # top by top, as x runs
+            rows.append(np.stack([gx.ravel(), gy.ravel(), np.full(gx.size, w), np.full(gx.size, h)], 1))
         return np.concatenate(rows)
 
     def _fallback_windows(self) -> np.ndarray:
@@ -251,6 +289,7 @@ class ProposalGenerator:
         """Forget the fitted ground plane (a new instance, another robot)."""
         self.ground = self.default_ground
         self._fits = []
+        self._pool = []
 
     # --- one frame -----------------------------------------------------------------
     def __call__(self, color: np.ndarray, depth: np.ndarray) -> np.ndarray:
@@ -301,9 +340,19 @@ class ProposalGenerator:
         cam = self.camera
         inv = np.where(valid, 1.0 / np.maximum(depth_m, 1e-3), np.inf).astype(np.float32)
         rows_idx, cols_idx = np.nonzero(valid)
+        inv_valid = inv[rows_idx, cols_idx]
+        if len(rows_idx) < _POOL_BELOW:
+            # sunlight leaves a few scattered readings: pool those of the last frames (the
+            # mount is rigid, so the floor stays where it was) until there are enough to vote
+            self._pool.append((rows_idx, inv_valid))
+            del self._pool[: -_POOL_FRAMES]
+            rows_idx = np.concatenate([r for r, _ in self._pool])
+            inv_valid = np.concatenate([y for _, y in self._pool])
+        else:
+            self._pool = []
         if len(rows_idx) >= _MIN_FLOOR_PIXELS:
             # votes: a histogram of (row, log inverse depth) over the valid pixels
-            bins = np.floor((np.log(inv[rows_idx, cols_idx]) - _LOG_INV_MIN) / _LOG_INV_STEP).astype(np.intp)
+            bins = np.floor((np.log(inv_valid) - _LOG_INV_MIN) / _LOG_INV_STEP).astype(np.intp)
             inside = (bins >= 0) & (bins < _INV_BINS)
             wh = valid.shape[0]
             hist = np.bincount(rows_idx[inside] * _INV_BINS + bins[inside], minlength=wh * _INV_BINS).reshape(wh, _INV_BINS)
@@ -316,7 +365,7 @@ class ProposalGenerator:
             rows_hit = (hist[self._hyp_rows[best], self._hyp_bins[best]] > 0).sum()
             if support[best] >= _MIN_FLOOR_PIXELS and rows_hit >= _MIN_FLOOR_ROWS:
                 v = self._rows[rows_idx].astype(np.float64) - cam.cy
-                y = inv[rows_idx, cols_idx].astype(np.float64)
+                y = inv_valid.astype(np.float64)
                 e = self._hyp_slope[best] * v + self._hyp_offset[best]
                 near = np.abs(y - e) <= 0.06 * np.maximum(e, 1e-6)
                 slope, offset = np.polyfit(v[near], y[near], 1)
@@ -408,9 +457,9 @@ class ProposalGenerator:
         ws = _WindowSet(boxes, ww, wh)
         contrast = np.zeros(len(boxes), np.float32)
         for c, ii in enumerate(chans):
-            d = ws.contrast(ii)
+            d = ws.surround_contrast(ii)
             contrast += d * d * (1.0 if c == 0 else 2.0)  # chroma counts double: shading changes luma
-        edges = ws.contrast(ii_e) / scale_e
+        edges = ws.surround_contrast(ii_e) / scale_e
         return boxes, np.sqrt(contrast) / 30.0 + 0.5 * edges
 
 
@@ -477,3 +526,39 @@ def proposal_recall(keys, iou_threshold: float = 0.5, dark_below: float = DARK_L
         out[f"persons_{name}"], out[f"found_{name}"] = n, k
         out[f"recall_{name}"] = k / n if n else float("nan")
     return out
+
+
+def dataset_recall(
+    root,
+    config: ProposalConfig | dict | None = None,
+    iou_threshold: float = 0.5,
+    scenarios=None,
+    progress: bool = True,
+    layout: Layout | None = None,
+) -> tuple[pd.DataFrame, float]:
+    """Proposal recall over a dataset root, per scenario, in bright and dark frames.
+
+    Runs one generator per instance over its frames in order (as ``peac extract`` does)
+    and returns a table with one row per scenario and one for all (``persons_*``,
+    ``found_*``, ``recall_*`` for all, bright and dark frames), and the mean processor
+    seconds per frame spent in the generator alone.
+    """
+    camera = read_dataset_info(root).camera
+    index = build_index(root, layout)
+    if scenarios is not None:
+        index = index[index["scenario"].isin(list(scenarios))]
+    keys, spent = [], 0.0
+    for (s, i), rows in tqdm(index.groupby(["scenario", "instance"], sort=True), desc="instances", disable=not progress):
+        gen = ProposalGenerator(config, camera)
+        for row in rows.itertuples(index=False):
+            color, depth = read_color(row.color_path), read_depth(row.depth_path)
+            t0 = time.process_time()
+            boxes = gen(color, depth)
+            spent += time.process_time() - t0
+            iou = box_iou(boxes, (row.box_x, row.box_y, row.box_w, row.box_h)).max() if row.has_box else 0.0
+            keys.append((s, i, int(row.frame), float(iou), bool(row.has_box), float(row.lux_norm)))
+    keys = pd.DataFrame(keys, columns=["scenario", "instance", "frame", "iou", "has_person", "lux_norm"])
+    keys["frame"] = np.arange(len(keys))  # one row per frame already: a frame id unique across instances
+    table = [{"scenario": str(s)} | proposal_recall(k, iou_threshold) for s, k in keys.groupby("scenario")]
+    table.append({"scenario": "all"} | proposal_recall(keys, iou_threshold))
+    return pd.DataFrame(table), spent / max(1, len(keys))

@@ -7,9 +7,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from peac.dataset import Camera
+from peac.dataset import Camera, read_dataset_info
 from peac.errors import PeacError
-from peac.proposals import ProposalConfig, ProposalGenerator, box_iou, proposal_recall
+from peac.index import build_index, read_color, read_depth
+from peac.proposals import DARK_LUX_NORM, ProposalConfig, ProposalGenerator, _WindowSet, box_iou, dataset_recall, proposal_recall
+from tests.fakedata import write_fake_dataset
 
 CAM = Camera()
 
@@ -63,7 +65,7 @@ def recall(gen, frames, darken=False, blind=False) -> float:
 
 @pytest.fixture(scope="module")
 def frames():
-    return list(scenes(24, seed=3))
+    return list(scenes(96, seed=3))
 
 
 def test_both_sensors_and_either_sensor_alone_find_the_person(frames):
@@ -72,8 +74,11 @@ def test_both_sensors_and_either_sensor_alone_find_the_person(frames):
     assert recall(ProposalGenerator({}, CAM), frames, darken=True) >= 0.95
     # the ground plane fitted while depth worked carries the color windows when it fails
     gen = ProposalGenerator({}, CAM)
-    gen(*frames[0][:2])
+    for color, depth, _ in frames[:5]:
+        gen(color, depth)
     assert recall(gen, frames, blind=True) >= 0.9
+    # and with no floor ever seen, the windows of every plausible camera height still find most
+    assert recall(ProposalGenerator({"camera_height_m": 1.2}, CAM), frames, blind=True) >= 0.85
 
 
 def test_ground_plane_is_fitted_from_depth(frames):
@@ -83,6 +88,23 @@ def test_ground_plane_is_fitted_from_depth(frames):
     assert height == pytest.approx(0.72, abs=0.03) and abs(gen.ground.offset) < 0.01
     gen.reset()
     assert 1.0 / (gen.ground.slope * CAM.fy) == pytest.approx(1.5)
+
+
+def test_sparse_sunlit_depth_is_pooled_into_a_floor_fit(frames):
+    gen = ProposalGenerator({"camera_height_m": 1.5}, CAM)
+    rng = np.random.default_rng(1)
+    for color, depth, _ in frames[:12]:  # about 170 scattered readings a frame: too few alone
+        gen(color, np.where(rng.random(depth.shape) < 0.01, depth, 0).astype(np.uint16))
+    assert len(gen._fits) >= 5
+    assert 1.0 / (gen.ground.slope * CAM.fy) == pytest.approx(0.72, abs=0.05)
+
+
+def test_windows_at_the_border_have_no_contrast_from_the_missing_surround():
+    ii = cv2.integral(np.full((40, 60), 200, np.uint8), sdepth=cv2.CV_32F)
+    ws = _WindowSet(np.array([[-2.0, 0, 10, 30], [25, 0, 10, 30], [-10.0, 0, 60, 30]]), 60, 40)
+    # a plain image: no window stands out, wherever it is (the border is not a dark object)
+    np.testing.assert_allclose(ws.surround_contrast(ii), 0.0, atol=1e-3)
+    assert ws.contrast(ii)[0] > 50  # what ignoring the border would have said
 
 
 def test_fixed_budget_inside_the_image_and_deterministic(frames):
@@ -122,3 +144,23 @@ def test_bad_config_is_refused():
         ProposalConfig.from_dict({"boxes": 3})
     with pytest.raises(PeacError, match="bad value"):
         ProposalConfig.from_dict({"stride": "wide"})
+
+
+def test_dataset_recall_per_scenario_matches_a_frame_by_frame_count(tmp_path):
+    root = write_fake_dataset(tmp_path / "root", n_frames=6)
+    table, seconds = dataset_recall(root, {"per_frame": 8}, progress=False)
+    assert list(table["scenario"]) == ["1", "2", "3", "all"] and seconds > 0
+    camera, index = read_dataset_info(root).camera, build_index(root)
+    for scenario, rows in [(s, index[index["scenario"] == s]) for s in (1, 2, 3)] + [("all", index)]:
+        hits, dark = [], []
+        for _, inst in rows.groupby(["scenario", "instance"]):
+            gen = ProposalGenerator({"per_frame": 8}, camera)  # a fresh generator per instance, frames in order
+            for r in inst.itertuples(index=False):
+                boxes = gen(read_color(r.color_path), read_depth(r.depth_path))
+                if r.has_box:
+                    hits.append(box_iou(boxes, (r.box_x, r.box_y, r.box_w, r.box_h)).max() >= 0.5)
+                    dark.append(r.lux_norm < DARK_LUX_NORM)
+        hits, dark = np.array(hits), np.array(dark)
+        row = table[table["scenario"] == str(scenario)].iloc[0]
+        assert (row["persons_bright"], row["persons_dark"]) == ((~dark).sum(), dark.sum())
+        assert (row["found_bright"], row["found_dark"]) == (hits[~dark].sum(), hits[dark].sum())
