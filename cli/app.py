@@ -8,6 +8,7 @@ disk) into one line on stderr and a non-zero exit code, never a traceback.
 from __future__ import annotations
 
 import functools
+import sys
 
 import typer
 from rich.console import Console
@@ -23,8 +24,14 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
     rich_markup_mode=None,
 )
-console = Console()
-err_console = Console(stderr=True)
+def _width(stream) -> int | None:
+    """The terminal's width, or a wide page for piped output (logs, files, tests)."""
+    # Off a terminal rich assumes 80 columns and squeezes tables into ellipses.
+    return None if stream.isatty() else 200
+
+
+console = Console(width=_width(sys.stdout))
+err_console = Console(stderr=True, width=_width(sys.stderr))
 
 
 def fail(message: str, code: int = 2) -> typer.Exit:
