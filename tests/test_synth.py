@@ -48,7 +48,7 @@ def test_mini_is_a_valid_dataset_root(mini_root):
     assert per.between(28, 32).all()
     info = read_dataset_info(mini_root)
     assert info.source == "synthetic" and info.extra["preset"] == "mini" and info.extra["seed"] == 0
-    assert (info.camera.width, info.camera.height, info.fps) == (160, 120, 4.0)
+    assert (info.camera.width, info.camera.height, info.fps) == (160, 120, 2.0)
     one = df[(df.scenario == 1) & (df.instance == 1)]
     assert np.allclose(np.diff(one.timestamp_s), 1 / info.fps)
     meta = json.loads((mini_root / "scenario1" / "instance_01" / "meta.json").read_text())
@@ -70,7 +70,38 @@ def test_boxes_are_the_visible_person_inside_the_image(mini_root):
         truth = pd.read_csv(mini_root / f"scenario{s}" / f"instance_{i:02d}" / "truth.csv")
         merged = rows.merge(truth, on="frame")
         assert (merged.loc[merged.has_box, "visible_fraction"] >= 0.15).all()
-        assert merged.distance_m.between(1.4, 6.1).all()
+        assert (merged.loc[~merged.has_box, "visible_fraction"] < 0.15).all()
+        along = np.sqrt(merged.distance_m**2 - merged.lateral_m**2)  # along the path, behind the person
+        assert along.between(1.4, 6.1).all()
+
+
+def test_the_person_leaves_the_view_in_every_scenario(mini_root):
+    df = build_index(mini_root)
+    for s, rows in df.groupby("scenario"):
+        missing = int((~rows.has_box).sum())
+        assert 3 <= missing <= 0.5 * len(rows), (s, missing)
+    for meta in mini_root.glob("scenario*/instance_*/meta.json"):
+        assert json.loads(meta.read_text())["turn_offs"] >= 1
+
+
+def test_a_person_cut_by_the_image_border_counts_only_its_visible_part():
+    scene = build_scene(3, 2, 10, 4.0, 3, np.random.default_rng([9, 3, 2]))
+    tr, k = scene.traj, 5
+    tr.person_x[k], tr.person_z[k] = tr.robot_x[k], tr.robot_z[k] + 3.5  # on the path, 3.5 m ahead
+    tr.yaw[k] = 0.0
+    cam = intrinsics(160, 120)
+    renderer = Renderer(scene, cam)
+    whole = renderer.frame(k, np.random.default_rng(0))
+    assert whole.truth["visible_fraction"] > 0.9
+    # turn the camera so the person's centre line falls on the left image border
+    bearing = np.arctan2(tr.person_x[k] - tr.robot_x[k], tr.person_z[k] - tr.robot_z[k])
+    tr.yaw[k] = bearing + np.arctan((cam.cx + 0.5) / cam.fx)
+    half = renderer.frame(k, np.random.default_rng(0))
+    assert 0.3 < half.truth["visible_fraction"] < 0.7
+    assert half.box is not None and half.box[0] == 0
+    assert half.box[2] < 0.75 * whole.box[2]
+    tr.yaw[k] = bearing + 2 * np.arctan((cam.cx + 0.5) / cam.fx)  # far out of the frame
+    assert renderer.frame(k, np.random.default_rng(0)).box is None
 
 
 def test_same_seed_same_bytes_whatever_jobs(tmp_path, tiny):

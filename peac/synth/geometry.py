@@ -3,7 +3,8 @@
 A frame is rendered as a visibility buffer: one pass finds, per pixel, the distance
 ``t`` to the nearest surface and which primitive it belongs to; normals and materials
 are then evaluated once per visible pixel. Every solid is culled to the screen
-rectangle its bounding sphere projects to, so small objects cost little.
+rectangle it can cover (boxes and planes: their corners, clipped to the space in front
+of the camera; other solids: their bounding sphere), so small objects cost little.
 
 World frame: x right, y up, z forward (metres). Rays are unit vectors.
 """
@@ -39,6 +40,8 @@ class Prim:
     params: dict = field(default_factory=dict)
     shadow: bool = False  # casts a sun shadow (large solids only: shadow rays are not culled)
     _p32: dict | None = field(default=None, repr=False, compare=False)
+    _sphere: tuple | None = field(default=None, repr=False, compare=False)
+    _poly: tuple | None = field(default=None, repr=False, compare=False)
 
     def params32(self) -> dict:
         """The parameters as float32 arrays (cached), for casting float32 rays."""
@@ -47,6 +50,11 @@ class Prim:
         return self._p32
 
     def bounding_sphere(self) -> tuple[np.ndarray, float] | None:
+        if self._sphere is None:  # solids do not move once built: compute once
+            self._sphere = (self._bounding_sphere(),)
+        return self._sphere[0]
+
+    def _bounding_sphere(self) -> tuple[np.ndarray, float] | None:
         p = self.params
         if self.kind == "plane":
             return None
@@ -100,18 +108,16 @@ def _hit_plane(o, d, p):
     with np.errstate(divide="ignore", invalid="ignore"):
         t = (p["value"] - o[..., ax]) / d[..., ax]
     t = np.where(t > 1e-4, t, INF)
-    hit = o + t[..., None] * d
-    ok = np.ones(t.shape, bool)
+    ok = t < INF
+    inside = np.ones(t.shape, bool) if "hole_lo" in p else None
     for k in range(3):
         if k == ax:
             continue
-        ok &= (hit[..., k] >= p["lo"][k]) & (hit[..., k] <= p["hi"][k])
-    if "hole_lo" in p:
-        inside = np.ones(t.shape, bool)
-        for k in range(3):
-            if k == ax:
-                continue
-            inside &= (hit[..., k] > p["hole_lo"][k]) & (hit[..., k] < p["hole_hi"][k])
+        hk = o[..., k] + t * d[..., k]  # only the two in-plane coordinates are needed
+        ok &= (hk >= p["lo"][k]) & (hk <= p["hi"][k])
+        if inside is not None:
+            inside &= (hk > p["hole_lo"][k]) & (hk < p["hole_hi"][k])
+    if inside is not None:
         ok &= ~inside
     return np.where(ok, t, INF)
 
@@ -149,9 +155,12 @@ def _hit_ellipsoid(o, d, p):
     R, r = p["R"], p["radii"]
     ol = ((o - p["c"]) @ R) / r
     dl = (d @ R) / r
-    a = np.sum(dl * dl, axis=-1)
-    b = 2 * np.sum(dl * ol, axis=-1)
-    c = np.sum(ol * ol, axis=-1) - 1.0
+    # the dot products written out: a reduction over an axis of length 3 is slow
+    d0, d1, d2 = dl[..., 0], dl[..., 1], dl[..., 2]
+    o0, o1, o2 = ol[..., 0], ol[..., 1], ol[..., 2]
+    a = d0 * d0 + d1 * d1 + d2 * d2
+    b = 2 * (d0 * o0 + d1 * o1 + d2 * o2)
+    c = o0 * o0 + o1 * o1 + o2 * o2 - 1.0
     disc = b * b - 4 * a * c
     with np.errstate(invalid="ignore"):
         t = (-b - np.sqrt(np.maximum(disc, 0))) / (2 * a)
@@ -168,7 +177,7 @@ _KERNELS = {"plane": _hit_plane, "box": _hit_box, "cylinder": _hit_cylinder, "el
 
 def normals(prim: Prim, hit: np.ndarray, d: np.ndarray) -> np.ndarray:
     """Unit surface normals at hit points (N, 3), facing the incoming rays."""
-    p = prim.params
+    p = prim.params32() if hit.dtype == np.float32 else prim.params
     n = np.zeros_like(hit)
     if prim.kind == "plane":
         n[:, p["axis"]] = 1.0
@@ -213,30 +222,64 @@ def project_sphere(c, radius, cam) -> tuple[int, int, int, int] | None:
     return y0, y1, x0, x1
 
 
-def plane_rect(prim: Prim, cam) -> tuple[int, int, int, int] | None:
-    """Screen rectangle of a bounded plane: None when wholly behind the camera, the bounding
-    box of its projected corners when wholly in front, else the whole image."""
+NEAR_M = 0.05  # the near clipping plane for screen rectangles
+
+
+def _corners(prim: Prim) -> tuple[np.ndarray, list[tuple[int, int]]]:
+    """Corners (K, 3) and edges of a bounded plane (a rectangle) or a box (computed once)."""
+    if prim._poly is None:
+        prim._poly = _corners_of(prim)
+    return prim._poly
+
+
+def _corners_of(prim: Prim) -> tuple[np.ndarray, list[tuple[int, int]]]:
     p = prim.params
-    ax = p["axis"]
-    others = [k for k in range(3) if k != ax]
-    corners = []
-    for a in (p["lo"][others[0]], p["hi"][others[0]]):
-        for b in (p["lo"][others[1]], p["hi"][others[1]]):
+    if prim.kind == "plane":
+        ax = p["axis"]
+        a, b = [k for k in range(3) if k != ax]
+        pts = []
+        for u, v in ((0, 0), (1, 0), (1, 1), (0, 1)):
             c = np.empty(3)
-            c[ax], c[others[0]], c[others[1]] = p["value"], a, b
-            corners.append(cam.world_to_cam(c))
-    q = np.array(corners)
-    if np.all(q[:, 2] <= 0.05):
+            c[ax], c[a], c[b] = p["value"], (p["lo"], p["hi"])[u][a], (p["lo"], p["hi"])[v][b]
+            pts.append(c)
+        return np.array(pts), [(0, 1), (1, 2), (2, 3), (3, 0)]
+    lo, hi = p["lo"], p["hi"]
+    pts = np.array([[(lo, hi)[i >> 0 & 1][0], (lo, hi)[i >> 1 & 1][1], (lo, hi)[i >> 2 & 1][2]] for i in range(8)])
+    edges = [(i, i | 1 << k) for i in range(8) for k in range(3) if not i >> k & 1]
+    return pts, edges
+
+
+def polytope_rect(prim: Prim, cam) -> tuple[int, int, int, int] | None:
+    """Screen rectangle of a box or a bounded plane: the bounding box of its corners in front
+    of the camera and of the points where its edges cross the near plane (the projection of
+    the solid clipped to the space in front of the camera); None when wholly behind."""
+    pts, edges = _corners(prim)
+    rel = (pts - cam.origin) @ cam.rot  # camera frame, y up
+    front = rel[:, 2] > NEAR_M
+    if not front.any():
         return None
-    if np.any(q[:, 2] <= 0.05):
-        return 0, cam.height, 0, cam.width
-    u = cam.cx + cam.fx * q[:, 0] / q[:, 2]
-    v = cam.cy + cam.fy * q[:, 1] / q[:, 2]
+    keep = [rel[front]]
+    for i, j in edges:
+        if front[i] != front[j]:
+            a, b = rel[i], rel[j]
+            keep.append((a + (NEAR_M - a[2]) / (b[2] - a[2]) * (b - a))[None])
+    q = np.concatenate(keep)
+    z = np.maximum(q[:, 2], NEAR_M)
+    u = cam.cx + cam.fx * q[:, 0] / z
+    v = cam.cy - cam.fy * q[:, 1] / z
     x0, x1 = max(int(np.floor(u.min())) - 1, 0), min(int(np.ceil(u.max())) + 2, cam.width)
     y0, y1 = max(int(np.floor(v.min())) - 1, 0), min(int(np.ceil(v.max())) + 2, cam.height)
     if x0 >= x1 or y0 >= y1:
         return None
     return y0, y1, x0, x1
+
+
+def screen_rect(prim: Prim, cam) -> tuple[int, int, int, int] | None:
+    """The pixels a solid can cover (y0, y1, x0, x1), or None when it is out of view."""
+    if prim.kind in ("plane", "box"):
+        return polytope_rect(prim, cam)
+    sphere = prim.bounding_sphere()
+    return project_sphere(sphere[0], sphere[1], cam)
 
 
 def cast(prims: list[Prim], cam, dirs: np.ndarray, track_from: int | None = None):
@@ -253,15 +296,9 @@ def cast(prims: list[Prim], cam, dirs: np.ndarray, track_from: int | None = None
     o = cam.origin.astype(np.float32)
     dirs = dirs.astype(np.float32, copy=False)
     for k, prim in enumerate(prims):
-        sphere = prim.bounding_sphere()
-        if sphere is None:
-            rect = plane_rect(prim, cam)
-            if rect is None:
-                continue
-        else:
-            rect = project_sphere(sphere[0], sphere[1], cam)
-            if rect is None:
-                continue
+        rect = screen_rect(prim, cam)
+        if rect is None:
+            continue
         y0, y1, x0, x1 = rect
         t = _KERNELS[prim.kind](o, dirs[y0:y1, x0:x1], prim.params32()).astype(np.float32, copy=False)
         tb = tbuf[y0:y1, x0:x1]

@@ -86,7 +86,16 @@ class Enclosure:
     openings: list[tuple[float, float, float]] = field(default_factory=list)
 
     def contains(self, p: np.ndarray) -> np.ndarray:
-        return np.all((p > self.lo) & (p < self.hi), axis=-1)
+        """Whether points (N, 3) lie inside: along the path first, the other axes only there."""
+        p = np.asarray(p)
+        q = p.reshape(-1, 3)
+        lo, hi = self.lo.astype(q.dtype), self.hi.astype(q.dtype)
+        out = (q[:, 2] > lo[2]) & (q[:, 2] < hi[2])
+        idx = np.flatnonzero(out)
+        if len(idx):
+            r = q[idx]
+            out[idx] = (r[:, 0] > lo[0]) & (r[:, 0] < hi[0]) & (r[:, 1] > lo[1]) & (r[:, 1] < hi[1])
+        return out.reshape(p.shape[:-1])
 
     def daylight_factor(self, p: np.ndarray, n: np.ndarray) -> np.ndarray:
         """Share of the outdoor daylight reaching interior points through the openings.
@@ -96,17 +105,18 @@ class Enclosure:
         the cosine between its normal and the direction to the opening, plus a small share
         scattered by the walls near the portal.
         """
-        out = np.zeros(p.shape[:-1])
+        out = np.zeros(p.shape[:-1], p.dtype)
         for z, hw, h in self.openings:
             r2 = 2 * hw * h / np.pi
-            v = np.stack([-p[..., 0], h / 2 - p[..., 1], z - p[..., 2]], axis=-1)
-            d2 = np.sum(v * v, axis=-1)
-            cos = np.clip(np.sum(v * n, axis=-1) / np.sqrt(np.maximum(d2, 1e-6)), 0, None)
+            vx, vy, vz = -p[..., 0], h / 2 - p[..., 1], z - p[..., 2]
+            d2 = np.maximum(vx * vx + vy * vy + vz * vz, 1e-6)
+            cos = np.clip((vx * n[..., 0] + vy * n[..., 1] + vz * n[..., 2]) / np.sqrt(d2), 0, None)
             out += r2 / (r2 + d2) * (0.15 + 0.85 * cos)
         return np.minimum(out, 1.0)
 
     def sun_reaches(self, p: np.ndarray, s: np.ndarray) -> np.ndarray:
         """Whether the ray from interior points toward the sun leaves through an opening."""
+        p = np.asarray(p, float)  # the exit point is matched to the opening's plane to a mm
         with np.errstate(divide="ignore", invalid="ignore"):
             inv = 1.0 / s
             far = np.maximum((self.lo - p) * inv, (self.hi - p) * inv)
@@ -152,19 +162,24 @@ def irradiance(
     p: np.ndarray,
     n: np.ndarray,
     sky: Sky,
-    lights: list[Light],
+    lights: "list[Light] | LampSet",
     enclosures: list[Enclosure],
     shadow_casters: list[Prim],
+    lamp_floor_lux: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """RGB irradiance (N, 3) and near-infrared irradiance (N,) at points ``p`` with normals ``n``."""
-    p = np.asarray(p, float)
-    n = np.asarray(n, float)
-    probe = p + 1e-3 * n  # classify each surface by the side it faces
+    """RGB irradiance (N, 3) and near-infrared irradiance (N,) at points ``p`` with normals ``n``.
+
+    Lamps adding less than ``lamp_floor_lux`` at a point are left out (default
+    ``LAMP_FLOOR_LUX``; 0 keeps every lamp)."""
+    p = np.asarray(p, np.float32)
+    n = np.asarray(n, np.float32)
+    probe = p + np.float32(1e-3) * n  # classify each surface by the side it faces
     inside = np.zeros(len(p), bool)
-    sky_view = 0.5 * (1.0 + n[:, 1])
+    sky_view = np.float32(0.5) * (1.0 + n[:, 1])
     # light reflected by the sunlit ground reaches surfaces that face down or sideways
-    ground = 0.5 * (1.0 - n[:, 1]) * sky.ground_albedo * sky.horizontal
+    ground = np.float32(0.5 * sky.ground_albedo * sky.horizontal) * (1.0 - n[:, 1])
     sun_ok = np.ones(len(p), bool)
+    cos_sun = np.clip(n @ sky.sun_dir.astype(np.float32), 0.0, None)
     for enc in enclosures:
         inn = enc.contains(probe)
         if inn.any():
@@ -173,86 +188,146 @@ def irradiance(
             f = enc.daylight_factor(probe[inn], n[inn])
             sky_view[inn] = 0.5 * f
             ground[inn] = 0.5 * f * sky.ground_albedo * sky.horizontal
-            sun_ok[inn] = enc.sun_reaches(probe[inn], sky.sun_dir)
-    cos_sun = np.clip(n @ sky.sun_dir, 0.0, None)
+            facing = np.flatnonzero(inn & (cos_sun > 0))  # only surfaces facing the sun can get it
+            sun_ok[inn] = False
+            sun_ok[facing] = enc.sun_reaches(probe[facing], sky.sun_dir)
     lit = (cos_sun > 0) & sun_ok & (sky.direct > 0)
     if lit.any() and shadow_casters:
         idx = np.flatnonzero(lit & ~inside)
         if len(idx):
-            blocked = np.zeros(len(idx), bool)
-            for prim in shadow_casters:
-                blocked |= np.isfinite(hit_distance(prim, probe[idx], sky.sun_dir))
-            lit[idx[blocked]] = False
-    e_sun = np.where(lit, sky.direct * cos_sun, 0.0)
-    e_sky = sky.diffuse * sky_view + ground
-    rgb = e_sun[:, None] * sky.sun_color + e_sky[:, None] * sky.sky_color
-    ir = e_sun * sky.ir_sun + e_sky * sky.ir_sky
-    if lights:
-        add_rgb, add_ir = lamp_light(p, n, inside, lights)
+            lit[idx[sun_blocked(probe[idx], sky.sun_dir, shadow_casters)]] = False
+    e_sun = np.where(lit, np.float32(sky.direct) * cos_sun, np.float32(0.0))
+    e_sky = np.float32(sky.diffuse) * sky_view + ground
+    rgb = e_sun[:, None] * sky.sun_color.astype(np.float32) + e_sky[:, None] * sky.sky_color.astype(np.float32)
+    ir = e_sun * np.float32(sky.ir_sun) + e_sky * np.float32(sky.ir_sky)
+    lamps = lights if isinstance(lights, LampSet) else LampSet(lights)
+    if len(lamps):
+        floor = LAMP_FLOOR_LUX if lamp_floor_lux is None else lamp_floor_lux
+        add_rgb, add_ir = lamps.light(p, n, inside, floor)
         rgb, ir = rgb + add_rgb, ir + add_ir
     return rgb, ir
 
 
-def _lamps(p, n, inside, lights: list[Light], batch: int = 16):
-    """Lamp light at the points, all lamps at once (in batches to bound memory)."""
-    rgb = np.zeros((len(p), 3))
-    ir = np.zeros(len(p))
-    for b in range(0, len(lights), batch):
-        group = lights[b : b + batch]
-        pos = np.stack([l.pos for l in group])  # (L, 3)
-        v = (pos[None, :, :] - p[:, None, :]).astype(np.float32)  # (N, L, 3)
-        r2 = np.maximum(np.einsum("nlk,nlk->nl", v, v), 1e-4)
-        r = np.sqrt(r2)
-        lam = np.clip(np.einsum("nlk,nk->nl", v, n.astype(np.float32)) / r, 0.0, None)
-        intensity = np.array([l.intensity for l in group], np.float32)[None, :]
-        down = np.array([l.pattern == "down" for l in group])
-        intensity = np.where(down[None, :], intensity * np.clip(-v[..., 1] / r, 0.0, None), intensity)
-        # plus a share of the lamp's light that reaches the surface after bouncing off
-        # nearby walls and ground (more indoors, where the walls are close)
-        in_zone = np.array([l.inside for l in group])
-        bounce = np.where(in_zone, 0.25, 0.05).astype(np.float32)[None, :]
-        zone = np.where(in_zone[None, :], inside[:, None], ~inside[:, None])
-        e = np.where(zone, intensity * (lam + bounce) / r2, 0.0)  # (N, L)
-        rgb += e @ np.stack([l.color for l in group])
-        ir += e @ np.array([l.ir_ratio for l in group])
-    return rgb, ir
+def sun_blocked(q: np.ndarray, s: np.ndarray, casters: list[Prim]) -> np.ndarray:
+    """Whether the ray from each point toward the sun hits a caster. A caster with a bounding
+    sphere can only block points whose sun ray passes within its radius: the points are
+    sorted along one axis across the sun direction, each caster takes the slice within its
+    radius there and the exact ray test runs only on those that also pass the other axis."""
+    s = np.asarray(s, float)
+    e1 = np.cross(s, [0.0, 0.0, 1.0] if abs(s[2]) < 0.9 else [1.0, 0.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(s, e1)
+    basis = np.stack([e1, e2, s], axis=1).astype(np.float32)
+    uvs = q @ basis
+    order = np.argsort(uvs[:, 0], kind="stable")
+    u_sorted = uvs[order, 0]
+    blocked = np.zeros(len(q), bool)
+    for prim in casters:
+        sphere = prim.bounding_sphere()
+        if sphere is None:
+            blocked |= np.isfinite(hit_distance(prim, q, s))
+            continue
+        c, r = sphere
+        cu, cv, cs = np.asarray(c, float) @ basis.astype(float)
+        lo, hi = np.searchsorted(u_sorted, [cu - r, cu + r])
+        if lo == hi:
+            continue
+        cand = order[lo:hi]
+        keep = (np.abs(uvs[cand, 1] - cv) < r) & (uvs[cand, 2] < cs + r)
+        cand = cand[keep & ~blocked[cand]]
+        if len(cand):
+            blocked[cand[np.isfinite(hit_distance(prim, q[cand], s))]] = True
+    return blocked
 
 
-LAMP_FLOOR_LUX = 2.0  # a lamp is left out where it would add less than this
-BIN_M = 5.0
+LAMP_FLOOR_LUX = 2.0  # a lamp is left out of the image where it would add less than this
+BIN_M = 4.0
+CHUNK = 4096
 
 
-def lamp_reach(light: Light) -> float:
-    """Distance beyond which a lamp adds less than ``LAMP_FLOOR_LUX`` (direct plus bounce):
+def lamp_reach(light: Light, floor: float = LAMP_FLOOR_LUX) -> float:
+    """Distance beyond which a lamp adds less than ``floor`` lux (direct plus bounce):
     inverse square for a bulb; a downlight at height h also loses the cosine h / r."""
+    if floor <= 0:
+        return float("inf")
     i = light.intensity * 1.25
     if light.pattern == "down":
-        return float((i * max(light.pos[1], 0.5) / LAMP_FLOOR_LUX) ** (1 / 3))
-    return float(np.sqrt(i / LAMP_FLOOR_LUX))
+        return float((i * max(light.pos[1], 0.5) / floor) ** (1 / 3))
+    return float(np.sqrt(i / floor))
 
 
-def lamp_light(p, n, inside, lights: list[Light]):
-    """Lamp light at the points. Points are binned along the path (z) and each bin gets the
-    lamps that can add at least ``LAMP_FLOOR_LUX`` there (``lamp_reach``), so a long hall of
-    fixtures costs what its nearby fixtures cost."""
-    rgb = np.zeros((len(p), 3))
-    ir = np.zeros(len(p))
-    if not len(p):
+class LampSet:
+    """A scene's lamps as arrays, built once per instance, split by the zone they light."""
+
+    def __init__(self, lights: list[Light]):
+        self.lights = list(lights)
+        self._reach: dict[float, np.ndarray] = {}
+        if not self.lights:
+            return
+        self.pos = np.stack([l.pos for l in self.lights]).astype(np.float32)
+        self.intensity = np.array([l.intensity for l in self.lights], np.float32)
+        self.down = np.array([l.pattern == "down" for l in self.lights])
+        self.inside = np.array([l.inside for l in self.lights])
+        self.color = np.stack([l.color for l in self.lights]).astype(np.float32)
+        self.ir = np.array([l.ir_ratio for l in self.lights], np.float32)
+        # a share of the lamp's light reaches surfaces after bouncing off nearby walls and
+        # ground (more indoors, where the walls are close)
+        self.bounce = np.where(self.inside, 0.25, 0.05).astype(np.float32)
+
+    def __len__(self) -> int:
+        return len(self.lights)
+
+    def reach(self, floor: float) -> np.ndarray:
+        if floor not in self._reach:
+            self._reach[floor] = np.array([lamp_reach(l, floor) for l in self.lights])
+        return self._reach[floor]
+
+    def light(self, p, n, inside, floor: float = LAMP_FLOOR_LUX):
+        """Lamp light at the points. A lamp lights only its own zone (the interior or the
+        outdoors). Points are binned along the path (z) and each bin gets the lamps of its
+        zone that can add at least ``floor`` lux there (``lamp_reach``), so a long hall of
+        fixtures costs what its nearby fixtures cost."""
+        rgb = np.zeros((len(p), 3), np.float32)
+        ir = np.zeros(len(p), np.float32)
+        if not len(p) or not len(self):
+            return rgb, ir
+        reach = self.reach(floor)
+        bins = np.floor(p[:, 2] / BIN_M).astype(np.int64) * 2 + inside
+        order = np.argsort(bins, kind="stable")
+        sorted_bins = bins[order]
+        cuts = np.flatnonzero(np.diff(sorted_bins)) + 1
+        for lo, hi in zip(np.concatenate([[0], cuts]), np.concatenate([cuts, [len(order)]])):
+            b = int(sorted_bins[lo])
+            zone_inside = bool(b & 1)
+            z0 = (b >> 1) * BIN_M
+            gap = np.maximum(np.maximum(z0 - self.pos[:, 2], self.pos[:, 2] - (z0 + BIN_M)), 0.0)
+            chosen = np.flatnonzero((gap < reach) & (self.inside == zone_inside))
+            if not len(chosen):
+                continue
+            # in blocks of points whose (points x lamps) arrays stay in the cache
+            for c in range(lo, hi, CHUNK):
+                sel = order[c : min(c + CHUNK, hi)]
+                e = self._illuminance(p[sel], n[sel], chosen)
+                rgb[sel] = e @ self.color[chosen]
+                ir[sel] = e @ self.ir[chosen]
         return rgb, ir
-    lz = np.array([l.pos[2] for l in lights])
-    reach = np.array([lamp_reach(l) for l in lights])
-    bins = np.floor(p[:, 2] / BIN_M).astype(np.int64)
-    order = np.argsort(bins, kind="stable")
-    sorted_bins = bins[order]
-    cuts = np.flatnonzero(np.diff(sorted_bins)) + 1
-    for lo, hi in zip(np.concatenate([[0], cuts]), np.concatenate([cuts, [len(order)]])):
-        b = sorted_bins[lo]
-        z0, z1 = b * BIN_M, (b + 1) * BIN_M
-        gap = np.maximum(np.maximum(z0 - lz, lz - z1), 0.0)
-        chosen = [lights[i] for i in np.flatnonzero(gap < reach)]
-        if chosen:
-            sel = order[lo:hi]
-            add_rgb, add_ir = _lamps(p[sel], n[sel], inside[sel], chosen)
-            rgb[sel] += add_rgb
-            ir[sel] += add_ir
-    return rgb, ir
+
+    def _illuminance(self, p, n, chosen) -> np.ndarray:
+        """(N, L) illuminance from each chosen lamp: I(theta) (cos(incidence) + bounce) / r^2."""
+        pos = self.pos[chosen]
+        vx = pos[None, :, 0] - p[:, 0:1]
+        vy = pos[None, :, 1] - p[:, 1:2]
+        vz = pos[None, :, 2] - p[:, 2:3]
+        r2 = np.maximum(vx * vx + vy * vy + vz * vz, np.float32(1e-4))
+        inv_r = 1.0 / np.sqrt(r2)
+        lam = (vx * n[:, 0:1] + vy * n[:, 1:2] + vz * n[:, 2:3]) * inv_r
+        np.maximum(lam, 0.0, out=lam)
+        lam += self.bounce[chosen][None, :]
+        intensity = np.broadcast_to(self.intensity[chosen][None, :], r2.shape)
+        down = self.down[chosen]
+        if down.all():  # a hall of ceiling fixtures, a row of street lamps
+            intensity = intensity * np.maximum(-vy * inv_r, 0.0)
+        elif down.any():
+            cos_down = np.maximum(-vy * inv_r, 0.0)
+            intensity = np.where(down[None, :], intensity * cos_down, intensity)
+        return intensity * lam / r2

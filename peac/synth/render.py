@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -11,12 +11,15 @@ from peac.synth.camera import PoseCamera
 from peac.synth.color_sensor import ColorSensor
 from peac.synth.depth_sensor import DepthSensor
 from peac.synth.geometry import cast, normals
-from peac.synth.illumination import LUMA, irradiance
+from peac.synth.illumination import LUMA, LampSet, irradiance
 from peac.synth.person import PERSON
 from peac.synth.scenes import Scene
 from peac.synth import textures
 
 SHADOW_RANGE_M = 45.0  # solids farther than this from the robot cast no shadow into the view
+# A frame is labelled only when at least this share of the person's whole silhouette (as if
+# nothing stood in front and the image had no border) is visible in it.
+MIN_VISIBLE_FRACTION = 0.15
 
 
 @dataclass
@@ -34,6 +37,13 @@ class Renderer:
         self.color_sensor = color or ColorSensor()
         self.depth_sensor = depth or DepthSensor()
         self.min_visible_px = max(8, int(0.0004 * camera.width * camera.height))
+        self._base = None
+        # per instance, once: the lamps as arrays, where the shadow casters are
+        self.lamps = LampSet(scene.lights)
+        self.casters = scene.shadow_casters
+        spheres = [q.bounding_sphere() for q in self.casters]
+        self._caster_c = np.array([sp[0] if sp else (0.0, 0.0, 0.0) for sp in spheres], float).reshape(-1, 3)
+        self._caster_r = np.array([sp[1] if sp else np.inf for sp in spheres], float)
 
     def pose(self, k: int) -> PoseCamera:
         s, tr = self.scene, self.scene.traj
@@ -43,7 +53,7 @@ class Renderer:
     def frame(self, k: int, rng: np.random.Generator) -> Frame:
         s, tr = self.scene, self.scene.traj
         cam = self.pose(k)
-        dirs, axial = cam.rays()
+        dirs, axial = self._rays(cam)
         body = s.person.parts(float(tr.person_x[k]), float(tr.person_z[k]), float(tr.heading[k]), float(tr.phase[k]))
         prims = s.prims + body
         t, idx, t_body = cast(prims, cam, dirs, track_from=len(s.prims))
@@ -52,12 +62,12 @@ class Renderer:
         flat_idx = idx.ravel()
         hit_px = np.flatnonzero(flat_idx >= 0)
         order = hit_px[np.argsort(flat_idx[hit_px], kind="stable")]
-        d = dirs.reshape(-1, 3)[order]
-        p = cam.origin + t.ravel()[order, None].astype(np.float64) * d
+        d = dirs.reshape(-1, 3)[order].astype(np.float32)
+        p = cam.origin.astype(np.float32) + t.ravel()[order, None] * d
         n = np.empty_like(p)
         albedo = np.empty_like(p)
-        emission = np.zeros(len(order))
-        a_ir = np.empty(len(order))
+        emission = np.zeros(len(order), np.float32)
+        a_ir = np.empty(len(order), np.float32)
         label = np.zeros(h * w, np.int8)
         keys = flat_idx[order]
         bounds = np.flatnonzero(np.diff(keys)) + 1
@@ -77,11 +87,10 @@ class Renderer:
             sel = np.flatnonzero(texture_of == tid)
             if len(sel):
                 albedo[sel], n[sel] = textures.apply(name, p[sel], albedo[sel], n[sel])
-        near = [q for q in s.shadow_casters if _near(q, cam.origin)]
-        e_rgb, e_ir = irradiance(p, n, s.sky, s.lights, s.enclosures, near)
+        e_rgb, e_ir = irradiance(p, n, s.sky, self.lamps, s.enclosures, self._near_casters(cam.origin))
 
         # scene as white-equivalent lux (pi x radiance) per pixel
-        white = np.empty((h * w, 3))
+        white = np.empty((h * w, 3), np.float32)
         sky_px = flat_idx < 0
         up = dirs.reshape(-1, 3)[sky_px, 1]
         white[sky_px] = s.sky.diffuse * (0.7 + 0.6 * (1 - np.clip(up, 0, 1)) ** 3)[:, None] * s.sky.sky_color
@@ -107,10 +116,10 @@ class Renderer:
         lux = s.lux_sensor.read(lux_true, rng)
 
         visible = (label == PERSON).reshape(h, w)
-        full = int(np.isfinite(t_body).sum())
+        full = self._silhouette_px(body, cam, t_body)
         n_vis = int(visible.sum())
         box = None
-        if n_vis >= self.min_visible_px and n_vis >= 0.15 * full:
+        if n_vis >= self.min_visible_px and n_vis >= MIN_VISIBLE_FRACTION * full:
             ys, xs = np.nonzero(visible)
             box = (int(xs.min()), int(ys.min()), int(xs.max() - xs.min() + 1), int(ys.max() - ys.min() + 1))
         to_robot = np.array([tr.robot_x[k] - tr.person_x[k], 0.0, tr.robot_z[k] - tr.person_z[k]])
@@ -126,15 +135,58 @@ class Renderer:
         }
         return Frame(color, depth, lux, box, truth)
 
+    def _rays(self, cam: PoseCamera) -> tuple[np.ndarray, np.ndarray]:
+        """World rays for this pose: the unit camera-frame rays are the same every frame."""
+        if self._base is None:
+            d = cam.base_rays()
+            norm = np.linalg.norm(d, axis=-1)
+            self._base = ((d / norm[..., None]).astype(np.float32), (1.0 / norm).astype(np.float32))
+        base, axial = self._base
+        return base @ cam.rot.T.astype(np.float32), axial
+
     def _illuminance(self, point: np.ndarray, normal: np.ndarray) -> float:
+        """Illuminance at one point, every lamp included (no floor: one point costs nothing)."""
         s = self.scene
-        near = [q for q in s.shadow_casters if _near(q, point)]
-        rgb, _ = irradiance(point[None], normal[None], s.sky, s.lights, s.enclosures, near)
-        return float(rgb[0] @ LUMA)
+        rgb, _ = irradiance(point[None], normal[None], s.sky, self.lamps, s.enclosures, self._near_casters(point), lamp_floor_lux=0.0)
+        return float(rgb[0].astype(float) @ LUMA)
+
+    def _near_casters(self, origin) -> list:
+        gap = np.linalg.norm(self._caster_c - np.asarray(origin, float), axis=1) - self._caster_r
+        return [q for q, g in zip(self.casters, gap) if not g >= SHADOW_RANGE_M]  # inf radius (planes): always
+
+    def _silhouette_px(self, body, cam: PoseCamera, t_body: np.ndarray) -> int:
+        """Pixels the whole body would cover with nothing in front and no image border: the
+        in-image count, plus the parts beyond the border cast on a virtual image extending it."""
+        full = int(np.isfinite(t_body).sum())
+        rect = _unclipped_rect(body, cam)
+        if rect is None:
+            return full
+        y0, y1, x0, x1 = rect
+        if y0 >= 0 and x0 >= 0 and y1 <= cam.height and x1 <= cam.width:
+            return full
+        y0, y1 = max(y0, -4 * cam.height), min(y1, 5 * cam.height)  # bounded work when very close
+        x0, x1 = max(x0, -4 * cam.width), min(x1, 5 * cam.width)
+        wide = replace(cam, width=x1 - x0, height=y1 - y0, cx=cam.cx - x0, cy=cam.cy - y0)
+        t_wide, _ = cast(body, wide, wide.rays()[0])
+        hit = np.isfinite(t_wide)
+        ys, xs = np.nonzero(hit)
+        inside = (ys + y0 >= 0) & (ys + y0 < cam.height) & (xs + x0 >= 0) & (xs + x0 < cam.width)
+        return full + int((~inside).sum())
 
 
-def _near(prim, origin) -> bool:
-    sphere = prim.bounding_sphere()
-    if sphere is None:
-        return True
-    return float(np.linalg.norm(sphere[0] - origin)) - sphere[1] < SHADOW_RANGE_M
+def _unclipped_rect(body, cam: PoseCamera):
+    """Screen rectangle (y0, y1, x0, x1) of the body's parts, not clipped to the image; None
+    when a part reaches behind the camera (then only the in-image part counts)."""
+    rects = []
+    for prim in body:
+        c, r = prim.bounding_sphere()
+        q = cam.world_to_cam(c)
+        if q[2] - r <= 0.05:
+            return None
+        span = r / np.sqrt(q[2] ** 2 - r * r)
+        xn, yn = q[0] / q[2], q[1] / q[2]
+        grow = (1.0 + 0.5 * (xn * xn + yn * yn)) * span
+        rects.append((cam.cy + cam.fy * (yn - grow * (1 + abs(yn))), cam.cy + cam.fy * (yn + grow * (1 + abs(yn))),
+                      cam.cx + cam.fx * (xn - grow * (1 + abs(xn))), cam.cx + cam.fx * (xn + grow * (1 + abs(xn)))))
+    a = np.array(rects)
+    return int(np.floor(a[:, 0].min())) - 1, int(np.ceil(a[:, 1].max())) + 2, int(np.floor(a[:, 2].min())) - 1, int(np.ceil(a[:, 3].max())) + 2

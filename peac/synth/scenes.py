@@ -128,6 +128,73 @@ def _span(traj: Trajectory) -> tuple[float, float]:
     return float(traj.robot_z[0]) - 10.0, float(traj.person_z[-1]) + 45.0
 
 
+PASSAGE_HALF_M = 0.7  # half width (along the path) of a side door or cross-cut
+SHED_HEIGHT_M = (2.1, 2.6)  # taller than anyone, so a person behind one is hidden
+
+
+def _wall(x: float, z0: float, z1: float, height: float, material: Material, holes: list[tuple[float, float, float]]) -> list[Prim]:
+    """A wall at ``x`` from ``z0`` to ``z1`` with door-like holes (za, zb, top): one plane per hole."""
+    holes = sorted(holes)
+    cuts = [z0] + [(holes[i][1] + holes[i + 1][0]) / 2 for i in range(len(holes) - 1)] + [z1]
+    if not holes:
+        return [g.plane(0, x, (0, 0, z0), (0, height, z1), material)]
+    return [
+        g.plane(0, x, (0, 0, a), (0, height, b), material, hole_lo=(0, -1, za), hole_hi=(0, top, zb))
+        for (a, b), (za, zb, top) in zip(zip(cuts[:-1], cuts[1:]), holes)
+    ]
+
+
+def _passage(side: int, wall_x: float, za: float, zb: float, depth: float, top: float, material: Material, floor: Material):
+    """A side room or cross-cut beyond a wall: floor, roof, back and two side walls, and its
+    interior as an enclosure without daylight (light reaches it from the lamps of the hall)."""
+    x0, x1 = sorted((side * wall_x, side * (wall_x + depth)))
+    prims = [
+        g.plane(1, 0.0, (x0, 0, za), (x1, 0, zb), floor),
+        g.plane(1, top, (x0, 0, za), (x1, 0, zb), material),
+        g.plane(0, side * (wall_x + depth), (0, 0, za), (0, top, zb), material),
+        g.plane(2, za, (x0, 0, 0), (x1, top, 0), material),
+        g.plane(2, zb, (x0, 0, 0), (x1, top, 0), material),
+    ]
+    return prims, Enclosure(np.array([x0, 0.0, za]), np.array([x1, top, zb]))
+
+
+def _shed(rng, side: int, near_x: float, far_x: float, za: float, zb: float, material: Material) -> Prim:
+    """A shed, kiosk or utility cabinet beside the path that a person can step behind."""
+    x0, x1 = sorted((side * near_x, side * far_x))
+    return g.box((x0, 0.0, za), (x1, rng.uniform(*SHED_HEIGHT_M), zb), material, shadow=True)
+
+
+def _turn_offs(rng, traj: Trajectory, limit: float, interior=None, shed_material=None):
+    """What is where the person turns off the path (``Trajectory.turns``).
+
+    Inside an enclosure (``interior``: (z0, z1, wall half width, height, wall and floor
+    materials)) a side door or cross-cut opens in the wall and a room or drift lies
+    behind it; in the open a shed stands beside the path just short of where the person
+    turns, beyond their usual lateral range (``limit``), and the person steps behind it. A
+    person turning just past a portal is hidden by the rock face or facade itself.
+    Returns (prims, holes per wall side, enclosures)."""
+    prims, holes, rooms = [], {-1: [], 1: []}, []
+    for turn in traj.turns:
+        z, side = turn.z, turn.side
+        if interior is not None and interior[0] < z < interior[1]:
+            z0, z1, half, height, wall, floor = interior
+            za, zb = max(z - PASSAGE_HALF_M, z0 + 0.05), min(z + PASSAGE_HALF_M, z1 - 0.05)
+            top = min(height, 2.4)
+            holes[side].append((za, zb, top))
+            p, room = _passage(side, half, za, zb, max(turn.aside - half + 1.0, 1.5), top, wall, floor)
+            prims += p
+            rooms.append(room)
+            continue
+        za, zb = z - 1.3, z - 0.5  # behind the person as the robot sees them
+        if interior is not None and za < interior[1] < z:
+            za = interior[1] + 0.05  # just outside an exit: the shed starts at the face
+        if interior is not None and za < interior[0] < zb:
+            zb = interior[0] - 0.05  # just before an entrance
+        if zb - za > 0.3:
+            prims.append(_shed(rng, side, limit + 0.25, turn.aside + 0.6, za, zb, shed_material))
+    return prims, holes, rooms
+
+
 def _outdoor_clutter(rng, z_ranges, kinds, density, x_range=(1.3, 9.0)) -> list[Prim]:
     """Distractors beside the path in the given z ranges: posts, trees, rocks, bollards."""
     prims: list[Prim] = []
@@ -181,13 +248,19 @@ def mine(rng, instance: int, n_frames: int, fps: float) -> Scene:
     rock_c = np.array([0.3, 0.27, 0.24]) * rng.uniform(0.7, 1.1)
     wall = mat(rock_c, "rock", 0.45)
     face = mat(rock_c * 1.15, "rock", 0.5)
+    drift_floor = mat(rock_c * 0.8, "gravel", 0.4)
+    # cross-cuts where the person turns off inside the drift, a timber hut where outside
+    side_prims, holes, rooms = _turn_offs(
+        rng, traj, W / 2 - 0.45, (z0, z1, W / 2, H, wall, drift_floor), mat((0.33, 0.24, 0.15), "wood", 0.5, DISTRACTOR)
+    )
     prims = [
         g.plane(1, 0.0, (-80, 0, zmin - 40), (80, 0, z0), mat((0.3, 0.27, 0.22), "gravel", 0.5)),
         g.plane(1, 0.0, (-80, 0, z1), (80, 0, zmax + 60), mat((0.3, 0.27, 0.22), "gravel", 0.5)),
-        g.plane(1, 0.0, (-W / 2, 0, z0), (W / 2, 0, z1), mat(rock_c * 0.8, "gravel", 0.4)),
-        g.plane(0, -W / 2, (0, 0, z0), (0, H, z1), wall),
-        g.plane(0, W / 2, (0, 0, z0), (0, H, z1), wall),
+        g.plane(1, 0.0, (-W / 2, 0, z0), (W / 2, 0, z1), drift_floor),
+        *_wall(-W / 2, z0, z1, H, wall, holes[-1]),
+        *_wall(W / 2, z0, z1, H, wall, holes[1]),
         g.plane(1, H, (-W / 2, 0, z0), (W / 2, 0, z1), wall),
+        *side_prims,
     ]
     openings = []
     for z_end, is_open in ((z0, open_ends[0]), (z1, open_ends[1])):
@@ -203,6 +276,8 @@ def mine(rng, instance: int, n_frames: int, fps: float) -> Scene:
     timber = mat((0.33, 0.24, 0.15), "wood", 0.5, DISTRACTOR)
     while z < min(z1, zmax + 10) - 1:
         for side in (-1, 1):
+            if any(za - 0.15 < z < zb + 0.15 for za, zb, _ in holes[side]):
+                continue  # the cross-cut's mouth stays open
             x = side * (W / 2 - 0.12)
             prims.append(g.box((x - 0.1, 0, z - 0.1), (x + 0.1, H, z + 0.1), timber))
         prims.append(g.box((-W / 2, H - 0.22, z - 0.1), (W / 2, H, z + 0.1), timber))
@@ -211,7 +286,9 @@ def mine(rng, instance: int, n_frames: int, fps: float) -> Scene:
     while z < min(z1, zmax + 10):
         if rng.random() < 0.6:
             side = rng.choice([-1, 1])
-            prims.append(_rock(rng, side * (W / 2 - rng.uniform(0.3, 0.6)), z, rng.uniform(0.2, 0.5)))
+            x, size = side * (W / 2 - rng.uniform(0.3, 0.6)), rng.uniform(0.2, 0.5)
+            if not any(za - 1.0 < z < zb + 1.0 for za, zb, _ in holes[int(side)]):
+                prims.append(_rock(rng, x, z, size))
         z += rng.uniform(2.0, 5.0)
     if lit:
         z = z0 + rng.uniform(3, 8)
@@ -238,7 +315,8 @@ def mine(rng, instance: int, n_frames: int, fps: float) -> Scene:
         "date": _date(day), "time_of_day": _clock(hour),
         "drift_start_z_m": round(z0, 2), "drift_end_z_m": round(z1, 2), "bulbs": lit,
     }
-    return _scene(1, variant, prims, lights, [enc], sky, traj, person, robot, rng, meta, el, cloud)
+    meta["turn_offs"] = len(traj.turns)
+    return _scene(1, variant, prims, lights, [enc, *rooms], sky, traj, person, robot, rng, meta, el, cloud)
 
 
 # --- Scenario II -----------------------------------------------------------------------
@@ -248,7 +326,8 @@ def building(rng, instance: int, n_frames: int, fps: float) -> Scene:
     variant = ("exit", "enter")[(instance - 1) % 2]
     W, H = rng.uniform(3.0, 7.0), rng.uniform(2.8, 3.4)
     door_w, door_h = rng.uniform(1.6, 2.4), 2.3
-    traj = follow(rng, n_frames, fps, half_width=min(W / 2, door_w / 2 + 0.6))
+    walk = min(W / 2, door_w / 2 + 0.6)
+    traj = follow(rng, n_frames, fps, half_width=walk, aside=(W / 2 + 0.8, W / 2 + 1.4))
     zmin, zmax = _span(traj)
     zd = _cross(traj, rng.uniform(0.35, 0.65))
     if variant == "exit":
@@ -262,11 +341,17 @@ def building(rng, instance: int, n_frames: int, fps: float) -> Scene:
     plaster = mat(np.array([0.7, 0.68, 0.62]) * rng.uniform(0.8, 1.1), "plaster", 0.6)
     facade = mat(np.array([0.55, 0.38, 0.3]) * rng.uniform(0.8, 1.2), "concrete", 0.5)
     out_z = (zmin - 40, z0) if variant == "enter" else (z1, zmax + 60)
+    tile = mat((0.45, 0.42, 0.38), "tile", 0.5)
+    # side doors into rooms where the person turns off inside, a kiosk where outside
+    side_prims, holes, rooms = _turn_offs(
+        rng, traj, walk - 0.45, (z0, z1, W / 2, H, plaster, tile), mat((0.5, 0.5, 0.48), "concrete", 0.5, DISTRACTOR)
+    )
     prims = [
         g.plane(1, 0.0, (-80, 0, out_z[0]), (80, 0, out_z[1]), mat((0.35, 0.34, 0.32), "concrete", 0.5)),
-        g.plane(1, 0.0, (-W / 2, 0, z0), (W / 2, 0, z1), mat((0.45, 0.42, 0.38), "tile", 0.5)),
-        g.plane(0, -W / 2, (0, 0, z0), (0, H, z1), plaster),
-        g.plane(0, W / 2, (0, 0, z0), (0, H, z1), plaster),
+        g.plane(1, 0.0, (-W / 2, 0, z0), (W / 2, 0, z1), tile),
+        *_wall(-W / 2, z0, z1, H, plaster, holes[-1]),
+        *_wall(W / 2, z0, z1, H, plaster, holes[1]),
+        *side_prims,
         g.plane(1, H, (-W / 2, 0, z0), (W / 2, 0, z1), mat((0.8, 0.8, 0.78), "plaster", 0.6)),
         g.plane(2, door_z, (-60, 0, 0), (60, 12, 0), facade, hole_lo=(-door_w / 2, -1, 0), hole_hi=(door_w / 2, door_h, 0), shadow=True),
     ]
@@ -291,7 +376,9 @@ def building(rng, instance: int, n_frames: int, fps: float) -> Scene:
         kind = rng.integers(4)
         side = rng.choice([-1, 1])
         x = side * W / 2
-        if kind == 0:
+        if any(za - 1.0 < z < zb + 1.0 for za, zb, _ in holes[int(side)]):
+            pass  # keep the side door clear
+        elif kind == 0:
             prims.append(g.box((x - 0.04, 0, z - 0.45), (x + 0.04, 2.1, z + 0.45), door_mat))
         elif kind == 1:
             xs = side * (W / 2 - 0.25)
@@ -319,7 +406,8 @@ def building(rng, instance: int, n_frames: int, fps: float) -> Scene:
         "lighting": f"fluorescent fixtures every {spacing:.1f} m inside; outside: sun {np.degrees(el):.0f} deg above the horizon, cloud cover {cloud:.2f}",
         "date": _date(day), "time_of_day": _clock(hour), "door_z_m": round(door_z, 2),
     }
-    return _scene(2, variant, prims, lights, [enc], sky, traj, person, robot, rng, meta, el, cloud)
+    meta["turn_offs"] = len(traj.turns)
+    return _scene(2, variant, prims, lights, [enc, *rooms], sky, traj, person, robot, rng, meta, el, cloud)
 
 
 # --- Scenario III ----------------------------------------------------------------------
@@ -373,6 +461,8 @@ def campus(rng, instance: int, n_frames: int, fps: float, n_instances: int) -> S
         side = -side
         z += rng.uniform(20, 32)
     prims += _outdoor_clutter(rng, [(zmin, zmax)], ["tree", "tree", "bench", "bollard", "bush", "post", "sign"], 0.35, (2.0, 8.5))
+    # a kiosk or utility shed beside the path where the person turns off and steps behind it
+    prims += _turn_offs(rng, traj, 4.5 - 0.45, None, mat((0.45, 0.42, 0.38), "concrete", 0.5, DISTRACTOR))[0]
     person = Person.random(rng)
     robot = ("husky", "jackal")[int(rng.integers(2))]
     period = "night" if np.degrees(el) < -6 else "twilight" if el < 0 else "day"
@@ -381,7 +471,7 @@ def campus(rng, instance: int, n_frames: int, fps: float, n_instances: int) -> S
         "lighting": f"sun {np.degrees(el):.1f} deg above the horizon ({period}), cloud cover {cloud:.2f}; "
         f"{kind} street lights {'on' if on else 'off'} (photocell switches below {PHOTOCELL_ON_LUX:.0f} lux)",
         "date": _date(day), "time_of_day": _clock(hour), "period": period,
-        "sunrise": _clock(rise), "sunset": _clock(sset), "street_lights_on": bool(on),
+        "sunrise": _clock(rise), "sunset": _clock(sset), "street_lights_on": bool(on), "turn_offs": len(traj.turns),
     }
     return _scene(3, period, prims, lights, [], sky, traj, person, robot, rng, meta, el, cloud)
 

@@ -11,34 +11,46 @@ import numpy as np
 _M1, _M2, _M3 = np.uint32(0x8DA6B343), np.uint32(0xD8163841), np.uint32(0xCB1AB31F)
 
 
-def _hash(ix, iy, iz, salt: int) -> np.ndarray:
-    h = ix.astype(np.uint32) * _M1 ^ iy.astype(np.uint32) * _M2 ^ iz.astype(np.uint32) * _M3 ^ np.uint32(salt * 0x9E3779B1 & 0xFFFFFFFF)
-    h ^= h >> np.uint32(15)
-    h *= np.uint32(0x2C1B3C6D)
-    h ^= h >> np.uint32(12)
-    return (h & np.uint32(0xFFFF)).astype(np.float32) / np.float32(65535.0)
+CHUNK = 8192
 
 
-def value_noise(p: np.ndarray, scale: float, salt: int = 0) -> np.ndarray:
-    """Smooth noise in [0, 1] at points ``p`` (N, 3) or (N, 2), with features about ``scale`` metres wide."""
-    q = np.asarray(p, np.float64) / scale
+def value_noise(p: np.ndarray, scale: float, salt: int = 0, channels: int = 1) -> np.ndarray:
+    """Smooth noise in [0, 1] at points ``p`` (N, 3) or (N, 2), with features about ``scale`` metres wide.
+
+    With ``channels`` > 1, that many independent noises (N, channels) from one lattice
+    hash: each takes its own 10 bits of it."""
+    if len(p) > CHUNK:  # in blocks that stay in the cache
+        return np.concatenate([value_noise(p[a : a + CHUNK], scale, salt, channels) for a in range(0, len(p), CHUNK)])
+    q = np.asarray(p, np.float32) * np.float32(1.0 / scale)
     i = np.floor(q)
-    f = (q - i).astype(np.float32)
+    f = q - i
     f = f * f * (3 - 2 * f)
-    i = i.astype(np.int64)
+    i = i.astype(np.int32)
     dims = q.shape[1]
-    zero = np.zeros(len(q), np.int64)
-    out = np.zeros(len(q), np.float32)
+    # per axis, once: the two lattice weights and the two hashed lattice coordinates
+    weights = [(1 - f[:, k], f[:, k]) for k in range(dims)]
+    mult = (_M1, _M2, _M3)
+    hashed = [(i[:, k].astype(np.uint32) * mult[k], (i[:, k] + 1).astype(np.uint32) * mult[k]) for k in range(dims)]
+    salt_bits = np.uint32(salt * 0x9E3779B1 & 0xFFFFFFFF)
+    out = np.zeros((len(q), channels) if channels > 1 else len(q), np.float32)
     for corner in range(1 << dims):
         wgt = np.ones(len(q), np.float32)
-        idx = []
+        h = None
         for k in range(dims):
             bit = (corner >> k) & 1
-            wgt *= f[:, k] if bit else 1 - f[:, k]
-            idx.append(i[:, k] + bit)
-        while len(idx) < 3:
-            idx.append(zero)
-        out += wgt * _hash(idx[0], idx[1], idx[2], salt)
+            wgt *= weights[k][bit]
+            h = hashed[k][bit] if h is None else h ^ hashed[k][bit]
+        # a missing axis is lattice coordinate 0, whose hashed value is 0
+        h = h ^ salt_bits
+        h ^= h >> np.uint32(15)
+        h *= np.uint32(0x2C1B3C6D)
+        h ^= h >> np.uint32(12)
+        if channels == 1:
+            out += wgt * ((h & np.uint32(0xFFFF)).astype(np.float32) / np.float32(65535.0))
+        else:
+            for c in range(channels):
+                v = ((h >> np.uint32(10 * c)) & np.uint32(0x3FF)).astype(np.float32) / np.float32(1023.0)
+                out[:, c] += wgt * v
     return out
 
 
@@ -79,12 +91,12 @@ def apply(texture: str, p: np.ndarray, albedo: np.ndarray, n: np.ndarray) -> tup
     # ground textures vary over the ground plane only: 2-D noise costs half as much
     coords = p[:, [0, 2]] if texture in GROUND else p
     v = fbm(coords, scale, octaves, salt=31 * list(TEXTURES).index(texture))
-    albedo = albedo * (1.0 + contrast * (v[:, None] - 0.5))
+    albedo = albedo * (np.float32(1.0 - 0.5 * contrast) + np.float32(contrast) * v[:, None])
     if texture == "tile":  # grout lines on floors, 0.6 m tiles
         g = (np.abs(((p[:, 0] / 0.6) % 1) - 0.5) > 0.47) | (np.abs(((p[:, 2] / 0.6) % 1) - 0.5) > 0.47)
         albedo = np.where(g[:, None], albedo * 0.6, albedo)
     if bump > 0:
-        jitter = np.stack([value_noise(p, scale * 0.7, salt=101 + k) - 0.5 for k in range(3)], axis=1)
-        n = n + 2 * bump * jitter
+        jitter = value_noise(p, scale * 0.7, salt=101, channels=3) - np.float32(0.5)
+        n = n + np.float32(2 * bump) * jitter
         n /= np.linalg.norm(n, axis=1, keepdims=True)
     return np.clip(albedo, 0.005, 0.95), n
