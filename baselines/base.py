@@ -20,7 +20,6 @@ in ``.npz`` files written without pickle, so loading a model file cannot run cod
 from __future__ import annotations
 
 import io
-import json
 import time
 import zipfile
 from dataclasses import dataclass
@@ -30,7 +29,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 import numpy as np
 import pandas as pd
 
-from peac.atomic import atomic_path, write_json
+from peac.atomic import atomic_path, read_json, write_json
 from peac.errors import PeacError
 
 if TYPE_CHECKING:  # the cache module is only needed for the type
@@ -242,12 +241,7 @@ def read_npz(path: Path) -> dict[str, np.ndarray]:
 
 def read_method_json(folder: Path) -> dict:
     path = Path(folder) / METHOD_FILE
-    try:
-        meta = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise PeacError("no saved method here (method.json missing)", path=folder) from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise PeacError(f"not valid JSON ({exc})", path=path) from None
+    meta = read_json(path, "no saved method here (method.json missing)", where=folder)
     if not isinstance(meta, dict) or "name" not in meta:
         raise PeacError("not a saved method (no 'name')", path=path)
     if meta.get("format") != FORMAT_VERSION:

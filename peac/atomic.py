@@ -24,7 +24,7 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     tmp_path = Path(tmp)
     try:
         yield tmp_path
-        _fsync(tmp_path)
+        fsync(tmp_path)
         # mkstemp makes the file private (0600); give it the mode a plain open() would.
         os.chmod(tmp_path, 0o666 & ~_UMASK)
         os.replace(tmp_path, target)
@@ -61,6 +61,32 @@ def write_json(path: str | os.PathLike, obj) -> None:
     write_text(path, json.dumps(obj, indent=2, sort_keys=True, allow_nan=False) + "\n")
 
 
+def read_json(path: str | os.PathLike, missing: str, where: str | os.PathLike | None = None):
+    """Read a JSON file this toolkit wrote; a missing or damaged file is a one-line PeacError.
+
+    ``missing`` says what the absence means; it is reported against ``where`` (the
+    folder a user named, say), or the file itself.
+    """
+    from peac.errors import PeacError
+
+    p = Path(path)
+    try:
+        return json.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise PeacError(missing, path=where if where is not None else p) from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise PeacError(f"not valid JSON ({exc})", path=p) from None
+
+
+def fsync(path: str | os.PathLike) -> None:
+    """Flush a file's content to disk before it is renamed into place."""
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
 def _read_umask() -> int:
     mask = os.umask(0)
     os.umask(mask)
@@ -69,11 +95,3 @@ def _read_umask() -> int:
 
 # Read once: os.umask can only be read by setting it, which is not thread-safe.
 _UMASK = _read_umask()
-
-
-def _fsync(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)

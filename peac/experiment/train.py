@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable
 
-from peac.atomic import write_json
+from peac.atomic import read_json, write_json
 from peac.errors import PeacError
 from peac.experiment.data import MethodInputs, cached_instances, data_source, dataset_root, load_training_set, resolve_cache_dir
 from peac.experiment.progress import progress_bar
@@ -149,15 +149,8 @@ def _solver_log(method) -> dict[str, Any]:
 
 def read_run(run_dir: str | Path) -> dict[str, Any]:
     """RUN/run.json; a folder that is not a finished run is a PeacError."""
-    import json
-
     path = Path(run_dir) / RUN_FILE
-    try:
-        run = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise PeacError("not a trained run (run.json missing; run `peac train` first)", path=run_dir) from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise PeacError(f"not valid JSON ({exc})", path=path) from None
+    run = read_json(path, "not a trained run (run.json missing; run `peac train` first)", where=run_dir)
     if not isinstance(run, dict) or run.get("format") != RUN_FORMAT:
         raise PeacError(f"run format {run.get('format') if isinstance(run, dict) else None!r}, this peac reads {RUN_FORMAT}", path=path)
     return run

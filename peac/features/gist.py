@@ -229,7 +229,7 @@ def gist_batch(bank: GistBank, patches: np.ndarray) -> np.ndarray:
 def _gabor_energy(bank: GistBank, patches: np.ndarray) -> np.ndarray:
     """``(n, h, w)`` uint8 patches with contrast -> ``(n, filters, grid, grid)`` mean energies."""
     prm = bank.params
-    n, (w, h), b = len(patches), prm.patch, prm.boundary
+    n, w, b = len(patches), prm.patch[0], prm.boundary
     x = _prefilter(np.log1p(patches.astype(np.float32)), bank.prefilter, prm.patch)
     spectrum = np.fft.fftshift(scipy.fft.fft2(np.pad(x, [(0, 0), (b, b), (b, b)], mode="symmetric")), axes=(1, 2))
     # The inverse FFT of each filter as two small matrix products over the filter's support

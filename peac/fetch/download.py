@@ -14,6 +14,7 @@ from pathlib import Path
 import requests
 import urllib3
 
+from peac.atomic import fsync
 from peac.errors import PeacError
 from peac.fetch.registry import RetryPolicy
 
@@ -87,18 +88,11 @@ def download(
             if size and got != size:
                 raise PeacError(f"size mismatch: expected {size} bytes, got {got} (file kept aside, not unpacked)", path=rejected_path(target))
             raise PeacError(f"sha256 mismatch: expected {sha256}, got {digest} (file kept aside, not unpacked)", path=rejected_path(target))
-        _fsync(part)
+        fsync(part)
         os.replace(part, target)  # a file with the final name is whole and verified
         return Downloaded(target, digest, got, url)
     raise AssertionError("unreachable")
 
-
-def _fsync(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
 
 
 def _fetch_from_mirrors(urls, part, label, size, policy, session, progress) -> str:
