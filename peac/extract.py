@@ -26,6 +26,7 @@ from typing import Any, Callable, Iterator
 import cv2
 import numpy as np
 import pandas as pd
+from threadpoolctl import threadpool_limits
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
 from peac import proposals
@@ -378,7 +379,9 @@ _QUEUE = None
 def _init_worker(q) -> None:
     global _QUEUE
     _QUEUE = q
-    cv2.setNumThreads(1)  # one process per core: no thread oversubscription
+    # one process per core: threads inside a worker (OpenCV's, BLAS's) only oversubscribe
+    cv2.setNumThreads(1)
+    threadpool_limits(1)
 
 
 class _Throttled:
