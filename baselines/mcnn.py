@@ -7,14 +7,19 @@ a fully connected fusion layer and a softmax are trained on the two streams' fea
 weights, which cannot be downloaded here: this one trains from scratch, and its
 display name says so.
 
-Sized for a CPU: 32 x 64 crops (width x height), three conv blocks of 8, 16 and 32
-channels per stream. The
-proposal rows are heavily unbalanced (one person among ~30 proposals), so training
+Sized for a CPU: 32 x 64 crops (width x height), three conv blocks (conv, batch norm,
+ReLU, max-pool) of 8, 16 and 32 channels per stream; each stream standardizes its input
+with per-channel means and deviations of the training crops (kept with the weights).
+The proposal rows are heavily unbalanced (one person among ~10-30 proposals): training
 keeps every person row and a seeded sample of ``neg_per_pos`` other rows per person
-row, at most ``max_train_rows`` rows in all. Seeded and deterministic
-(``torch.use_deterministic_algorithms``). The score is the log-odds of the softmax,
-log p(person) - log p(other), > 0 when p(person) > 0.5. PyTorch is the optional
-extra ``peac[deep]``.
+row, at most ``max_train_rows`` rows in all (on the ``small`` preset about 1 in 8 of
+the ~30,000 training rows), and weighs the loss by inverse class frequency, so the
+classifier's prior is even and a score of 0 is the balanced decision. A seeded
+``val_fraction`` of the training frames is held out: each stage keeps the epoch with
+the lowest held-out loss (early stopping, on training data only). Seeded and
+deterministic (``torch.use_deterministic_algorithms``). The score is the log-odds of
+the softmax, log p(person) - log p(other), > 0 when p(person) > 0.5. PyTorch is the
+optional extra ``peac[deep]``.
 """
 
 from __future__ import annotations
@@ -69,14 +74,19 @@ def _build(size: tuple[int, int], width: int):
             super().__init__()
             layers, cin = [], 3
             for cout in (width, 2 * width, 4 * width):
-                layers += [nn.Conv2d(cin, cout, 3, padding=1), nn.ReLU(), nn.MaxPool2d(2)]
+                # batch norm: from scratch, without it the small stream learns too slowly
+                # on these few rows and settles on the majority class
+                layers += [nn.Conv2d(cin, cout, 3, padding=1, bias=False), nn.BatchNorm2d(cout), nn.ReLU(), nn.MaxPool2d(2)]
                 cin = cout
             self.conv = nn.Sequential(*layers)
             self.fc = nn.Sequential(nn.Flatten(), nn.Linear(cin * (h // 8) * (w // 8), 128), nn.ReLU())
             self.head = nn.Linear(128, 2)  # used only while the stream is trained alone
+            # input standardization, set from the training crops and saved with the weights
+            self.register_buffer("mean", torch.zeros(1, 3, 1, 1))
+            self.register_buffer("std", torch.ones(1, 3, 1, 1))
 
         def features(self, x):
-            return self.fc(self.conv(x))
+            return self.fc(self.conv((x - self.mean) / self.std))
 
         def forward(self, x):
             return self.head(self.features(x))
@@ -108,9 +118,12 @@ def _deterministic(threads: int):
     was_det, was_threads = torch.are_deterministic_algorithms_enabled(), torch.get_num_threads()
     torch.use_deterministic_algorithms(True)
     torch.set_num_threads(threads)
+    # tiny gradients late in training turn denormal, which the CPU computes many times slower
+    torch.set_flush_denormal(True)
     try:
         yield torch
     finally:
+        torch.set_flush_denormal(False)
         torch.use_deterministic_algorithms(was_det)
         torch.set_num_threads(was_threads)
 
@@ -121,8 +134,8 @@ class MCNNMethod(Method):
     consumes = "crops"
     defaults = {
         "crop_width": 32, "crop_height": 64, "width": 8,
-        "stream_epochs": 4, "fusion_epochs": 4, "batch_size": 64, "lr": 1e-3, "weight_decay": 1e-4,
-        "neg_per_pos": 3, "max_train_rows": 6000, "seed": 0, "threads": 0,
+        "stream_epochs": 12, "fusion_epochs": 30, "batch_size": 64, "lr": 2e-3, "weight_decay": 1e-4,
+        "neg_per_pos": 3, "max_train_rows": 4000, "val_fraction": 0.2, "seed": 0, "threads": 0,
     }
     summary = "two-stream CNN (color, jet depth) + fusion layer, PyTorch, from scratch"
 
@@ -159,43 +172,82 @@ class MCNNMethod(Method):
         color, depth = read_crops(data.features.keys, data.index, self._size, rows=rows, progress=progress, root=data.root)
         return to_tensor_input(color), to_tensor_input(render_depth_jet(depth))
 
+    def validation_mask(self, keys, rows: np.ndarray) -> np.ndarray:
+        """Which of ``rows`` are held out: a seeded ``val_fraction`` of their frames (all
+        proposals of a frame on the same side, so a frame never teaches its own check)."""
+        frac = float(self.params["val_fraction"])
+        frame = keys.iloc[rows][["scenario", "instance", "frame"]].to_numpy()
+        uniq, inv = np.unique(frame, axis=0, return_inverse=True)
+        n_val = int(round(frac * len(uniq)))
+        if n_val == 0 or n_val == len(uniq):
+            return np.zeros(len(rows), bool)
+        rng = np.random.default_rng(int(self.params["seed"]) + 1)
+        held = np.zeros(len(uniq), bool)
+        held[rng.choice(len(uniq), n_val, replace=False)] = True
+        return held[inv.reshape(-1)]
+
     def _fit(self, data: MethodData) -> None:
         p = self.params
         rows = self.training_rows(np.asarray(data.features.y))
         c_np, d_np = self._inputs(data, rows)
         y_np = (np.asarray(data.features.y)[rows] == 1).astype(np.int64)
-        self.log_.update({"fit_rows": int(len(rows)), "fit_person_rows": int(y_np.sum()), "epoch_loss": {}})
+        val_np = self.validation_mask(data.features.keys, rows)
+        if y_np[~val_np].min(initial=1) == y_np[~val_np].max(initial=0):  # one class left to learn from
+            val_np[:] = False
+        self.log_.update({"fit_rows": int(len(rows)), "fit_person_rows": int(y_np.sum()),
+                          "val_rows": int(val_np.sum()), "epoch_loss": {}, "val_loss": {}, "best_epoch": {}})
         with _deterministic(self._threads()) as torch:
             torch.manual_seed(int(p["seed"]))
             gen = torch.Generator().manual_seed(int(p["seed"]))
             net = _build(self._size, int(p["width"]))
+            tr = torch.from_numpy(np.flatnonzero(~val_np))
+            va = torch.from_numpy(np.flatnonzero(val_np))
             c, d, y = torch.from_numpy(c_np), torch.from_numpy(d_np), torch.from_numpy(y_np)
-            loss_fn = torch.nn.CrossEntropyLoss()
+            for stream, x in ((net.color, c), (net.depth, d)):
+                stream.mean.copy_(x[tr].mean(dim=(0, 2, 3), keepdim=True))
+                stream.std.copy_(x[tr].std(dim=(0, 2, 3), keepdim=True).clamp_min(1e-3))
+            # inverse class frequency: an even prior, so a log-odds of 0 is the balanced decision
+            counts = torch.bincount(y[tr], minlength=2).double().clamp_min(1)
+            loss_fn = torch.nn.CrossEntropyLoss(weight=(counts.sum() / (2 * counts)).float())
+            bs = int(p["batch_size"])
 
-            def train(params, forward, inputs, epochs, stage):
-                opt = torch.optim.Adam(params, lr=float(p["lr"]), weight_decay=float(p["weight_decay"]))
-                losses = []
-                for _ in tqdm(range(int(epochs)), desc=f"mCNN {stage}", unit="epoch", leave=False):
-                    order = torch.randperm(len(y), generator=gen)
+            def train(module, forward, inputs, epochs, stage):
+                opt = torch.optim.Adam(module.parameters(), lr=float(p["lr"]), weight_decay=float(p["weight_decay"]))
+                losses, val_losses, best = [], [], (float("inf"), -1, None)
+                for epoch in tqdm(range(int(epochs)), desc=f"mCNN {stage}", unit="epoch", leave=False):
+                    module.train()
+                    order = tr[torch.randperm(len(tr), generator=gen)]
                     total = 0.0
-                    for s in range(0, len(y), int(p["batch_size"])):
-                        idx = order[s : s + int(p["batch_size"])]
+                    for s in range(0, len(order), bs):
+                        idx = order[s : s + bs]
+                        if len(idx) < 2:  # batch norm needs two samples
+                            continue
                         flip = torch.rand(len(idx), generator=gen) < 0.5  # mirrored images, as in the paper
                         opt.zero_grad()
                         loss = loss_fn(forward(inputs, idx, flip), y[idx])
                         loss.backward()
                         opt.step()
                         total += float(loss.detach()) * len(idx)
-                    losses.append(total / len(y))
+                    losses.append(total / max(len(tr), 1))
+                    if len(va):
+                        module.eval()
+                        with torch.no_grad():
+                            no_flip = torch.zeros(len(va), dtype=torch.bool)
+                            val_losses.append(float(loss_fn(forward(inputs, va, no_flip), y[va])))
+                        if val_losses[-1] < best[0]:
+                            best = (val_losses[-1], epoch, {k: v.clone() for k, v in module.state_dict().items()})
+                if best[2] is not None:  # early stopping: the epoch that did best on held-out frames
+                    module.load_state_dict(best[2])
                 self.log_["epoch_loss"][stage] = losses
+                self.log_["val_loss"][stage] = val_losses
+                self.log_["best_epoch"][stage] = best[1] if best[2] is not None else len(losses) - 1
 
             def images(x, idx, flip):
                 batch = x[idx]
                 return torch.where(flip[:, None, None, None], batch.flip(3), batch)
 
-            net.train()
-            train(net.color.parameters(), lambda x, i, f: net.color(images(x, i, f)), c, p["stream_epochs"], "color stream")
-            train(net.depth.parameters(), lambda x, i, f: net.depth(images(x, i, f)), d, p["stream_epochs"], "depth stream")
+            train(net.color, lambda x, i, f: net.color(images(x, i, f)), c, p["stream_epochs"], "color stream")
+            train(net.depth, lambda x, i, f: net.depth(images(x, i, f)), d, p["stream_epochs"], "depth stream")
             # the streams stay fixed while the fusion layer learns: their features (of each
             # image and of its mirror) are computed once instead of every epoch
             net.eval()
@@ -204,8 +256,7 @@ class MCNNMethod(Method):
                     torch.cat([stream_features(net.color, c, flip), stream_features(net.depth, d, flip)], dim=1)
                     for flip in (False, True)
                 ])
-            net.fusion.train()
-            train(net.fusion.parameters(), lambda x, i, f: net.fusion(torch.where(f[:, None], x[1, i], x[0, i])),
+            train(net.fusion, lambda x, i, f: net.fusion(torch.where(f[:, None], x[1, i], x[0, i])),
                   feats, p["fusion_epochs"], "fusion")
             net.eval()
         self.net_ = net

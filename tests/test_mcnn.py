@@ -68,9 +68,17 @@ def test_fit_score_deterministic_and_round_trip(tiny, tmp_path):
     train, test = tiny
     method = get_method("mCNN")(**TINY).fit(train)
     assert method.display_name == "mCNN (from scratch)"
-    losses = method.training_log()["epoch_loss"]
+    log = method.training_log()
+    losses = log["epoch_loss"]
     assert list(losses) == ["color stream", "depth stream", "fusion"]
     assert losses["color stream"][-1] < losses["color stream"][0]
+    # early stopping on held-out training frames: each stage keeps its best held-out epoch
+    assert 0 < log["val_rows"] < log["fit_rows"]
+    for stage, val in log["val_loss"].items():
+        assert len(val) == len(losses[stage]) and log["best_epoch"][stage] == int(np.argmin(val))
+    # each stream standardizes its input by the training crops' channel statistics
+    color_std = method.net_.color.std.flatten().numpy()
+    assert np.all(color_std > 0.01) and not np.allclose(color_std, 1.0)
     scores = method.score(test)
     y = test.features.y
     assert scores.shape == (len(y),)
@@ -89,6 +97,20 @@ def test_negatives_are_subsampled():
     rows = method.training_rows(y)
     assert (y[rows] == 1).sum() == 20 and (y[rows] == 0).sum() == 60
     np.testing.assert_array_equal(rows, method.training_rows(y))
+
+
+def test_validation_holds_out_whole_frames():
+    import pandas as pd
+
+    method = get_method("mCNN")(val_fraction=0.2, seed=3)
+    keys = pd.DataFrame({"scenario": 1, "instance": np.repeat([1, 2], 50), "frame": np.tile(np.repeat(np.arange(10), 5), 2)})
+    rows = np.arange(0, 100, 2)
+    held = method.validation_mask(keys, rows)
+    frames = keys.iloc[rows].assign(held=held).groupby(["instance", "frame"])["held"]
+    assert (frames.nunique() == 1).all()          # a frame is never split
+    assert frames.first().sum() == 4              # 20% of the 20 frames
+    np.testing.assert_array_equal(held, method.validation_mask(keys, rows))
+    assert not get_method("mCNN")(val_fraction=0.0).validation_mask(keys, rows).any()
 
 
 def test_unavailable_without_torch(monkeypatch):

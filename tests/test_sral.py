@@ -50,20 +50,36 @@ def test_matches_cvxpy(n, d, c, lam):
         assert np.all(norms[ref_norms < 1e-6] < 1e-4)
 
 
-def test_conjugate_gradient_steps_match_cvxpy(monkeypatch):
-    """Wide problems solve each step by warm-started CG: same optimum as the direct solve."""
+@pytest.mark.parametrize("n,d,c", [(90, 14, 2), (12, 30, 2), (70, 12, 3)])
+def test_preconditioned_cg_steps_match_cvxpy(monkeypatch, n, d, c):
+    """Large systems reuse an earlier step's factor as CG preconditioner: same optimum as
+    factorizing every step, in the primal (n >= d) and the dual (n < d) form."""
     import baselines.sral as sral
 
-    rng = np.random.default_rng(11)
-    X, y = rng.normal(size=(90, 14)), rng.integers(0, 2, 90)
-    blocks = [slice(0, 5), slice(5, 14)]
-    direct = solve_sral(X, y, blocks, 0.5, 0.5, max_iter=400, tol=1e-15)[2]
-    monkeypatch.setattr(sral, "DIRECT_MAX_D", 5)
-    W, _, obj = solve_sral(X, y, blocks, 0.5, 0.5, max_iter=400, tol=1e-15)
-    ref, _ = cvxpy_optimum(X, y, blocks, 0.5, 0.5, 2)
+    rng = np.random.default_rng(n + d)
+    X, y = rng.normal(size=(n, d)), rng.integers(0, c, n)
+    y[:c] = np.arange(c)
+    blocks = [slice(0, 5), slice(5, d)]
+    direct_stats, cg_stats = {}, {}
+    direct = solve_sral(X, y, blocks, 0.5, 0.5, max_iter=400, tol=1e-15, n_classes=c, stats=direct_stats)[2]
+    monkeypatch.setattr(sral, "DIRECT_MAX_SIZE", 5)
+    W, _, obj = solve_sral(X, y, blocks, 0.5, 0.5, max_iter=400, tol=1e-15, n_classes=c, stats=cg_stats)
+    assert cg_stats["form"] == direct_stats["form"] == ("primal" if n >= d else "dual")
+    assert direct_stats["factorizations"] == len(direct) and direct_stats["cg_iterations"] == 0
+    # most steps were CG steps on an old factor
+    assert cg_stats["cg_iterations"] > 0 and cg_stats["factorizations"] < len(obj) / 2
+    ref, _ = cvxpy_optimum(X, y, blocks, 0.5, 0.5, c)
     assert abs(obj[-1] - ref) <= 1e-6 * abs(ref)
     assert obj[-1] == pytest.approx(direct[-1], rel=1e-8)
     assert np.all(np.diff(obj) <= 1e-10 * abs(obj[0]))
+
+
+def test_two_classes_give_opposite_columns():
+    rng = np.random.default_rng(5)
+    X, y = rng.normal(size=(50, 8)), rng.integers(0, 2, 50)
+    W, b, _ = solve_sral(X, y, [slice(0, 3), slice(3, 8)], 0.3, 0.3, max_iter=100, tol=1e-14)
+    np.testing.assert_array_equal(W[:, 1], -W[:, 0])
+    assert b.sum() == pytest.approx(1.0)
 
 
 def test_default_cap_of_50_iterations():
