@@ -18,7 +18,8 @@ from typer.testing import CliRunner
 import cli.main  # noqa: F401  (registers every command)
 from cli.app import app
 
-METHODS = "ROPA,HOG,YOLO,HOG-SVM"
+# every registered method, in Table-1 order (YOLO has no weights here and keeps its row)
+METHODS = ["ROPA", "HOG", "LBP", "GIST", "HOG-D", "LBP-D", "GIST-D", "Fusion", "SRAL", "mCNN", "YOLO", "HOG-SVM"]
 TABLE1_COLUMNS = ["method", "display_name", "status", "reason"] + [
     f"scenario{s}_{k}" for s in (1, 2, 3) for k in ("mean_pct", "ci_low_pct", "ci_high_pct", "instances")
 ] + ["paper_scenario1_pct", "paper_scenario2_pct", "paper_scenario3_pct"]
@@ -28,7 +29,7 @@ TABLE1_COLUMNS = ["method", "display_name", "status", "reason"] + [
 def test_reproduce_mini_end_to_end(tmp_path):
     runner = CliRunner()
     # a 2 x 2 grid keeps the sweep short; the shipped 3 x 3 grid runs in `make reproduce`
-    args = ["reproduce", "--out", str(tmp_path), "--preset", "mini", "--jobs", "2", "--methods", METHODS,
+    args = ["reproduce", "--out", str(tmp_path), "--preset", "mini", "--jobs", "2",
             "--set", "sweep.alphas=[0.1, 1.0]", "--set", "sweep.betas=[0.1, 1.0]"]
     first = runner.invoke(app, args)
     assert first.exit_code == 0, first.output
@@ -36,7 +37,7 @@ def test_reproduce_mini_end_to_end(tmp_path):
 
     table = pd.read_csv(rep / "table1.csv", keep_default_na=False, na_values=[""])
     assert list(table.columns) == TABLE1_COLUMNS
-    assert table["method"].tolist() == ["ROPA", "HOG", "YOLO", "HOG-SVM"]  # Table-1 order
+    assert table["method"].tolist() == METHODS  # all of them, in Table-1 order
     yolo = table.set_index("method").loc["YOLO"]
     assert yolo["status"] == "not run" and "--yolo-weights" in yolo["reason"]
     ropa = table.set_index("method").loc["ROPA"]
@@ -48,7 +49,7 @@ def test_reproduce_mini_end_to_end(tmp_path):
     per = pd.read_csv(rep / "per_instance.csv")
     assert list(per.columns) == ["method", "scenario", "instance", "n_frames", "n_person_frames", "n_proposals",
                                  "frame_accuracy", "proposal_accuracy", "balanced_accuracy", "losses", "longest_gap_s"]
-    assert set(per["method"]) == {"ROPA", "HOG", "HOG-SVM"}
+    assert set(per["method"]) == set(METHODS) - {"YOLO"}
     results = json.loads((rep / "results.json").read_text())
     assert results["source"] == "synthetic"
     assert results["split"]["train"] == [[1, 1], [1, 2]]  # mini: 4 instances of Scenario I, the last half held out
