@@ -22,7 +22,7 @@ plausible camera height (0.3-1.6 m, a tenth of a person apart) rather than one g
 Each sensor gets a share of the fixed budget by how usable its image is (valid depth
 pixels; light in the color image), so a black color frame or an empty depth frame still
 yields good regions from the other sensor.
-All scores are integral-image lookups at precomputed window corners: about ten
+All scores are integral-image lookups at precomputed window corners: about five
 milliseconds per 640x480 frame on one core, deterministic for a given frame order.
 """
 
@@ -209,11 +209,17 @@ class ProposalGenerator:
         self._heights = camera.fy * self.cfg.person_height_m / self.z * self.scale  # work pixels
         ww, wh = self.work_size
         self._sets = [_WindowSet(b, ww, wh) for b in self._window_grid()]
+        # per distance and aspect: the width and left edges of the windows on a ground line
+        self._ground_xs = [
+            [(w, _positions(-0.25 * w, ww - 0.75 * w, max(1.0, w * self.cfg.stride))) for w in (max(2.0, h * a) for a in self.cfg.aspects)]
+            for h in self._heights
+        ]
         self._fallback = _clip_boxes(self._fallback_windows(), ww, wh)
         self.default_ground = Ground.level(camera, self.cfg.camera_height_m)
         # camera heights searched until a floor is fitted: the fitter's range, a tenth of a person apart
         self._prior_heights = np.arange(0.3, 1.6 + 1e-9, 0.1 * self.cfg.person_height_m)
         self.ground = self.default_ground
+        self._color_cache: tuple | None = None  # (ground key, boxes, window set) of the last frame
         self._fits: list[tuple[float, float]] = []
         self._pool: list[tuple[np.ndarray, np.ndarray]] = []  # sparse depth readings of the last frames
         self._rows = ((np.arange(wh) + 0.5) / self.scale - 0.5).astype(np.float32)  # full-frame row of each work row
@@ -228,6 +234,7 @@ class ProposalGenerator:
         valid_b = np.isfinite(b) & (b >= 0) & (b < _INV_BINS)
         self._hyp_rows = np.broadcast_to(np.arange(len(self._rows))[None, :], b.shape).copy()
         self._hyp_bins = np.where(valid_b, b, _INV_BINS).astype(np.intp)
+        self._hyp_flat = self._hyp_rows * (_INV_BINS + 1) + self._hyp_bins  # the same cells in the raveled histogram
 
     # --- candidate windows ---------------------------------------------------------
     def _window_grid(self) -> list[np.ndarray]:
@@ -251,7 +258,7 @@ class ProposalGenerator:
 
     def _ground_windows(self, k: int) -> np.ndarray:
         """Windows of distance ``k`` standing on the current ground line (a few heights around it)."""
-        ww, wh = self.work_size
+        wh = self.work_size[1]
         h = self._heights[k]
         if len(self._fits) >= _TRUSTED_FITS:  # the fitted plane, give or take a few centimetres of gait and terrain
             feet = np.array([(self.ground.feet_row(self.camera, self.z[k]) + 0.5) * self.scale - 0.5])
@@ -267,12 +274,24 @@ class ProposalGenerator:
         if not len(tops):
             return np.zeros((0, 4))
         rows = []
-        for aspect in self.cfg.aspects:
-            w = max(2.0, h * aspect)
-            xs = _positions(-0.25 * w, ww - 0.75 * w, max(1.0, w * self.cfg.stride))
-            gy, gx = np.meshgrid(tops, xs, indexing="ij")  # top by top, as x runs
-            rows.append(np.stack([gx.ravel(), gy.ravel(), np.full(gx.size, w), np.full(gx.size, h)], 1))
+        for w, xs in self._ground_xs[k]:  # top by top, as x runs
+            n = len(tops) * len(xs)
+            rows.append(np.stack([np.tile(xs, len(tops)), np.repeat(tops, len(xs)), np.full(n, w), np.full(n, h)], 1))
         return np.concatenate(rows)
+
+    def _color_windows(self) -> tuple[np.ndarray, "_WindowSet | None"]:
+        """The color windows of every distance for the current ground, with their bands.
+
+        They depend only on the ground and on whether it is trusted yet, which stay put
+        over many frames (always, before the first floor fit), so the last set is reused.
+        """
+        key = (len(self._fits) >= _TRUSTED_FITS, bool(self._fits), self.ground)
+        if self._color_cache is None or self._color_cache[0] != key:
+            # ground-plane prior: each window's bottom sits on the ground line of its distance
+            boxes = np.concatenate([self._ground_windows(k) for k in range(len(self.z))])
+            ws = _WindowSet(boxes, *self.work_size) if len(boxes) else None
+            self._color_cache = (key, boxes, ws)
+        return self._color_cache[1], self._color_cache[2]
 
     def _fallback_windows(self) -> np.ndarray:
         """Image-relative windows (fractions of the frame height), so every frame gets its full budget."""
@@ -360,7 +379,7 @@ class ProposalGenerator:
             near[:, 1:] += hist[:, :-1]
             near[:, :-1] += hist[:, 1:]
             hist = np.concatenate([near, np.zeros((wh, 1), near.dtype)], 1)  # the last bin: "no floor here"
-            support = hist[self._hyp_rows, self._hyp_bins].sum(1)  # (hypotheses,)
+            support = hist.ravel().take(self._hyp_flat).sum(1)  # (hypotheses,); integer sums, exact
             best = int(np.argmax(support))
             rows_hit = (hist[self._hyp_rows[best], self._hyp_bins[best]] > 0).sum()
             if support[best] >= _MIN_FLOOR_PIXELS and rows_hit >= _MIN_FLOOR_ROWS:
@@ -449,12 +468,9 @@ class ProposalGenerator:
         chans = [cv2.integral(ycc[..., c], sdepth=cv2.CV_32F) for c in range(3)]
         ii_e = cv2.integral(energy, sdepth=cv2.CV_32F)
         scale_e = float(energy.mean()) + 1.0
-        ww, wh = self.work_size
-        # ground-plane prior: each window's bottom sits on the ground line of its distance
-        boxes = np.concatenate([self._ground_windows(k) for k in range(len(self.z))])
+        boxes, ws = self._color_windows()
         if not len(boxes):
             return np.zeros((0, 4)), np.zeros(0)
-        ws = _WindowSet(boxes, ww, wh)
         contrast = np.zeros(len(boxes), np.float32)
         for c, ii in enumerate(chans):
             d = ws.surround_contrast(ii)
@@ -487,18 +503,38 @@ def _greedy_nms(boxes, scores, n: int, iou: float, kept, extra=None) -> np.ndarr
     alive = np.ones(len(cand), bool)
     if len(kept):
         alive &= _pairwise_iou(cand, kept[:, :4]).max(1) <= iou
-    overlap = _pairwise_iou(cand, cand) > iou
+    # each pick suppresses only the candidates after it: one row of IoU per pick, not the
+    # whole pairwise matrix (the same arithmetic, so the same boxes)
+    x1, y1, area = cand[:, 0] + cand[:, 2], cand[:, 1] + cand[:, 3], cand[:, 2] * cand[:, 3]
     picked = []
-    for i in range(len(cand)):
-        if alive[i]:
-            picked.append(i)
-            if len(picked) == n:
-                break
-            alive &= ~overlap[i]
+    i = int(np.argmax(alive)) if alive.any() else len(cand)
+    while i < len(cand):
+        picked.append(i)
+        if len(picked) == n:
+            break
+        rest = alive[i + 1 :]
+        rest &= _iou_after(cand, x1, y1, area, i) <= iou
+        if not rest.any():
+            break
+        i += 1 + int(np.argmax(rest))
     new = cand[picked]
     if extra is not None:
         new = np.concatenate([new, np.asarray(extra, dtype=np.float64)[order][picked, None]], 1)
     return np.concatenate([kept, new]) if len(kept) else new
+
+
+def _iou_after(cand: np.ndarray, x1: np.ndarray, y1: np.ndarray, area: np.ndarray, i: int) -> np.ndarray:
+    """IoU of box ``i`` with every box after it: ``_pairwise_iou``'s arithmetic, step by step.
+
+    ``x1``, ``y1`` and ``area`` are the right and bottom edges and areas of ``cand``,
+    computed once per suppression instead of once per pick.
+    """
+    a, b = cand[i], cand[i + 1 :]
+    ix = np.minimum(x1[i], x1[i + 1 :]) - np.maximum(a[0], b[:, 0])
+    iy = np.minimum(y1[i], y1[i + 1 :]) - np.maximum(a[1], b[:, 1])
+    inter = np.maximum(ix, 0.0) * np.maximum(iy, 0.0)
+    union = area[i] + area[i + 1 :] - inter
+    return np.where(union > 0, inter / np.where(union > 0, union, 1.0), 0.0)
 
 
 def _clip_boxes(boxes: np.ndarray, width: float, height: float) -> np.ndarray:

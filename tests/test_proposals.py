@@ -10,7 +10,17 @@ import pytest
 from peac.dataset import Camera, read_dataset_info
 from peac.errors import PeacError
 from peac.index import build_index, read_color, read_depth
-from peac.proposals import DARK_LUX_NORM, ProposalConfig, ProposalGenerator, _WindowSet, box_iou, dataset_recall, proposal_recall
+from peac.proposals import (
+    DARK_LUX_NORM,
+    ProposalConfig,
+    ProposalGenerator,
+    _greedy_nms,
+    _pairwise_iou,
+    _WindowSet,
+    box_iou,
+    dataset_recall,
+    proposal_recall,
+)
 from tests.fakedata import write_fake_dataset
 
 CAM = Camera()
@@ -119,6 +129,52 @@ def test_fixed_budget_inside_the_image_and_deterministic(frames):
     assert blank.shape == (32, 4) and np.isfinite(blank).all()
     tiny = Camera(width=64, height=48, cx=31.5, cy=23.5)
     assert ProposalGenerator({}, tiny)(color[:48, :64], depth[:48, :64]).shape == (32, 4)
+
+
+def reference_nms(boxes, scores, n, iou, kept, extra=None):
+    """Greedy suppression over the full pairwise IoU matrix, pick by pick."""
+    order = np.argsort(-scores, kind="stable")[: max(64, 16 * n)]
+    cand = boxes[order]
+    alive = np.ones(len(cand), bool) if not len(kept) else _pairwise_iou(cand, kept[:, :4]).max(1) <= iou
+    overlap = _pairwise_iou(cand, cand) > iou
+    picked = []
+    for i in range(len(cand)):
+        if alive[i] and len(picked) < n:
+            picked.append(i)
+            alive &= ~overlap[i]
+    new = cand[picked] if extra is None else np.concatenate([cand[picked], extra[order][picked, None]], 1)
+    return np.concatenate([kept[:, : new.shape[1]], new]) if len(kept) else new
+
+
+def test_greedy_nms_picks_what_the_full_pairwise_suppression_picks():
+    rng = np.random.default_rng(3)
+    for trial in range(40):
+        m = int(rng.integers(1, 700))
+        xy = rng.uniform(0, 150, (m, 2))
+        boxes = np.concatenate([xy, rng.uniform(2, 60, (m, 2))], 1).round(int(trial % 3))  # rounding makes exact ties
+        scores = rng.integers(0, 20, m).astype(float) if trial % 2 else rng.normal(size=m)
+        kept = np.zeros((0, 4)) if trial % 4 < 2 else boxes[rng.integers(0, m, 3)] + 1.0
+        n, iou = int(rng.integers(1, 40)), float(rng.choice([0.3, 0.55, 0.85]))
+        extra = rng.integers(0, 14, m).astype(float) if trial % 5 == 0 and not len(kept) else None
+        got = _greedy_nms(boxes, scores, n, iou, kept, extra)
+        want = reference_nms(boxes, scores, n, iou, kept, extra)
+        assert got.tobytes() == want.tobytes(), trial
+    # an overlap of exactly the threshold does not suppress (IoU 0.5 here), a larger one does
+    pair = np.array([[0.0, 0, 10, 10], [0, 0, 10, 5], [1, 0, 10, 10]])
+    assert _greedy_nms(pair, np.array([3.0, 2, 1]), 3, 0.5, np.zeros((0, 4))).tolist() == pair[:2].tolist()
+    # a single box, and nothing to pick from
+    assert _greedy_nms(np.array([[1.0, 2, 3, 4]]), np.zeros(1), 5, 0.5, np.zeros((0, 4))).tolist() == [[1, 2, 3, 4]]
+    assert _greedy_nms(np.zeros((0, 4)), np.zeros(0), 5, 0.5, np.ones((1, 4))).shape == (1, 4)
+
+
+def test_color_windows_follow_the_ground_they_are_reused_for(frames):
+    gen = ProposalGenerator({}, CAM)
+    for color, depth, _ in frames[:8]:
+        gen(color, depth)
+        boxes, _ = gen._color_windows()
+        fresh = np.concatenate([gen._ground_windows(k) for k in range(len(gen.z))])
+        assert boxes.tobytes() == fresh.tobytes()
+    assert gen._fits  # the ground moved from its default while the windows were reused
 
 
 def test_iou_and_recall_counts():
