@@ -367,3 +367,14 @@ def test_stage_skips_reruns_on_changed_input_and_resumes_after_interruption(tmp_
     state["fail"] = False
     assert run_stage(stage, stamps) is True and out.read_text() == "made from c"
     assert json.loads((stamps / "make.json").read_text())["input_detail"] == {"input": "c"}
+
+
+def test_reproduce_finds_a_release_where_peac_fetch_puts_it(tmp_path, monkeypatch):
+    from peac.experiment.reproduce import find_data
+    from tests.fakedata import write_fake_dataset
+
+    monkeypatch.setenv("PEAC_DATA", str(tmp_path / "dest"))
+    out = tmp_path / "out"
+    assert find_data(out, None, "small") == (out / "data" / "synthetic-small", True)
+    root = write_fake_dataset(tmp_path / "dest" / "PEAC")
+    assert find_data(out, None, "small") == (root, False)

@@ -26,7 +26,8 @@ TABLE1_COLUMNS = ["method", "display_name", "status", "reason"] + [
 
 
 @pytest.mark.slow
-def test_reproduce_mini_end_to_end(tmp_path):
+def test_reproduce_mini_end_to_end(tmp_path, monkeypatch):
+    monkeypatch.setenv("PEAC_DATA", str(tmp_path / "no-data-here"))  # never a real release on this machine
     runner = CliRunner()
     # a 2 x 2 grid keeps the sweep short; the shipped 3 x 3 grid runs in `make reproduce`
     args = ["reproduce", "--out", str(tmp_path), "--preset", "mini", "--jobs", "2",

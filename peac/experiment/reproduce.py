@@ -10,8 +10,9 @@ sweep. Under the output folder (default: the current directory):
     reports/<name>/              the report, with Fig. 7 from the sweep
 
 Data is looked for in this order: ``--data ROOT``; ``OUT/data`` if it is a dataset root;
-``$PEAC_DATA`` if it is one; else the ``preset`` synthetic dataset is made in
-``OUT/data/synthetic-<preset>``.
+``$PEAC_DATA`` if it is one; where ``peac fetch`` unpacks the release by default
+(``$PEAC_DATA/PEAC`` or the user data dir's ``PEAC``); else the ``preset`` synthetic
+dataset is made in ``OUT/data/synthetic-<preset>``.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from peac.config import config_hash
+from peac.fetch import default_root
 from peac.errors import PeacError
 from peac.evaluate.names import RESULTS_FILE, SWEEP_CSV, TABLE1_CSV
 from peac.experiment.stamps import Stage, content_fingerprint, files_under, run_stage, stat_fingerprint
@@ -58,6 +60,10 @@ def find_data(out: Path, data: Path | None, preset: str) -> tuple[Path, bool]:
     env = os.environ.get(DATA_ENV)
     if env and _is_root(Path(env)):
         return Path(env), False
+    # where `peac fetch` unpacks the release by default ($PEAC_DATA or the user data dir)
+    fetched = default_root()
+    if _is_root(fetched):
+        return fetched, False
     return out / "data" / f"synthetic-{preset}", True
 
 
