@@ -461,10 +461,7 @@ class ProposalGenerator:
         return _greedy_nms(chosen[:, :4], np.zeros(len(chosen)), len(chosen) - len(merged), 0.85, merged)[: len(chosen)]
 
     def _color_candidates(self, ycc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        gray = ycc[..., 0]
-        gx = cv2.Sobel(gray, cv2.CV_32F, 1, 0, ksize=3)
-        gy = cv2.Sobel(gray, cv2.CV_32F, 0, 1, ksize=3)
-        energy = cv2.magnitude(gx, gy)
+        energy = _edge_energy(ycc[..., 0])
         chans = [cv2.integral(ycc[..., c], sdepth=cv2.CV_32F) for c in range(3)]
         ii_e = cv2.integral(energy, sdepth=cv2.CV_32F)
         scale_e = float(energy.mean()) + 1.0
@@ -477,6 +474,19 @@ class ProposalGenerator:
             contrast += d * d * (1.0 if c == 0 else 2.0)  # chroma counts double: shading changes luma
         edges = ws.surround_contrast(ii_e) / scale_e
         return boxes, np.sqrt(contrast) / 30.0 + 0.5 * edges
+
+
+def _edge_energy(gray: np.ndarray) -> np.ndarray:
+    """Sobel gradient magnitude, correctly rounded.
+
+    Not ``cv2.magnitude``: its fast path is off by an ulp on some pixels, and on which
+    ones depends on where the buffers sit in memory, so the same frame scored differently
+    from run to run. The squares are integers well below 2**24, exact in float32, and
+    ``np.sqrt`` rounds correctly on every code path.
+    """
+    gx = cv2.Sobel(gray, cv2.CV_32F, 1, 0, ksize=3)
+    gy = cv2.Sobel(gray, cv2.CV_32F, 0, 1, ksize=3)
+    return np.sqrt(gx * gx + gy * gy)
 
 
 def _positions(lo: float, hi: float, step: float) -> np.ndarray:

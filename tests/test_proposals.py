@@ -14,6 +14,7 @@ from peac.proposals import (
     DARK_LUX_NORM,
     ProposalConfig,
     ProposalGenerator,
+    _edge_energy,
     _greedy_nms,
     _pairwise_iou,
     _WindowSet,
@@ -220,3 +221,16 @@ def test_dataset_recall_per_scenario_matches_a_frame_by_frame_count(tmp_path):
         row = table[table["scenario"] == str(scenario)].iloc[0]
         assert (row["persons_bright"], row["persons_dark"]) == ((~dark).sum(), dark.sum())
         assert (row["found_bright"], row["found_dark"]) == (hits[~dark].sum(), hits[dark].sum())
+
+
+def test_edge_energy_is_the_correctly_rounded_gradient_magnitude_wherever_the_image_sits():
+    gray = np.random.default_rng(4).integers(0, 256, (120, 160)).astype(np.uint8)
+    gx = cv2.Sobel(gray, cv2.CV_64F, 1, 0, ksize=3)
+    gy = cv2.Sobel(gray, cv2.CV_64F, 0, 1, ksize=3)
+    exact = np.hypot(gx, gy).astype(np.float32)
+    for offset in range(8):  # the same pixels at other addresses: the bytes must not move
+        buf = np.zeros(gray.size + 64, np.uint8)
+        shifted = buf[offset : offset + gray.size].reshape(gray.shape)
+        shifted[...] = gray
+        energy = _edge_energy(shifted)
+        assert energy.dtype == np.float32 and energy.tobytes() == exact.tobytes()
