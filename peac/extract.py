@@ -45,7 +45,8 @@ from peac.dataset import Camera, read_dataset_info
 from peac.errors import PeacError
 from peac.index import instance_index, read_color, read_depth
 from peac.layout import Layout
-from peac.proposals import ProposalGenerator, box_iou, proposal_recall
+from peac.boxes import box_iou
+from peac.proposals import ProposalGenerator, proposal_recall
 
 ExtractorFactory = Callable[[dict], Any]
 

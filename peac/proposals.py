@@ -37,6 +37,7 @@ import numpy as np
 import pandas as pd
 from tqdm import tqdm
 
+from peac.boxes import box_iou, iou_matrix
 from peac.dataset import Camera, read_dataset_info
 from peac.errors import PeacError
 from peac.index import build_index, read_color, read_depth
@@ -111,20 +112,6 @@ class ProposalConfig:
             if not ok:
                 raise PeacError(f"[proposals] {message}", path=source)
         return out
-
-
-def box_iou(boxes: np.ndarray, box) -> np.ndarray:
-    """IoU of each x,y,w,h row of ``boxes`` with one x,y,w,h ``box``."""
-    boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
-    return _pairwise_iou(boxes, np.asarray(box, dtype=np.float64).reshape(1, 4))[:, 0]
-
-
-def _pairwise_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    ix = np.minimum(a[:, None, 0] + a[:, None, 2], b[None, :, 0] + b[None, :, 2]) - np.maximum(a[:, None, 0], b[None, :, 0])
-    iy = np.minimum(a[:, None, 1] + a[:, None, 3], b[None, :, 1] + b[None, :, 3]) - np.maximum(a[:, None, 1], b[None, :, 1])
-    inter = np.clip(ix, 0, None) * np.clip(iy, 0, None)
-    union = (a[:, 2] * a[:, 3])[:, None] + (b[:, 2] * b[:, 3])[None, :] - inter
-    return np.where(union > 0, inter / np.where(union > 0, union, 1.0), 0.0)
 
 
 class _Regions:
@@ -512,7 +499,7 @@ def _greedy_nms(boxes, scores, n: int, iou: float, kept, extra=None) -> np.ndarr
     cand = np.asarray(boxes, dtype=np.float64)[order]
     alive = np.ones(len(cand), bool)
     if len(kept):
-        alive &= _pairwise_iou(cand, kept[:, :4]).max(1) <= iou
+        alive &= iou_matrix(cand, kept[:, :4]).max(1) <= iou
     # each pick suppresses only the candidates after it: one row of IoU per pick, not the
     # whole pairwise matrix (the same arithmetic, so the same boxes)
     x1, y1, area = cand[:, 0] + cand[:, 2], cand[:, 1] + cand[:, 3], cand[:, 2] * cand[:, 3]

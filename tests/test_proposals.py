@@ -7,6 +7,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from peac.boxes import box_iou, iou_matrix
 from peac.dataset import Camera, read_dataset_info
 from peac.errors import PeacError
 from peac.index import build_index, read_color, read_depth
@@ -16,9 +17,7 @@ from peac.proposals import (
     ProposalGenerator,
     _edge_energy,
     _greedy_nms,
-    _pairwise_iou,
     _WindowSet,
-    box_iou,
     dataset_recall,
     proposal_recall,
 )
@@ -136,8 +135,8 @@ def reference_nms(boxes, scores, n, iou, kept, extra=None):
     """Greedy suppression over the full pairwise IoU matrix, pick by pick."""
     order = np.argsort(-scores, kind="stable")[: max(64, 16 * n)]
     cand = boxes[order]
-    alive = np.ones(len(cand), bool) if not len(kept) else _pairwise_iou(cand, kept[:, :4]).max(1) <= iou
-    overlap = _pairwise_iou(cand, cand) > iou
+    alive = np.ones(len(cand), bool) if not len(kept) else iou_matrix(cand, kept[:, :4]).max(1) <= iou
+    overlap = iou_matrix(cand, cand) > iou
     picked = []
     for i in range(len(cand)):
         if alive[i] and len(picked) < n:

@@ -17,6 +17,7 @@ import cv2
 import numpy as np
 import pandas as pd
 
+from peac.boxes import box_iou
 from peac.index import build_index, read_color
 from peac.synth.writer import TRUTH_FILE
 
@@ -39,16 +40,6 @@ class RealismResult:
     @property
     def dark_rate(self) -> float:
         return self.dark_found / self.dark_frames if self.dark_frames else float("nan")
-
-
-def iou(a, b) -> float:
-    ax, ay, aw, ah = a
-    bx, by, bw, bh = b
-    ix = max(0.0, min(ax + aw, bx + bw) - max(ax, bx))
-    iy = max(0.0, min(ay + ah, by + bh) - max(ay, by))
-    inter = ix * iy
-    union = aw * ah + bw * bh - inter
-    return inter / union if union > 0 else 0.0
 
 
 def candidate_frames(root: Path) -> pd.DataFrame:
@@ -97,7 +88,7 @@ def realism(root: Path, every: int = 1) -> RealismResult:
         if kind is None:
             continue
         truth = (row.box_x, row.box_y, row.box_w, row.box_h)
-        found = any(iou(truth, d) >= 0.3 for d in detect(read_color(row.color_path), truth, row.scale, hog))
+        found = any(box_iou([truth], d)[0] >= 0.3 for d in detect(read_color(row.color_path), truth, row.scale, hog))
         counts[kind][0] += 1
         counts[kind][1] += int(found)
     return RealismResult(counts["lit"][0], counts["lit"][1], counts["dark"][0], counts["dark"][1])
