@@ -96,7 +96,7 @@ def bench_training(n_rows: int) -> dict:
     return {"model": model, "X": X, "E": E}
 
 
-def bench_everyday_fits(repeats: int = 3) -> None:
+def bench_everyday_fits(repeats: int = 7) -> None:
     """The mini preset's Scenario-I training split (1,952 rows) and single-modality blocks."""
     X, y, E = features(1952)
     X = np.ascontiguousarray(X)

@@ -3,21 +3,19 @@
 from __future__ import annotations
 
 import inspect
-import os
 import time
-from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
 from ropa import solver
 from ropa.groups import GroupLayout
+from ropa.kernels import row_dots
 from ropa.threads import single_thread_if
 
 SCORE_CHUNK_ROWS = 256     # rows per block when scoring: the block stays in L2 for every column
 SMALL_FIT_D = 1024         # below this many features the solver's products run on one BLAS thread
 SMALL_SCORE = 1 << 20      # below this many entries of X, scoring runs on one BLAS thread
-PARALLEL_ROWS = 8192       # from this many rows, scoring is split over the cores
-RUN_BLOCK = 64             # context runs whose weight vectors are formed together (64 x d floats, in L2)
+FUSED_ROWS = 4096          # from this many rows, scoring reads X once in the compiled kernel
 
 
 class NotFittedError(ValueError, AttributeError):
@@ -88,8 +86,7 @@ class ROPA:
         if not np.any(norms > 0):
             raise ValueError("X: every row is zero")
 
-        with single_thread_if(d < SMALL_FIT_D):
-            return self._fit(X, y, c, E, layout)
+        return self._fit(X, y, c, E, layout)
 
     def _fit(self, X, y, c, E, layout) -> "ROPA":
         n, d = X.shape
@@ -98,13 +95,17 @@ class ROPA:
         form = self.solver if self.solver != "auto" else ("dual" if n < d else "primal")
         ws, vs = solver.data_statistics(X, Y - b, E, layout, form, self.calibrate, progress=self.verbose)
         t_stats = time.perf_counter() - start
-        wres = solver.solve_w(ws, layout, float(self.alpha), float(self.tol), int(self.max_iter),
-                              float(self.eps), progress=self.verbose)
+        # the data pass is large products on every core; the iterations work on d x d (or
+        # n x n) matrices, which for small d are faster on one BLAS thread
+        with single_thread_if(d < SMALL_FIT_D):
+            wres = solver.solve_w(ws, layout, float(self.alpha), float(self.tol), int(self.max_iter),
+                                  float(self.eps), progress=self.verbose)
         t_w = time.perf_counter() - start - t_stats
         s = 0 if E is None else E.shape[1]
         if self.calibrate:
-            vres = solver.solve_v(vs, float(self.beta), float(self.tol), int(self.max_iter), float(self.eps),
-                                  progress=self.verbose)
+            with single_thread_if(d < SMALL_FIT_D):
+                vres = solver.solve_v(vs, float(self.beta), float(self.tol), int(self.max_iter), float(self.eps),
+                                      progress=self.verbose)
             V, obj_v, n_iter_v = vres.value, np.asarray(vres.objective), vres.n_iter
         else:
             V, obj_v, n_iter_v = np.zeros((s, d)), np.zeros(0), 0
@@ -164,44 +165,27 @@ class ROPA:
     def _scores(self, X, E, calibrated: bool) -> np.ndarray:
         W, b, VW, antisym = self._plans[X.dtype]
         n = X.shape[0]
+        Wm = W.reshape(len(W), -1)                                   # (d, k)
+        k = Wm.shape[1]
+        if calibrated:
+            E = E.astype(X.dtype, copy=False)
+            if n and (E == E[0]).all():
+                # one context, e.g. one frame: fold the calibration into the weights once
+                scale = 1 + E[0] @ self._Vt[X.dtype]
+                W, calibrated = W * (scale if W.ndim == 1 else scale[:, None]), False
         if not calibrated:
+            if n >= FUSED_ROWS and W.ndim == 2:
+                return _finish(row_dots(X, W), b, antisym)
             return _finish(X @ W, b, antisym)
-        E = E.astype(X.dtype, copy=False)
-        Vt = self._Vt[X.dtype]
-        if n and (E == E[0]).all():
-            # one context, e.g. one frame: fold the calibration into the weights once
-            scale = 1 + E[0] @ Vt
-            return _finish(X @ (W * (scale if W.ndim == 1 else scale[:, None])), b, antisym)
-        # Proposals of one frame share its context: within a run of equal context rows,
-        # (5) is one weight vector u = (1 + V^T e) * w, so each row costs one dot product.
-        if n == 0:
-            return _finish(X @ W, b, antisym)
-        change = np.flatnonzero(np.any(E[1:] != E[:-1], axis=1)) + 1
-        starts = np.concatenate([[0], change, [n]])
-        if len(starts) - 1 <= max(1, n // 8):
-            out = np.empty((n,) + W.shape[1:], dtype=X.dtype)
-            # scoring streams X once, bound by memory bandwidth: large batches are split
-            # into contiguous parts scored side by side, each on one BLAS thread
-            parts = _WORKERS if n >= PARALLEL_ROWS else 1
-            bounds = np.linspace(0, len(starts) - 1, parts + 1).astype(int)
-            jobs = [(X, E, VW, W, starts[bounds[k]:bounds[k + 1] + 1], out) for k in range(parts)]
-            with single_thread_if(True):
-                if parts == 1:
-                    _score_runs(*jobs[0])
-                else:
-                    list(_executor().map(lambda job: _score_runs(*job), jobs))
-            return _finish(out, b, antisym)
-        # a context per row: score against W and each V_p * W in row blocks kept in cache
-        k = W.reshape(len(W), -1).shape[1]
-        M = np.concatenate([W.reshape(len(W), -1), VW], axis=1)    # (d, k (1 + s))
-        out = np.empty((n, k), dtype=X.dtype)
-        for a0 in range(0, n, SCORE_CHUNK_ROWS):
-            P = X[a0:a0 + SCORE_CHUNK_ROWS] @ M
-            S = P[:, :k].copy()
-            Ec = E[a0:a0 + SCORE_CHUNK_ROWS]
-            for p in range(self.n_context_):
-                S += Ec[:, p:p + 1] * P[:, k * (p + 1):k * (p + 2)]
-            out[a0:a0 + SCORE_CHUNK_ROWS] = S
+        # (5) per row: x^T w_i + sum_p e_p x^T (V_p * w_i), i.e. X against [W, V_1 * W, ...]
+        M = np.concatenate([Wm, VW], axis=1)                         # (d, k (1 + s))
+        if n >= FUSED_ROWS:
+            out = _combine(row_dots(X, M), E, k)
+        else:
+            out = np.empty((n, k), dtype=X.dtype)
+            for a0 in range(0, n, SCORE_CHUNK_ROWS):
+                rows = slice(a0, a0 + SCORE_CHUNK_ROWS)
+                out[rows] = _combine(X[rows] @ M, E[rows], k)         # the block stays in cache for every column
         return _finish(out[:, 0] if W.ndim == 1 else out, b, antisym)
 
     def predict(self, X, E=None) -> np.ndarray:
@@ -288,31 +272,12 @@ class ROPA:
 
 
 # --- scoring ------------------------------------------------------------------------------
-_WORKERS = max(1, min(4, os.cpu_count() or 1))
-_pool = None
-
-
-def _executor() -> ThreadPoolExecutor:
-    global _pool
-    if _pool is None:
-        _pool = ThreadPoolExecutor(max_workers=_WORKERS, thread_name_prefix="ropa-score")
-    return _pool
-
-
-def _score_runs(X, E, VW, W, starts, out) -> None:
-    """Rows starts[r]..starts[r+1] share a context e: one vector u = (1 + V^T e) * w
-    = w + sum_p e_p (V_p * w) per run, one matrix-vector product over the run's rows.
-
-    Vectors are formed RUN_BLOCK runs at a time, so they stay in cache while X streams.
-    """
-    k = W.reshape(len(W), -1).shape[1]
-    VWt = VW.reshape(len(W), -1, k).transpose(1, 0, 2).reshape(-1, W.size)     # (s, d k): row p is V_p * w
-    for r0 in range(0, len(starts) - 1, RUN_BLOCK):
-        runs = starts[r0:r0 + RUN_BLOCK + 1]
-        U = (E[runs[:-1]] @ VWt).reshape((len(runs) - 1,) + W.shape)
-        U += W
-        for u, a0, a1 in zip(U, runs[:-1], runs[1:]):
-            np.matmul(X[a0:a1], u, out=out[a0:a1])
+def _combine(P: np.ndarray, E: np.ndarray, k: int) -> np.ndarray:
+    """Scores from the products P = X [W, V_1 * W, ...]: P_0 + sum_p e_p P_p, (n, k)."""
+    S = P[:, :k].copy()
+    for p in range(E.shape[1]):
+        S += E[:, p:p + 1] * P[:, k * (p + 1):k * (p + 2)]
+    return S
 
 
 # --- input checks -----------------------------------------------------------------------

@@ -195,20 +195,37 @@ def test_load_refuses_bad_files(tmp_path):
         ROPA.load(tmp_path / "other.npz")
 
 
-def test_batched_scoring_split_over_workers_is_rule_5(fitted, monkeypatch):
+@pytest.mark.parametrize("c,s", [(2, 1), (3, 1), (2, 3), (3, 3)])
+def test_batched_scoring_in_the_compiled_kernel_is_rule_5(monkeypatch, c, s):
     import ropa.model as model_module
 
-    m, X, y, E = fitted
-    monkeypatch.setattr(model_module, "PARALLEL_ROWS", 16)
-    monkeypatch.setattr(model_module, "_WORKERS", 3)
-    frames = np.repeat(E[:40], 4, axis=0)
-    np.testing.assert_allclose(m.decision_function(X, frames), rule5(m, X, frames), rtol=1e-10, atol=1e-10)
+    X, y, E = data(n=123, c=c, s=s, seed=4)               # 123 rows: the last block of four is short
+    m = ROPA(alpha=0.1, beta=0.1).fit(X, y, E, MODS)
+    frames = np.repeat(E[:41], 3, axis=0)                  # runs of 3 rows with one context each
+    small = m.decision_function(X, frames)                 # the BLAS path
+    monkeypatch.setattr(model_module, "FUSED_ROWS", 1)
+    for context in (E, frames):
+        np.testing.assert_allclose(m.decision_function(X, context), rule5(m, X, context), rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(m.decision_function(X, frames), small, rtol=1e-10, atol=1e-10)
+    plain = ROPA(alpha=0.1, calibrate=False).fit(X, y, E, MODS)
+    np.testing.assert_allclose(plain.decision_function(X), X @ plain.W_ + plain.b_, rtol=1e-10, atol=1e-10)
 
 
-def test_frames_sharing_a_context_are_rule_5_with_three_classes(monkeypatch):
-    import ropa.model as model_module
+def test_kernel_scores_a_row_the_same_wherever_it_falls():
+    from ropa.kernels import row_dots
 
-    monkeypatch.setattr(model_module, "RUN_BLOCK", 7)     # several blocks of runs, the last one short
+    rng = np.random.default_rng(0)
+    X = rng.random((37, 301), dtype=np.float32)
+    M = rng.standard_normal((301, 3)).astype(np.float32)
+    full = row_dots(X, M)
+    assert full.dtype == np.float32 and full.shape == (37, 3)
+    np.testing.assert_allclose(full, X.astype(np.float64) @ M, rtol=1e-5, atol=1e-5)
+    for a, b in [(0, 1), (5, 14), (30, 37)]:
+        assert np.array_equal(row_dots(X[a:b], M), full[a:b])
+    assert row_dots(X[:0], M).shape == (0, 3)
+
+
+def test_frames_sharing_a_context_are_rule_5_with_three_classes():
     X, y, E = data(n=120, c=3, s=3, seed=4)
     m = ROPA(alpha=0.1, beta=0.1).fit(X, y, E, MODS)
     frames = np.repeat(E[:30], 4, axis=0)                 # runs of 4 rows with one context each

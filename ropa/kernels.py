@@ -1,0 +1,86 @@
+"""Compiled scoring kernel: several dot products per row of X in one pass over memory.
+
+Scoring a large batch by rule (5) is bound by memory bandwidth: every row of X is read
+to be multiplied by a few weight vectors (w, and V_p * w per context variable). BLAS
+offers one matrix-vector pass per vector, and its matrix-matrix path for two to six
+columns is slower still, so rule (5) through BLAS costs two or more passes over X. The
+kernel here reads each row once and forms all its dot products in registers, four rows
+at a time (each weight value is loaded once for four rows), rows spread over the cores.
+
+numba compiles it on first use (cached on disk). The numba pool is not safe to enter
+from two Python threads at once under every threading layer, so calls are serialized.
+"""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+
+_lock = threading.Lock()
+_kernel = None
+
+
+def _compile():
+    from numba import njit, prange
+
+    @njit(parallel=True, fastmath=True, boundscheck=False, nogil=True, cache=True)
+    def paired_dots(X, a, b, out_a, out_b):  # pragma: no cover - compiled
+        """out_a = X @ a and out_b = X @ b, reading X once."""
+        n, d = X.shape
+        blocks = (n + 3) // 4
+        for q in prange(blocks):
+            # the last block repeats row n - 1 rather than taking a shorter path, so every
+            # row is summed by the same instructions wherever it falls in the batch
+            i0 = 4 * q
+            i1 = min(i0 + 1, n - 1)
+            i2 = min(i0 + 2, n - 1)
+            i3 = min(i0 + 3, n - 1)
+            a0 = a1 = a2 = a3 = X.dtype.type(0)
+            b0 = b1 = b2 = b3 = X.dtype.type(0)
+            for j in range(d):
+                u = a[j]
+                v = b[j]
+                x0 = X[i0, j]
+                x1 = X[i1, j]
+                x2 = X[i2, j]
+                x3 = X[i3, j]
+                a0 += x0 * u
+                a1 += x1 * u
+                a2 += x2 * u
+                a3 += x3 * u
+                b0 += x0 * v
+                b1 += x1 * v
+                b2 += x2 * v
+                b3 += x3 * v
+            out_a[i0] = a0
+            out_b[i0] = b0
+            out_a[i1] = a1
+            out_b[i1] = b1
+            out_a[i2] = a2
+            out_b[i2] = b2
+            out_a[i3] = a3
+            out_b[i3] = b3
+
+    return paired_dots
+
+
+def row_dots(X: np.ndarray, M: np.ndarray) -> np.ndarray:
+    """``X @ M`` for a C-contiguous ``(n, d)`` X and a few columns ``M`` (d, q), in X's dtype.
+
+    Columns are taken two per pass over X (an odd last one is paired with itself).
+    """
+    global _kernel
+    X = np.ascontiguousarray(X)
+    n, q = X.shape[0], M.shape[1]
+    M = np.ascontiguousarray(M.T, dtype=X.dtype)          # (q, d): each weight vector contiguous
+    out = np.empty((q, n), dtype=X.dtype)
+    if n == 0 or q == 0:
+        return out.T
+    with _lock:
+        if _kernel is None:
+            _kernel = _compile()
+        for j in range(0, q, 2):
+            k = min(j + 1, q - 1)
+            _kernel(X, M[j], M[k], out[j], out[k])
+    return out.T
