@@ -2,13 +2,15 @@
 
 Frames: ``PEAC_BENCH_BASE_FRAMES`` (12) distinct 640 x 480 frames rendered by the synthetic
 generator (two instances, scenarios II and III), copied cyclically into instances of
-``PEAC_BENCH_FRAMES`` (150) frames, so PNG decoding, proposals and descriptors see real
+``PEAC_BENCH_FRAMES`` (300) frames, so PNG decoding, proposals and descriptors see real
 synthetic content while the set-up stays short. Figures, each measured in a fresh process:
 
-- per stage on one core (affinity pinned to one CPU, process CPU time): PNG decode, proposals, the shared
-  per-frame work of the descriptors, each of the six descriptors, parquet write;
+- per stage on one core (every thread pinned to one CPU, one BLAS thread, process CPU
+  time): PNG decode, proposals, the shared per-frame work of the descriptors, each of the
+  six descriptors, parquet write;
 - the whole pipeline (``peac.extract.extract``: read, propose, describe, label, write) on
-  one core, and with ``jobs=2`` (the ratio is held to >= 1.8);
+  one core, and with ``jobs=2`` (the ratio is held to >= 1.8); the clock starts after the
+  modules are imported, as in a long extraction (worker processes import theirs inside it);
 - the naive per-crop pipeline (``tests/reference_descriptors.py``) through the same driver
   on one core, on a few frames, and the ratio to the fast one;
 - peak resident memory of a one-core run on a dataset 1x and 4x the frames per instance:
@@ -98,10 +100,20 @@ class ReferenceExtractor:
 
 
 def _pin_one_core() -> None:
-    import cv2
+    """Every thread of this process on one CPU, one BLAS and one OpenCV thread.
 
-    os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+    ``sched_setaffinity(0)`` moves only the calling thread, and the BLAS pool starts with
+    numpy: its threads are moved one by one, and limited to one so no thread spins on a
+    core the figure does not pay for.
+    """
+    import cv2
+    from threadpoolctl import threadpool_limits
+
+    cpu = {sorted(os.sched_getaffinity(0))[0]}
+    for tid in os.listdir("/proc/self/task"):
+        os.sched_setaffinity(int(tid), cpu)
     cv2.setNumThreads(1)
+    threadpool_limits(1)
 
 
 def _child_stages(root: str) -> dict:
@@ -158,6 +170,8 @@ def _child_extract(root: str, cache: str, jobs: int, one_core: bool, reference: 
 
     from peac.extract import extract
 
+    import peac.features  # noqa: F401  (imported on first use: a one-time cost, not a per-frame one)
+
     if one_core:
         _pin_one_core()
     factory = ReferenceExtractor if reference else None
@@ -191,7 +205,7 @@ def _spawn(*args) -> dict:
 # --- the report ------------------------------------------------------------------------------------
 def run() -> None:
     base_n = int(os.environ.get("PEAC_BENCH_BASE_FRAMES", 12))
-    frames = int(os.environ.get("PEAC_BENCH_FRAMES", 150))
+    frames = int(os.environ.get("PEAC_BENCH_FRAMES", 300))
     naive_frames = int(os.environ.get("PEAC_BENCH_NAIVE_FRAMES", 6))
     work = Path(tempfile.mkdtemp(prefix="peac-bench-extract-"))
     try:

@@ -152,9 +152,9 @@ def cache_schema(modalities: list[tuple[str, str, int]], meta: dict[str, Any]) -
 class InstanceWriter:
     """Streams one instance's rows into a parquet file in fixed-size row groups.
 
-    ``write`` buffers rows and flushes every ``ROW_GROUP_ROWS`` rows, so memory stays
-    bounded however long the instance is, and the file's layout never depends on how
-    the caller batched its rows.
+    Rows are copied into one preallocated row group per column and flushed every
+    ``ROW_GROUP_ROWS`` rows, so memory stays bounded however long the instance is, and
+    the file's layout never depends on how the caller batched its rows.
     """
 
     def __init__(self, path: str | Path, modalities: list[tuple[str, str, int]], meta: dict[str, Any]):
@@ -169,8 +169,8 @@ class InstanceWriter:
             write_statistics=["scenario", "instance", "frame", "label", "has_person"],
             store_schema=True,
         )
-        self._keys: list[dict[str, np.ndarray]] = []
-        self._feats: list[dict[str, np.ndarray]] = []
+        self._keys = {c: np.empty(ROW_GROUP_ROWS, KEY_SCHEMA.field(c).type.to_pandas_dtype()) for c in KEY_COLUMNS}
+        self._feats = {name: np.empty((ROW_GROUP_ROWS, width), np.float32) for name, _, width in self.modalities}
         self._buffered = 0
         self.rows = 0
 
@@ -180,15 +180,22 @@ class InstanceWriter:
             block = feats[name]
             if block.shape != (n, width):
                 raise ValueError(f"modality {name}: expected shape {(n, width)}, got {block.shape}")
-        self._keys.append(keys)
-        self._feats.append({name: np.asarray(feats[name], dtype=np.float32) for name, _, _ in self.modalities})
-        self._buffered += n
-        while self._buffered >= ROW_GROUP_ROWS:
-            self._flush(ROW_GROUP_ROWS)
+        done = 0
+        while done < n:
+            take = min(n - done, ROW_GROUP_ROWS - self._buffered)
+            at = slice(self._buffered, self._buffered + take)
+            for c in KEY_COLUMNS:
+                self._keys[c][at] = keys[c][done:done + take]
+            for name, _, _ in self.modalities:
+                self._feats[name][at] = feats[name][done:done + take]
+            self._buffered += take
+            done += take
+            if self._buffered == ROW_GROUP_ROWS:
+                self._flush()
 
     def close(self) -> None:
         if self._buffered:
-            self._flush(self._buffered)
+            self._flush()
         self._writer.close()
 
     def __enter__(self) -> "InstanceWriter":
@@ -200,19 +207,15 @@ class InstanceWriter:
         else:
             self._writer.close()
 
-    def _flush(self, rows: int) -> None:
-        keys = {c: np.concatenate([k[c] for k in self._keys]) for c in KEY_COLUMNS}
-        feats = {m: np.concatenate([f[m] for f in self._feats]) for m, _, _ in self.modalities}
-        arrays = [pa.array(keys[c][:rows], type=KEY_SCHEMA.field(c).type) for c in KEY_COLUMNS]
+    def _flush(self) -> None:
+        rows = self._buffered
+        arrays = [pa.array(self._keys[c][:rows], type=KEY_SCHEMA.field(c).type) for c in KEY_COLUMNS]
         for name, _, width in self.modalities:
-            flat = pa.array(np.ascontiguousarray(feats[name][:rows]).ravel(), type=pa.float32())
+            flat = pa.array(self._feats[name][:rows].reshape(-1), type=pa.float32())  # no copy
             arrays.append(pa.FixedSizeListArray.from_arrays(flat, width))
         self._writer.write_table(pa.Table.from_arrays(arrays, schema=self.schema), row_group_size=rows)
         self.rows += rows
-        rest = self._buffered - rows
-        self._keys = [{c: v[rows:] for c, v in keys.items()}] if rest else []
-        self._feats = [{m: v[rows:] for m, v in feats.items()}] if rest else []
-        self._buffered = rest
+        self._buffered = 0
 
 
 # --- reading ------------------------------------------------------------------------------

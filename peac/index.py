@@ -155,8 +155,10 @@ def load_index(root: str | Path, layout: Layout | None = None, cache_dir: str | 
 
 
 def read_color(path: str | Path) -> np.ndarray:
-    """A color frame as HxWx3 uint8 BGR (OpenCV order)."""
-    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    """A color frame as HxWx3 uint8 BGR (OpenCV order), pixels in the order the sensor wrote them."""
+    # an EXIF orientation tag is not applied: frames are sensor data, not photographs
+    # (and looking for one costs a tenth of the decode)
+    img = cv2.imread(str(path), cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION)
     if img is None:
         raise PeacError("cannot read color image (missing, truncated or not an image)", path=path)
     return img

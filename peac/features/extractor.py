@@ -201,7 +201,19 @@ class FeatureExtractor:
         boxes = check_boxes(boxes)
         with one_blas_thread():
             frame = self.prepare(color, depth, camera)
-            return {name: normalize_rows(self.modality(name, frame, boxes)) for name, _, _ in self.modalities}
+            raw = self._gist_both_sensors(frame, boxes)
+            return {name: normalize_rows(raw[name] if name in raw else self.modality(name, frame, boxes))
+                    for name, _, _ in self.modalities}
+
+    def _gist_both_sensors(self, frame: Frame, boxes: np.ndarray) -> dict[str, np.ndarray]:
+        """GIST and GIST-D as one batch: the filter bank's products then run on twice the
+        rows per call, which halves their per-call cost (each crop's result is unchanged)."""
+        if not {"GIST", "GIST-D"} <= {name for name, _, _ in self.modalities}:
+            return {}
+        patch, k = self.params.gist.patch, len(boxes)
+        both = np.concatenate([sample_patches(frame.grey, boxes, patch), sample_patches(frame.depth, boxes, patch)])
+        out = gist_batch(self._gist, both)
+        return {"GIST": out[:k], "GIST-D": out[k:]}
 
     def describe(self) -> dict[str, Any]:
         """What a cache records about the features: the config, the dims, the version."""

@@ -22,7 +22,7 @@ The batched path transforms all crops of a frame with one FFT, then, per filter,
 the inverse transform as two matrix products restricted to the frequencies where the
 filter exceeds ``SUPPORT_FLOOR`` and to the patch pixels (the boundary is never formed),
 in single precision, for all crops at once. It matches the per-crop double-precision
-FFT computation to about 1e-5 (the tests pin 1e-4 on normalized vectors).
+FFT computation to within 1e-5 (4e-6 measured; the tests pin 1e-4 on normalized vectors).
 """
 
 from __future__ import annotations
@@ -34,10 +34,11 @@ import numpy as np
 import scipy.fft
 
 PREFILTER_PAD = 5  # pixels of symmetric padding before whitening, as in the reference code
-# Transfer-function values below this are dropped by the batched path (their share of a
-# response is below 1e-5 of the largest term).
-SUPPORT_FLOOR = 1e-5
-CHUNK = 32  # crops per batch: bounds the scratch arrays (under 1 MB with the defaults)
+# Transfer-function values below this are dropped by the batched path: it shrinks the
+# frequency boxes of the products by an eighth and moves normalized GIST by under 1e-5
+# (measured on synthetic crops; 1e-3 would move it by 4e-5, 1e-2 by 6e-4).
+SUPPORT_FLOOR = 1e-4
+CHUNK = 64  # crops per batch (one frame's color and depth crops): bounds the scratch arrays (5 MB with the defaults)
 
 
 @dataclass(frozen=True)
@@ -157,8 +158,9 @@ class GistBank:
                 along_x=np.empty(CHUNK * rows * w, np.complex64),
                 along_x_t=np.empty(CHUNK * rows * w, np.complex64),
                 response=np.empty((CHUNK * w, h), np.complex64),
-                energy=np.empty((CHUNK * w, h), np.float32),
                 square=np.empty((CHUNK * w, h), np.float32),
+                # every filter's energy, averaged over the grid for all filters at once
+                energy=np.empty((len(self.terms), CHUNK * w, h), np.float32),
             )
         return self._scratch
 
@@ -229,15 +231,15 @@ def gist_batch(bank: GistBank, patches: np.ndarray) -> np.ndarray:
 def _gabor_energy(bank: GistBank, patches: np.ndarray) -> np.ndarray:
     """``(n, h, w)`` uint8 patches with contrast -> ``(n, filters, grid, grid)`` mean energies."""
     prm = bank.params
-    n, w, b = len(patches), prm.patch[0], prm.boundary
+    n, (w, h), b = len(patches), prm.patch, prm.boundary
     x = _prefilter(np.log1p(patches.astype(np.float32)), bank.prefilter, prm.patch)
     spectrum = np.fft.fftshift(scipy.fft.fft2(np.pad(x, [(0, 0), (b, b), (b, b)], mode="symmetric")), axes=(1, 2))
     # The inverse FFT of each filter as two small matrix products over the filter's support
     # only, evaluated on the patch pixels only (the boundary is never formed).
     work = bank.scratch()
     response = work["response"][: n * w]  # (n * w, h), x-major, reused by every filter
-    energy, square = work["energy"][: n * w], work["square"][: n * w]
-    grid = np.empty((n, len(bank.terms), prm.grid, prm.grid), np.float32)
+    square = work["square"][: n * w]
+    energy = work["energy"][:, : n * w]  # (filters, n * w, h)
     for f, term in enumerate(bank.terms):
         r, c = term.transfer.shape
         z = work["z"][: n * r * c].reshape(n, r, c)
@@ -247,11 +249,13 @@ def _gabor_energy(bank: GistBank, patches: np.ndarray) -> np.ndarray:
         np.matmul(z.reshape(n * r, c), term.to_x, out=along_x)  # (n * r, w)
         np.copyto(along_x_t.reshape(n, w, r), along_x.reshape(n, r, w).transpose(0, 2, 1))
         np.matmul(along_x_t, term.to_y, out=response)
-        # |z| as sqrt(re^2 + im^2) in place: numpy's complex abs (hypot) is several times slower
-        np.square(response.real, out=energy)
+        # |z|^2 as re^2 + im^2 (numpy's complex abs, a hypot, is several times slower)
+        np.square(response.real, out=energy[f])
         np.square(response.imag, out=square)
-        np.add(energy, square, out=energy)
-        np.sqrt(energy, out=energy)
-        cells = (energy @ bank.average_y).reshape(n, w, prm.grid)  # (n, w, grid rows)
-        grid[:, f] = cells.transpose(0, 2, 1) @ bank.average_x  # (n, grid rows, grid cols)
-    return grid
+        np.add(energy[f], square, out=energy[f])
+    np.sqrt(energy, out=energy)
+    # grid means of every filter's energy: two matrix products for the whole batch
+    filters = len(bank.terms)
+    cells = (energy.reshape(filters * n * w, h) @ bank.average_y).reshape(filters, n, w, prm.grid)
+    cells = np.ascontiguousarray(cells.transpose(1, 0, 3, 2))  # (n, filters, grid rows, w)
+    return (cells.reshape(-1, w) @ bank.average_x).reshape(n, filters, prm.grid, prm.grid)
