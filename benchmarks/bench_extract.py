@@ -9,7 +9,7 @@ synthetic content while the set-up stays short. Figures, each measured in a fres
   time): PNG decode, proposals, the shared per-frame work of the descriptors, each of the
   six descriptors, parquet write;
 - the whole pipeline (``peac.extract.extract``: read, propose, describe, label, write) on
-  one core, and with ``jobs=2`` (the ratio is held to >= 1.8); the clock starts after the
+  four instances, on one core and with ``jobs=2`` (the ratio is held to >= 1.8); the clock starts after the
   modules are imported, as in a long extraction (worker processes import theirs inside it);
 - the naive per-crop pipeline (``tests/reference_descriptors.py``) through the same driver
   on one core, on a few frames, and the ratio to the fast one;
@@ -212,7 +212,7 @@ def run() -> None:
         t0 = time.perf_counter()
         base = _base_frames(work / "base", base_n)
         print(f"rendered {base_n} distinct 640x480 frames in {time.perf_counter() - t0:.1f} s", flush=True)
-        speed = _build_root(base, work / "speed", 2, frames)
+        speed = _build_root(base, work / "speed", 4, frames)  # four instances: two per worker
         naive = _build_root(base, work / "naive", 1, naive_frames)
         small = _build_root(base, work / "mem1", 2, frames // 4)
         large = _build_root(base, work / "mem4", 2, frames)

@@ -149,6 +149,16 @@ def cache_schema(modalities: list[tuple[str, str, int]], meta: dict[str, Any]) -
     return pa.schema(list(KEY_SCHEMA) + feats, metadata={METADATA_KEY: blob})
 
 
+def _compression(modalities: list[tuple[str, str, int]]) -> dict[str, str]:
+    """Codec per parquet column. LDB's 0/1 bits shrink 12-19x under zstd; real-valued
+    descriptors only 1.1-2x, which lz4 keeps for a third of zstd's time (the writer is a
+    tenth of extraction)."""
+    codecs = {c: "zstd" for c in KEY_COLUMNS}
+    for name, _, _ in modalities:
+        codecs[f"{name}.list.element"] = "zstd" if name.split("-")[0] == "LBP" else "lz4"
+    return codecs
+
+
 class InstanceWriter:
     """Streams one instance's rows into a parquet file in fixed-size row groups.
 
@@ -163,9 +173,9 @@ class InstanceWriter:
         self._writer = pq.ParquetWriter(
             str(path),
             self.schema,
-            compression="zstd",
-            compression_level=1,
+            compression=_compression(self.modalities),
             use_dictionary=False,
+            use_compliant_nested_type=True,  # feature values live at "<modality>.list.element"
             write_statistics=["scenario", "instance", "frame", "label", "has_person"],
             store_schema=True,
         )

@@ -22,7 +22,7 @@ plausible camera height (0.3-1.6 m, a tenth of a person apart) rather than one g
 Each sensor gets a share of the fixed budget by how usable its image is (valid depth
 pixels; light in the color image), so a black color frame or an empty depth frame still
 yields good regions from the other sensor.
-All scores are integral-image lookups at precomputed window corners: about five
+All scores are integral-image lookups at precomputed window corners: about three
 milliseconds per 640x480 frame on one core, deterministic for a given frame order.
 """
 
@@ -35,6 +35,7 @@ from typing import Any
 import cv2
 import numpy as np
 import pandas as pd
+import scipy.sparse
 from tqdm import tqdm
 
 from peac.boxes import box_iou, iou_matrix
@@ -214,14 +215,18 @@ class ProposalGenerator:
         heights, pitches = np.meshgrid(np.arange(0.3, 1.6001, 0.03), np.radians(np.arange(-15, 15.01, 1.0)))
         self._hyp_slope = (np.cos(pitches) / (camera.fy * heights)).ravel()
         self._hyp_offset = (np.sin(pitches) / heights).ravel()
-        # each hypothesis' expected inverse-depth bin on every work row (_INV_BINS, an empty bin, above its horizon)
+        # each hypothesis' expected inverse-depth bin on every work row (none above its horizon)
         expected = self._hyp_slope[:, None] * (self._rows[None, :] - camera.cy) + self._hyp_offset[:, None]
         with np.errstate(divide="ignore", invalid="ignore"):
             b = np.floor((np.log(expected) - _LOG_INV_MIN) / _LOG_INV_STEP)
         valid_b = np.isfinite(b) & (b >= 0) & (b < _INV_BINS)
-        self._hyp_rows = np.broadcast_to(np.arange(len(self._rows))[None, :], b.shape).copy()
-        self._hyp_bins = np.where(valid_b, b, _INV_BINS).astype(np.intp)
-        self._hyp_flat = self._hyp_rows * (_INV_BINS + 1) + self._hyp_bins  # the same cells in the raveled histogram
+        hyp, rows = np.nonzero(valid_b)
+        # as a sparse 0/1 matrix over the raveled (row, bin) histogram: its product with the
+        # votes sums each hypothesis' cells (integers, exact) without gathering the empty ones
+        self._hyp_cells = scipy.sparse.csr_matrix(
+            (np.ones(len(hyp), np.int64), (hyp, rows * _INV_BINS + b[hyp, rows].astype(np.intp))),
+            shape=(len(valid_b), wh * _INV_BINS),
+        )
 
     # --- candidate windows ---------------------------------------------------------
     def _window_grid(self) -> list[np.ndarray]:
@@ -301,7 +306,11 @@ class ProposalGenerator:
     def __call__(self, color: np.ndarray, depth: np.ndarray) -> np.ndarray:
         ww, wh = self.work_size
         small = cv2.resize(color, (ww, wh), interpolation=cv2.INTER_AREA)
-        depth_m = cv2.resize(depth, (ww, wh), interpolation=cv2.INTER_NEAREST).astype(np.float32)
+        step = depth.shape[1] // ww
+        if depth.shape == (wh * step, ww * step):  # what INTER_NEAREST reads at a whole-number scale
+            depth_m = depth[::step, ::step].astype(np.float32)
+        else:
+            depth_m = cv2.resize(depth, (ww, wh), interpolation=cv2.INTER_NEAREST).astype(np.float32)
         depth_m *= np.float32(self.camera.depth_unit_m)
         valid = depth_m > 0
         q_depth = float(valid.mean())
@@ -365,10 +374,10 @@ class ProposalGenerator:
             near = hist.copy()  # +-1 bin: within about 3-6 % of the expected depth
             near[:, 1:] += hist[:, :-1]
             near[:, :-1] += hist[:, 1:]
-            hist = np.concatenate([near, np.zeros((wh, 1), near.dtype)], 1)  # the last bin: "no floor here"
-            support = hist.ravel().take(self._hyp_flat).sum(1)  # (hypotheses,); integer sums, exact
+            support = self._hyp_cells @ near.ravel()  # (hypotheses,)
             best = int(np.argmax(support))
-            rows_hit = (hist[self._hyp_rows[best], self._hyp_bins[best]] > 0).sum()
+            cells = self._hyp_cells.indices[self._hyp_cells.indptr[best] : self._hyp_cells.indptr[best + 1]]
+            rows_hit = (near.ravel()[cells] > 0).sum()
             if support[best] >= _MIN_FLOOR_PIXELS and rows_hit >= _MIN_FLOOR_ROWS:
                 v = self._rows[rows_idx].astype(np.float64) - cam.cy
                 y = inv_valid.astype(np.float64)
@@ -495,7 +504,7 @@ def _greedy_nms(boxes, scores, n: int, iou: float, kept, extra=None) -> np.ndarr
     if n <= 0 or len(boxes) == 0:
         return kept
     # only the best few can be picked: suppression rarely removes more than a few per pick
-    order = np.argsort(-np.asarray(scores), kind="stable")[: max(64, 16 * n)]
+    order = _best_first(np.asarray(scores), max(64, 16 * n))
     cand = np.asarray(boxes, dtype=np.float64)[order]
     alive = np.ones(len(cand), bool)
     if len(kept):
@@ -518,6 +527,17 @@ def _greedy_nms(boxes, scores, n: int, iou: float, kept, extra=None) -> np.ndarr
     if extra is not None:
         new = np.concatenate([new, np.asarray(extra, dtype=np.float64)[order][picked, None]], 1)
     return np.concatenate([kept, new]) if len(kept) else new
+
+
+def _best_first(scores: np.ndarray, m: int) -> np.ndarray:
+    """``np.argsort(-scores, kind="stable")[:m]`` without sorting the scores that cannot make the cut."""
+    neg = -scores
+    if len(neg) > m:
+        cut = np.partition(neg, m - 1)[m - 1]
+        if cut == cut:  # not NaN: every score up to the m-th best, ties in index order as a stable sort keeps them
+            top = np.flatnonzero(neg <= cut)
+            return top[np.argsort(neg[top], kind="stable")][:m]
+    return np.argsort(neg, kind="stable")[:m]
 
 
 def _iou_after(cand: np.ndarray, x1: np.ndarray, y1: np.ndarray, area: np.ndarray, i: int) -> np.ndarray:

@@ -42,3 +42,16 @@ def test_sample_patches_stacks_color_and_grey():
     boxes = np.array([[0, 0, 10, 10], [5.5, 2.25, 30, 40]])
     assert sample_patches(Pyramid(color), boxes, (8, 16)).shape == (2, 16, 8, 3)
     assert sample_patches(Pyramid(ramp()), boxes, (8, 16)).shape == (2, 16, 8)
+
+
+def test_color_patches_are_the_patches_of_each_channel_at_every_level():
+    rng = np.random.default_rng(0)
+    color = rng.integers(0, 256, (120, 160, 3)).astype(np.uint8)
+    boxes = np.array([[3.5, 2.0, 20, 40], [-10, 5, 70, 140], [20.25, -3, 150, 100], [0, 0, 160, 120]])
+    pyr = Pyramid(color)
+    patches = sample_patches(pyr, boxes, (8, 16))
+    assert patches.shape == (4, 16, 8, 3) and patches.flags.c_contiguous
+    for c in range(3):
+        np.testing.assert_array_equal(patches[..., c], sample_patches(Pyramid(color[..., c].copy()), boxes, (8, 16)))
+        np.testing.assert_array_equal(pyr.level(2)[..., c], Pyramid(color[..., c].copy()).level(2))
+    assert pyr.level(0).shape == color.shape and pyr.level(2).shape == (30, 40, 3)

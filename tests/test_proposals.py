@@ -17,6 +17,7 @@ from peac.proposals import (
     ProposalGenerator,
     _edge_energy,
     _greedy_nms,
+    _best_first,
     _WindowSet,
     dataset_recall,
     proposal_recall,
@@ -165,6 +166,17 @@ def test_greedy_nms_picks_what_the_full_pairwise_suppression_picks():
     # a single box, and nothing to pick from
     assert _greedy_nms(np.array([[1.0, 2, 3, 4]]), np.zeros(1), 5, 0.5, np.zeros((0, 4))).tolist() == [[1, 2, 3, 4]]
     assert _greedy_nms(np.zeros((0, 4)), np.zeros(0), 5, 0.5, np.ones((1, 4))).shape == (1, 4)
+
+
+def test_best_first_is_the_stable_sort_cut_short():
+    rng = np.random.default_rng(5)
+    for m in (1, 63, 64, 65, 700, 5000):
+        for scores in (rng.normal(size=m), rng.integers(0, 4, m).astype(np.float32), np.zeros(m)):
+            for cut in (1, 64, 512):
+                want = np.argsort(-scores, kind="stable")[:cut]
+                assert np.array_equal(_best_first(scores, cut), want), (m, cut)
+    nan = np.array([0.5, np.nan, 2.0, np.nan, 1.0])
+    assert np.array_equal(_best_first(nan, 2), np.argsort(-nan, kind="stable")[:2])
 
 
 def test_color_windows_follow_the_ground_they_are_reused_for(frames):

@@ -3,7 +3,7 @@
 Every descriptor sees its crop through this one rule, the fast batched path and the
 per-crop reference alike, so the two differ only in how they compute the descriptor:
 
-- The frame is kept as a Gaussian pyramid (``cv2.pyrDown``), built lazily, once per frame.
+- The frame is kept as a Gaussian pyramid (``cv2.pyrDown``), each level built on first use.
 - A box is read from the level ``L = floor(log2(s))`` where ``s`` is the geometric mean
   of the box-to-patch size ratios (``L = 0`` when the box is less than twice the patch),
   so the last resampling step shrinks by less than 2 and bilinear sampling does not alias.
@@ -24,20 +24,33 @@ _MIN_LEVEL_SIDE = 8
 
 
 class Pyramid:
-    """The Gaussian pyramid of one image; level ``L`` has pixel ``i`` centred on level-0 ``i * 2**L``."""
+    """The Gaussian pyramid of one image; level ``L`` has pixel ``i`` centred on level-0 ``i * 2**L``.
+
+    A three-channel uint8 image is kept with a fourth, unused channel: ``cv2.pyrDown`` and
+    ``cv2.warpAffine`` run over twice as fast on four channels as on three, and both work
+    channel by channel, so the three channels come out the same.
+    """
 
     def __init__(self, image: np.ndarray):
-        self._levels = [np.ascontiguousarray(image)]
+        self._image = np.ascontiguousarray(image)
+        self._spare = self._image.ndim == 3 and self._image.shape[2] == 3 and self._image.dtype == np.uint8
+        self._levels: list[np.ndarray] = []  # as kept, with the spare channel; built on first use
 
     @property
     def image(self) -> np.ndarray:
-        return self._levels[0]
+        return self._image
 
     def max_level(self) -> int:
-        h, w = self._levels[0].shape[:2]
+        h, w = self._image.shape[:2]
         return max(0, int(math.floor(math.log2(max(1, min(h, w)) / _MIN_LEVEL_SIDE))))
 
     def level(self, index: int) -> np.ndarray:
+        kept = self._kept(index)
+        return kept[..., :3] if self._spare else kept
+
+    def _kept(self, index: int) -> np.ndarray:
+        if not self._levels:
+            self._levels.append(cv2.cvtColor(self._image, cv2.COLOR_BGR2BGRA) if self._spare else self._image)
         while len(self._levels) <= index:
             self._levels.append(cv2.pyrDown(self._levels[-1]))
         return self._levels[index]
@@ -72,8 +85,15 @@ def sample_patches(pyramid: Pyramid, boxes: np.ndarray, patch: tuple[int, int]) 
     matrices[:, 1, 1] = sy * scale
     matrices[:, 1, 2] = (y + 0.5 * sy - 0.5) * scale
     flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
-    for i, level in enumerate(levels.tolist()):
-        out[i] = cv2.warpAffine(pyramid.level(level), matrices[i], patch, flags=flags, borderMode=cv2.BORDER_REPLICATE)
+    kept = [pyramid._kept(level) for level in levels.tolist()]
+    if not kept:
+        return out
+    # warped straight into the output (with the level's spare channel, if it has one)
+    into = out if kept[0].shape[2:] == out.shape[3:] else np.empty((len(boxes), ph, pw) + kept[0].shape[2:], out.dtype)
+    for i, level in enumerate(kept):
+        cv2.warpAffine(level, matrices[i], patch, dst=into[i], flags=flags, borderMode=cv2.BORDER_REPLICATE)
+    if into is not out:
+        out[...] = into[..., : out.shape[3]]
     return out
 
 

@@ -117,10 +117,11 @@ def _plain(value: Any) -> Any:
 
 def normalize_rows(block: np.ndarray) -> np.ndarray:
     """Each row divided by its L2 norm; a zero row stays zero. Returns float32."""
-    block = np.asarray(block, np.float64)
-    norms = np.sqrt(np.einsum("ij,ij->i", block, block))
+    block = np.asarray(block)
+    wide = block.astype(np.float64)  # norms summed in double precision
+    norms = np.sqrt(np.einsum("ij,ij->i", wide, wide))
     scale = np.where(norms > MIN_NORM, 1.0 / np.maximum(norms, MIN_NORM), 0.0)
-    return (block * scale[:, None]).astype(np.float32)
+    return np.asarray(block, np.float32) * scale.astype(np.float32)[:, None]
 
 
 @dataclass

@@ -9,8 +9,8 @@ With the default grids that is 3 x (6 + 36 + 120 + 300) = 1,386 bits, returned a
 
 Cell edges are ``round(t * patch / n)``, halves split at the integer middle of a cell;
 means (sums over areas) keep cells of unequal size comparable. The batched path takes
-every sum from one integral image per crop; all sums are exact integers, so the bits are
-exactly those of the per-cell computation.
+every sum from one integral image of all crops; all sums are exact integers, so the bits
+are exactly those of the per-cell computation.
 """
 
 from __future__ import annotations
@@ -91,10 +91,15 @@ def ldb_batch(layout: LdbLayout, patches: np.ndarray) -> np.ndarray:
     k = len(patches)
     if k == 0:
         return np.zeros((0, layout.params.width), np.float32)
-    # cv2.integral is exact in int32 up to 1024 x 1024 x 255 < 2**31 and far faster than numpy's cumsum
-    flat = np.stack([cv2.integral(x) for x in patches]).reshape(k, -1).astype(np.int64)
+    # One integral image of all crops stacked top to bottom: a rectangle's sum needs only
+    # the four corners, so crop i's rectangles read it i * patch rows down. Float64 holds
+    # every sum exactly (at most 255 * 1024 * 1024 * k, far below 2**53).
+    p = layout.params.patch
+    whole = cv2.integral(np.ascontiguousarray(patches).reshape(k * p, p), sdepth=cv2.CV_64F)
+    flat = whole.reshape(-1)
+    base = (np.arange(k) * (p * (p + 1)))[:, None]  # where crop i's corner (0, 0) lies
     c = layout.corners
-    sums = flat[:, c[0]] - flat[:, c[1]] - flat[:, c[2]] + flat[:, c[3]]
+    sums = flat[base + c[0]] - flat[base + c[1]] - flat[base + c[2]] + flat[base + c[3]]
     means = (sums / layout.areas).reshape(k, -1, 5)
     # per cell: intensity, right - left, bottom - top
     cell = np.stack([means[..., 0], means[..., 2] - means[..., 1], means[..., 4] - means[..., 3]], axis=-1)
