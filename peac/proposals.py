@@ -492,6 +492,9 @@ def _positions(lo: float, hi: float, step: float) -> np.ndarray:
     return np.arange(lo, hi + 1e-6, step)
 
 
+_NMS_BLOCK = 64  # candidates whose pairwise IoU is formed at once
+
+
 def _greedy_nms(boxes, scores, n: int, iou: float, kept, extra=None) -> np.ndarray:
     """Add up to ``n`` boxes to ``kept``, best first, skipping any that overlaps a kept one.
 
@@ -509,20 +512,29 @@ def _greedy_nms(boxes, scores, n: int, iou: float, kept, extra=None) -> np.ndarr
     alive = np.ones(len(cand), bool)
     if len(kept):
         alive &= iou_matrix(cand, kept[:, :4]).max(1) <= iou
-    # each pick suppresses only the candidates after it: one row of IoU per pick, not the
-    # whole pairwise matrix (the same arithmetic, so the same boxes)
-    x1, y1, area = cand[:, 0] + cand[:, 2], cand[:, 1] + cand[:, 3], cand[:, 2] * cand[:, 3]
-    picked = []
-    i = int(np.argmax(alive)) if alive.any() else len(cand)
-    while i < len(cand):
-        picked.append(i)
-        if len(picked) == n:
+    # Greedy picks, a block of candidates at a time: the IoU among a block's live boxes
+    # in one matrix, the picks resolved on it, then the block's picks suppress every later
+    # candidate in one product. The same comparisons as one pick at a time (same
+    # arithmetic, same boxes), with a few numpy calls per block instead of per pick.
+    picked: list[int] = []
+    for start in range(0, len(cand), _NMS_BLOCK):
+        stop = min(start + _NMS_BLOCK, len(cand))
+        block = start + np.flatnonzero(alive[start:stop])
+        if len(block) == 0:
+            continue
+        clash = ~(iou_matrix(cand[block], cand[block]) <= iou)
+        free = np.ones(len(block), bool)
+        new_picks = []
+        for a in range(len(block)):
+            if free[a]:
+                new_picks.append(block[a])
+                if len(picked) + len(new_picks) == n:
+                    break
+                free[a + 1 :] &= ~clash[a, a + 1 :]
+        picked += new_picks
+        if len(picked) == n or stop == len(cand):
             break
-        rest = alive[i + 1 :]
-        rest &= _iou_after(cand, x1, y1, area, i) <= iou
-        if not rest.any():
-            break
-        i += 1 + int(np.argmax(rest))
+        alive[stop:] &= (iou_matrix(cand[new_picks], cand[stop:]) <= iou).all(0)
     new = cand[picked]
     if extra is not None:
         new = np.concatenate([new, np.asarray(extra, dtype=np.float64)[order][picked, None]], 1)
@@ -538,20 +550,6 @@ def _best_first(scores: np.ndarray, m: int) -> np.ndarray:
             top = np.flatnonzero(neg <= cut)
             return top[np.argsort(neg[top], kind="stable")][:m]
     return np.argsort(neg, kind="stable")[:m]
-
-
-def _iou_after(cand: np.ndarray, x1: np.ndarray, y1: np.ndarray, area: np.ndarray, i: int) -> np.ndarray:
-    """IoU of box ``i`` with every box after it: ``_pairwise_iou``'s arithmetic, step by step.
-
-    ``x1``, ``y1`` and ``area`` are the right and bottom edges and areas of ``cand``,
-    computed once per suppression instead of once per pick.
-    """
-    a, b = cand[i], cand[i + 1 :]
-    ix = np.minimum(x1[i], x1[i + 1 :]) - np.maximum(a[0], b[:, 0])
-    iy = np.minimum(y1[i], y1[i + 1 :]) - np.maximum(a[1], b[:, 1])
-    inter = np.maximum(ix, 0.0) * np.maximum(iy, 0.0)
-    union = area[i] + area[i + 1 :] - inter
-    return np.where(union > 0, inter / np.where(union > 0, union, 1.0), 0.0)
 
 
 def _clip_boxes(boxes: np.ndarray, width: float, height: float) -> np.ndarray:
