@@ -158,7 +158,6 @@ class GistBank:
                 along_x=np.empty(CHUNK * rows * w, np.complex64),
                 along_x_t=np.empty(CHUNK * rows * w, np.complex64),
                 response=np.empty((CHUNK * w, h), np.complex64),
-                square=np.empty((CHUNK * w, h), np.float32),
                 # every filter's energy, averaged over the grid for all filters at once
                 energy=np.empty((len(self.terms), CHUNK * w, h), np.float32),
             )
@@ -238,7 +237,6 @@ def _gabor_energy(bank: GistBank, patches: np.ndarray) -> np.ndarray:
     # only, evaluated on the patch pixels only (the boundary is never formed).
     work = bank.scratch()
     response = work["response"][: n * w]  # (n * w, h), x-major, reused by every filter
-    square = work["square"][: n * w]
     energy = work["energy"][:, : n * w]  # (filters, n * w, h)
     for f, term in enumerate(bank.terms):
         r, c = term.transfer.shape
@@ -249,11 +247,7 @@ def _gabor_energy(bank: GistBank, patches: np.ndarray) -> np.ndarray:
         np.matmul(z.reshape(n * r, c), term.to_x, out=along_x)  # (n * r, w)
         np.copyto(along_x_t.reshape(n, w, r), along_x.reshape(n, r, w).transpose(0, 2, 1))
         np.matmul(along_x_t, term.to_y, out=response)
-        # |z|^2 as re^2 + im^2 (numpy's complex abs, a hypot, is several times slower)
-        np.square(response.real, out=energy[f])
-        np.square(response.imag, out=square)
-        np.add(energy[f], square, out=energy[f])
-    np.sqrt(energy, out=energy)
+        np.abs(response, out=energy[f])
     # grid means of every filter's energy: two matrix products for the whole batch
     filters = len(bank.terms)
     cells = (energy.reshape(filters * n * w, h) @ bank.average_y).reshape(filters, n, w, prm.grid)
