@@ -9,8 +9,10 @@ synthetic content while the set-up stays short. Figures, each measured in a fres
   time): PNG decode, proposals, the shared per-frame work of the descriptors, each of the
   six descriptors, parquet write;
 - the whole pipeline (``peac.extract.extract``: read, propose, describe, label, write) on
-  four instances, on one core and with ``jobs=2`` (the ratio is held to >= 1.8); the clock starts after the
-  modules are imported, as in a long extraction (worker processes import theirs inside it);
+  four instances, on one core and with ``jobs=2`` (the ratio is held to >= 1.8), the two
+  alternating ``PEAC_BENCH_REPEATS`` (3) times, the best run of each reported; the clock
+  starts after the modules are imported, as in a long extraction (worker processes import
+  theirs inside it);
 - the naive per-crop pipeline (``tests/reference_descriptors.py``) through the same driver
   on one core, on a few frames, and the ratio to the fast one;
 - peak resident memory of a one-core run on a dataset 1x and 4x the frames per instance:
@@ -207,6 +209,7 @@ def run() -> None:
     base_n = int(os.environ.get("PEAC_BENCH_BASE_FRAMES", 12))
     frames = int(os.environ.get("PEAC_BENCH_FRAMES", 300))
     naive_frames = int(os.environ.get("PEAC_BENCH_NAIVE_FRAMES", 6))
+    repeats = int(os.environ.get("PEAC_BENCH_REPEATS", 3))
     work = Path(tempfile.mkdtemp(prefix="peac-bench-extract-"))
     try:
         t0 = time.perf_counter()
@@ -226,12 +229,20 @@ def run() -> None:
             print(f"{name:<12}{value:>10.2f}{1000 / value if value > 0 else float('inf'):>12.1f}")
         print(f"{'sum':<12}{total_ms:>10.2f}{1000 / total_ms:>12.1f}")
 
-        one = _spawn("extract", speed, work / "c1", 1, 1, 0)
-        two = _spawn("extract", speed, work / "c2", 2, 0, 0)
+        # one core and jobs=2 alternate, each run in a fresh process and a fresh cache; the
+        # best of the repeats is the figure (the machine's speed drifts by several per cent)
+        ones, twos = [], []
+        for r in range(repeats):
+            ones.append(_spawn("extract", speed, work / f"c1-{r}", 1, 1, 0))
+            twos.append(_spawn("extract", speed, work / f"c2-{r}", 2, 0, 0))
+        one, two = (min(runs, key=lambda x: x["seconds"]) for runs in (ones, twos))
         ref = _spawn("extract", naive, work / "c3", 1, 1, 1)
         fps1, fps2, fps_ref = (r["frames"] / r["seconds"] for r in (one, two, ref))
         cpu1, cpu_ref = (r["frames"] / r["cpu_seconds"] for r in (one, ref))
+        runs1, runs2 = (", ".join(f"{x['frames'] / x['seconds']:.1f}" for x in runs) for runs in (ones, twos))
         print("\nwhole pipeline (peac.extract: PNG decode, proposals, six descriptors, labels, parquet write)")
+        print(f"  {one['frames']} frames in four instances; best of {repeats} runs each (frames/s of every run: "
+              f"one core {runs1}; jobs=2 {runs2})")
         print(f"  one core:        {fps1:7.1f} frames/s wall, {cpu1:.1f} per CPU second   (target >= 30, aim 60)")
         print(f"  jobs=2:          {fps2:7.1f} frames/s   ({fps2 / fps1:.2f}x one core; target >= 1.8x)")
         print(f"  naive per-crop:  {fps_ref:7.2f} frames/s wall, {cpu_ref:.2f} per CPU second   "
