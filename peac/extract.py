@@ -377,12 +377,29 @@ def _remove_stale_temporaries(target: Path) -> None:
 _QUEUE = None
 
 
-def _init_worker(q) -> None:
+def _init_worker(q, slots=None) -> None:
     global _QUEUE
     _QUEUE = q
     # one process per core: threads inside a worker (OpenCV's, BLAS's) only oversubscribe
     cv2.setNumThreads(1)
     threadpool_limits(1)
+    if slots is not None:
+        _pin_to_own_cpu(slots)
+
+
+def _pin_to_own_cpu(slots) -> None:
+    """Worker k runs on the k-th CPU it may use (every thread of it).
+
+    With no more workers than CPUs, a worker that stays on one core keeps its caches and
+    never queues behind its sibling: about 6 % more frames/s with two workers on two cores.
+    """
+    cpus = sorted(os.sched_getaffinity(0))
+    with slots.get_lock():
+        k = slots.value
+        slots.value += 1
+    for tid in os.listdir("/proc/self/task"):
+        with contextlib.suppress(OSError):  # a thread may end meanwhile
+            os.sched_setaffinity(int(tid), {cpus[k % len(cpus)]})
 
 
 class _Throttled:
@@ -418,7 +435,10 @@ def _run_processes(todo: list[InstanceJob], jobs: int, advance) -> list[Instance
     q = ctx.Queue()
     order = sorted(todo, key=lambda j: -len(j.index))  # longest first: shorter makespan
     results = []
-    with cf.ProcessPoolExecutor(max_workers=min(jobs, len(todo)), mp_context=ctx, initializer=_init_worker, initargs=(q,)) as pool:
+    workers = min(jobs, len(todo))
+    pin = hasattr(os, "sched_setaffinity") and workers <= len(os.sched_getaffinity(0))
+    slots = ctx.Value("i", 0) if pin else None
+    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker, initargs=(q, slots)) as pool:
         pending = {pool.submit(_process_task, j) for j in order}
         while pending:
             finished, pending = cf.wait(pending, timeout=0.1)
