@@ -225,3 +225,26 @@ def test_cli_reports_recall_and_fails_with_one_line(setup, monkeypatch):
     assert "Traceback" not in failed.output
     missing = runner.invoke(app, ["extract", str(root / "nope"), "--cache", str(cache), "--features", str(cfg)])
     assert missing.exit_code == 2 and "dataset root is not a folder" in missing.output
+
+
+def _affinity_after_pinning(slots, out) -> None:
+    from peac.extract import _pin_to_own_cpu
+
+    _pin_to_own_cpu(slots)
+    out.put(sorted(os.sched_getaffinity(0)))
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_setaffinity"), reason="no CPU affinity on this platform")
+def test_workers_are_pinned_to_successive_cpus():
+    import multiprocessing as mp
+
+    ctx = mp.get_context("spawn")
+    cpus = sorted(os.sched_getaffinity(0))
+    slots, out = ctx.Value("i", 0), ctx.Queue()
+    got = []
+    for _ in range(len(cpus) + 1):  # one more worker than CPUs wraps around
+        p = ctx.Process(target=_affinity_after_pinning, args=(slots, out))
+        p.start()
+        got.append(out.get(timeout=60))
+        p.join()
+    assert got == [[c] for c in cpus] + [[cpus[0]]]
