@@ -53,6 +53,8 @@ def _handler(server: Server):
             pass
 
         def _send(self, status, body=b"", headers=()):
+            # logged before answering: once the client has its answer, a test may read the log
+            server.log.append((self.path, self.headers.get("Range"), status))
             self.send_response(status)
             for k, v in headers:
                 self.send_header(k, v)
@@ -60,7 +62,6 @@ def _handler(server: Server):
                 self.send_header("Content-Length", str(len(body)))
             self.end_headers()
             self.wfile.write(body)
-            server.log.append((self.path, self.headers.get("Range"), status))
 
         def do_GET(self):
             with server.lock:
@@ -84,6 +85,7 @@ def _handler(server: Server):
                 ])
             if mode == "drop" and hit == 0:
                 # promise the whole file, send half, hang up
+                server.log.append((self.path, rng, 200))
                 self.send_response(200)
                 self.send_header("Content-Type", "application/octet-stream")
                 self.send_header("Content-Length", str(len(data)))
@@ -91,7 +93,6 @@ def _handler(server: Server):
                 self.wfile.write(data[: len(data) // 2])
                 self.wfile.flush()
                 self.close_connection = True
-                server.log.append((self.path, rng, 200))
                 return
             return self._send(200, data, [("Content-Type", "application/octet-stream")])
 
