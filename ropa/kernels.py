@@ -24,7 +24,6 @@ _kernel = None
 def _compile():
     from numba import njit, prange
 
-    @njit(parallel=True, fastmath=True, boundscheck=False, nogil=True, cache=True)
     def paired_dots(X, a, b, out_a, out_b):  # pragma: no cover - compiled
         """out_a = X @ a and out_b = X @ b, reading X once."""
         n, d = X.shape
@@ -62,7 +61,11 @@ def _compile():
             out_a[i3] = a3
             out_b[i3] = b3
 
-    return paired_dots
+    options = dict(parallel=True, fastmath=True, boundscheck=False, nogil=True)
+    try:
+        return njit(cache=True, **options)(paired_dots)
+    except RuntimeError:  # nowhere writable for numba's disk cache: compile in memory only
+        return njit(**options)(paired_dots)
 
 
 def row_dots(X: np.ndarray, M: np.ndarray) -> np.ndarray:
