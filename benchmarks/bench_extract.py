@@ -102,18 +102,14 @@ class ReferenceExtractor:
 
 
 def _pin_one_core() -> None:
-    """Every thread of this process on one CPU, one BLAS and one OpenCV thread.
-
-    ``sched_setaffinity(0)`` moves only the calling thread, and the BLAS pool starts with
-    numpy: its threads are moved one by one, and limited to one so no thread spins on a
-    core the figure does not pay for.
-    """
+    """Every thread of this process on one CPU, one BLAS and one OpenCV thread (BLAS
+    limited to one so no thread spins on a core the figure does not pay for)."""
     import cv2
     from threadpoolctl import threadpool_limits
 
-    cpu = {sorted(os.sched_getaffinity(0))[0]}
-    for tid in os.listdir("/proc/self/task"):
-        os.sched_setaffinity(int(tid), cpu)
+    from peac.extract import pin_threads
+
+    pin_threads(sorted(os.sched_getaffinity(0))[0])
     cv2.setNumThreads(1)
     threadpool_limits(1)
 

@@ -397,9 +397,15 @@ def _pin_to_own_cpu(slots) -> None:
     with slots.get_lock():
         k = slots.value
         slots.value += 1
+    pin_threads(cpus[k % len(cpus)])
+
+
+def pin_threads(cpu: int) -> None:
+    """Every thread of this process onto ``cpu``: ``sched_setaffinity(0)`` moves only the
+    calling thread, and pools started at import (BLAS's) would stay free."""
     for tid in os.listdir("/proc/self/task"):
         with contextlib.suppress(OSError):  # a thread may end meanwhile
-            os.sched_setaffinity(int(tid), {cpus[k % len(cpus)]})
+            os.sched_setaffinity(int(tid), {cpu})
 
 
 class _Throttled:
