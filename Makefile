@@ -14,7 +14,7 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet "$(TORCH)"
-	$(BIN)/python -m pip install --quiet -e ".[dev,deep]"
+	$(BIN)/python -m pip install --quiet -e ".[dev,deep,ros]"
 	touch $(STAMP)
 
 test: $(STAMP)

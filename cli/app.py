@@ -40,8 +40,8 @@ def fail(message: str, code: int = 2) -> typer.Exit:
     return typer.Exit(code)
 
 
-def command(*args, **kwargs):
-    """``app.command`` plus one-line error handling."""
+def command(*args, group: typer.Typer | None = None, **kwargs):
+    """``app.command`` (or ``group.command`` for a subcommand) plus one-line error handling."""
 
     def decorate(fn):
         @functools.wraps(fn)
@@ -56,7 +56,7 @@ def command(*args, **kwargs):
                 where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
                 raise fail(f"{where}{exc.strerror or exc}", 1) from None
 
-        return app.command(*args, **kwargs)(wrapper)
+        return (group or app).command(*args, **kwargs)(wrapper)
 
     return decorate
 
