@@ -21,7 +21,7 @@ COLOR_TOPIC = "/camera/rgb/image_raw"
 DEPTH_TOPIC = "/camera/depth_registered/image_raw"
 INFO_TOPIC = "/camera/rgb/camera_info"
 LUX_TOPIC = "/lux"
-FX, FY, CX, CY = 285.0, 286.0, 79.5, 59.5
+FX, FY, CX, CY = 82.0, 82.5, 79.5, 59.5  # a 1.75 m person 2 m away is 72 px tall, as drawn
 
 
 @dataclass
