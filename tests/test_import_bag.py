@@ -245,3 +245,24 @@ def test_image_decoding_edge_cases():
     rvl = Msg(format="16UC1; compressedDepth rvl", data=b"\0" * 20)
     with pytest.raises(images.ImageError, match="codec 'rvl'"):
         images.depth_from_compressed(rvl)
+
+
+def test_png_writer_round_trips_and_passes_the_full_check(tmp_path):
+    from peac.check import png_info
+
+    rng = np.random.default_rng(3)
+    cases = {
+        "rgb": rng.integers(0, 256, (37, 53, 3), dtype=np.uint8),
+        "grey": rng.integers(0, 256, (20, 31), dtype=np.uint8),
+        "depth": rng.integers(0, 65536, (29, 41), dtype=np.uint16),
+    }
+    for name, img in cases.items():
+        path = tmp_path / f"{name}.png"
+        path.write_bytes(images.encode_png(img))
+        info = png_info(path, full=True)  # every CRC, the zlib stream and the row filters
+        assert (info.width, info.height) == (img.shape[1], img.shape[0])
+        back = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+        want = img[..., ::-1] if name == "rgb" else img  # PNG holds RGB, OpenCV reads BGR
+        assert back.dtype == img.dtype and np.array_equal(back, want), name
+    with pytest.raises(images.ImageError):
+        images.encode_png(np.zeros((4, 4), np.float32))

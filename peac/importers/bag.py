@@ -38,7 +38,7 @@ from peac.layout import Layout
 
 IMPORT_VERSION = "1"  # bump when the same bag would give other files
 PARTIAL = ".partial"
-ROS_MISSING = "reading ROS bags needs the rosbags package: install it with pip install 'peac[ros]'"
+ROS_MISSING = "importing ROS bags needs the rosbags and isal packages: install them with pip install 'peac[ros]'"
 
 IMAGE = "sensor_msgs/msg/Image"
 COMPRESSED = "sensor_msgs/msg/CompressedImage"
@@ -89,6 +89,7 @@ class ImportResult:
 # --- opening bags ----------------------------------------------------------------------
 def _rosbags():
     try:
+        import isal  # noqa: F401  (the PNG writer's deflate)
         from rosbags.highlevel import AnyReader
         from rosbags.typesys import Stores, get_typestore
     except ImportError:

@@ -1,10 +1,13 @@
-"""ROS image messages to PEAC frames: color as BGR ``uint8``, depth as ``uint16`` millimetres.
+"""ROS image messages to PEAC frames: color as RGB ``uint8``, depth as ``uint16`` millimetres.
 
 Handles ``sensor_msgs/Image`` (REP 118 encodings: 16UC1 in millimetres, 32FC1 in metres
 with NaN for no reading), ``sensor_msgs/CompressedImage`` (JPEG or PNG, as written by
 image_transport's ``compressed`` plugin) and the ``compressedDepth`` plugin's PNG behind
 its 12-byte configuration header. Functions raise ``ImageError`` with a message the
 importer prefixes with the bag and topic.
+
+Color comes out in RGB, PNG's own channel order, so raw ``rgb8`` frames (the Xtion's)
+go to the PNG writer without a copy.
 """
 
 from __future__ import annotations
@@ -19,14 +22,11 @@ DEPTH_ENCODINGS = ("16UC1", "mono16", "32FC1")
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 COMPRESSED_DEPTH_HEADER = 12  # compressed_depth_image_transport's ConfigHeader: int32 format, float32[2]
 
-# PNG settings of imported frames, chosen for speed (benchmarks/bench_import.py): zlib level 1
-# with run-length matching on the "up" filter is about twice as fast as the default level
-# and adaptive filters, for files about a tenth larger. Lossless either way.
-PNG_PARAMS = [
-    cv2.IMWRITE_PNG_COMPRESSION, 1,
-    cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE,
-    cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_UP,
-]
+# PNG encoding of imported frames, chosen for speed (benchmarks/bench_import.py): the
+# "up" row filter (one vectorized subtraction) and ISA-L's deflate at level 1 take about
+# 5 ms of CPU for a 640x480 color and depth pair, where OpenCV's fastest PNG settings take
+# about 13 ms, for files of the same size. Lossless: the pixels read back are the pixels.
+DEFLATE_LEVEL = 1
 MAX_DEPTH_MM = 65535
 
 
@@ -60,18 +60,18 @@ def _raw_array(msg, channels: int, dtype: np.dtype) -> np.ndarray:
 
 
 def color_from_image(msg) -> np.ndarray:
-    """``sensor_msgs/Image`` -> HxWx3 BGR (or HxW grey for mono8) ``uint8``."""
+    """``sensor_msgs/Image`` -> HxWx3 RGB (or HxW grey for mono8) ``uint8``."""
     enc = str(msg.encoding)
-    if enc == "bgr8":
-        return _raw_array(msg, 3, np.uint8)
     if enc == "rgb8":
-        return cv2.cvtColor(_raw_array(msg, 3, np.uint8), cv2.COLOR_RGB2BGR)
+        return _raw_array(msg, 3, np.uint8)
+    if enc == "bgr8":
+        return cv2.cvtColor(_raw_array(msg, 3, np.uint8), cv2.COLOR_BGR2RGB)
     if enc == "mono8":
         return _raw_array(msg, 1, np.uint8)
     if enc == "bgra8":
-        return cv2.cvtColor(_raw_array(msg, 4, np.uint8), cv2.COLOR_BGRA2BGR)
+        return cv2.cvtColor(_raw_array(msg, 4, np.uint8), cv2.COLOR_BGRA2RGB)
     if enc == "rgba8":
-        return cv2.cvtColor(_raw_array(msg, 4, np.uint8), cv2.COLOR_RGBA2BGR)
+        return cv2.cvtColor(_raw_array(msg, 4, np.uint8), cv2.COLOR_RGBA2RGB)
     raise ImageError(f"unsupported color encoding {enc!r} (supported: {', '.join(COLOR_ENCODINGS)})")
 
 
@@ -102,15 +102,15 @@ def _decode(data: np.ndarray | bytes, what: str) -> np.ndarray:
 
 
 def color_from_compressed(msg) -> np.ndarray:
-    """``sensor_msgs/CompressedImage`` (JPEG or PNG) -> BGR or grey ``uint8``."""
+    """``sensor_msgs/CompressedImage`` (JPEG or PNG) -> RGB or grey ``uint8``."""
     fmt = str(msg.format)
     if "compresseddepth" in fmt.lower():
         raise ImageError(f"a compressedDepth image ({fmt!r}) on the color topic")
     img = _decode(_bytes(msg.data), "compressed color")
     if img.dtype != np.uint8:
         raise ImageError(f"compressed color image is {img.dtype}, not 8-bit")
-    if img.ndim == 3 and img.shape[2] == 4:
-        img = cv2.cvtColor(img, cv2.COLOR_BGRA2BGR)
+    if img.ndim == 3:  # OpenCV decodes to BGR(A)
+        img = cv2.cvtColor(img, cv2.COLOR_BGRA2RGB if img.shape[2] == 4 else cv2.COLOR_BGR2RGB)
     return img
 
 
@@ -156,8 +156,33 @@ def depth_from_compressed(msg) -> np.ndarray:
     return img
 
 
+def _chunk(kind: bytes, data: bytes, crc32) -> bytes:
+    return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", crc32(data, crc32(kind)) & 0xFFFFFFFF)
+
+
 def encode_png(img: np.ndarray) -> bytes:
-    ok, buf = cv2.imencode(".png", img, PNG_PARAMS)
-    if not ok:
-        raise ImageError("cannot encode PNG")
-    return buf.tobytes()
+    """A PNG of HxW grey or HxWx3 RGB ``uint8``, or HxW ``uint16`` (the "up" filter, ISA-L deflate)."""
+    from isal import isal_zlib
+
+    if img.ndim == 2:
+        channels, color_type = 1, 0
+    elif img.ndim == 3 and img.shape[2] == 3:
+        channels, color_type = 3, 2
+    else:
+        raise ImageError(f"cannot write an image of shape {img.shape} as PNG")
+    if img.dtype == np.uint16:
+        bit_depth, rows = 16, img.astype(">u2")  # PNG stores 16-bit samples big-endian
+    elif img.dtype == np.uint8:
+        bit_depth, rows = 8, img
+    else:
+        raise ImageError(f"cannot write {img.dtype} pixels as PNG")
+    h, w = img.shape[:2]
+    rows = np.ascontiguousarray(rows).view(np.uint8).reshape(h, w * channels * bit_depth // 8)
+    filtered = np.empty((h, rows.shape[1] + 1), np.uint8)
+    filtered[:, 0] = 2  # filter type "up": each byte minus the byte above it
+    filtered[0, 1:] = rows[0]
+    np.subtract(rows[1:], rows[:-1], out=filtered[1:, 1:])
+    ihdr = struct.pack(">IIBBBBB", w, h, bit_depth, color_type, 0, 0, 0)
+    idat = isal_zlib.compress(filtered.data, DEFLATE_LEVEL)
+    crc = isal_zlib.crc32
+    return PNG_SIGNATURE + _chunk(b"IHDR", ihdr, crc) + _chunk(b"IDAT", idat, crc) + _chunk(b"IEND", b"", crc)
