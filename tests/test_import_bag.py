@@ -161,8 +161,7 @@ def _fails(tmp_path, args, *needles):
     assert text.startswith("error: ") and len(text.splitlines()) == 1 and "Traceback" not in text, text
     for needle in needles:
         assert needle in text, text
-    root = tmp_path / "root"
-    assert not list(root.glob("scenario*/instance_*")) and not list(root.glob("scenario*/.*"))
+    assert not (tmp_path / "root").exists()  # a failed first import leaves no root behind
     return text
 
 

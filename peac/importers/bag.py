@@ -17,6 +17,7 @@ instance at a time.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -392,6 +393,7 @@ def import_bag(
             what = f"imported from {', '.join(b['path'] for b in record['identity']['bags'])}" if record else "not made by peac import"
             raise PeacError(f"instance already exists ({what}); choose another --instance, or --force to replace it", path=final)
 
+    created = [d for d in (root, final.parent) if not d.exists()]  # removed again if the import fails
     final.parent.mkdir(parents=True, exist_ok=True)
     for stale in final.parent.glob(f".{final.name}{PARTIAL}-*"):
         shutil.rmtree(stale, ignore_errors=True)
@@ -409,6 +411,9 @@ def import_bag(
         _place(tmp, final)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
+        for d in reversed(created):
+            with contextlib.suppress(OSError):
+                d.rmdir()  # only if still empty
         raise
     result.seconds = time.perf_counter() - start
     result.check = _check(root, layout, progress) if check else None
