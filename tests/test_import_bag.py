@@ -265,3 +265,22 @@ def test_png_writer_round_trips_and_passes_the_full_check(tmp_path):
         assert back.dtype == img.dtype and np.array_equal(back, want), name
     with pytest.raises(images.ImageError):
         images.encode_png(np.zeros((4, 4), np.float32))
+
+
+def test_topics_file_for_another_robot(tmp_path):
+    names = {"color": "/front/color/image", "depth": "/front/depth/image", "info": "/front/color/info", "lux": "/light"}
+    rec = rf.write_recording(tmp_path / "jackal.bag", frames=8, topics=names, lux_type="Float64")
+    cfg = tmp_path / "jackal.toml"
+    cfg.write_text('[topics]\ncolor = ["/front/color/image"]\ndepth = ["/front/depth/image"]\n'
+                   'camera_info = ["/front/color/info"]\nlux = ["/light"]\n[timing]\ntolerance_s = 0.01\n')
+    out = CliRunner().invoke(app, _args(tmp_path, rec.path, extra=["--topics", str(cfg)]))
+    assert out.exit_code == 0, out.output
+    assert "8 frames" in out.output and "from camera_info (/front/color/info)" in out.output
+    # the default topics do not match this robot: the error lists what the bag has
+    other = CliRunner().invoke(app, ["import", "bag", str(rec.path), "--out", str(tmp_path / "r2"), "--scenario", "1",
+                                     "--instance", "1"])
+    assert other.exit_code == 2 and "no color topic" in other.output and "/front/color/image" in other.output
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[topics]\ncolour = ["/x"]\n')
+    wrong = CliRunner().invoke(app, _args(tmp_path, rec.path, extra=["--topics", str(bad)]))
+    assert wrong.exit_code == 2 and f"error: {bad}: unknown role(s) colour" in wrong.output
