@@ -98,6 +98,16 @@ def _rss_kib() -> int:
     return 0
 
 
+def _schedstat() -> tuple[float, float]:
+    """This thread's (CPU seconds, seconds spent runnable but waiting for the CPU)."""
+    try:
+        with open("/proc/thread-self/schedstat") as fh:
+            on_cpu, waiting, _ = (int(v) for v in fh.read().split())
+        return on_cpu / 1e9, waiting / 1e9
+    except (OSError, ValueError):
+        return float("nan"), float("nan")
+
+
 def _child(bag: str, root: str, cpu: int, q) -> None:
     from peac.extract import pin_threads
     from peac.importers.bag import import_bag
@@ -111,12 +121,12 @@ def _child(bag: str, root: str, cpu: int, q) -> None:
 
     sampler = threading.Thread(target=sample, daemon=True)
     sampler.start()
-    wall, cpu_t = time.perf_counter(), time.process_time()
+    wall, cpu_t, (_, queued) = time.perf_counter(), time.process_time(), _schedstat()
     r = import_bag([bag], root, 1, 1, check=False)
-    wall, cpu_t = time.perf_counter() - wall, time.process_time() - cpu_t
+    wall, cpu_t, queued = time.perf_counter() - wall, time.process_time() - cpu_t, _schedstat()[1] - queued
     done.set()
     sampler.join()
-    q.put({"frames": r.frames, "wall": wall, "cpu": cpu_t, "maxrss_kib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,
+    q.put({"frames": r.frames, "wall": wall, "cpu": cpu_t, "queued": queued, "maxrss_kib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,
            "samples": samples})
 
 
@@ -133,7 +143,9 @@ def _import(bag: Path, root: Path) -> dict:
 
 def _speed(label: str, r: dict) -> None:
     print(f"{label}: {r['frames']} frames in {r['wall']:.1f} s wall ({r['frames'] / r['wall']:.1f} frames/s), "
-          f"{r['cpu']:.1f} CPU s ({r['frames'] / r['cpu']:.1f} frames per CPU second), peak RSS {r['maxrss_kib'] / 1024:.0f} MiB")
+          f"{r['cpu']:.1f} CPU s ({r['frames'] / r['cpu']:.1f} frames per CPU second), peak RSS {r['maxrss_kib'] / 1024:.0f} MiB; "
+          f"of the wall time {r['queued']:.1f} s waiting for the CPU behind other processes, "
+          f"{max(0.0, r['wall'] - r['cpu'] - r['queued']):.1f} s waiting for the disk")
 
 
 def run() -> None:
@@ -172,4 +184,5 @@ def run() -> None:
               f"{np.mean(s[:tenth]) / 1024:.0f} MiB (first tenth), {np.mean(s[-tenth:]) / 1024:.0f} MiB (last tenth)")
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
-    print("(a shared machine: wall-clock figures include other processes' turns on the CPU)")
+    print("(on a shared machine the wall clock counts other processes' turns on the CPU and the disk: "
+          "frames per CPU second is what one free core would give)")
