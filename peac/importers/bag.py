@@ -223,8 +223,7 @@ def _check_root(root: Path, layout: Layout) -> DatasetInfo | None:
             raise PeacError("holds a synthetic dataset; import recordings into another folder", path=dataset_toml(root))
         return info
     if root.is_dir():
-        scenario_re = layout.scenarios(root)
-        names = {layout.scenario_dir(root, s).name for s in scenario_re}
+        names = {layout.scenario_dir(root, s).name for s in layout.scenarios(root)}
         foreign = [e.name for e in root.iterdir() if not e.name.startswith(".") and e.name not in names]
         if foreign:
             raise PeacError(f"folder is not empty and is not a dataset root (holds {', '.join(sorted(foreign)[:3])}); "
@@ -247,6 +246,7 @@ class _InstanceWriter:
         self.size: tuple[int, int] | None = None
         self.seen = 0
         self.every_dropped = 0
+        self.lux_clock: str | None = None  # "header" or "receive": the clock the lux readings carry
         for sub in ("color", "depth"):
             (tmp / sub).mkdir(parents=True, exist_ok=True)
 
@@ -442,7 +442,6 @@ def _stream(paths, label, kind, cfg, layout, tmp, root_info, every, progress, re
         writer = _InstanceWriter(tmp, layout, topics, types, label, root_info, every)
         lux_t: list[int] = []
         lux_v: list[float] = []
-        writer.lux_clock = None
         info = None
         lux_field = LUX_FIELDS[types["lux"]]
         bar = tqdm(total=total, unit="frame", desc=f"import {tmp.parent.name}/{tmp.name.split(PARTIAL)[0].lstrip('.')}",
