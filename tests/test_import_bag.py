@@ -284,3 +284,17 @@ def test_topics_file_for_another_robot(tmp_path):
     bad.write_text('[topics]\ncolour = ["/x"]\n')
     wrong = CliRunner().invoke(app, _args(tmp_path, rec.path, extra=["--topics", str(bad)]))
     assert wrong.exit_code == 2 and f"error: {bad}: unknown role(s) colour" in wrong.output
+
+
+def test_a_root_has_one_camera_and_rosbags_missing_names_the_extra(tmp_path, monkeypatch):
+    import sys
+
+    root = tmp_path / "root"
+    import_bag([rf.write_recording(tmp_path / "a.bag", frames=6).path], root, 1, 1)
+    small = rf.write_recording(tmp_path / "small.bag", frames=6, size=(80, 60))
+    with pytest.raises(PeacError, match="images are 80x60 but the root's camera is 160x120"):
+        import_bag([small.path], root, 1, 2)
+    assert not _instance(root, 1, 2).exists()
+    monkeypatch.setitem(sys.modules, "rosbags.highlevel", None)  # as if rosbags were not installed
+    with pytest.raises(PeacError, match=r"pip install 'peac\[ros\]'"):
+        import_bag([small.path], tmp_path / "other", 1, 1)

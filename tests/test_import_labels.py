@@ -158,3 +158,10 @@ def test_cli_labels_errors_are_one_line_and_exit_2(tmp_path, root):
 def test_ranges():
     assert ranges([7, 1, 2, 3, 9, 10]) == "1-3, 7, 9-10"
     assert ranges(range(0, 40, 2)).endswith("and 12 more")
+
+
+def test_a_cvat_task_that_skips_frames_is_refused(tmp_path, root):
+    xml = _cvat(tmp_path / "a.xml", {1: MATE})
+    xml.write_text(xml.read_text().replace("<frame_filter></frame_filter>", "<frame_filter>step=2</frame_filter>"))
+    with pytest.raises(PeacError, match="frame filter 'step=2'"):
+        import_labels(xml, root, 1, 1, "cvat")
