@@ -1,16 +1,10 @@
 """Validate a dataset root: every problem with its file, and a summary per scenario.
 
-Two depths of image check:
-
-- quick (default): each PNG's IHDR header (signature, size, bit depth, colour type,
-  header CRC) and its closing IEND chunk. This catches missing, empty, non-PNG and
-  truncated files, a depth image that is not single-channel 16-bit, and color and
-  depth of different sizes, while reading 45 bytes per image.
-- full (``full=True``): additionally every chunk's CRC, the whole zlib image stream
-  inflated to exactly the size the header promises, and every row's filter byte;
-  i.e. everything that can make decoding fail, such as damage in the middle of a file
-  whose header and end are intact. Images in other formats than PNG are decoded by
-  OpenCV in both modes.
+Two depths of image check (``peac.validate``, shared with ``peac extract``): quick
+(default), each PNG's header and closing IEND chunk, 45 bytes per image; full
+(``full=True``), additionally every chunk's CRC and the whole image stream. Images in
+other formats than PNG are decoded by OpenCV in both modes. Every image must have the
+size of ``dataset.toml``'s camera.
 
 Lux and box tables are read by the same readers as the index (``peac.index``), so
 whatever ``peac check`` accepts, ``build_index`` accepts too.
@@ -19,8 +13,6 @@ whatever ``peac check`` accepts, ``build_index`` accepts too.
 from __future__ import annotations
 
 import os
-import struct
-import zlib
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,6 +24,15 @@ from peac.dataset import read_dataset_info
 from peac.errors import PeacError
 from peac.index import read_boxes_table, read_lux_table
 from peac.layout import Layout
+from peac.validate import (  # noqa: F401  (ImageInfo, png_info: part of this module's interface)
+    ImageInfo,
+    ImageProblem,
+    box_problems,
+    camera_size_problem,
+    depth_format_problem,
+    image_info,
+    png_info,
+)
 
 SUMMARY_COLUMNS = [
     "scenario", "name", "instances", "frames", "labelled_frames",
@@ -62,129 +63,6 @@ class CheckReport:
     def ok(self) -> bool:
         """True when the data is usable: no problem was found."""
         return not self.problems
-
-
-# --- PNG structure ---------------------------------------------------------------------
-PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
-IEND_CHUNK = b"\x00\x00\x00\x00IEND\xaeB`\x82"
-_CHANNELS = {0: 1, 2: 3, 3: 1, 4: 2, 6: 4}
-_COLOR_NAMES = {0: "grayscale", 2: "RGB", 3: "palette", 4: "grayscale+alpha", 6: "RGBA"}
-# Adam7 passes: (x start, y start, x step, y step)
-_ADAM7 = ((0, 0, 8, 8), (4, 0, 8, 8), (0, 4, 4, 8), (2, 0, 4, 4), (0, 2, 2, 4), (1, 0, 2, 2), (0, 1, 1, 2))
-
-
-@dataclass(frozen=True)
-class ImageInfo:
-    width: int
-    height: int
-    bit_depth: int
-    color_type: int  # PNG colour type; -1 for a non-PNG image decoded by OpenCV
-    channels: int
-
-    def describe(self) -> str:
-        kind = _COLOR_NAMES.get(self.color_type, f"{self.channels}-channel")
-        return f"{self.bit_depth}-bit {kind}"
-
-
-class ImageProblem(Exception):
-    """An image that cannot be used; the message says why."""
-
-
-def png_info(path: Path, full: bool = False) -> ImageInfo:
-    """Size and pixel format from a PNG's header; raises ImageProblem if it is damaged.
-
-    Quick: header and closing IEND chunk only. ``full``: every chunk and the image data.
-    """
-    try:
-        with open(path, "rb") as fh:
-            if full:
-                data = fh.read()
-                head, tail = data[:33], data[-12:]
-            else:
-                head = fh.read(33)
-                size = os.fstat(fh.fileno()).st_size
-                if size >= 45:
-                    fh.seek(size - 12)
-                tail = fh.read(12) if size >= 45 else b""
-    except OSError as exc:
-        raise ImageProblem(f"cannot be read ({exc.strerror})") from None
-    if not head:
-        raise ImageProblem("empty file")
-    if not head.startswith(PNG_SIGNATURE[: len(head)]) or len(head) < 8:
-        raise ImageProblem("not a PNG image")
-    if len(head) < 33 or head[12:16] != b"IHDR":
-        raise ImageProblem("truncated PNG (no complete IHDR header)")
-    if zlib.crc32(head[12:29]) != struct.unpack(">I", head[29:33])[0]:
-        raise ImageProblem("damaged PNG header (IHDR CRC mismatch)")
-    width, height, bit_depth, color_type, _comp, _filt, interlace = struct.unpack(">IIBBBBB", head[16:29])
-    if color_type not in _CHANNELS or width == 0 or height == 0:
-        raise ImageProblem(f"invalid PNG header (size {width}x{height}, colour type {color_type})")
-    if tail != IEND_CHUNK:
-        raise ImageProblem("truncated PNG (file does not end with an IEND chunk)")
-    info = ImageInfo(width, height, bit_depth, color_type, _CHANNELS[color_type])
-    if full:
-        _verify_png_data(data, info, interlace)
-    return info
-
-
-def _verify_png_data(data: bytes, info: ImageInfo, interlace: int) -> None:
-    """Every chunk CRC, the complete zlib stream, its exact length and the row filter bytes."""
-    pos, idat = 8, []
-    while pos < len(data):
-        if pos + 12 > len(data):
-            raise ImageProblem(f"truncated PNG (chunk header at byte {pos} incomplete)")
-        length, ctype = struct.unpack(">I4s", data[pos : pos + 8])
-        end = pos + 12 + length
-        if end > len(data):
-            raise ImageProblem(f"truncated PNG ({ctype.decode('latin-1')} chunk incomplete)")
-        if zlib.crc32(data[pos + 4 : pos + 8 + length]) != struct.unpack(">I", data[end - 4 : end])[0]:
-            raise ImageProblem(f"damaged PNG ({ctype.decode('latin-1')} chunk CRC mismatch at byte {pos})")
-        if ctype == b"IDAT":
-            idat.append(data[pos + 8 : pos + 8 + length])
-        if ctype == b"IEND":
-            break
-        pos = end
-    if not idat:
-        raise ImageProblem("PNG has no image data (no IDAT chunk)")
-    inflater = zlib.decompressobj()
-    try:
-        raw = inflater.decompress(b"".join(idat))
-    except zlib.error as exc:
-        raise ImageProblem(f"damaged PNG image data ({exc})") from None
-    if not inflater.eof:
-        raise ImageProblem("damaged PNG image data (compressed stream ends early)")
-    bits = info.bit_depth * info.channels
-    if interlace:
-        passes = [
-            ((info.width - x0 + dx - 1) // dx, (info.height - y0 + dy - 1) // dy) for x0, y0, dx, dy in _ADAM7
-        ]
-    else:
-        passes = [(info.width, info.height)]
-    rows, expected = [], 0
-    for w, h in passes:
-        if w and h:
-            stride = 1 + (w * bits + 7) // 8
-            rows.append(expected + np.arange(h) * stride)
-            expected += h * stride
-    if len(raw) != expected:
-        raise ImageProblem(f"damaged PNG image data ({len(raw)} bytes where the header implies {expected})")
-    filters = np.frombuffer(raw, np.uint8)[np.concatenate(rows)]
-    if (filters > 4).any():
-        raise ImageProblem("damaged PNG image data (invalid row filter)")
-
-
-def image_info(path: Path, full: bool = False) -> ImageInfo:
-    """Header information of any image the layout points at (PNG parsed, others decoded)."""
-    if path.suffix.lower() == ".png":
-        return png_info(path, full)
-    import cv2
-
-    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    if img is None:
-        raise ImageProblem("cannot be decoded (missing, truncated or not an image)")
-    bit_depth = 16 if img.dtype == np.uint16 else 8 * img.dtype.itemsize
-    channels = 1 if img.ndim == 2 else img.shape[2]
-    return ImageInfo(img.shape[1], img.shape[0], bit_depth, {1: 0, 3: 2, 4: 6}.get(channels, -1), channels)
 
 
 # --- one instance ----------------------------------------------------------------------
@@ -222,7 +100,8 @@ def _gaps(frames: np.ndarray) -> list[tuple[int, int]]:
     return [(int(frames[j]) + 1, int(frames[j + 1]) - 1) for j in jumps]
 
 
-def check_instance(root: Path, scenario: int, instance: int, layout: Layout, full: bool = False) -> InstanceCheck:
+def check_instance(root: Path, scenario: int, instance: int, layout: Layout, full: bool = False, camera=None) -> InstanceCheck:
+    """Every problem of one instance; ``camera`` (dataset.toml's) fixes the size every image must have."""
     res = InstanceCheck(scenario)
     inst = layout.instance_dir(root, scenario, instance)
     if not any(inst.iterdir()):
@@ -262,19 +141,25 @@ def check_instance(root: Path, scenario: int, instance: int, layout: Layout, ful
         for f, path in files.items():
             res.images += 1
             try:
-                info = image_info(path, full)
+                info = image_info(path)
+                wrong_size = camera_size_problem(info.width, info.height, camera)
+                if wrong_size is None and full:  # never inflate an image of the wrong size
+                    info = image_info(path, full=True)
             except ImageProblem as exc:
                 res.unreadable += 1
                 res.problems.append(Problem(path, str(exc)))
                 continue
             if which == "color":
                 sizes[f] = (info.width, info.height)
-                continue
-            if info.channels != 1 or info.bit_depth != 16:
-                res.problems.append(Problem(path, f"depth must be single-channel 16-bit, found {info.describe()}"))
-            if f in sizes and sizes[f] != (info.width, info.height):
-                cw, ch = sizes[f]
-                res.problems.append(Problem(path, f"depth is {info.width}x{info.height} but its color image is {cw}x{ch}"))
+            else:
+                wrong_format = depth_format_problem(info)
+                if wrong_format is not None:
+                    res.problems.append(Problem(path, wrong_format))
+                if f in sizes and sizes[f] != (info.width, info.height):  # the more telling of two size problems
+                    cw, ch = sizes[f]
+                    wrong_size = f"depth is {info.width}x{info.height} but its color image is {cw}x{ch}"
+            if wrong_size is not None:
+                res.problems.append(Problem(path, wrong_size))
 
     if boxes is not None:
         res.problems.extend(_box_problems(boxes, inst / layout.boxes_file, lux_frames if lux is not None else None, sizes))
@@ -283,18 +168,8 @@ def check_instance(root: Path, scenario: int, instance: int, layout: Layout, ful
 
 
 def _box_problems(boxes: pd.DataFrame, path: Path, lux_frames: set[int] | None, sizes: dict[int, tuple[int, int]]) -> list[Problem]:
-    out = []
+    out = [Problem(path, message) for message in box_problems(boxes, sizes)]
     frame = boxes["frame"].to_numpy()
-    x, y, w, h = (boxes[c].to_numpy(np.float64) for c in ("x", "y", "w", "h"))
-    size = np.array([sizes.get(int(f), (np.nan, np.nan)) for f in frame], dtype=np.float64).reshape(-1, 2)
-    nonpos = (w <= 0) | (h <= 0)
-    outside = ~nonpos & ((x < 0) | (y < 0) | (x + w > size[:, 0]) | (y + h > size[:, 1]))
-    for k in np.flatnonzero(nonpos | outside):
-        box = f"x={x[k]:g}, y={y[k]:g}, w={w[k]:g}, h={h[k]:g}"
-        if nonpos[k]:
-            out.append(Problem(path, f"frame {frame[k]}: box has non-positive size ({box})"))
-        else:
-            out.append(Problem(path, f"frame {frame[k]}: box ({box}) reaches outside the {size[k, 0]:g}x{size[k, 1]:g} image"))
     if lux_frames is not None:
         for f in frame[~np.isin(frame, list(lux_frames))]:
             out.append(Problem(path, f"frame {f} has a box but no row in the lux file"))
@@ -322,8 +197,9 @@ def check_dataset(
     if not root.is_dir():
         problems.append(Problem(root, "dataset root is not a folder"))
         return CheckReport(root, full, problems, pd.DataFrame(columns=SUMMARY_COLUMNS))
+    camera = None
     try:
-        read_dataset_info(root)
+        camera = read_dataset_info(root).camera
     except PeacError as exc:
         problems.append(Problem(root / "dataset.toml", str(exc).removeprefix(f"{root / 'dataset.toml'}: ")))
 
@@ -342,7 +218,7 @@ def check_dataset(
             problems.append(Problem(layout.scenario_dir(root, s), f"empty scenario: no instance folders (looking for {layout.instance_pattern!r})"))
         jobs.extend((s, i) for i in instances)
 
-    results = _run(root, jobs, layout, full, progress, workers)
+    results = _run(root, jobs, layout, full, progress, workers, camera)
     rows = []
     for s in sorted(set(expected) | set(present)):
         mine = [r for (js, _), r in zip(jobs, results) if js == s]
@@ -370,13 +246,13 @@ def check_dataset(
     return CheckReport(root, full, problems, summary, images_checked=sum(r.images for r in results))
 
 
-def _run(root, jobs, layout, full, progress, workers) -> list[InstanceCheck]:
+def _run(root, jobs, layout, full, progress, workers, camera) -> list[InstanceCheck]:
     # Reading headers is I/O and zlib work, both of which release the GIL: threads suffice.
     workers = workers or min(8, (os.cpu_count() or 1) * 2)
     from tqdm import tqdm
 
     with ThreadPoolExecutor(max_workers=workers) as pool:
-        futures = [pool.submit(check_instance, root, s, i, layout, full) for s, i in jobs]
+        futures = [pool.submit(check_instance, root, s, i, layout, full, camera) for s, i in jobs]
         # disable=None: a bar on a terminal, nothing in logs and pipes
         bar = tqdm(total=len(futures), desc="checking instances", unit="instance", disable=None if progress else True, leave=False)
         out = []

@@ -41,6 +41,7 @@ from peac.cache import (
     read_meta,
     resolve_feature_config,
 )
+from peac.check import check_instance
 from peac.dataset import Camera, read_dataset_info
 from peac.errors import PeacError
 from peac.index import instance_index, read_color, read_depth
@@ -228,6 +229,10 @@ def extract(
         if not force and target.is_file() and _meta_or_none(target) == meta:
             results[(s, i)] = _skipped(s, i, target, len(index), thr)
             continue
+        refused = _validation_problem(root, s, i, layout, info.camera)
+        if refused:
+            results[(s, i)] = InstanceResult(s, i, "failed", refused, frames=len(index))
+            continue
         todo.append(InstanceJob(s, i, str(target), index, info.camera, feature_config, meta, extractor_factory))
 
     total = sum(len(j.index) for j in todo)
@@ -244,6 +249,16 @@ def extract(
         results[(r.scenario, r.instance)] = r
     ordered = [results[p] for p in pairs]
     return ExtractSummary(cache_dir=cache_dir, config_hash=chash, instances=ordered, seconds=time.perf_counter() - started)
+
+
+def _validation_problem(root: Path, s: int, i: int, layout: Layout, camera: Camera) -> str:
+    """What ``peac check`` finds wrong with one instance (its first problem), or ""; one
+    validation for both commands, so extract never accepts what check refuses."""
+    problems = check_instance(root, s, i, layout, camera=camera).problems
+    if not problems:
+        return ""
+    more = f" (and {len(problems) - 1} more problem(s): `peac check` lists them)" if len(problems) > 1 else ""
+    return f"{problems[0]}{more}"
 
 
 def _json_roundtrip(obj):
@@ -281,19 +296,8 @@ def _extractor_for(job: InstanceJob):
 
 
 def _read_frame(row, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
-    color = read_color(row.color_path)
-    depth = read_depth(row.depth_path)
-    if color.shape[:2] != depth.shape:
-        raise PeacError(
-            f"depth image is {depth.shape[1]}x{depth.shape[0]} but its color image is {color.shape[1]}x{color.shape[0]}",
-            path=row.depth_path,
-        )
-    if (color.shape[1], color.shape[0]) != (camera.width, camera.height):
-        raise PeacError(
-            f"image is {color.shape[1]}x{color.shape[0]} but dataset.toml's camera is {camera.width}x{camera.height}",
-            path=row.color_path,
-        )
-    return color, depth
+    # each is checked against the camera's size before it is decoded
+    return read_color(row.color_path, camera), read_depth(row.depth_path, camera)
 
 
 def frame_rows(job: InstanceJob, row, boxes: np.ndarray, thr: float) -> dict[str, np.ndarray]:

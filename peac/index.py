@@ -20,6 +20,7 @@ from peac.atomic import atomic_path
 from peac.errors import PeacError
 from peac.layout import Layout
 from peac.lux import normalize_lux
+from peac.validate import PNG_SIGNATURE, ImageProblem, camera_size_problem, png_info_bytes
 
 INDEX_COLUMNS = [
     "scenario", "instance", "frame", "timestamp_s", "color_path", "depth_path",
@@ -42,12 +43,12 @@ def read_lux_table(path: Path, layout: Layout) -> pd.DataFrame:
         if bad.any():
             row = int(np.flatnonzero(bad.to_numpy())[0]) + 2
             raise PeacError(f"line {row}: {col} is missing or not a number", path=path)
+        _require_finite(values, col, path)
         df[col] = values
     if (df["lux"] < 0).any():
         row = int(np.flatnonzero((df["lux"] < 0).to_numpy())[0]) + 2
         raise PeacError(f"line {row}: lux is negative", path=path)
-    if (df["frame"] % 1 != 0).any():
-        raise PeacError("frame numbers must be whole numbers", path=path)
+    _require_whole(df["frame"], "frame", path)
     df["frame"] = df["frame"].astype(np.int64)
     if df["frame"].duplicated().any():
         dup = int(df.loc[df["frame"].duplicated(), "frame"].iloc[0])
@@ -68,7 +69,9 @@ def read_boxes_table(path: Path, layout: Layout) -> pd.DataFrame:
         if values.isna().any():
             row = int(np.flatnonzero(values.isna().to_numpy())[0]) + 2
             raise PeacError(f"line {row}: {col} is missing or not a number", path=path)
+        _require_finite(values, col, path)
         df[col] = values
+    _require_whole(df[layout.boxes_frame_column], layout.boxes_frame_column, path)
     a, b, c, d = (df[col].to_numpy(np.float64) for col in layout.box_columns)
     if layout.box_format == "xyxy":
         c, d = c - a, d - b
@@ -154,24 +157,67 @@ def load_index(root: str | Path, layout: Layout | None = None, cache_dir: str | 
     return df
 
 
-def read_color(path: str | Path) -> np.ndarray:
-    """A color frame as HxWx3 uint8 BGR (OpenCV order), pixels in the order the sensor wrote them."""
+def read_color(path: str | Path, camera=None) -> np.ndarray:
+    """A color frame as HxWx3 uint8 BGR (OpenCV order), pixels in the order the sensor wrote them.
+
+    ``camera`` (dataset.toml's): the size the image must have, checked before decoding.
+    """
     # an EXIF orientation tag is not applied: frames are sensor data, not photographs
     # (and looking for one costs a tenth of the decode)
-    img = cv2.imread(str(path), cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION)
-    if img is None:
-        raise PeacError("cannot read color image (missing, truncated or not an image)", path=path)
-    return img
+    return _decode(path, cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION, "color", camera)
 
 
-def read_depth(path: str | Path) -> np.ndarray:
+def read_depth(path: str | Path, camera=None) -> np.ndarray:
     """A depth frame as HxW uint16 in the dataset's depth unit (millimetres); 0 = no reading."""
-    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    if img is None:
-        raise PeacError("cannot read depth image (missing, truncated or not an image)", path=path)
+    img = _decode(path, cv2.IMREAD_UNCHANGED, "depth", camera)
     if img.dtype != np.uint16 or img.ndim != 2:
         raise PeacError(f"depth image must be single-channel 16-bit, found {img.dtype} with shape {img.shape}", path=path)
     return img
+
+
+def _decode(path: str | Path, flags: int, what: str, camera) -> np.ndarray:
+    """Decode an image file, refusing first what would make the decoder fail or allocate
+    without bound: a PNG is verified whole (``peac.validate``) and its size compared with
+    the camera's, so libpng never prints its own error and a header claiming 60000 x 60000
+    costs nothing."""
+    try:
+        data = Path(path).read_bytes()
+    except OSError as exc:
+        raise PeacError(f"cannot read {what} image ({exc.strerror or exc})", path=path) from None
+    if data.startswith(PNG_SIGNATURE) or str(path).lower().endswith(".png"):
+        try:
+            info = png_info_bytes(data, full=False)
+            wrong_size = camera_size_problem(info.width, info.height, camera)
+            if wrong_size is not None:
+                raise PeacError(wrong_size, path=path)
+            png_info_bytes(data, full=True)
+        except ImageProblem as exc:
+            raise PeacError(str(exc), path=path) from None
+    try:
+        img = cv2.imdecode(np.frombuffer(data, np.uint8), flags)
+    except cv2.error:  # e.g. a JPEG whose header claims more pixels than OpenCV allows
+        img = None
+    if img is None:
+        raise PeacError(f"cannot read {what} image (truncated or not an image)", path=path)
+    wrong_size = camera_size_problem(img.shape[1], img.shape[0], camera)
+    if wrong_size is not None:
+        raise PeacError(wrong_size, path=path)
+    return img
+
+
+def _require_finite(values: pd.Series, col: str, path: Path) -> None:
+    bad = ~np.isfinite(values.to_numpy(np.float64))
+    if bad.any():
+        raise PeacError(f"line {int(np.flatnonzero(bad)[0]) + 2}: {col} is not a finite number", path=path)
+
+
+def _require_whole(values: pd.Series, col: str, path: Path) -> None:
+    """Frame numbers are integers: 1.7 must not quietly become frame 1."""
+    v = values.to_numpy(np.float64)
+    bad = (v % 1 != 0) | (np.abs(v) > 2**53)
+    if bad.any():
+        k = int(np.flatnonzero(bad)[0])
+        raise PeacError(f"line {k + 2}: {col} {v[k]:g} is not a whole number", path=path)
 
 
 def _read_csv(path: Path) -> pd.DataFrame:

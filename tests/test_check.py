@@ -231,9 +231,9 @@ def test_custom_layout_and_xyxy_boxes(tmp_path):
         "frames": {"color": "rgb_{frame:04d}.png", "depth": "d/{frame}.png"},
         "boxes": {"format": "xyxy", "columns": ["x1", "y1", "x2", "y2"]},
     })
-    from peac.dataset import DatasetInfo, write_dataset_info
+    from peac.dataset import Camera, DatasetInfo, write_dataset_info
 
-    write_dataset_info(tmp_path, DatasetInfo())
+    write_dataset_info(tmp_path, DatasetInfo(camera=Camera(width=64, height=48)))
     inst = write_fake_instance(tmp_path, 2, 7, n_frames=3, layout=layout)
     (inst / "boxes.csv").write_text("frame,x1,y1,x2,y2\n0,10,5,30,45\n1,10,5,70,45\n")
     report = check_dataset(tmp_path, layout)

@@ -136,7 +136,8 @@ def test_bad_input_fails_its_instance_only_and_keeps_the_cache(setup):
     summary = run(root, cache, cfg)
     by = {(r.scenario, r.instance): r for r in summary.instances}
     assert [r.status for r in summary.instances] == ["failed"] * 3
-    assert str(truncated) in by[1, 1].reason and "cannot read color image" in by[1, 1].reason
+    # the messages of `peac check`, which refuses the same files
+    assert by[1, 1].reason == f"{truncated}: truncated PNG (file does not end with an IEND chunk)"
     assert str(eight_bit) in by[1, 2].reason and "16-bit" in by[1, 2].reason
     assert str(small) in by[2, 1].reason and "32x24" in by[2, 1].reason and "64x48" in by[2, 1].reason
     assert all("\n" not in r.reason for r in summary.instances)
@@ -220,7 +221,7 @@ def test_cli_reports_recall_and_fails_with_one_line(setup, monkeypatch):
     os.utime(bad, ns=(time.time_ns(), time.time_ns() + 10**9))
     failed = runner.invoke(app, ["extract", str(root), "--cache", str(cache), "--features", str(cfg)])
     assert failed.exit_code == 2
-    assert f"error: {bad}: cannot read color image" in failed.output
+    assert f"error: {bad}: not a PNG image" in failed.output
     assert "0 written, 2 up to date, 1 failed" in failed.output
     assert "Traceback" not in failed.output
     missing = runner.invoke(app, ["extract", str(root / "nope"), "--cache", str(cache), "--features", str(cfg)])

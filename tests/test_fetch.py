@@ -335,7 +335,8 @@ def test_registry_with_mirrors_writes_dataset_toml(server, tmp_path, dataset_arc
 
     # an archive without dataset.toml, like a lab release; the registry supplies it
     src = tmp_path / "src"
-    write_fake_dataset(src, instances={1: 1, 2: 1, 3: 1}, n_frames=2, size=(32, 24))
+    # frames of the size of the camera dataset.toml gets by default (the real PEAC's)
+    write_fake_dataset(src, instances={1: 1, 2: 1, 3: 1}, n_frames=1, size=(640, 480))
     (src / "dataset.toml").unlink()
     buf = io.BytesIO()
     with tf_mod.open(fileobj=buf, mode="w:gz") as tf:
