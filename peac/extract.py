@@ -46,6 +46,7 @@ from peac.dataset import Camera, read_dataset_info
 from peac.errors import PeacError
 from peac.index import instance_index, read_color, read_depth
 from peac.layout import Layout
+from peac.lock import exclusive
 from peac.boxes import box_iou
 from peac.proposals import ProposalGenerator, proposal_recall
 
@@ -176,12 +177,18 @@ def extract(
     ``jobs`` worker processes (1: this process) or the Dask cluster at ``scheduler``
     run the instances; ``force`` rebuilds even up-to-date files. ``extractor_factory``
     (descriptors table -> object with ``version``, ``modalities`` and ``compute``) swaps
-    in other descriptors; it must be picklable for ``jobs > 1`` and Dask.
+    in other descriptors; it must be picklable for ``jobs > 1`` and Dask. One run at a
+    time writes a cache: a second one on the same ``cache_root`` is refused (``peac.lock``).
     """
+    if not Path(root).is_dir():
+        raise PeacError("dataset root is not a folder", path=Path(root).resolve())
+    with exclusive(cache_root):
+        return _extract(root, cache_root, jobs, scheduler, force, layout, feature_config_path, progress, extractor_factory)
+
+
+def _extract(root, cache_root, jobs, scheduler, force, layout, feature_config_path, progress, extractor_factory) -> ExtractSummary:
     started = time.perf_counter()
     root = Path(root).resolve()
-    if not root.is_dir():
-        raise PeacError("dataset root is not a folder", path=root)
     if jobs < 1:
         raise PeacError(f"--jobs must be at least 1, not {jobs}", path=root)
     layout = layout if isinstance(layout, Layout) else Layout.load(layout)

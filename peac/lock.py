@@ -1,0 +1,102 @@
+"""One writer per feature cache: a lock file holding its owner's pid, host and start time.
+
+The lock is an advisory ``flock`` on ``<folder>/.lock``. The kernel drops it when its
+owner dies, however it dies (``kill -9`` included), so a lock file left behind by a
+dead run is stale by construction and the next run takes it over. The file's content
+only names the owner for the refusal message. Where ``flock`` is not supported (some
+network file systems), the content decides instead: a lock whose pid no longer runs
+on this host is stale; one from another host is respected.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import json
+import os
+import socket
+import time
+from pathlib import Path
+from typing import Iterator
+
+from peac.errors import PeacError
+
+LOCK_NAME = ".lock"
+
+
+def _owner() -> dict:
+    return {"pid": os.getpid(), "host": socket.gethostname(), "since": time.strftime("%Y-%m-%d %H:%M:%S")}
+
+
+def _describe(path: Path) -> str:
+    try:
+        owner = json.loads(path.read_text(encoding="utf-8"))
+        return f"pid {int(owner['pid'])} on {owner['host']}, since {owner['since']}"
+    except (OSError, ValueError, KeyError, TypeError):
+        return "owner unknown"
+
+
+def _refuse(folder: Path, path: Path, what: str) -> PeacError:
+    return PeacError(
+        f"another {what} is writing here ({_describe(path)}); wait for it to finish, or give it another --cache",
+        path=folder,
+    )
+
+
+def _alive_here(owner: dict) -> bool:
+    """Whether the owner recorded in a lock file may still run (unknown hosts count as alive)."""
+    if owner.get("host") != socket.gethostname():
+        return True
+    try:
+        os.kill(int(owner["pid"]), 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # exists, someone else's
+        return True
+    return True
+
+
+@contextlib.contextmanager
+def exclusive(folder: str | Path, what: str = "`peac extract`") -> Iterator[Path]:
+    """Hold the lock of ``folder`` for the duration; refuse with one line if another run holds it."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / LOCK_NAME
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+    try:
+        if not _flock(fd, path, folder, what):
+            _claim_by_content(fd, path, folder, what)
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, json.dumps(_owner()).encode(), 0)
+        try:
+            yield path
+        finally:
+            os.ftruncate(fd, 0)  # a finished run names no owner
+    finally:
+        os.close(fd)  # releases the flock
+
+
+def _flock(fd: int, path: Path, folder: Path, what: str) -> bool:
+    """True when the kernel lock is taken; False when the file system does not support one."""
+    try:
+        import fcntl
+    except ImportError:  # not POSIX
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        raise _refuse(folder, path, what) from None
+    except OSError as exc:
+        if exc.errno in (errno.ENOLCK, errno.EOPNOTSUPP, errno.EINVAL, errno.ENOSYS):
+            return False
+        raise
+    return True
+
+
+def _claim_by_content(fd: int, path: Path, folder: Path, what: str) -> None:
+    try:
+        owner = json.loads(os.pread(fd, 4096, 0) or b"{}")
+    except ValueError:
+        owner = {}
+    if owner and owner.get("pid") != os.getpid() and _alive_here(owner):
+        raise _refuse(folder, path, what)
