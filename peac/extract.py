@@ -46,6 +46,7 @@ from peac.dataset import Camera, read_dataset_info
 from peac.errors import PeacError
 from peac.index import instance_index, read_color, read_depth
 from peac.layout import Layout
+from peac.lifeline import die_with_parent
 from peac.lock import exclusive
 from peac.boxes import box_iou
 from peac.proposals import ProposalGenerator, proposal_recall
@@ -388,8 +389,10 @@ def _remove_stale_temporaries(target: Path) -> None:
 _QUEUE = None
 
 
-def _init_worker(q, slots=None) -> None:
+def _init_worker(q, slots=None, parent_pid=None) -> None:
     global _QUEUE
+    if parent_pid is not None:
+        die_with_parent(parent_pid)
     _QUEUE = q
     # one process per core: threads inside a worker (OpenCV's, BLAS's) only oversubscribe
     cv2.setNumThreads(1)
@@ -455,7 +458,7 @@ def _run_processes(todo: list[InstanceJob], jobs: int, advance) -> list[Instance
     workers = min(jobs, len(todo))
     pin = hasattr(os, "sched_setaffinity") and workers <= len(os.sched_getaffinity(0))
     slots = ctx.Value("i", 0) if pin else None
-    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker, initargs=(q, slots)) as pool:
+    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker, initargs=(q, slots, os.getpid())) as pool:
         pending = {pool.submit(_process_task, j) for j in order}
         while pending:
             finished, pending = cf.wait(pending, timeout=0.1)
