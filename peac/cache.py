@@ -13,6 +13,7 @@ inputs give the same bytes, whether written in one go, after a resume, or on a c
 
 from __future__ import annotations
 
+import hashlib
 import json
 import re
 from dataclasses import asdict, dataclass, field
@@ -25,6 +26,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from peac import proposals
+from peac.atomic import write_text
 from peac.config import config_hash, load_config
 from peac.errors import PeacError
 
@@ -167,7 +169,9 @@ class InstanceWriter:
     the file's layout never depends on how the caller batched its rows.
     """
 
-    def __init__(self, path: str | Path, modalities: list[tuple[str, str, int]], meta: dict[str, Any]):
+    def __init__(self, path: str | Path, modalities: list[tuple[str, str, int]], meta: dict[str, Any], target: str | Path | None = None):
+        # the file's sha256 is recorded on close as ``target``'s (the final name when ``path`` is a temporary one)
+        self.path, self.target = Path(path), Path(target if target is not None else path)
         self.modalities = [(str(n), str(s), int(w)) for n, s, w in modalities]
         self.schema = cache_schema(self.modalities, meta)
         self._writer = pq.ParquetWriter(
@@ -207,6 +211,7 @@ class InstanceWriter:
         if self._buffered:
             self._flush()
         self._writer.close()
+        write_digest(self.target, self.path)
 
     def __enter__(self) -> "InstanceWriter":
         return self
@@ -238,7 +243,83 @@ def read_meta(path: str | Path) -> dict[str, Any]:
     blob = (schema.metadata or {}).get(METADATA_KEY)
     if blob is None:
         raise PeacError("parquet file without peac feature metadata", path=path)
-    return json.loads(blob)
+    try:
+        meta = json.loads(blob)
+    except ValueError as exc:
+        raise _damaged(path, exc) from None
+    if not isinstance(meta, dict):
+        raise _damaged(path, ValueError("its peac metadata is not a JSON object"))
+    return meta
+
+
+def _damaged(path: str | Path, exc: Exception) -> PeacError:
+    reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+    return PeacError(f"damaged feature cache file ({reason}); rerun `peac extract` to rebuild it", path=path)
+
+
+def read_instance_table(path: str | Path, columns: list[str] | None = None) -> pa.Table:
+    """Columns of one cache file (a file that cannot be decoded: a PeacError naming it)."""
+    try:
+        return pq.read_table(str(path), columns=columns)
+    except (OSError, pa.ArrowException, ValueError) as exc:
+        raise _damaged(path, exc) from None
+
+
+# --- content digests: each file's sha256 beside it --------------------------------------
+def digest_path(path: str | Path) -> Path:
+    """``instance_NN.sha256`` beside ``instance_NN.parquet``, in ``sha256sum`` format."""
+    return Path(path).with_suffix(".sha256")
+
+
+def file_sha256(path: str | Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def write_digest(target: str | Path, written: str | Path) -> None:
+    """Record the sha256 of ``written`` (the finished temporary file) as ``target``'s.
+
+    Written before ``written`` is renamed to ``target``: a run killed in between leaves a
+    digest that does not match, so the instance is rebuilt, never trusted."""
+    write_text(digest_path(target), f"{file_sha256(written)}  {Path(target).name}\n")
+
+
+def verify_digest(path: str | Path) -> None:
+    """Refuse a cache file whose bytes are not the ones its writer recorded (a flipped
+    byte, a truncation, a file copied over it)."""
+    recorded = digest_path(path)
+    try:
+        expected = recorded.read_text(encoding="utf-8").split()[0]
+    except (OSError, UnicodeDecodeError, IndexError):
+        raise PeacError(f"no readable checksum file {recorded.name} beside it; rerun `peac extract` to rebuild it", path=path) from None
+    try:
+        actual = file_sha256(path)
+    except OSError as exc:
+        raise PeacError(f"cannot be read ({exc.strerror or exc})", path=path) from None
+    if actual != expected:
+        raise PeacError(f"damaged feature cache file (its sha256 does not match {recorded.name}); rerun `peac extract` to rebuild it", path=path)
+
+
+def verify_instance_file(path: str | Path, scenario: int, instance: int) -> dict[str, Any]:
+    """The metadata of a cache file whose bytes match its digest and which holds
+    ``scenario``/``instance`` (not another instance's file copied over it)."""
+    verify_digest(path)
+    meta = read_meta(path)
+    check_instance_key(meta, path, scenario, instance)
+    return meta
+
+
+def check_instance_key(meta: dict[str, Any], path: str | Path, scenario: int, instance: int) -> None:
+    held = (meta.get("scenario"), meta.get("instance"))
+    if held != (scenario, instance):
+        raise PeacError(
+            f"holds scenario {held[0]} instance {held[1]}, not scenario {scenario} instance {instance} "
+            "(copied from another file?); rerun `peac extract` to rebuild it",
+            path=path,
+        )
 
 
 def _cached_files(cache_dir: Path) -> list[tuple[int, int, Path]]:
@@ -262,7 +343,11 @@ def cache_instances(cache_dir: str | Path) -> pd.DataFrame:
     rows = []
     for s, i, path in _cached_files(cache_dir):
         meta = read_meta(path)
-        rows.append({"scenario": s, "instance": i, "rows": pq.ParquetFile(str(path)).metadata.num_rows, "frames": int(meta["frames"]), "path": str(path)})
+        try:
+            frames, n_rows = int(meta["frames"]), pq.ParquetFile(str(path)).metadata.num_rows
+        except (KeyError, TypeError, ValueError, OSError, pa.ArrowException) as exc:
+            raise _damaged(path, exc) from None
+        rows.append({"scenario": s, "instance": i, "rows": n_rows, "frames": frames, "path": str(path)})
     return pd.DataFrame(rows, columns=["scenario", "instance", "rows", "frames", "path"]).astype(
         {"scenario": np.int64, "instance": np.int64, "rows": np.int64, "frames": np.int64}
     )
@@ -310,6 +395,8 @@ def load_features(
             )
     if _looks_like_hash(cache_dir.name) and first.get("config_hash") != cache_dir.name:
         raise PeacError(f"cache files were made by feature config {first.get('config_hash')}, not {cache_dir.name}", path=files[0][2])
+    for s, i, path in files:
+        verify_instance_file(path, s, i)
     available = [tuple(m) for m in first["modalities"]]
     names = [m[0] for m in available]
     chosen = list(names) if modalities is None else [str(m) for m in modalities]
@@ -327,7 +414,9 @@ def load_features(
     key_parts = []
     start = 0
     for (_, _, path), count in zip(files, counts):
-        table = pq.read_table(str(path), columns=KEY_COLUMNS + chosen)
+        table = read_instance_table(path, KEY_COLUMNS + chosen)
+        if table.num_rows != count:
+            raise PeacError(f"holds {table.num_rows} rows where its footer says {count}", path=path)
         col = 0
         for name, width in zip(chosen, widths):
             values = table.column(name).combine_chunks().flatten().to_numpy()

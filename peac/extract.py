@@ -35,11 +35,14 @@ from peac.cache import (
     SCHEMA_VERSION,
     InstanceWriter,
     cache_hash,
+    digest_path,
     instance_path,
     iou_threshold,
     load_feature_config,
+    read_instance_table,
     read_meta,
     resolve_feature_config,
+    verify_instance_file,
 )
 from peac.check import check_instance
 from peac.dataset import Camera, read_dataset_info
@@ -234,7 +237,7 @@ def _extract(root, cache_root, jobs, scheduler, force, layout, feature_config_pa
         inst_dir = layout.instance_dir(root, s, i)
         meta = dict(common, scenario=s, instance=i, frames=len(index), sources=source_fingerprints(root, inst_dir, index, layout))
         meta = _json_roundtrip(meta)
-        if not force and target.is_file() and _meta_or_none(target) == meta:
+        if not force and target.is_file() and _meta_or_none(target) == meta and _intact(target, s, i):
             results[(s, i)] = _skipped(s, i, target, len(index), thr)
             continue
         refused = _validation_problem(root, s, i, layout, info.camera)
@@ -283,10 +286,18 @@ def _meta_or_none(path: Path):
         return None
 
 
-def _skipped(s: int, i: int, target: Path, frames: int, thr: float) -> InstanceResult:
-    import pyarrow.parquet as pq
+def _intact(target: Path, s: int, i: int) -> bool:
+    """An up-to-date file is trusted only when its bytes match its digest and it holds this
+    instance: a damaged or copied one is rebuilt."""
+    try:
+        verify_instance_file(target, s, i)
+    except PeacError:
+        return False
+    return True
 
-    keys = pq.read_table(str(target), columns=["frame", "iou", "has_person", "lux_norm"]).to_pandas()
+
+def _skipped(s: int, i: int, target: Path, frames: int, thr: float) -> InstanceResult:
+    keys = read_instance_table(target, ["frame", "iou", "has_person", "lux_norm"]).to_pandas()
     return InstanceResult(s, i, "skipped", "up to date", rows=len(keys), frames=frames, path=str(target), recall=proposal_recall(keys, thr))
 
 
@@ -354,7 +365,7 @@ def run_job(job: InstanceJob, report: Callable[[int], None] | None = None) -> In
         _remove_stale_temporaries(target)
         recall_keys = []
         with atomic_path(target) as tmp:
-            with InstanceWriter(tmp, modalities, job.meta) as writer:
+            with InstanceWriter(tmp, modalities, job.meta, target=target) as writer:
                 for row in job.index.itertuples(index=False):
                     color, depth = _read_frame(row, job.camera)
                     boxes = gen(color, depth)
@@ -380,7 +391,7 @@ def run_job(job: InstanceJob, report: Callable[[int], None] | None = None) -> In
 def _remove_stale_temporaries(target: Path) -> None:
     """Temporary files a killed run left beside ``target`` (never complete, never read)."""
     if target.parent.is_dir():
-        for stale in target.parent.glob(f".{target.name}.*.tmp"):
+        for stale in [*target.parent.glob(f".{target.name}.*.tmp"), *target.parent.glob(f".{digest_path(target).name}.*.tmp")]:
             with contextlib.suppress(FileNotFoundError):
                 stale.unlink()
 

@@ -131,3 +131,65 @@ def test_feature_cache_dir_names_the_folder_extract_writes(tmp_path):
     expected = tmp_path / cache_hash(resolve_feature_config(cfg, fx), fx.version)
     assert feature_cache_dir(tmp_path, cfg) == expected
     assert feature_cache_dir(tmp_path) == expected
+
+
+def _flip(path, pos: int) -> None:
+    data = bytearray(path.read_bytes())
+    data[pos] ^= 0x5A
+    path.write_bytes(bytes(data))
+
+
+def test_damaged_file_is_refused_on_load_naming_it_and_rebuilt_on_resume(tmp_path):
+    from tests.test_extract import file_bytes
+
+    root = write_fake_dataset(tmp_path / "data", instances={1: 2}, n_frames=3, size=(64, 48))
+    cfg = write_config(tmp_path / "f.toml", variant=0)
+    first = run(root, tmp_path / "cache", cfg)
+    reference = file_bytes(first.cache_dir)
+    target = first.cache_dir / "scenario1" / "instance_02.parquet"
+    good = target.read_bytes()
+    step = max(1, len(good) // 60)
+    for pos in range(0, len(good), step):  # data pages, page headers, footer, metadata, magic
+        _flip(target, pos)
+        with pytest.raises(PeacError) as err:
+            load_features(first.cache_dir)
+        assert str(err.value).startswith(f"{target}: ") and "\n" not in str(err.value)
+        target.write_bytes(good)
+    for pos in (len(good) // 3, len(good) - 100):  # a data page; the footer's metadata
+        _flip(target, pos)
+        resumed = run(root, tmp_path / "cache", cfg)
+        assert [r.status for r in resumed.instances] == ["skipped", "written"]
+        assert file_bytes(first.cache_dir) == reference
+
+
+def test_file_copied_from_another_instance_is_refused_and_rebuilt(tmp_path):
+    from tests.test_extract import file_bytes
+
+    root = write_fake_dataset(tmp_path / "data", instances={1: 2}, n_frames=3, size=(64, 48))
+    cfg = write_config(tmp_path / "f.toml", variant=0)
+    first = run(root, tmp_path / "cache", cfg)
+    reference = file_bytes(first.cache_dir)
+    sdir = first.cache_dir / "scenario1"
+    for suffix in (".parquet", ".sha256"):  # the digest copied along: the bytes are self-consistent
+        (sdir / f"instance_02{suffix}").write_bytes((sdir / f"instance_01{suffix}").read_bytes())
+    with pytest.raises(PeacError, match="holds scenario 1 instance 1, not scenario 1 instance 2") as err:
+        load_features(first.cache_dir)
+    assert str(err.value).startswith(str(sdir / "instance_02.parquet"))
+    resumed = run(root, tmp_path / "cache", cfg)
+    assert [r.status for r in resumed.instances] == ["skipped", "written"]
+    assert file_bytes(first.cache_dir) == reference
+
+
+def test_train_on_a_damaged_file_is_one_line_naming_it(tmp_path):
+    from typer.testing import CliRunner
+
+    from cli.main import app
+
+    root = write_fake_dataset(tmp_path / "data", instances={1: 3}, n_frames=3, size=(64, 48))
+    summary = run(root, tmp_path / "cache", write_config(tmp_path / "f.toml", variant=0))
+    target = summary.cache_dir / "scenario1" / "instance_01.parquet"  # a training instance
+    _flip(target, target.stat().st_size // 2)
+    result = CliRunner().invoke(app, ["train", "--cache", str(summary.cache_dir), "--out", str(tmp_path / "run"), "--methods", "ROPA"])
+    assert result.exit_code == 2, result.output
+    assert f"error: {target}: damaged feature cache file" in result.output
+    assert result.exception is None or isinstance(result.exception, SystemExit)
