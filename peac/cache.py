@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import re
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -26,11 +27,11 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from peac import proposals
-from peac.atomic import write_text
+from peac.atomic import write_json, write_text
 from peac.config import config_hash, load_config
 from peac.errors import PeacError
 
-SCHEMA_VERSION = "1"
+SCHEMA_VERSION = "2"  # 2: a sha256 file beside each parquet; no dataset path inside it
 METADATA_KEY = b"peac"
 FEATURE_TABLES = ("descriptors", "proposals", "labels")
 # Rows per parquet row group: fixed, so the bytes never depend on how frames were batched,
@@ -265,6 +266,34 @@ def read_instance_table(path: str | Path, columns: list[str] | None = None) -> p
         raise _damaged(path, exc) from None
 
 
+# --- where the dataset is --------------------------------------------------------------
+SOURCE_FILE = "source.json"
+
+
+def record_dataset_root(cache_dir: str | Path, root: str | Path) -> None:
+    """Name the dataset root a cache was extracted from, relative to the cache folder.
+
+    Kept out of the parquet files, so moving a dataset (or the cache with it) changes no
+    byte of them and rebuilds nothing: the next ``peac extract`` only rewrites this file.
+    """
+    cache_dir, root = Path(cache_dir), Path(root)
+    try:
+        where = os.path.relpath(root, cache_dir)
+    except ValueError:  # another drive: no relative path
+        where = str(root)
+    write_json(cache_dir / SOURCE_FILE, {"dataset_root": Path(where).as_posix()})
+
+
+def recorded_dataset_root(cache_dir: str | Path) -> str:
+    """The absolute dataset root ``record_dataset_root`` named ("" when none is recorded)."""
+    cache_dir = Path(cache_dir)
+    try:
+        where = json.loads((cache_dir / SOURCE_FILE).read_text(encoding="utf-8"))["dataset_root"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return ""
+    return os.path.normpath(cache_dir.resolve() / where)
+
+
 # --- content digests: each file's sha256 beside it --------------------------------------
 def digest_path(path: str | Path) -> Path:
     """``instance_NN.sha256`` beside ``instance_NN.parquet``, in ``sha256sum`` format."""
@@ -426,6 +455,7 @@ def load_features(
         start += count
     keys = pd.concat(key_parts, ignore_index=True)
     meta = {k: v for k, v in first.items() if k not in ("sources", "scenario", "instance", "frames")}
+    meta["dataset_root"] = recorded_dataset_root(cache_dir) or meta.get("dataset_root", "")
     meta["instances"] = [
         {"scenario": m["scenario"], "instance": m["instance"], "frames": m["frames"], "sources": m["sources"]} for m in metas
     ]

@@ -41,6 +41,7 @@ from peac.cache import (
     load_feature_config,
     read_instance_table,
     read_meta,
+    record_dataset_root,
     resolve_feature_config,
     verify_instance_file,
 )
@@ -217,7 +218,6 @@ def _extract(root, cache_root, jobs, scheduler, force, layout, feature_config_pa
         "dims": {n: w for n, _, w in modalities},
         "extractor_version": str(fx.version),
         "proposals_version": proposals.VERSION,
-        "dataset_root": str(root),
         "dataset_source": info.source,
         "dataset_name": info.name,
         "dataset_version": info.version,
@@ -258,6 +258,7 @@ def _extract(root, cache_root, jobs, scheduler, force, layout, feature_config_pa
             done = _run_processes(todo, jobs, advance)
     for r in done:
         results[(r.scenario, r.instance)] = r
+    record_dataset_root(cache_dir, root)
     ordered = [results[p] for p in pairs]
     return ExtractSummary(cache_dir=cache_dir, config_hash=chash, instances=ordered, seconds=time.perf_counter() - started)
 

@@ -85,7 +85,7 @@ def test_one_file_per_instance_with_32_rows_per_frame(setup):
     assert ((df["iou"] >= 0.5) == (df["label"] == 1)).all()
     assert not df.loc[df.frame == 3, "has_person"].any() and (df.loc[df.frame == 3, "iou"] == 0).all()
     meta = read_meta(summary.cache_dir / files[0])
-    assert meta["dataset_root"] == str(root.resolve()) and meta["dataset_source"] == "recorded"
+    assert "dataset_root" not in meta and meta["dataset_source"] == "recorded"
     assert meta["dims"] == {"HOG": 12, "LBP": 6, "GIST": 4, "HOG-D": 12, "LBP-D": 6, "GIST-D": 4}
     assert meta["extractor_version"] == "tiny-0" and meta["frames"] == 4
     assert set(meta["feature_config"]) == {"descriptors", "proposals", "labels"}
@@ -249,3 +249,24 @@ def test_workers_are_pinned_to_successive_cpus():
         got.append(out.get(timeout=60))
         p.join()
     assert got == [[c] for c in cpus] + [[cpus[0]]]
+
+
+def test_moving_the_dataset_changes_no_byte_and_rebuilds_nothing(setup):
+    from peac.cache import load_features
+
+    root, cache, cfg = setup
+    first = run(root, cache, cfg)
+    before = file_bytes(first.cache_dir)
+    assert load_features(first.cache_dir).meta["dataset_root"] == str(root.resolve())
+    moved = root.parent / "elsewhere" / "renamed"
+    moved.parent.mkdir()
+    root.rename(moved)
+    again = run(moved, cache, cfg)
+    assert [r.status for r in again.instances] == ["skipped"] * 3
+    assert file_bytes(again.cache_dir) == before
+    assert load_features(again.cache_dir).meta["dataset_root"] == str(moved.resolve())
+    # the cache moved together with the dataset still finds it (recorded relative to the cache)
+    project = root.parent
+    project.rename(project.parent / "project-moved")
+    cache_dir = project.parent / "project-moved" / "cache" / first.cache_dir.name
+    assert load_features(cache_dir).meta["dataset_root"] == str((project.parent / "project-moved" / "elsewhere" / "renamed").resolve())
