@@ -49,7 +49,10 @@ def read_dataset_info(root: str | Path) -> DatasetInfo:
     path = dataset_toml(root)
     if not path.is_file():
         raise PeacError("missing dataset.toml (is this a PEAC dataset root?)", path=path)
-    cfg = load_toml(path)
+    try:
+        cfg = load_toml(path)
+    except UnicodeDecodeError as exc:  # tomllib decodes before it parses
+        raise PeacError(f"not valid TOML (not UTF-8 text: {exc.reason} at byte {exc.start})", path=path) from None
     source = cfg.get("source", "recorded")
     if source not in SOURCES:
         raise PeacError(f"source must be one of {SOURCES}, not {source!r}", path=path)
