@@ -177,9 +177,9 @@ def read_depth(path: str | Path, camera=None) -> np.ndarray:
 
 def _decode(path: str | Path, flags: int, what: str, camera) -> np.ndarray:
     """Decode an image file, refusing first what would make the decoder fail or allocate
-    without bound: a PNG is verified whole (``peac.validate``) and its size compared with
-    the camera's, so libpng never prints its own error and a header claiming 60000 x 60000
-    costs nothing."""
+    without bound: a PNG's header is compared with the camera's size and every chunk's
+    CRC is verified (``peac.validate``), so a damaged file is one PeacError rather than a
+    libpng message, and a header claiming 60000 x 60000 costs nothing."""
     try:
         data = Path(path).read_bytes()
     except OSError as exc:
@@ -190,7 +190,7 @@ def _decode(path: str | Path, flags: int, what: str, camera) -> np.ndarray:
             wrong_size = camera_size_problem(info.width, info.height, camera)
             if wrong_size is not None:
                 raise PeacError(wrong_size, path=path)
-            png_info_bytes(data, full=True)
+            png_info_bytes(data, full=True, inflate=False)
         except ImageProblem as exc:
             raise PeacError(str(exc), path=path) from None
     try:

@@ -4,9 +4,9 @@
   header CRC) and its closing IEND chunk (quick), or additionally every chunk's CRC, the
   whole zlib image stream inflated to exactly the size the header promises and every
   row's filter byte (full): everything that can make a decoder fail. ``peac extract``
-  runs the full check on the bytes it is about to decode, so a damaged file is refused
-  in one line before libpng can print its own, and a header claiming a huge image is
-  refused before anything is allocated for it.
+  checks the header and every chunk's CRC on the bytes it is about to decode, so a
+  damaged file is refused in one line before libpng can print its own, and a header
+  claiming a huge image is refused before anything is allocated for it.
 - Image size against the camera of ``dataset.toml``.
 - Boxes against the image they are drawn in.
 
@@ -70,11 +70,13 @@ def png_info(path: Path, full: bool = False) -> ImageInfo:
     return info
 
 
-def png_info_bytes(data: bytes, full: bool = True) -> ImageInfo:
-    """``png_info`` of a PNG already in memory."""
+def png_info_bytes(data: bytes, full: bool = True, inflate: bool = True) -> ImageInfo:
+    """``png_info`` of a PNG already in memory. ``inflate=False`` (with ``full``): every
+    chunk and its CRC, but not the image stream, which the decoder is about to inflate
+    anyway; a twentieth of the cost, and what random damage breaks."""
     info, interlace = _png_header(data[:33], data[-12:] if len(data) >= 45 else b"")
     if full:
-        _verify_png_data(data, info, interlace)
+        _verify_png_data(data, info, interlace, inflate)
     return info
 
 
@@ -95,8 +97,8 @@ def _png_header(head: bytes, tail: bytes) -> tuple[ImageInfo, int]:
     return ImageInfo(width, height, bit_depth, color_type, _CHANNELS[color_type]), interlace
 
 
-def _verify_png_data(data: bytes, info: ImageInfo, interlace: int) -> None:
-    """Every chunk CRC, the complete zlib stream, its exact length and the row filter bytes."""
+def _verify_png_data(data: bytes, info: ImageInfo, interlace: int, inflate: bool = True) -> None:
+    """Every chunk CRC, and (``inflate``) the complete zlib stream, its exact length and the row filter bytes."""
     pos, idat = 8, []
     while pos < len(data):
         if pos + 12 > len(data):
@@ -114,6 +116,8 @@ def _verify_png_data(data: bytes, info: ImageInfo, interlace: int) -> None:
         pos = end
     if not idat:
         raise ImageProblem("PNG has no image data (no IDAT chunk)")
+    if not inflate:
+        return
     bits = info.bit_depth * info.channels
     if interlace:
         passes = [
