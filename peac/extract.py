@@ -35,16 +35,23 @@ from peac.cache import (
     SCHEMA_VERSION,
     InstanceWriter,
     cache_hash,
+    digest_path,
     instance_path,
     iou_threshold,
     load_feature_config,
+    read_instance_table,
     read_meta,
+    record_dataset_root,
     resolve_feature_config,
+    verify_instance_file,
 )
+from peac.check import check_instance
 from peac.dataset import Camera, read_dataset_info
 from peac.errors import PeacError
 from peac.index import instance_index, read_color, read_depth
 from peac.layout import Layout
+from peac.lifeline import die_with_parent
+from peac.lock import exclusive
 from peac.boxes import box_iou
 from peac.proposals import ProposalGenerator, proposal_recall
 
@@ -175,12 +182,18 @@ def extract(
     ``jobs`` worker processes (1: this process) or the Dask cluster at ``scheduler``
     run the instances; ``force`` rebuilds even up-to-date files. ``extractor_factory``
     (descriptors table -> object with ``version``, ``modalities`` and ``compute``) swaps
-    in other descriptors; it must be picklable for ``jobs > 1`` and Dask.
+    in other descriptors; it must be picklable for ``jobs > 1`` and Dask. One run at a
+    time writes a cache: a second one on the same ``cache_root`` is refused (``peac.lock``).
     """
+    if not Path(root).is_dir():
+        raise PeacError("dataset root is not a folder", path=Path(root).resolve())
+    with exclusive(cache_root):
+        return _extract(root, cache_root, jobs, scheduler, force, layout, feature_config_path, progress, extractor_factory)
+
+
+def _extract(root, cache_root, jobs, scheduler, force, layout, feature_config_path, progress, extractor_factory) -> ExtractSummary:
     started = time.perf_counter()
     root = Path(root).resolve()
-    if not root.is_dir():
-        raise PeacError("dataset root is not a folder", path=root)
     if jobs < 1:
         raise PeacError(f"--jobs must be at least 1, not {jobs}", path=root)
     layout = layout if isinstance(layout, Layout) else Layout.load(layout)
@@ -205,7 +218,6 @@ def extract(
         "dims": {n: w for n, _, w in modalities},
         "extractor_version": str(fx.version),
         "proposals_version": proposals.VERSION,
-        "dataset_root": str(root),
         "dataset_source": info.source,
         "dataset_name": info.name,
         "dataset_version": info.version,
@@ -225,8 +237,12 @@ def extract(
         inst_dir = layout.instance_dir(root, s, i)
         meta = dict(common, scenario=s, instance=i, frames=len(index), sources=source_fingerprints(root, inst_dir, index, layout))
         meta = _json_roundtrip(meta)
-        if not force and target.is_file() and _meta_or_none(target) == meta:
+        if not force and target.is_file() and _meta_or_none(target) == meta and _intact(target, s, i):
             results[(s, i)] = _skipped(s, i, target, len(index), thr)
+            continue
+        refused = _validation_problem(root, s, i, layout, info.camera)
+        if refused:
+            results[(s, i)] = InstanceResult(s, i, "failed", refused, frames=len(index))
             continue
         todo.append(InstanceJob(s, i, str(target), index, info.camera, feature_config, meta, extractor_factory))
 
@@ -242,8 +258,19 @@ def extract(
             done = _run_processes(todo, jobs, advance)
     for r in done:
         results[(r.scenario, r.instance)] = r
+    record_dataset_root(cache_dir, root)
     ordered = [results[p] for p in pairs]
     return ExtractSummary(cache_dir=cache_dir, config_hash=chash, instances=ordered, seconds=time.perf_counter() - started)
+
+
+def _validation_problem(root: Path, s: int, i: int, layout: Layout, camera: Camera) -> str:
+    """What ``peac check`` finds wrong with one instance (its first problem), or ""; one
+    validation for both commands, so extract never accepts what check refuses."""
+    problems = check_instance(root, s, i, layout, camera=camera).problems
+    if not problems:
+        return ""
+    more = f" (and {len(problems) - 1} more problem(s): `peac check` lists them)" if len(problems) > 1 else ""
+    return f"{problems[0]}{more}"
 
 
 def _json_roundtrip(obj):
@@ -260,10 +287,18 @@ def _meta_or_none(path: Path):
         return None
 
 
-def _skipped(s: int, i: int, target: Path, frames: int, thr: float) -> InstanceResult:
-    import pyarrow.parquet as pq
+def _intact(target: Path, s: int, i: int) -> bool:
+    """An up-to-date file is trusted only when its bytes match its digest and it holds this
+    instance: a damaged or copied one is rebuilt."""
+    try:
+        verify_instance_file(target, s, i)
+    except PeacError:
+        return False
+    return True
 
-    keys = pq.read_table(str(target), columns=["frame", "iou", "has_person", "lux_norm"]).to_pandas()
+
+def _skipped(s: int, i: int, target: Path, frames: int, thr: float) -> InstanceResult:
+    keys = read_instance_table(target, ["frame", "iou", "has_person", "lux_norm"]).to_pandas()
     return InstanceResult(s, i, "skipped", "up to date", rows=len(keys), frames=frames, path=str(target), recall=proposal_recall(keys, thr))
 
 
@@ -281,19 +316,8 @@ def _extractor_for(job: InstanceJob):
 
 
 def _read_frame(row, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
-    color = read_color(row.color_path)
-    depth = read_depth(row.depth_path)
-    if color.shape[:2] != depth.shape:
-        raise PeacError(
-            f"depth image is {depth.shape[1]}x{depth.shape[0]} but its color image is {color.shape[1]}x{color.shape[0]}",
-            path=row.depth_path,
-        )
-    if (color.shape[1], color.shape[0]) != (camera.width, camera.height):
-        raise PeacError(
-            f"image is {color.shape[1]}x{color.shape[0]} but dataset.toml's camera is {camera.width}x{camera.height}",
-            path=row.color_path,
-        )
-    return color, depth
+    # each is checked against the camera's size before it is decoded
+    return read_color(row.color_path, camera), read_depth(row.depth_path, camera)
 
 
 def frame_rows(job: InstanceJob, row, boxes: np.ndarray, thr: float) -> dict[str, np.ndarray]:
@@ -342,7 +366,7 @@ def run_job(job: InstanceJob, report: Callable[[int], None] | None = None) -> In
         _remove_stale_temporaries(target)
         recall_keys = []
         with atomic_path(target) as tmp:
-            with InstanceWriter(tmp, modalities, job.meta) as writer:
+            with InstanceWriter(tmp, modalities, job.meta, target=target) as writer:
                 for row in job.index.itertuples(index=False):
                     color, depth = _read_frame(row, job.camera)
                     boxes = gen(color, depth)
@@ -368,7 +392,7 @@ def run_job(job: InstanceJob, report: Callable[[int], None] | None = None) -> In
 def _remove_stale_temporaries(target: Path) -> None:
     """Temporary files a killed run left beside ``target`` (never complete, never read)."""
     if target.parent.is_dir():
-        for stale in target.parent.glob(f".{target.name}.*.tmp"):
+        for stale in [*target.parent.glob(f".{target.name}.*.tmp"), *target.parent.glob(f".{digest_path(target).name}.*.tmp")]:
             with contextlib.suppress(FileNotFoundError):
                 stale.unlink()
 
@@ -377,8 +401,10 @@ def _remove_stale_temporaries(target: Path) -> None:
 _QUEUE = None
 
 
-def _init_worker(q, slots=None) -> None:
+def _init_worker(q, slots=None, parent_pid=None) -> None:
     global _QUEUE
+    if parent_pid is not None:
+        die_with_parent(parent_pid)
     _QUEUE = q
     # one process per core: threads inside a worker (OpenCV's, BLAS's) only oversubscribe
     cv2.setNumThreads(1)
@@ -444,7 +470,7 @@ def _run_processes(todo: list[InstanceJob], jobs: int, advance) -> list[Instance
     workers = min(jobs, len(todo))
     pin = hasattr(os, "sched_setaffinity") and workers <= len(os.sched_getaffinity(0))
     slots = ctx.Value("i", 0) if pin else None
-    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker, initargs=(q, slots)) as pool:
+    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker, initargs=(q, slots, os.getpid())) as pool:
         pending = {pool.submit(_process_task, j) for j in order}
         while pending:
             finished, pending = cf.wait(pending, timeout=0.1)
