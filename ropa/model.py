@@ -33,13 +33,19 @@ class ROPA:
     max_iter : iteration cap for each part.
     calibrate : learn V and use rule (5) with the calibration term; ``False`` gives the
         same model without it (objective (2), V = 0), as the paper's baselines decide.
+    feature_scale : k in G = pinv(k x) = x / (k ||x||^2), the representativeness the V
+        problem regresses on the context. The paper does not state its feature scale;
+        1.0 is the paper as written on the features as given. W, its problem and its
+        objective do not depend on it; V scales as 1 / k (exactly so at beta = 0), so a
+        smaller k makes the calibration (1 + V^T e) stronger.
     eps : group norms are floored at ``eps`` times the largest initial group norm.
     solver : "auto" (dual when n < d, else primal), "primal" or "dual".
     verbose : show progress bars for the data pass and the iterations.
     """
 
     def __init__(self, alpha: float = 0.1, beta: float = 0.1, tol: float = 1e-8, max_iter: int = 500,
-                 calibrate: bool = True, eps: float = 1e-12, solver: str = "auto", verbose: bool = False):
+                 calibrate: bool = True, eps: float = 1e-12, solver: str = "auto", verbose: bool = False,
+                 feature_scale: float = 1.0):
         self.alpha = alpha
         self.beta = beta
         self.tol = tol
@@ -48,6 +54,7 @@ class ROPA:
         self.eps = eps
         self.solver = solver
         self.verbose = verbose
+        self.feature_scale = feature_scale
 
     # --- scikit-learn style parameters -------------------------------------------------
     @classmethod
@@ -94,6 +101,8 @@ class ROPA:
         Y, b = solver.label_residuals(y, c)
         form = self.solver if self.solver != "auto" else ("dual" if n < d else "primal")
         ws, vs = solver.data_statistics(X, Y - b, E, layout, form, self.calibrate, progress=self.verbose)
+        if vs is not None:
+            vs = solver.scale_context(vs, float(self.feature_scale))
         t_stats = time.perf_counter() - start
         # the data pass is large products on every core; the iterations work on d x d (or
         # n x n) matrices, which for small d are faster on one BLAS thread
@@ -136,6 +145,9 @@ class ROPA:
             v = getattr(self, name)
             if not np.isfinite(v) or v < 0:
                 raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
+        k = self.feature_scale
+        if isinstance(k, bool) or not isinstance(k, (int, float, np.floating, np.integer)) or not np.isfinite(k) or k <= 0:
+            raise ValueError(f"feature_scale must be a finite number > 0, got {k!r}")
         if int(self.max_iter) < 0:
             raise ValueError(f"max_iter must be >= 0, got {self.max_iter!r}")
         if self.solver not in ("auto", "primal", "dual"):

@@ -54,16 +54,16 @@ REFACTOR_SPREAD = 16.0     # refactor up front when D / d_ref spans more than th
 # --------------------------------------------------------------------------------------
 # data statistics (one pass over X)
 # --------------------------------------------------------------------------------------
-def representativeness(X: np.ndarray) -> np.ndarray:
-    """Step 1: G, row i = pinv(x_i) = x_i / ||x_i||^2; a zero row stays zero.
+def representativeness(X: np.ndarray, feature_scale: float = 1.0) -> np.ndarray:
+    """Step 1: G, row i = pinv(k x_i) = x_i / (k ||x_i||^2), k = ``feature_scale``; a zero row stays zero.
 
     The paper's x_i^T (x_i x_i^T)^-1 is singular as written; the Moore-Penrose inverse of
-    the vector x_i is what satisfies g^i x_i = 1.
+    the vector x_i is what satisfies g^i x_i = 1 (at k = 1).
     """
     X = np.asarray(X, dtype=np.float64)
     sq = np.einsum("ij,ij->i", X, X)
     inv = np.divide(1.0, sq, out=np.zeros_like(sq), where=sq > 0)
-    return X * inv[:, None]
+    return X * (inv / float(feature_scale))[:, None]
 
 
 def label_residuals(y: np.ndarray, n_classes: int) -> tuple[np.ndarray, np.ndarray]:
@@ -135,6 +135,15 @@ def data_statistics(X, R, E, layout: GroupLayout, form: str, calibrate: bool,
             vs.EtG += EtG
             vs.gsq += gsq
     return WStatistics("primal", XtR, np.einsum("ij,ij->j", R, R), A=A), vs
+
+
+def scale_context(vs: VStatistics, feature_scale: float) -> VStatistics:
+    """The V statistics of G computed from ``feature_scale * X``: E^T G scales as 1 / k and
+    ||G||_F^2 as 1 / k^2, so any scale is had from the statistics at k = 1 without a pass over X."""
+    k = float(feature_scale)
+    if k == 1.0:
+        return vs
+    return VStatistics(EtE=vs.EtE, EtG=vs.EtG / k, gsq=vs.gsq / (k * k))
 
 
 def _context_statistics(X: np.ndarray, E: np.ndarray) -> tuple[np.ndarray, float]:

@@ -235,3 +235,37 @@ def test_frames_sharing_a_context_are_rule_5_with_three_classes():
     got32 = m.decision_function(X32, frames)
     assert got32.dtype == np.float32                      # float32 rows are scored in float32
     np.testing.assert_allclose(got32, got, rtol=1e-4, atol=1e-5)
+
+
+@pytest.mark.parametrize("k", [0.1, 0.01, 7.0])
+def test_feature_scale_divides_v_and_leaves_w(k):
+    """G = pinv(k x): V at scale k is V at scale 1 divided by k, W is untouched.
+
+    J_k(V) = ||G / k - E V||^2 + beta R_C(V) = (||G - E (k V)||^2 + k beta R_C(k V)) / k^2, so
+    V_k(beta) = V_1(k beta) / k exactly, and V_k = V_1 / k at beta = 0.
+    """
+    X, y, E = data(s=2)
+    one = ROPA(alpha=0.1, beta=0.0).fit(X, y, E, MODS)
+    scaled = ROPA(alpha=0.1, beta=0.0, feature_scale=k).fit(X, y, E, MODS)
+    np.testing.assert_array_equal(scaled.W_, one.W_)
+    np.testing.assert_array_equal(scaled.objective_W_, one.objective_W_)
+    np.testing.assert_allclose(scaled.V_, one.V_ / k, rtol=1e-9, atol=1e-12 * np.abs(one.V_).max() / k)
+    # with the context norm: the scale moves beta by k
+    reg = ROPA(alpha=0.1, beta=0.1, feature_scale=k).fit(X, y, E, MODS)
+    ref = ROPA(alpha=0.1, beta=0.1 * k).fit(X, y, E, MODS)
+    np.testing.assert_array_equal(reg.W_, one.W_)
+    np.testing.assert_allclose(reg.V_, ref.V_ / k, rtol=1e-5, atol=1e-7 * np.abs(ref.V_).max() / k)
+    # rule (5) uses that V: the calibration term is k times weaker at scale 1
+    np.testing.assert_allclose(scaled.decision_function(X, E), rule5(scaled, X, E), rtol=1e-10, atol=1e-10)
+
+
+def test_feature_scale_is_checked_and_saved(tmp_path):
+    X, y, E = data()
+    for bad in (0.0, -1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="feature_scale must be"):
+            ROPA(feature_scale=bad).fit(X, y, E, MODS)
+    m = ROPA(feature_scale=0.01).fit(X, y, E, MODS)
+    back = ROPA.load(m.save(tmp_path / "scaled"))
+    assert back.feature_scale == 0.01 and back.get_params() == m.get_params()
+    np.testing.assert_array_equal(back.V_, m.V_)
+    np.testing.assert_array_equal(back.decision_function(X, E), m.decision_function(X, E))
