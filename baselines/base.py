@@ -56,6 +56,20 @@ class MethodData:
     index: pd.DataFrame | None = None
 
 
+@dataclass
+class SensorWeights:
+    """How much a method relies on each sensor, per proposal row (the report's adaptation section).
+
+    ``weights`` (n, l): each sensor's share of the decision weights for that row, columns in
+    ``sensors`` order, rows summing to one. ``calibration`` (n,): the median over the features
+    of the factor the context multiplies each weight by (ROPA: 1 + V^T e), or None.
+    """
+
+    sensors: list[str]
+    weights: np.ndarray
+    calibration: np.ndarray | None = None
+
+
 class Method:
     """Base class of every method. Subclasses set the class variables and implement
     ``fit``, ``score`` and the two state hooks ``_state`` / ``_set_state``."""
@@ -133,6 +147,12 @@ class Method:
 
     def modality_weights(self) -> dict[str, float] | None:
         """Normalized weight per modality, for methods that learn one (ROPA, Fusion, SRAL)."""
+        return None
+
+    def sensor_weights(self, data: MethodData) -> SensorWeights | None:
+        """Per row of ``data``: each sensor's share of the decision weights, for methods that adapt
+        it to the context (ROPA); None for the others. A method returning one gets the report's
+        adaptation section (``peac.evaluate.adaptation``) with no change to the report code."""
         return None
 
     # --- persistence ------------------------------------------------------------------

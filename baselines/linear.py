@@ -13,7 +13,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from baselines.base import Method, MethodData, select_modalities
+from baselines.base import Method, MethodData, SensorWeights, select_modalities
 from baselines.registry import register
 
 ALL_MODALITIES = ("HOG", "LBP", "GIST", "HOG-D", "LBP-D", "GIST-D")
@@ -33,7 +33,8 @@ class RuleFiveMethod(Method):
 
         p = self.params
         return ROPA(alpha=float(p["alpha"]), beta=float(p["beta"]), tol=float(p["tol"]),
-                    max_iter=int(p["max_iter"]), calibrate=self.calibrate)
+                    max_iter=int(p["max_iter"]), calibrate=self.calibrate,
+                    feature_scale=float(p.get("feature_scale", 1.0)))
 
     def _fit(self, data: MethodData) -> None:
         X, layout = select_modalities(data.features, self.modalities)
@@ -79,14 +80,45 @@ class ROPAMethod(RuleFiveMethod):
     name = "ROPA"
     modalities = ALL_MODALITIES
     calibrate = True
+    defaults = {**RuleFiveMethod.defaults, "feature_scale": 1.0}
     summary = "objective (4), Algorithm 1, rule (5) with the lux calibration V"
 
     def modality_calibration(self) -> dict[str, float]:
         return named(self.model_.modality_calibration(), self.modalities)
 
+    def sensor_weights(self, data: MethodData) -> SensorWeights:
+        """Fig. 3-5's calibrated sensor weights and the median calibration factor, per row.
+
+        Both depend on the row's context only, so they are computed once per distinct context.
+        """
+        self._require_fitted()
+        E = np.asarray(data.features.E, dtype=np.float64)
+        contexts, which = np.unique(E, axis=0, return_inverse=True)
+        which = np.asarray(which).reshape(-1)
+        weights = self.model_.sensor_importance(contexts)[which]
+        calibration = np.median(self.model_.calibration_factors(contexts), axis=1)[which]
+        return SensorWeights(sensors=list(self.model_.sensors_), weights=weights, calibration=calibration)
+
     def _fit(self, data: MethodData) -> None:
         super()._fit(data)
         self.log_["modality_calibration"] = self.modality_calibration()
+
+
+@register
+class ROPACVMethod(ROPAMethod):
+    """ROPA with the alpha, beta and feature_scale that ``peac sweep`` chose by cross-validation
+    over the Scenario I training instances (``peac train --sweep``); the paper's row stays ``ROPA``."""
+
+    name = "ROPA (CV)"
+    summary = "ROPA with alpha, beta, feature_scale chosen by `peac sweep` (Scenario I folds by instance)"
+    #: ``chosen_by`` names the sweep the values come from; without one the row is not run
+    defaults = {**ROPAMethod.defaults, "chosen_by": ""}
+
+    @classmethod
+    def availability(cls, params: dict | None = None) -> str | None:
+        if not (params or {}).get("chosen_by"):
+            return "needs the choice of `peac sweep`: pass `peac train --sweep SWEEP_DIR` (`peac reproduce` does)"
+        return None
 
 
 def _single(modality: str) -> type[RuleFiveMethod]:

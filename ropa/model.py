@@ -242,6 +242,19 @@ class ROPA:
             out[:, k] = np.sqrt(np.maximum(sq, 0.0))
         return _normalize_rows(out)
 
+    def calibration_factors(self, E) -> np.ndarray:
+        """(n, d) the factor (1 + V^T e) by which rule (5) multiplies each feature weight, per context row.
+
+        All ones without calibration.
+        """
+        self._require_fitted()
+        E = _check_E(E, None, required=True, name="E")
+        if not self.calibrate or self.V_.shape[0] == 0:
+            return np.ones((E.shape[0], self.n_features_in_))
+        if E.shape[1] != self.V_.shape[0]:
+            raise ValueError(f"E: expected {self.V_.shape[0]} context column(s), got {E.shape[1]}")
+        return 1.0 + E @ self.V_
+
     def modality_importance(self, label: int = 1) -> np.ndarray:
         """(m,) ||w_label^j||_2 per modality, summing to one, aligned with ``modalities_`` (Fig. 6)."""
         self._require_fitted()

@@ -44,7 +44,7 @@ def test_registry_holds_table1_in_order():
         assert cls.name == name and cls.consumes in ("features", "crops", "frames")
     assert get_method("LBP-D").modalities == ("LBP-D",)
     assert get_method("Fusion").modalities == get_method("ROPA").modalities
-    with pytest.raises(PeacError, match="unknown method 'Nope'; known: ROPA, HOG"):
+    with pytest.raises(PeacError, match=r"unknown method 'Nope'; known: ROPA, ROPA \(CV\), HOG"):
         get_method("Nope")
     with pytest.raises(PeacError, match=r"\[methods.ROPA\]: unknown parameter\(s\) gamma"):
         get_method("ROPA")(gamma=1)

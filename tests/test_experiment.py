@@ -10,7 +10,7 @@ import pandas as pd
 import pytest
 
 from baselines import registry
-from baselines.base import Method
+from baselines.base import Method, SensorWeights
 from peac.cache import InstanceWriter, instance_path
 from peac.errors import PeacError
 from peac.experiment.evaluation import evaluate
@@ -110,6 +110,11 @@ class Toy(Method):
 
     def modality_weights(self):
         return {"HOG": 0.75, "HOG-D": 0.25}
+
+    def sensor_weights(self, data):
+        # the adaptation hook: any method returning one joins the report's adaptation section
+        e = data.features.E[:, 0]
+        return SensorWeights(["color", "depth"], np.column_stack([e, 1 - e]), calibration=1 + e)
 
 
 class NeedsFile(Method):
@@ -248,11 +253,25 @@ def test_eval_writes_every_report_file(tmp_path, toys):
                  "accuracy_vs_light.csv", "figures/fig6_modalities.png", "figures/accuracy_vs_light.png"):
         assert (rep / name).is_file(), name
     for s in (1, 2, 3):
-        assert (rep / "figures" / f"weights_scenario{s}.png").is_file()
-    weights = pd.read_csv(rep / "weights" / "scenario1_instance03.csv")
-    assert list(weights.columns) == ["frame", "timestamp_s", "lux", "lux_norm", "color_weight", "depth_weight"]
+        assert (rep / "figures" / f"weights_Toy_scenario{s}.png").is_file()
+    assert (rep / "figures" / "adaptation.png").is_file()
+    weights = pd.read_csv(rep / "weights" / "Toy" / "scenario1_instance03.csv")
+    assert list(weights.columns) == ["frame", "timestamp_s", "lux", "lux_norm", "color_weight", "depth_weight",
+                                     "calibration_factor", "color_representativeness", "depth_representativeness",
+                                     "best_proposal", "correct"]
     assert len(weights) == FRAMES
     np.testing.assert_allclose(weights["color_weight"], weights["lux_norm"], atol=1e-6)  # the toy's rule
+    np.testing.assert_allclose(weights["color_representativeness"] + weights["depth_representativeness"], 1, atol=1e-9)
+    adaptation = pd.read_csv(rep / "adaptation.csv")
+    assert list(adaptation.columns) == ["method", "scope", "lux_low", "lux_high", "n_frames", "color_share", "depth_share",
+                                        "color_representativeness", "depth_representativeness",
+                                        "median_calibration_factor", "frame_accuracy", "fusion_frame_accuracy",
+                                        "gain_over_fusion"]
+    assert set(adaptation["method"]) == {"Toy"} and adaptation["fusion_frame_accuracy"].isna().all()  # no Fusion run
+    everything = adaptation[adaptation["scope"] == "all"]
+    assert everything["n_frames"].sum() == 4 * FRAMES and len(everything) == 10
+    changes = pd.read_csv(rep / "transitions.csv")
+    assert len(changes) == 4 and set(changes["direction"]) == {"brighter"}  # one rising ramp per test run
 
     table = pd.read_csv(rep / "table1.csv")
     assert table["method"].tolist() == ["Toy", "NeedsFile"]
@@ -271,7 +290,8 @@ def test_eval_writes_every_report_file(tmp_path, toys):
     assert mean == pytest.approx(per[per["scenario"] == 1]["frame_accuracy"].mean(), abs=1e-6)  # CSVs keep 6 decimals
     assert table.loc[0, "scenario1_mean_pct"] == pytest.approx(100 * mean, abs=1e-6)
     report = (rep / "report.md").read_text()
-    assert "**synthetic** data" in report and "figures/weights_scenario1.png" in report
+    assert "**synthetic** data" in report and "figures/weights_Toy_scenario1.png" in report
+    assert "## Adaptation to light" in report and "representativeness" in report
     assert "NeedsFile: no weights supplied" in report
     assert result.table["method"].tolist() == ["Toy", "NeedsFile"]
 
@@ -280,7 +300,8 @@ def test_eval_bytes_are_deterministic(tmp_path, toys):
     run_and_eval(tmp_path, "a")
     run_and_eval(tmp_path, "b")
     files = ["table1.csv", "table1.md", "results.json", "per_instance.csv", "fig6_modalities.csv", "accuracy_vs_light.csv",
-             "weights/scenario1_instance03.csv", "weights/scenario3_instance01.csv"]
+             "weights/Toy/scenario1_instance03.csv", "weights/Toy/scenario3_instance01.csv", "adaptation.csv",
+             "transitions.csv"]
     for name in files:
         assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
     text = (tmp_path / "a" / "results.json").read_text()
@@ -328,8 +349,9 @@ def test_sweep_writes_the_grid_and_its_folds(tmp_path, toys):
     cache_dir = write_cache(tmp_path / "cache", instances={1: 6, 2: 1, 3: 1})
     result = sweep(cache_dir, tmp_path / "sweep", small_config(), progress=False)
     grid = pd.read_csv(tmp_path / "sweep" / "fig7_sweep.csv")
-    assert list(grid.columns) == ["method", "alpha", "beta", "frame_accuracy", "std", "n_instances", "folds"]
+    assert list(grid.columns) == ["method", "alpha", "beta", "feature_scale", "frame_accuracy", "std", "n_instances", "folds"]
     assert grid[["alpha", "beta"]].values.tolist() == [[0.1, 0.1], [0.5, 0.1]]
+    assert grid["feature_scale"].tolist() == [1.0, 1.0]  # the toy has no feature_scale: swept over alpha x beta alone
     assert grid["n_instances"].tolist() == [3, 3] and grid["folds"].tolist() == [2, 2]
     folds = pd.read_csv(tmp_path / "sweep" / "fig7_sweep_folds.csv")
     # every validation instance is a training instance (1-3 of 6), each in exactly one fold
@@ -337,6 +359,70 @@ def test_sweep_writes_the_grid_and_its_folds(tmp_path, toys):
     assert folds.groupby("instance")["fold"].nunique().max() == 1
     assert (tmp_path / "sweep" / "figures" / "fig7_sweep.png").is_file()
     assert result.best["alpha"] == 0.1  # the toy's cut moves away from the midpoint as alpha grows
+
+
+SIX = [("HOG", "color", 3), ("LBP", "color", 2), ("GIST", "color", 2),
+       ("HOG-D", "depth", 3), ("LBP-D", "depth", 2), ("GIST-D", "depth", 2)]
+
+
+def ropa_config(*extra):
+    return load_experiment_config(None, ["protocol.train_frames=200", "metrics.bootstrap_samples=50",
+                                         "sweep.alphas=[0.1, 1.0]", "sweep.betas=[0.1]",
+                                         "sweep.feature_scales=[1.0, 0.01, 0.001]", "sweep.folds=2", *extra])
+
+
+def test_sweep_chooses_feature_scale_and_trains_the_cv_row(tmp_path):
+    cache_dir = write_cache(tmp_path / "cache", instances={1: 6, 2: 1, 3: 1}, layout=SIX)
+    cfg = ropa_config()
+    result = sweep(cache_dir, tmp_path / "sweep", cfg, progress=False)
+    grid = pd.read_csv(tmp_path / "sweep" / "fig7_sweep.csv")
+    assert len(grid) == 2 * 1 * 3 and sorted(set(grid["feature_scale"])) == [0.001, 0.01, 1.0]
+    chosen = json.loads((tmp_path / "sweep" / "sweep.json").read_text())
+    assert chosen["chosen"] == {k: result.best[k] for k in ("alpha", "beta", "feature_scale")}
+    # the folds hold Scenario I training instances only (1-3 of 6; 4-6 and Scenarios II, III are test instances)
+    assert sorted(i for fold in chosen["fold_instances"] for i in fold) == [[1, 1], [1, 2], [1, 3]]
+    again = sweep(cache_dir, tmp_path / "sweep2", cfg, progress=False)
+    for name in ("fig7_sweep.csv", "fig7_sweep_folds.csv", "sweep.json"):
+        assert (tmp_path / "sweep" / name).read_bytes() == (tmp_path / "sweep2" / name).read_bytes(), name
+    assert again.best == result.best
+
+    methods = ["ROPA", "ROPA (CV)", "Fusion"]
+    plain = train(cache_dir, tmp_path / "plain", cfg, methods=methods, progress=False)
+    assert "sweep" in plain.not_run["ROPA (CV)"]
+    train(cache_dir, tmp_path / "run", cfg, methods=methods, sweep=tmp_path / "sweep", progress=False)
+    saved = json.loads((tmp_path / "run" / "models" / "ROPA (CV)" / "method.json").read_text())
+    assert {k: saved["params"][k] for k in ("alpha", "beta", "feature_scale")} == chosen["chosen"]
+    assert json.loads((tmp_path / "run" / "models" / "ROPA" / "method.json").read_text())["params"]["feature_scale"] == 1.0
+    for name in ("a", "b"):
+        evaluate(tmp_path / "run", cache_dir, tmp_path / name, progress=False)
+    rep = tmp_path / "a"
+    assert pd.read_csv(rep / "table1.csv")["method"].tolist() == methods
+    text = (rep / "report.md").read_text()
+    c = chosen["chosen"]
+    assert f"ROPA (CV) with alpha = {c['alpha']:g}, beta = {c['beta']:g}, feature_scale = {c['feature_scale']:g}" in text
+    assert "![Fig. 7](figures/fig7_sweep.png)" in text and (rep / "figures" / "fig7_sweep.png").is_file()
+    adaptation = pd.read_csv(rep / "adaptation.csv")
+    assert list(dict.fromkeys(adaptation["method"])) == ["ROPA", "ROPA (CV)"]  # Fusion exposes no adaptation
+    full = adaptation[adaptation["n_frames"] > 0]
+    np.testing.assert_allclose(full["gain_over_fusion"], full["frame_accuracy"] - full["fusion_frame_accuracy"], atol=1e-6)
+    np.testing.assert_allclose(full["color_share"] + full["depth_share"], 1, atol=1e-6)
+    for png in ("weights_ROPA_scenario1", "weights_ROPA-CV_scenario3", "adaptation"):
+        assert (rep / "figures" / f"{png}.png").is_file(), png
+    for name in ("adaptation.csv", "transitions.csv", "weights/ROPA-CV/scenario2_instance01.csv", "results.json",
+                 "table1.csv", "fig7_sweep.csv"):
+        assert (rep / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
+
+
+def test_train_refuses_a_sweep_of_other_features(tmp_path):
+    cache_dir = write_cache(tmp_path / "cache", instances={1: 6, 2: 1, 3: 1}, layout=SIX)
+    cfg = ropa_config()
+    sweep(cache_dir, tmp_path / "sweep", cfg, progress=False)
+    info = json.loads((tmp_path / "sweep" / "sweep.json").read_text())
+    (tmp_path / "sweep" / "sweep.json").write_text(json.dumps({**info, "feature_config_hash": "ffffffffffff"}))
+    with pytest.raises(PeacError, match="feature config ffffffffffff"):
+        train(cache_dir, tmp_path / "run", cfg, methods=["ROPA (CV)"], sweep=tmp_path / "sweep", progress=False)
+    with pytest.raises(PeacError, match="no sweep result"):
+        train(cache_dir, tmp_path / "run", cfg, methods=["ROPA (CV)"], sweep=tmp_path / "nothing", progress=False)
 
 
 # --- stage stamps (peac reproduce) ----------------------------------------------------------

@@ -39,3 +39,18 @@ def test_cv_margins_match_separate_fits(n):
             for beta in betas:
                 method = ROPAMethod(alpha=alpha, beta=beta, tol=1e-10, max_iter=300).fit(MethodData(train))
                 np.testing.assert_allclose(grid[f][(alpha, beta)], method.score(MethodData(valid)), rtol=1e-4, atol=1e-5)
+
+
+def test_cv_margins_over_feature_scales_match_separate_fits():
+    fs = feature_set(600, 2)
+    fold_of_row = np.arange(600) % 3
+    alphas, betas, scales = [0.1], [0.1, 1.0], [1.0, 0.1, 0.001]
+    grid = ropa_cv_margins(fs.X, fs.y, fs.E, fold_of_row, LAYOUT, alphas, betas, tol=1e-10, max_iter=300, scales=scales)
+    for f in range(3):
+        train, valid = subset(fs, fold_of_row != f), subset(fs, fold_of_row == f)
+        for beta in betas:
+            for k in scales:
+                method = ROPAMethod(alpha=0.1, beta=beta, feature_scale=k, tol=1e-10, max_iter=300).fit(MethodData(train))
+                np.testing.assert_allclose(grid[f][(0.1, beta, k)], method.score(MethodData(valid)), rtol=1e-4, atol=1e-5)
+        # the scale matters: at k = 0.001 the calibration moves the margins
+        assert np.abs(grid[f][(0.1, 0.1, 0.001)] - grid[f][(0.1, 0.1, 1.0)]).max() > 1e-3

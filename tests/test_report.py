@@ -9,6 +9,7 @@ import pandas as pd
 import pytest
 
 from peac.atomic import write_json, write_text
+from peac.evaluate import adaptation
 from peac.evaluate.figures import redraw
 from peac.evaluate.report import render_report
 from peac.evaluate.tables import table1, table1_markdown, write_csv
@@ -84,9 +85,21 @@ def hand_made_report(tmp_path, source="recorded"):
     write_json(rep / "results.json", results)
     write_text(rep / "table1.md", table1_markdown(table1(SUMMARIES, STATUS, PAPER)))
     t = np.arange(0, 4, 0.25)
-    write_csv(rep / "weights" / "scenario1_instance03.csv", pd.DataFrame({
-        "frame": np.arange(len(t)), "timestamp_s": t, "lux": 10 ** t, "lux_norm": t / 4,
-        "color_weight": t / 4, "depth_weight": 1 - t / 4}))
+    run = pd.DataFrame({
+        "scenario": 1, "instance": 3, "frame": np.arange(len(t)), "timestamp_s": t, "lux": 10 ** t, "lux_norm": t / 4,
+        "color_weight": t / 4, "depth_weight": 1 - t / 4, "calibration_factor": 1 + t / 4,
+        "color_representativeness": 0.5 + t / 8, "depth_representativeness": 0.5 - t / 8,
+        "best_proposal": 0, "correct": (np.arange(len(t)) % 3 > 0).astype(int)})
+    write_csv(rep / "weights" / "ROPA" / "scenario1_instance03.csv", run.drop(columns=["scenario", "instance"]))
+    fusion = run[["scenario", "instance", "frame"]].assign(correct=(np.arange(len(t)) % 2 > 0))
+    light = adaptation.by_light({"ROPA": run}, fusion, 4)
+    changes = adaptation.transitions({"ROPA": run}, fusion)
+    write_csv(rep / "adaptation.csv", light)
+    write_csv(rep / "transitions.csv", changes)
+    results["adaptation"] = {"reference": "Fusion", "change_rule": {"ratio": 10.0, "within_s": 1.0, "after_s": 2.0},
+                             "methods": {"ROPA": {"slug": "ROPA", "swing": adaptation.swing(light, "ROPA")}},
+                             "transitions": adaptation.transition_summary(changes)}
+    write_json(rep / "results.json", results)
     write_csv(rep / "fig6_modalities.csv", pd.DataFrame({
         "modality": ["HOG", "HOG-D"], "sensor": ["color", "depth"], "importance": [0.7, 0.3], "calibration": [0.2, 0.8]}))
     write_csv(rep / "accuracy_vs_light.csv", pd.DataFrame({
@@ -103,8 +116,13 @@ def test_report_says_what_data_it_was_computed_on(tmp_path):
     assert "| ROPA | 90.00 [85.0, 95.0] |" in text
     assert "- YOLO: no weights supplied: pass --yolo-weights FILE" in text
     assert "| ROPA | I | 90.00 | 90.00 | 90.00 | 1.50 | 4.2 |" in text
-    for fig in ("figures/weights_scenario1.png", "figures/fig6_modalities.png", "figures/accuracy_vs_light.png"):
+    for fig in ("figures/weights_ROPA_scenario1.png", "figures/adaptation.png", "figures/fig6_modalities.png",
+                "figures/accuracy_vs_light.png"):
         assert f"]({fig})" in text and (rep / fig).is_file()
+    # the adaptation section: the swing from the darkest to the brightest bin, per bin, after changes of light
+    assert "darkest bin (lux 0-0.25) to brightest (lux 0.75-1): sensor shares color 0.094 -> 0.844" in text
+    assert "| ROPA | 0.0-0.2 | 4 | 0.094 | 0.906 |" in text
+    assert "### After large changes of light" in text and "| ROPA | brighter |" in text
     assert "Fig. 7" not in text  # no sweep yet
     synthetic = render_report(hand_made_report(tmp_path / "s", "synthetic")).read_text()
     assert "Computed on **synthetic** data" in synthetic and "not measurements of the recorded" in synthetic
@@ -125,7 +143,7 @@ def test_redraw_needs_only_the_csvs(tmp_path):
     rep = hand_made_report(tmp_path)
     (rep / "results.json").unlink()  # figures do not need the results, only their CSVs
     written = sorted(p.name for p in redraw(rep))
-    assert written == ["accuracy_vs_light.png", "fig6_modalities.png", "weights_scenario1.png"]
+    assert written == ["accuracy_vs_light.png", "adaptation.png", "fig6_modalities.png", "weights_ROPA_scenario1.png"]
     for name in written:
         assert (rep / "figures" / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 

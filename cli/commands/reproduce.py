@@ -25,7 +25,7 @@ def reproduce_command(
     yolo_weights: Optional[Path] = typer.Option(None, "--yolo-weights", help="YOLOv5/YOLOv8 ONNX file for the YOLO baseline."),
     seed: int = typer.Option(0, "--seed", help="Seed of the synthetic dataset."),
 ):
-    """Synthesize (if no data), check, extract, train, eval, sweep: everything, resumable."""
+    """Synthesize (if no data), check, extract, sweep, train, eval: everything, resumable."""
     cfg = load_experiment_config(config, set_ or [])
 
     def log(message: str) -> None:

@@ -7,7 +7,6 @@ object API (no pyplot state) and carry no timestamp in their metadata.
 
 from __future__ import annotations
 
-import re
 from pathlib import Path
 
 import numpy as np
@@ -15,12 +14,10 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 from peac.atomic import atomic_path
-from peac.evaluate.names import FIG6_CSV, FIGURES_DIR, LIGHT_CSV, SWEEP_CSV, WEIGHTS_DIR, weights_method
+from peac.evaluate.names import FIG6_CSV, FIGURES_DIR, LIGHT_CSV, SWEEP_CSV, weights_method
 from peac.evaluate.tables import ROMAN
 
 SENSOR_COLORS = {"color": "#d95f02", "depth": "#1b6ac9"}
-LUX_COLOR = "#7f7f7f"
-_WEIGHTS_FILE = re.compile(r"scenario(?P<s>\d+)_instance(?P<i>\d+)\.csv")
 
 
 def _save(fig: Figure, path: Path) -> Path:
@@ -42,34 +39,6 @@ def _scenario_names() -> dict[int, str]:
         return dict(Layout.load().scenario_names)
     except Exception:  # a figure title must never stop a report
         return {}
-
-
-def draw_sensor_weights(csv_paths: list[Path], png: Path, scenario: int, method: str = "ROPA") -> Path:
-    """Fig. 3-5, bottom rows: normalized lux and each sensor's weight over time, one panel per run."""
-    csv_paths = sorted(csv_paths)
-    n = len(csv_paths)
-    fig = Figure(figsize=(9, 1.9 * n + 0.9))
-    axes = fig.subplots(n, 1, squeeze=False)[:, 0]
-    for ax, path in zip(axes, csv_paths):
-        t = pd.read_csv(path)
-        m = _WEIGHTS_FILE.fullmatch(path.name)
-        time = t["timestamp_s"].to_numpy() - float(t["timestamp_s"].iloc[0])
-        ax.fill_between(time, 0, t["lux_norm"], color=LUX_COLOR, alpha=0.15, lw=0)
-        ax.plot(time, t["lux_norm"], color="#444444", lw=1.0, ls="--", label="normalized lux")
-        for col in [c for c in t.columns if c.endswith("_weight")]:
-            sensor = col[: -len("_weight")]
-            ax.plot(time, t[col], color=SENSOR_COLORS.get(sensor), lw=1.6, label=f"{sensor} sensor weight")
-        ax.set_ylim(0, 1.02)
-        ax.set_xlim(time[0], time[-1] if len(time) > 1 and time[-1] > time[0] else time[0] + 1)
-        ax.set_ylabel("weight / lux")
-        ax.set_title(f"instance {int(m.group('i'))}" if m else path.stem, fontsize=9, loc="left")
-        ax.grid(alpha=0.3)
-    axes[-1].set_xlabel("time since the start of the run (s)")
-    handles, labels = axes[0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="upper right", ncol=len(labels), fontsize=8, frameon=False, bbox_to_anchor=(0.99, 1.0))
-    fig.suptitle(f"{scenario_title(scenario)}: {method} sensor weights along each test run", x=0.01, ha="left", y=1.0 + 0.12 / n)
-    fig.tight_layout()
-    return _save(fig, png)
 
 
 def draw_fig6(csv_path: Path, png: Path, method: str = "ROPA") -> Path:
@@ -127,16 +96,26 @@ def draw_light(csv_path: Path, png: Path) -> Path:
 
 
 def draw_sweep(csv_path: Path, png: Path) -> Path:
-    """Fig. 7: cross-validated frame accuracy over the alpha x beta grid, as a heat map."""
+    """Fig. 7: cross-validated frame accuracy over the grid: alpha x beta as a heat map at the
+    chosen feature_scale and, when more than one scale was tried, accuracy against feature_scale."""
     t = pd.read_csv(csv_path)
+    if "feature_scale" not in t.columns:
+        t["feature_scale"] = 1.0
     method = str(t["method"].iloc[0]) if "method" in t.columns and len(t) else "ROPA"
-    alphas = sorted(t["alpha"].unique())
-    betas = sorted(t["beta"].unique())
+    best = t.assign(_neg=-t["frame_accuracy"], _negk=-t["feature_scale"]).sort_values(
+        ["_neg", "_negk", "alpha", "beta"], kind="stable").iloc[0]
+    k_best, a_best = float(best["feature_scale"]), float(best["alpha"])
+    scales = sorted(t["feature_scale"].unique())
+    at_k = t[t["feature_scale"] == k_best]
+    alphas = sorted(at_k["alpha"].unique())
+    betas = sorted(at_k["beta"].unique())
     grid = np.full((len(alphas), len(betas)), np.nan)
-    for r in t.itertuples():
+    for r in at_k.itertuples():
         grid[alphas.index(r.alpha), betas.index(r.beta)] = 100 * r.frame_accuracy
-    fig = Figure(figsize=(1.3 * len(betas) + 3.0, 1.0 * len(alphas) + 1.8))
-    ax = fig.subplots()
+    panels = 2 if len(scales) > 1 else 1
+    fig = Figure(figsize=(1.3 * len(betas) + 3.0 + (5.2 if panels == 2 else 0), max(1.0 * len(alphas) + 1.8, 3.6)))
+    axes = fig.subplots(1, panels, squeeze=False, gridspec_kw={"width_ratios": [1, 1.2][:panels]})[0]
+    ax = axes[0]
     im = ax.imshow(grid, cmap="viridis", origin="lower", aspect="auto")
     ax.set_xticks(range(len(betas)), [f"{b:g}" for b in betas])
     ax.set_yticks(range(len(alphas)), [f"{a:g}" for a in alphas])
@@ -147,12 +126,30 @@ def draw_sweep(csv_path: Path, png: Path) -> Path:
     for i in range(len(alphas)):
         for j in range(len(betas)):
             if np.isfinite(grid[i, j]):
+                bold = alphas[i] == a_best and betas[j] == float(best["beta"])
                 ax.text(j, i, f"{grid[i, j]:.1f}", ha="center", va="center", fontsize=9,
-                        color="black" if grid[i, j] > mid else "white")
+                        fontweight="bold" if bold else "normal", color="black" if grid[i, j] > mid else "white")
     fig.colorbar(im, ax=ax, label="frame accuracy (%)")
+    ax.set_title(f"alpha x beta at feature_scale = {k_best:g}", fontsize=9)
+    if panels == 2:
+        axk = axes[1]
+        at_a = t[t["alpha"] == a_best]
+        colors = _method_colors([f"{b:g}" for b in sorted(at_a["beta"].unique())])
+        for beta, g in at_a.groupby("beta", sort=True):
+            g = g.sort_values("feature_scale")
+            axk.plot(g["feature_scale"], 100 * g["frame_accuracy"], marker="o", ms=4, color=colors[f"{beta:g}"],
+                     label=f"beta = {beta:g}")
+        axk.plot([k_best], [100 * float(best["frame_accuracy"])], marker="*", ms=14, color="black", ls="none",
+                 label="chosen")
+        axk.set_xscale("log")
+        axk.set_xlabel("feature_scale k  (G = pinv(k x); smaller k = stronger calibration)")
+        axk.set_ylabel("frame accuracy (%)")
+        axk.set_title(f"against feature_scale at alpha = {a_best:g}", fontsize=9)
+        axk.grid(alpha=0.3, which="both")
+        axk.legend(fontsize=8, frameon=False)
     folds = int(t["folds"].iloc[0]) if "folds" in t.columns and len(t) else None
     how = f"{folds}-fold cross-validation by instance" if folds else "cross-validation by instance"
-    ax.set_title(f"Fig. 7: {method} on Scenario I training instances\n({how})", fontsize=10)
+    fig.suptitle(f"Fig. 7: {method} on Scenario I training instances ({how})", fontsize=10)
     fig.tight_layout()
     return _save(fig, png)
 
@@ -169,18 +166,10 @@ def redraw(report_dir: str | Path) -> list[Path]:
     """Draw every figure whose CSV is in ``report_dir``; returns the PNGs written."""
     report_dir = Path(report_dir)
     out_dir = report_dir / FIGURES_DIR
+    from peac.evaluate.adaptation_figures import redraw_adaptation
+
     method = weights_method(report_dir)
-    written = []
-    by_scenario: dict[int, list[Path]] = {}
-    for path in sorted((report_dir / WEIGHTS_DIR).glob("scenario*_instance*.csv")):
-        m = _WEIGHTS_FILE.fullmatch(path.name)
-        if m:
-            by_scenario.setdefault(int(m.group("s")), []).append(path)
-    for old in out_dir.glob("weights_scenario*.png"):
-        if int(old.stem.removeprefix("weights_scenario")) not in by_scenario:
-            old.unlink()
-    for s, paths in sorted(by_scenario.items()):
-        written.append(draw_sensor_weights(paths, out_dir / f"weights_scenario{s}.png", s, method))
+    written = redraw_adaptation(report_dir)  # sensor weights along the runs (Fig. 3-5) and adaptation.png
     if (report_dir / FIG6_CSV).is_file():
         written.append(draw_fig6(report_dir / FIG6_CSV, out_dir / "fig6_modalities.png", method))
     if (report_dir / LIGHT_CSV).is_file() and len(pd.read_csv(report_dir / LIGHT_CSV)):

@@ -15,6 +15,9 @@ FIG6_CSV = "fig6_modalities.csv"
 LIGHT_CSV = "accuracy_vs_light.csv"
 SWEEP_CSV = "fig7_sweep.csv"
 SWEEP_FOLDS_CSV = "fig7_sweep_folds.csv"
+SWEEP_JSON = "sweep.json"
+ADAPTATION_CSV = "adaptation.csv"
+TRANSITIONS_CSV = "transitions.csv"
 FIGURES_DIR = "figures"
 
 

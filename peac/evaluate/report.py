@@ -12,6 +12,7 @@ import pandas as pd
 
 from peac.atomic import write_text
 from peac.errors import PeacError
+from peac.evaluate.adaptation_report import adaptation_lines
 from peac.evaluate.names import FIGURES_DIR, REPORT_MD, SWEEP_CSV, TABLE1_MD, read_results
 from peac.evaluate.tables import ROMAN
 
@@ -39,7 +40,9 @@ def render_report(report_dir: str | Path) -> Path:
     parts += _protocol(results)
     parts += ["## Table 1: frame accuracy", "", (report_dir / TABLE1_MD).read_text(encoding="utf-8").rstrip(), ""]
     parts += _not_run(results)
+    parts += _cv_choice(results)
     parts += _beside(results)
+    parts += adaptation_lines(report_dir, results)
     parts += _figures(report_dir, results)
     parts += ["Metric definitions: `docs/metrics.md`. Machine-readable figures: `results.json`, `table1.csv`, "
               "`per_instance.csv` and the CSVs beside each figure.", ""]
@@ -110,16 +113,10 @@ def _figures(report_dir: Path, results: dict) -> list[str]:
     method = results.get("weights_method") or "ROPA"
     lines: list[str] = []
     if results.get("weights_method") is None:
-        lines += ["Sensor weights (Fig. 3-5) and Fig. 6 are not drawn: the run has no trained ROPA-like model "
+        lines += ["Fig. 6 is not drawn: the run has no trained ROPA-like model "
                   "(`report.weights_method` in the experiment config names it).", ""]
-    weights = sorted(figs.glob("weights_scenario*.png"), key=lambda p: int(p.stem.removeprefix("weights_scenario")))
-    if weights:
-        lines += ["## Sensor weights along the test runs (Fig. 3-5)", "",
-                  f"Normalized lux and the calibrated weight of each sensor ({method}) along each test run; "
-                  "the CSVs are in `weights/`.", ""]
-        lines += [f"![{p.stem}]({FIGURES_DIR}/{p.name})" for p in weights] + [""]
     if (figs / "fig6_modalities.png").is_file():
-        lines += ["## Modality importance and calibration (Fig. 6)", "",
+        lines += [f"## Modality importance and calibration (Fig. 6, {method})", "",
                   f"![Fig. 6]({FIGURES_DIR}/fig6_modalities.png)", "", "Data: `fig6_modalities.csv`.", ""]
     if (figs / "accuracy_vs_light.png").is_file():
         lines += ["## Accuracy against light", "", f"![accuracy against light]({FIGURES_DIR}/accuracy_vs_light.png)", "",
@@ -130,6 +127,22 @@ def _figures(report_dir: Path, results: dict) -> list[str]:
         lines += ["## Hyper-parameters (Fig. 7)", ""]
         if (figs / "fig7_sweep.png").is_file():
             lines += [f"![Fig. 7]({FIGURES_DIR}/fig7_sweep.png)", ""]
+        scale = f", feature_scale = {best['feature_scale']:g}" if "feature_scale" in t.columns else ""
         lines += [f"Best cross-validated frame accuracy {100 * best['frame_accuracy']:.2f}% at alpha = "
-                  f"{best['alpha']:g}, beta = {best['beta']:g}. Data: `{SWEEP_CSV}`.", ""]
+                  f"{best['alpha']:g}, beta = {best['beta']:g}{scale}. Data: `{SWEEP_CSV}`.", ""]
     return lines
+
+
+def _cv_choice(results: dict) -> list[str]:
+    sweep = results.get("sweep")
+    if not sweep or not sweep.get("chosen"):
+        return []
+    c = sweep["chosen"]
+    grid = sweep.get("grid") or {}
+    names = {"alphas": "alpha", "betas": "beta", "feature_scales": "feature_scale"}
+    tried = "; ".join(f"{names.get(k, k)} in {{{', '.join(f'{v:g}' for v in vals)}}}" for k, vals in grid.items())
+    return [f"ROPA is trained with the paper's settings; ROPA (CV) with alpha = {c['alpha']:g}, beta = {c['beta']:g}, "
+            f"feature_scale = {c['feature_scale']:g}, chosen by {sweep.get('folds')}-fold cross-validation over the "
+            f"Scenario I training instances (folds by instance; {100 * sweep['frame_accuracy']:.2f}% frame accuracy there"
+            + (f"; grid: {tried}" if tried else "") + "). No Scenario II or III frame, and no test instance, entered "
+            "the choice (Fig. 7).", ""]

@@ -4,7 +4,12 @@ REPORT/ receives (all CSVs and JSON byte-identical for the same run and cache):
 - ``table1.md``, ``table1.csv``: frame accuracy per method and scenario, paper block beside;
 - ``per_instance.csv``: every per-instance figure of every method;
 - ``results.json``: every figure, machine-readable;
-- ``weights/scenarioS_instanceNN.csv``: the calibrated sensor weights along each test run;
+- ``weights/<method>/scenarioS_instanceNN.csv``: per frame of each test run, for every method
+  exposing sensor weights, its sensor shares, calibration factor and the sensor
+  representativeness of its chosen proposal (``peac.evaluate.adaptation``);
+- ``adaptation.csv``, ``transitions.csv``: those per lux bin, and after large changes of
+  light, against Fusion on the same frames;
+- ``fig7_sweep*.csv``, ``sweep.json``: the sweep the run's ``ROPA (CV)`` was trained with;
 - ``fig6_modalities.csv``: modality importance and calibration;
 - ``accuracy_vs_light.csv``: frame accuracy per bin of normalized lux, per method;
 - ``figures/*.png`` drawn from those CSVs, and ``report.md``.
@@ -22,14 +27,15 @@ import pandas as pd
 from peac.atomic import write_json, write_text
 from peac.errors import PeacError
 from peac.evaluate import metrics
+from peac.evaluate.adaptation import AdaptationSection
 from peac.evaluate.figures import redraw
-from peac.evaluate.names import FIG6_CSV, LIGHT_CSV, PER_INSTANCE_CSV, RESULTS_FILE, TABLE1_CSV, TABLE1_MD, WEIGHTS_DIR
+from peac.evaluate.names import FIG6_CSV, LIGHT_CSV, PER_INSTANCE_CSV, RESULTS_FILE, TABLE1_CSV, TABLE1_MD
 from peac.evaluate.report import render_report
 from peac.evaluate.tables import SCENARIOS, TABLE1_CAPTION, table1, table1_markdown, write_csv
 from peac.experiment.data import MethodInputs, cached_instances, resolve_cache_dir
 from peac.experiment.progress import progress_bar
 from peac.experiment.protocol import Protocol, Split
-from peac.experiment.train import MODELS_DIR, YOLO_PARAM, read_run, read_run_config
+from peac.experiment.train import MODELS_DIR, SWEEP_DIR, YOLO_PARAM, read_run, read_run_config
 
 ROW_COLUMNS = ["scenario", "instance", "frame", "proposal", "timestamp_s", "lux", "lux_norm", "has_person", "iou", "label"]
 
@@ -39,10 +45,6 @@ class EvalResult:
     report_dir: Path
     table: pd.DataFrame
     source: str
-
-
-def weights_csv_name(scenario: int, instance: int) -> str:
-    return f"scenario{scenario}_instance{instance:02d}.csv"
 
 
 def evaluate(
@@ -81,10 +83,8 @@ def evaluate(
     weights_model = getattr(methods.get(weights_name), "model_", None)
     inputs = MethodInputs(cache_root=Path(cache_dir).parent)
 
-    for old in (out / WEIGHTS_DIR).glob("scenario*_instance*.csv"):
-        old.unlink()  # weights of an earlier eval must not be drawn as this one's
     per_instance, frames_by_method = [], {name: [] for name in methods}
-    weight_files = []
+    section = AdaptationSection(out, protocol.light_bins)
     with progress_bar(progress, "evaluating", total=len(split.test)) as bar:
         for s, i in split.test:
             bar.describe(f"evaluating scenario {s} instance {i}")
@@ -92,14 +92,14 @@ def evaluate(
             _check_layout(fs, info, cache_dir)
             rows = fs.keys[ROW_COLUMNS].copy()
             for name, method in methods.items():
-                rows["score"] = method.score(inputs(fs, method.consumes))
+                data = inputs(fs, method.consumes)
+                rows["score"] = method.score(data)
                 frames = metrics.frame_decisions(rows, protocol.iou_threshold)
                 inst = metrics.instance_metrics(rows, frames, protocol.max_gap_s)
                 inst.insert(0, "method", name)
                 per_instance.append(inst)
                 frames_by_method[name].append(frames[["scenario", "instance", "frame", "lux_norm", "correct"]])
-            if weights_model is not None:
-                weight_files.append(_write_weights(out / WEIGHTS_DIR / weights_csv_name(s, i), fs, weights_model, info))
+                section.add(name, method, data, rows, frames)
             bar.advance()
 
     columns = ["method"] + metrics.INSTANCE_COLUMNS
@@ -123,6 +123,8 @@ def evaluate(
 
     light = _light_table(frames_by_method, protocol.light_bins)
     write_csv(out / LIGHT_CSV, light)
+    adaptation = section.write(frames_by_method)
+    sweep_info = _copy_sweep(run_dir / SWEEP_DIR, out)
     fig6 = _fig6_table(methods.get(weights_name))
     if fig6 is not None:
         write_csv(out / FIG6_CSV, fig6)
@@ -139,7 +141,8 @@ def evaluate(
         "train_frames": info.get("train_frames"),
         "train_rows": info.get("train_rows"),
         "weights_method": weights_name if weights_model is not None else None,
-        "weights_files": sorted(weight_files),
+        "adaptation": adaptation,
+        "sweep": sweep_info,
         "method_order": list(status),
         "methods": {
             name: {
@@ -174,26 +177,19 @@ def _check_layout(fs, info: dict, cache_dir: Path) -> None:
                         path=cache_dir)
 
 
-def sensor_names(modalities: list) -> list[str]:
-    """Sensors in the order they first appear in a modality layout (the order of sensor_importance)."""
-    out: list[str] = []
-    for m in modalities:
-        if m[1] not in out:
-            out.append(m[1])
-    return out
+def _copy_sweep(src: Path, out: Path) -> dict | None:
+    """The run's sweep (the choice ``ROPA (CV)`` was trained with) into the report, for Fig. 7."""
+    from peac.atomic import atomic_open, read_json
+    from peac.evaluate.names import SWEEP_CSV, SWEEP_FOLDS_CSV, SWEEP_JSON
 
-
-def _write_weights(path: Path, fs, model, info: dict) -> str:
-    """Per frame of one test run: lux and the calibrated weight of each sensor (Fig. 3-5)."""
-    frames = fs.keys[["frame", "timestamp_s", "lux", "lux_norm"]].drop_duplicates("frame").sort_values("frame")
-    E = frames["lux_norm"].to_numpy(dtype=np.float64).reshape(-1, 1)
-    w = np.asarray(model.sensor_importance(E), dtype=np.float64)
-    sensors = list(getattr(model, "sensors_", None) or sensor_names(getattr(model, "modalities_", None) or info["modalities"]))
-    table = frames.reset_index(drop=True).copy()
-    for k, sensor in enumerate(sensors):
-        table[f"{sensor}_weight"] = w[:, k]
-    write_csv(path, table)
-    return path.name
+    if not (src / SWEEP_JSON).is_file():
+        return None
+    for name in (SWEEP_CSV, SWEEP_FOLDS_CSV, SWEEP_JSON):
+        if (src / name).is_file():
+            with atomic_open(out / name, "wb") as fh:
+                fh.write((src / name).read_bytes())
+    info = read_json(src / SWEEP_JSON, "no sweep result", where=src)
+    return {k: info.get(k) for k in ("method", "chosen", "frame_accuracy", "folds", "grid")}
 
 
 def _light_table(frames_by_method: dict[str, list[pd.DataFrame]], bins: int) -> pd.DataFrame:

@@ -1,13 +1,15 @@
 """``peac reproduce``: every stage in order, each skipped when its output is up to date.
 
-Stages: synthesize (only when no data is given or found), check, extract, train, eval,
-sweep. Under the output folder (default: the current directory):
+Stages: synthesize (only when no data is given or found), check, extract, sweep, train,
+eval. The sweep runs before training because ``ROPA (CV)`` is trained with its choice
+(Scenario I training instances only). Under the output folder (default: the current directory):
 
     data/synthetic-<preset>/     the synthetic dataset, when one is made
     cache/<name>/                feature cache of dataset <name> (one folder per feature config)
     cache/<name>/stamps/         one stamp per stage (peac.experiment.stamps)
-    runs/<name>/                 trained models
-    reports/<name>/              the report, with Fig. 7 from the sweep
+    sweeps/<name>/               the cross-validated grid (Fig. 7) and its choice, sweep.json
+    runs/<name>/                 trained models (with a copy of the sweep they were trained from)
+    reports/<name>/              the report, with Fig. 7 and the adaptation section
 
 Data is looked for in this order: ``--data ROOT``; ``OUT/data`` if it is a dataset root;
 ``$PEAC_DATA`` if it is one; where ``peac fetch`` unpacks the release by default
@@ -26,12 +28,12 @@ from typing import Any, Callable
 from peac.config import config_hash
 from peac.fetch import default_root
 from peac.errors import PeacError
-from peac.evaluate.names import RESULTS_FILE, SWEEP_CSV, TABLE1_CSV
+from peac.evaluate.names import RESULTS_FILE, SWEEP_CSV, SWEEP_JSON, TABLE1_CSV
 from peac.experiment.stamps import Stage, content_fingerprint, files_under, run_stage, stat_fingerprint
 from peac.experiment.train import RUN_FILE
 
 DATA_ENV = "PEAC_DATA"
-STAGES = ("synthesize", "check", "extract", "train", "eval", "sweep")
+STAGES = ("synthesize", "check", "extract", "sweep", "train", "eval")
 
 
 @dataclass
@@ -95,6 +97,7 @@ def reproduce(
     cache_root = out / "cache" / name
     stamps = cache_root / "stamps"
     run_dir, report_dir = out / "runs" / name, out / "reports" / name
+    sweep_dir = out / "sweeps" / name
     result = ReproduceResult(root=root, cache=cache_root, run=run_dir, report=report_dir)
     state: dict[str, Any] = {}
 
@@ -123,7 +126,8 @@ def reproduce(
         return content_fingerprint(files, report_dir) if all(f.is_file() for f in files) else None
 
     def sweep_fp() -> str | None:
-        return content_fingerprint([report_dir / SWEEP_CSV], report_dir) if (report_dir / SWEEP_CSV).is_file() else None
+        files = [sweep_dir / SWEEP_CSV, sweep_dir / SWEEP_JSON]
+        return content_fingerprint(files, sweep_dir) if all(f.is_file() for f in files) else None
 
     def do_synth():
         from peac.synth import synthesize
@@ -149,7 +153,7 @@ def reproduce(
     def do_train():
         from peac.experiment.train import train
 
-        train(cache_dir(), run_dir, cfg, methods=methods, yolo_weights=yolo_weights, progress=progress)
+        train(cache_dir(), run_dir, cfg, methods=methods, yolo_weights=yolo_weights, progress=progress, sweep=sweep_dir)
 
     def do_eval():
         from peac.experiment.evaluation import evaluate
@@ -159,7 +163,7 @@ def reproduce(
     def do_sweep():
         from peac.experiment.sweep import sweep
 
-        sweep(cache_dir(), report_dir, cfg, progress=progress)
+        sweep(cache_dir(), sweep_dir, cfg, progress=progress)
 
     experiment = config_hash(cfg, 16)
     stages = []
@@ -169,11 +173,11 @@ def reproduce(
     stages += [
         Stage("check", lambda: {"dataset": dataset_fp()}, dataset_fp, do_check),
         Stage("extract", lambda: {"dataset": dataset_fp(), "cache": cache_dir().name}, cache_fp, do_extract),
-        Stage("train", lambda: {"cache": cache_fp(), "config": experiment, "methods": sorted(methods or []),
-                                "yolo": _file_stat(yolo_weights)}, run_fp, do_train),
-        Stage("eval", lambda: {"cache": cache_fp(), "run": run_fp(), "yolo": _file_stat(yolo_weights)}, report_fp, do_eval),
         Stage("sweep", lambda: {"cache": cache_fp(), "config": config_hash({k: cfg.get(k) for k in ("protocol", "sweep", "methods", "metrics")}, 16)},
               sweep_fp, do_sweep),
+        Stage("train", lambda: {"cache": cache_fp(), "config": experiment, "methods": sorted(methods or []),
+                                "yolo": _file_stat(yolo_weights), "sweep": sweep_fp()}, run_fp, do_train),
+        Stage("eval", lambda: {"cache": cache_fp(), "run": run_fp(), "yolo": _file_stat(yolo_weights)}, report_fp, do_eval),
     ]
     for stage in stages:
         log(f"stage {stage.name} ...")

@@ -1,13 +1,15 @@
-"""``peac sweep``: Fig. 7, cross-validated accuracy over a grid of alpha and beta.
+"""``peac sweep``: Fig. 7, cross-validated accuracy over a grid of alpha, beta and feature_scale.
 
 Folds are made of whole Scenario I training instances (never of frames, so a fold never
 validates on frames next to ones it trained on): instance k of the sorted training
 instances goes to fold k mod folds. Each grid point trains on the training frames of the
 other folds and is scored by frame accuracy on the training frames of the held-out fold,
-averaged per instance, then over instances.
+averaged per instance, then over instances. Only the training split of the training
+scenario is read: no test instance, and nothing of Scenarios II or III, enters a choice.
 
 OUT/ receives ``fig7_sweep.csv`` (one row per grid point), ``fig7_sweep_folds.csv`` (one
-row per grid point and validation instance) and ``figures/fig7_sweep.png``; when OUT is
+row per grid point and validation instance), ``sweep.json`` (the chosen point, which
+``peac train --sweep`` gives to ``ROPA (CV)``) and ``figures/fig7_sweep.png``; when OUT is
 a report folder, its ``report.md`` is rendered again with Fig. 7 in it.
 """
 
@@ -20,10 +22,11 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from peac.atomic import write_json
 from peac.errors import PeacError
 from peac.evaluate import metrics
 from peac.evaluate.figures import draw_sweep
-from peac.evaluate.names import FIGURES_DIR, RESULTS_FILE, SWEEP_CSV, SWEEP_FOLDS_CSV
+from peac.evaluate.names import FIGURES_DIR, RESULTS_FILE, SWEEP_CSV, SWEEP_FOLDS_CSV, SWEEP_JSON
 from peac.evaluate.report import render_report
 from peac.evaluate.tables import write_csv
 from peac.experiment.data import MethodInputs, cached_instances, load_training_set, resolve_cache_dir, subset
@@ -39,20 +42,35 @@ class SweepResult:
     best: dict[str, float]
 
 
-def sweep_settings(cfg: dict[str, Any], where: str = "experiment config") -> tuple[str, list[float], list[float], int]:
+SWEEP_FORMAT = 1
+GRID_KEYS = ["alpha", "beta", "feature_scale"]
+
+
+@dataclass(frozen=True)
+class SweepSettings:
+    method: str
+    alphas: list[float]
+    betas: list[float]
+    feature_scales: list[float]
+    folds: int
+
+
+def sweep_settings(cfg: dict[str, Any], where: str = "experiment config") -> SweepSettings:
     s = cfg.get("sweep", {})
     try:
         method = str(s.get("method", "ROPA"))
         alphas = [float(a) for a in s.get("alphas", [0.01, 0.1, 1.0])]
         betas = [float(b) for b in s.get("betas", [0.01, 0.1, 1.0])]
+        scales = [float(k) for k in s.get("feature_scales", [1.0])]
         folds = int(s.get("folds", 3))
     except (TypeError, ValueError) as exc:
         raise PeacError(f"bad value in [sweep] ({exc})", path=where) from None
-    if not alphas or not betas or min(alphas + betas) <= 0:
-        raise PeacError("[sweep] alphas and betas must be non-empty lists of positive numbers", path=where)
+    values = alphas + betas + scales
+    if not alphas or not betas or not scales or min(values) <= 0 or not all(np.isfinite(values)):
+        raise PeacError("[sweep] alphas, betas and feature_scales must be non-empty lists of positive numbers", path=where)
     if folds < 2:
         raise PeacError("[sweep] folds must be at least 2", path=where)
-    return method, alphas, betas, folds
+    return SweepSettings(method, sorted(set(alphas)), sorted(set(betas)), sorted(set(scales)), folds)
 
 
 def assign_folds(instances: list[tuple[int, int]], folds: int) -> list[list[tuple[int, int]]]:
@@ -71,7 +89,8 @@ def sweep(
 ) -> SweepResult:
     from baselines.registry import get_method
     protocol = Protocol.from_config(cfg)
-    name, alphas, betas, n_folds = sweep_settings(cfg)
+    settings = sweep_settings(cfg)
+    name, alphas, betas, n_folds = settings.method, settings.alphas, settings.betas, settings.folds
     cache_dir = resolve_cache_dir(cache, feature_config_path)
     split = make_split(cached_instances(cache_dir), protocol, where=cache_dir)
     if len(split.train) < 2:
@@ -80,6 +99,8 @@ def sweep(
     folds = assign_folds(list(split.train), n_folds)
     cls = get_method(name)
     base = method_params(cfg, name)
+    # a method without the parameter is swept over alpha x beta alone
+    scales = settings.feature_scales if "feature_scale" in cls.defaults else [float(base.get("feature_scale", 1.0))]
     features = load_training_set(cache_dir, split.train, protocol.train_frames)
     inst_of_row = list(zip(features.keys["scenario"].to_numpy(), features.keys["instance"].to_numpy()))
     fold_of_row = np.empty(len(inst_of_row), dtype=np.int64)
@@ -88,48 +109,69 @@ def sweep(
     inputs = MethodInputs(cache_root=Path(cache_dir).parent)
 
     fast = _shares_statistics(cls)
+    points = [(a, b, k) for a in alphas for b in betas for k in scales]
     records = []
-    with progress_bar(progress, f"sweep {name}", total=len(alphas) * len(betas) * len(folds)) as bar:
+    with progress_bar(progress, f"sweep {name}", total=len(points) * len(folds)) as bar:
         if fast:
-            bar.describe(f"sweep: {len(folds)} folds x ({len(alphas)} W + {len(betas)} V solves)")
-            margins = _ropa_margins(cls, {**cls.defaults, **base}, features, fold_of_row, alphas, betas)
+            bar.describe(f"sweep: {len(folds)} folds x ({len(alphas)} W + {len(betas) * len(scales)} V solves)")
+            margins = _ropa_margins(cls, {**cls.defaults, **base}, features, fold_of_row, alphas, betas, scales)
         for f in range(len(folds)):
             valid_part = subset(features, fold_of_row == f)
             rows = valid_part.keys[ROW_COLUMNS].copy()
             if not fast:
                 train_part = subset(features, fold_of_row != f)
-            for alpha in alphas:
-                for beta in betas:
-                    if fast:
-                        rows["score"] = margins[f][(alpha, beta)]
-                    else:
-                        bar.describe(f"sweep fold {f + 1} alpha={alpha:g} beta={beta:g}")
-                        method = cls(**{**base, "alpha": alpha, "beta": beta})
-                        method.fit(inputs(train_part, cls.consumes))
-                        rows["score"] = method.score(inputs(valid_part, cls.consumes))
-                    frames = metrics.frame_decisions(rows, protocol.iou_threshold)
-                    for (s, i), g in frames.groupby(["scenario", "instance"], sort=True):
-                        records.append({"alpha": alpha, "beta": beta, "fold": f + 1, "scenario": int(s), "instance": int(i),
-                                        "n_frames": int(len(g)), "frame_accuracy": float(g["correct"].mean())})
-                    bar.advance()
+            for alpha, beta, k in points:
+                if fast:
+                    rows["score"] = margins[f][(alpha, beta, k)]
+                else:
+                    bar.describe(f"sweep fold {f + 1} alpha={alpha:g} beta={beta:g} feature_scale={k:g}")
+                    extra = {"feature_scale": k} if "feature_scale" in cls.defaults else {}
+                    method = cls(**{**base, "alpha": alpha, "beta": beta, **extra})
+                    method.fit(inputs(train_part, cls.consumes))
+                    rows["score"] = method.score(inputs(valid_part, cls.consumes))
+                frames = metrics.frame_decisions(rows, protocol.iou_threshold)
+                for (s, i), g in frames.groupby(["scenario", "instance"], sort=True):
+                    records.append({"alpha": alpha, "beta": beta, "feature_scale": k, "fold": f + 1,
+                                    "scenario": int(s), "instance": int(i),
+                                    "n_frames": int(len(g)), "frame_accuracy": float(g["correct"].mean())})
+                bar.advance()
 
-    per_fold = pd.DataFrame.from_records(records).sort_values(["alpha", "beta", "scenario", "instance"], kind="stable")
+    per_fold = pd.DataFrame.from_records(records).sort_values(GRID_KEYS + ["scenario", "instance"], kind="stable")
     grid = (
-        per_fold.groupby(["alpha", "beta"], sort=True)["frame_accuracy"]
+        per_fold.groupby(GRID_KEYS, sort=True)["frame_accuracy"]
         .agg(frame_accuracy="mean", std=lambda v: float(np.std(v, ddof=1)) if len(v) > 1 else 0.0, n_instances="count")
         .reset_index()
     )
     grid.insert(0, "method", name)
     grid["folds"] = len(folds)
+    best = choose(grid)
     out = Path(out)
     write_csv(out / SWEEP_FOLDS_CSV, per_fold.reset_index(drop=True))
     write_csv(out / SWEEP_CSV, grid)
+    write_json(out / SWEEP_JSON, {
+        "format": SWEEP_FORMAT,
+        "method": name,
+        "chosen": {key: best[key] for key in GRID_KEYS},
+        "frame_accuracy": best["frame_accuracy"],
+        "folds": len(folds),
+        "fold_instances": [[list(i) for i in members] for members in folds],
+        "grid": {"alphas": alphas, "betas": betas, "feature_scales": scales},
+        "feature_config_hash": features.config_hash,
+        "train_frames": protocol.train_frames,
+    })
     draw_sweep(out / SWEEP_CSV, out / FIGURES_DIR / "fig7_sweep.png")
     if (out / RESULTS_FILE).is_file():
         render_report(out)
-    top = grid.loc[grid["frame_accuracy"].idxmax()]
-    return SweepResult(out_dir=out, grid=grid, best={"alpha": float(top["alpha"]), "beta": float(top["beta"]),
-                                                     "frame_accuracy": float(top["frame_accuracy"])})
+    return SweepResult(out_dir=out, grid=grid, best=best)
+
+
+def choose(grid: pd.DataFrame) -> dict[str, float]:
+    """The grid point of highest cross-validated frame accuracy; a tie goes to the largest
+    feature_scale (the closest to the paper as written), then the smallest alpha and beta."""
+    order = grid.assign(_neg=-grid["frame_accuracy"], _negk=-grid["feature_scale"])
+    top = order.sort_values(["_neg", "_negk", "alpha", "beta"], kind="stable").iloc[0]
+    return {"alpha": float(top["alpha"]), "beta": float(top["beta"]), "feature_scale": float(top["feature_scale"]),
+            "frame_accuracy": float(top["frame_accuracy"])}
 
 
 def _shares_statistics(cls) -> bool:
@@ -140,10 +182,10 @@ def _shares_statistics(cls) -> bool:
     return issubclass(cls, RuleFiveMethod) and cls.calibrate and bool(cls.modalities) and cls.consumes == "features"
 
 
-def _ropa_margins(cls, params, features, fold_of_row, alphas, betas):
+def _ropa_margins(cls, params, features, fold_of_row, alphas, betas, scales):
     from baselines.base import select_modalities
     from peac.experiment.sweep_ropa import ropa_cv_margins
 
     X, layout = select_modalities(features, cls.modalities)
     return ropa_cv_margins(X, features.y, features.E, fold_of_row, [tuple(m) for m in layout], alphas, betas,
-                           tol=float(params["tol"]), max_iter=int(params["max_iter"]))
+                           tol=float(params["tol"]), max_iter=int(params["max_iter"]), scales=scales)

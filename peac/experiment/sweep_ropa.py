@@ -1,10 +1,12 @@
-"""The alpha-beta grid of ROPA over cross-validation folds, with the data work shared.
+"""The alpha x beta x feature_scale grid of ROPA over cross-validation folds, with the data work shared.
 
 Objective (4) splits into a W part that depends on alpha only and a V part that depends
-on beta only, and both are solved from statistics of the data (X^T X or the per-modality
-Gram matrices, X^T (Y - 1 b^T), E^T E, E^T G). So per fold W is solved once per alpha and
-V once per beta, and every (alpha, beta) is scored from those: |alphas| + |betas| solves
-instead of |alphas| x |betas| fits. In the primal form (training rows >= d) the
+on beta and the feature scale k only, and both are solved from statistics of the data
+(X^T X or the per-modality Gram matrices, X^T (Y - 1 b^T), E^T E, E^T G). The scale k
+enters only through G = pinv(k x): E^T G scales as 1 / k and ||G||^2 as 1 / k^2, so every
+k comes from the statistics at k = 1 (``solver.scale_context``). So per fold W is solved
+once per alpha and V once per (beta, k) (s x s systems), and every grid point is scored
+from those: |alphas| + |betas| |scales| solves instead of |alphas| |betas| |scales| fits. In the primal form (training rows >= d) the
 statistics are sums over rows: each fold's block is formed once, and a fold's training
 statistics are the total minus its own block, so X^T X costs one pass over the data for
 the whole sweep. The margins are those ``ROPA(alpha, beta).fit`` gives (a parity test
@@ -40,9 +42,11 @@ def _training_statistics(blocks: list[dict], skip: int):
     return ws, vs, b
 
 
-def ropa_cv_margins(X, y, E, fold_of_row, modalities, alphas, betas, tol: float, max_iter: int, progress=None):
+def ropa_cv_margins(X, y, E, fold_of_row, modalities, alphas, betas, tol: float, max_iter: int, progress=None,
+                    scales=None):
     """fold -> {(alpha, beta): rule (5) margins (score_person - score_other) of that fold's rows},
-    each from a model trained on the other folds."""
+    each from a model trained on the other folds; with ``scales``, the keys are
+    (alpha, beta, feature_scale)."""
     from ropa import GroupLayout, ROPA
     from ropa import solver
 
@@ -69,17 +73,24 @@ def ropa_cv_margins(X, y, E, fold_of_row, modalities, alphas, betas, tol: float,
             ws, vs = solver.data_statistics(X[train], Y - b, E[train], layout, "dual", True)
         Xv = np.asarray(X[rows[f]], dtype=np.float64)
         Ev = E[rows[f]]
-        Vs = {beta: solver.solve_v(vs, float(beta), tol, max_iter, eps).value for beta in betas}
+        ks = [1.0] if scales is None else list(scales)
+        vkeys = [(beta, k) for beta in betas for k in ks]
+        Vs = {(beta, k): solver.solve_v(solver.scale_context(vs, float(k)), float(beta), tol, max_iter, eps).value
+              for beta, k in vkeys}
         # step 2 of Algorithm 1 does not depend on alpha: one start serves the whole path
         Ws = solver.solve_w_path(ws, layout, [float(a) for a in alphas], tol, max_iter, eps)
+        s = E.shape[1]
         grid = {}
         for alpha in alphas:
             W = Ws[float(alpha)].value
             w = W[:, 1] - W[:, 0]                               # the margin's weights
-            base = Xv @ w + (b[1] - b[0])
-            for beta in betas:
-                V = Vs[beta]                                    # (s, d)
-                calib = sum(Ev[:, p] * (Xv @ (V[p] * w)) for p in range(V.shape[0]))
-                grid[(alpha, beta)] = base + calib              # x^T ((1 + V^T e) * w) + b_1 - b_0
+            # one product of the held-out rows with [w, V_p * w for every (beta, k) and p]
+            M = np.column_stack([w] + [Vs[key][p] * w for key in vkeys for p in range(s)])
+            P = Xv @ M
+            base = P[:, 0] + (b[1] - b[0])
+            for j, (beta, k) in enumerate(vkeys):
+                cols = P[:, 1 + j * s:1 + (j + 1) * s]
+                margin = base + np.einsum("np,np->n", Ev, cols)  # x^T ((1 + V^T e) * w) + b_1 - b_0
+                grid[(alpha, beta) if scales is None else (alpha, beta, k)] = margin
         out[f] = grid
     return out

@@ -7,7 +7,9 @@ RUN/ receives
   was trained or why not;
 - ``config.json``: the exact experiment config used (defaults, file and ``--set`` merged);
 - ``training_log.json``: per method the solver's figures (objective per iteration,
-  iterations) and the wall time; the only file of a run with timings in it.
+  iterations) and the wall time; the only file of a run with timings in it;
+- ``sweep/``: with ``--sweep``, a copy of the sweep whose choice ``ROPA (CV)`` was trained
+  with (``fig7_sweep*.csv``, ``sweep.json``), so eval can report Fig. 7 and the chosen values.
 """
 
 from __future__ import annotations
@@ -28,6 +30,8 @@ RUN_FILE = "run.json"
 CONFIG_FILE = "config.json"
 LOG_FILE = "training_log.json"
 MODELS_DIR = "models"
+SWEEP_DIR = "sweep"
+CV_METHOD = "ROPA (CV)"
 RUN_FORMAT = 1
 YOLO_PARAM = "weights"
 
@@ -76,8 +80,13 @@ def train(
     feature_config_path: str | Path | None = None,
     yolo_weights: str | Path | None = None,
     progress: bool = True,
+    sweep: str | Path | None = None,
 ) -> TrainResult:
-    """Train ``methods`` (default: every registered one) and write RUN/ as described above."""
+    """Train ``methods`` (default: every registered one) and write RUN/ as described above.
+
+    ``sweep`` is a folder written by ``peac sweep`` (or its ``sweep.json``): ``ROPA (CV)`` is
+    trained with the values it chose; without it that row is not run.
+    """
     from baselines.registry import get_method
     protocol = Protocol.from_config(cfg)
     cache_dir = resolve_cache_dir(cache, feature_config_path)
@@ -89,8 +98,11 @@ def train(
     n_frames = int(features.keys[["scenario", "instance", "frame"]].drop_duplicates().shape[0])
     inputs = MethodInputs(cache_root=Path(cache_dir).parent)
 
+    choice = read_sweep_choice(sweep, features.config_hash, protocol) if sweep is not None else None
+
     models = run_dir / MODELS_DIR
     (run_dir / RUN_FILE).unlink(missing_ok=True)  # until this run is complete, RUN/ is not a run
+    _keep_sweep(choice, run_dir / SWEEP_DIR)
     result = TrainResult(run_dir=run_dir, train_frames=n_frames, train_rows=int(len(features.y)))
     status: dict[str, dict[str, Any]] = {}
     logs: dict[str, Any] = {}
@@ -99,6 +111,8 @@ def train(
             bar.describe(f"training {name}")
             cls = get_method(name)
             params = params_for(cfg, name, yolo_weights)
+            if name == CV_METHOD and choice is not None:
+                params.update(choice["params"])
             method = cls(**params)
             reason = cls.availability({**cls.defaults, **params})
             target = models / name
@@ -134,8 +148,54 @@ def train(
         "methods": status,
         "method_order": names,  # JSON keys are sorted; this keeps Table-1 order
         "yolo_weights": str(Path(yolo_weights).resolve()) if yolo_weights else "",
+        "sweep": None if choice is None else {k: choice[k] for k in ("method", "chosen", "frame_accuracy", "folds")},
     })
     return result
+
+
+def read_sweep_choice(sweep: str | Path, config_hash: str, protocol: Protocol) -> dict[str, Any]:
+    """The choice of a ``peac sweep`` folder (or its sweep.json), checked against this training set."""
+    from peac.evaluate.names import SWEEP_JSON
+    from peac.experiment.sweep import SWEEP_FORMAT
+
+    path = Path(sweep)
+    path = path / SWEEP_JSON if path.is_dir() else path
+    info = read_json(path, "no sweep result here (run `peac sweep` first)", where=path)
+    if not isinstance(info, dict) or info.get("format") != SWEEP_FORMAT:
+        raise PeacError(f"sweep format {info.get('format') if isinstance(info, dict) else None!r}, "
+                        f"this peac reads {SWEEP_FORMAT}", path=path)
+    try:
+        chosen = {k: float(info["chosen"][k]) for k in ("alpha", "beta", "feature_scale")}
+        method, folds, acc = str(info["method"]), int(info["folds"]), float(info["frame_accuracy"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise PeacError(f"incomplete sweep result ({exc})", path=path) from None
+    if method != "ROPA":
+        raise PeacError(f"the sweep searched {method}; {CV_METHOD} needs a sweep of ROPA (sweep.method = 'ROPA')", path=path)
+    if info.get("feature_config_hash") != config_hash:
+        raise PeacError(f"the sweep ran on feature config {info.get('feature_config_hash')}, this cache is {config_hash}; "
+                        "rerun `peac sweep`", path=path)
+    if int(info.get("train_frames", -1)) != protocol.train_frames:
+        raise PeacError(f"the sweep used protocol.train_frames = {info.get('train_frames')}, this training uses "
+                        f"{protocol.train_frames}; rerun `peac sweep` with the same protocol", path=path)
+    by = f"{folds}-fold CV over Scenario I training instances ({100 * acc:.2f}%)"
+    return {"method": method, "chosen": chosen, "frame_accuracy": acc, "folds": folds, "folder": path.parent,
+            "params": {**chosen, "chosen_by": by}}
+
+
+def _keep_sweep(choice: dict[str, Any] | None, target: Path) -> None:
+    """A copy of the sweep's files in the run (or no folder at all without one)."""
+    from peac.atomic import atomic_open
+    from peac.evaluate.names import SWEEP_CSV, SWEEP_FOLDS_CSV, SWEEP_JSON
+
+    if target.exists():
+        shutil.rmtree(target)  # a sweep of an earlier run must not be reported as this one's
+    if choice is None:
+        return
+    for name in (SWEEP_CSV, SWEEP_FOLDS_CSV, SWEEP_JSON):
+        src = choice["folder"] / name
+        if src.is_file():
+            with atomic_open(target / name, "wb") as fh:
+                fh.write(src.read_bytes())
 
 
 def _solver_log(method) -> dict[str, Any]:
