@@ -1,5 +1,5 @@
 """The whole pipeline through the command line on the `mini` synthetic preset:
-synthesize, check, extract, train, eval, sweep (`peac reproduce`), then a rerun that skips
+synthesize, check, extract, sweep, train, eval (`peac reproduce`), then a rerun that skips
 every stage, and `peac eval` again into another folder with byte-identical results.
 
 Methods are limited to the fast ones (ROPA, a single-modality baseline, the pretrained
@@ -19,7 +19,7 @@ import cli.main  # noqa: F401  (registers every command)
 from cli.app import app
 
 # every registered method, in Table-1 order (YOLO has no weights here and keeps its row)
-METHODS = ["ROPA", "HOG", "LBP", "GIST", "HOG-D", "LBP-D", "GIST-D", "Fusion", "SRAL", "mCNN", "YOLO", "HOG-SVM"]
+METHODS = ["ROPA", "ROPA (CV)", "HOG", "LBP", "GIST", "HOG-D", "LBP-D", "GIST-D", "Fusion", "SRAL", "mCNN", "YOLO", "HOG-SVM"]
 TABLE1_COLUMNS = ["method", "display_name", "status", "reason"] + [
     f"scenario{s}_{k}" for s in (1, 2, 3) for k in ("mean_pct", "ci_low_pct", "ci_high_pct", "instances")
 ] + ["paper_scenario1_pct", "paper_scenario2_pct", "paper_scenario3_pct"]
@@ -29,9 +29,9 @@ TABLE1_COLUMNS = ["method", "display_name", "status", "reason"] + [
 def test_reproduce_mini_end_to_end(tmp_path, monkeypatch):
     monkeypatch.setenv("PEAC_DATA", str(tmp_path / "no-data-here"))  # never a real release on this machine
     runner = CliRunner()
-    # a 2 x 2 grid keeps the sweep short; the shipped 3 x 3 grid runs in `make reproduce`
+    # a 2 x 2 x 2 grid keeps the sweep short; the shipped 3 x 3 x 7 grid runs in `make reproduce`
     args = ["reproduce", "--out", str(tmp_path), "--preset", "mini", "--jobs", "2",
-            "--set", "sweep.alphas=[0.1, 1.0]", "--set", "sweep.betas=[0.1, 1.0]"]
+            "--set", "sweep.alphas=[0.1, 1.0]", "--set", "sweep.betas=[0.1, 1.0]", "--set", "sweep.feature_scales=[1.0, 0.01]"]
     first = runner.invoke(app, args)
     assert first.exit_code == 0, first.output
     rep = tmp_path / "reports" / "synthetic-mini"
@@ -55,22 +55,31 @@ def test_reproduce_mini_end_to_end(tmp_path, monkeypatch):
     assert results["source"] == "synthetic"
     assert results["split"]["train"] == [[1, 1], [1, 2]]  # mini: 4 instances of Scenario I, the last half held out
 
-    weights = sorted((rep / "weights").glob("*.csv"))
+    cv = table.set_index("method").loc["ROPA (CV)"]
+    chosen = json.loads((rep / "sweep.json").read_text())["chosen"]
+    assert cv["status"] == "ok" and results["sweep"]["chosen"] == chosen
+    weights = sorted((rep / "weights" / "ROPA").glob("*.csv"))
     assert [p.name for p in weights][:2] == ["scenario1_instance03.csv", "scenario1_instance04.csv"]
-    assert list(pd.read_csv(weights[0]).columns) == ["frame", "timestamp_s", "lux", "lux_norm", "color_weight", "depth_weight"]
+    assert list(pd.read_csv(weights[0]).columns)[:6] == ["frame", "timestamp_s", "lux", "lux_norm", "color_weight", "depth_weight"]
+    assert sorted(p.name for p in (rep / "weights").iterdir()) == ["ROPA", "ROPA-CV"]
+    assert set(pd.read_csv(rep / "adaptation.csv")["method"]) == {"ROPA", "ROPA (CV)"}
+    assert (rep / "transitions.csv").is_file()
     assert list(pd.read_csv(rep / "fig6_modalities.csv").columns) == ["modality", "sensor", "importance", "calibration"]
     assert list(pd.read_csv(rep / "accuracy_vs_light.csv").columns) == ["method", "lux_low", "lux_high", "n_frames", "frame_accuracy"]
     sweep = pd.read_csv(rep / "fig7_sweep.csv")
-    assert list(sweep.columns) == ["method", "alpha", "beta", "frame_accuracy", "std", "n_instances", "folds"]
-    assert sweep[["alpha", "beta"]].values.tolist() == [[0.1, 0.1], [0.1, 1.0], [1.0, 0.1], [1.0, 1.0]]
-    for png in ("weights_scenario1", "weights_scenario2", "weights_scenario3", "fig6_modalities", "accuracy_vs_light", "fig7_sweep"):
+    assert list(sweep.columns) == ["method", "alpha", "beta", "feature_scale", "frame_accuracy", "std", "n_instances", "folds"]
+    assert sweep[["alpha", "beta"]].drop_duplicates().values.tolist() == [[0.1, 0.1], [0.1, 1.0], [1.0, 0.1], [1.0, 1.0]]
+    assert len(sweep) == 8
+    for png in ("weights_ROPA_scenario1", "weights_ROPA_scenario2", "weights_ROPA_scenario3", "weights_ROPA-CV_scenario1",
+                "adaptation", "fig6_modalities", "accuracy_vs_light", "fig7_sweep"):
         assert (rep / "figures" / f"{png}.png").is_file(), png
     report = (rep / "report.md").read_text()
     assert "Computed on **synthetic** data" in report and "![Fig. 7](figures/fig7_sweep.png)" in report
+    assert f"ROPA (CV) with alpha = {chosen['alpha']:g}" in report and "## Adaptation to light" in report
 
     again = runner.invoke(app, args)
     assert again.exit_code == 0, again.output
-    for stage in ("synthesize", "check", "extract", "train", "eval", "sweep"):
+    for stage in ("synthesize", "check", "extract", "sweep", "train", "eval"):
         assert f"stage {stage}: up to date, skipped" in again.output
 
     cache = tmp_path / "cache" / "synthetic-mini"
@@ -79,7 +88,8 @@ def test_reproduce_mini_end_to_end(tmp_path, monkeypatch):
     assert ev.exit_code == 0, ev.output
     assert "Table 1" in ev.output
     for name in ("table1.csv", "results.json", "per_instance.csv", "fig6_modalities.csv", "accuracy_vs_light.csv",
-                 "weights/scenario2_instance01.csv"):
+                 "weights/ROPA/scenario2_instance01.csv", "weights/ROPA-CV/scenario2_instance01.csv", "adaptation.csv",
+                 "transitions.csv", "fig7_sweep.csv"):
         assert (other / name).read_bytes() == (rep / name).read_bytes(), name
 
     stale = runner.invoke(app, ["eval", "--run", str(tmp_path / "runs" / "synthetic-mini"), "--cache", str(tmp_path / "nocache"),

@@ -52,7 +52,7 @@ def draw_method_weights(csv_paths: list[Path], png: Path, scenario: int, method:
         ax.grid(alpha=0.3)
     axes[-1].set_xlabel(f"time since the start of the run (s); shaded: {AFTER_S:g} s after each 10x change of lux within 1 s")
     handles, labels = axes[0].get_legend_handles_labels()
-    top = 1.0 - 0.95 / height                               # room for the title and a two-row legend
+    top = 1.0 - 0.7 / height                                # room for the title and a two-row legend
     fig.suptitle(f"{scenario_title(scenario)}: {method} sensor weights and the data's sensor representativeness",
                  x=0.01, ha="left", y=1.0 - 0.05 / height)
     fig.legend(handles, labels, loc="upper center", ncol=3, fontsize=8, frameon=False,
@@ -88,7 +88,11 @@ def draw_adaptation(csv_path: Path, png: Path, transitions_csv: Path | None = No
         ax.plot(centre, first[f"{sensor}_representativeness"], ls=":" if k == 0 else (0, (3, 2, 1, 2)), lw=1.6,
                 color="#222222" if k == 0 else "#888888",
                 label=f"{sensor} representativeness (data, {methods[0] if methods else ''}'s chosen proposal)")
-    ax.set_ylim(0, 1.02)
+    # shares sum to one and move little: zoom on them, keeping 0.5 in view
+    shown = pd.concat([t[c] for c in t.columns if c.endswith("_share") or c.endswith("_representativeness")]).dropna()
+    lo, hi = (min(float(shown.min()), 0.5), max(float(shown.max()), 0.5)) if len(shown) else (0.0, 1.0)
+    pad = max(0.02, 0.08 * (hi - lo))
+    ax.set_ylim(max(0.0, lo - pad), min(1.0, hi + 3 * pad))     # room for the legend above the lines
     ax.set_ylabel("share (sensors sum to 1)")
     ax.set_title("Sensor reliance against light (all test frames pooled per lux bin)", fontsize=10)
     ax.grid(alpha=0.3)
@@ -102,8 +106,10 @@ def draw_adaptation(csv_path: Path, png: Path, transitions_csv: Path | None = No
     if has_changes:
         axt = fig.add_subplot(grid[:, 1])
         c = pd.read_csv(transitions_csv)
-        labels, xs = ["to darker", "to brighter"], [0, 1]
         width = 0.8 / max(len(methods), 1)
+        gains = []
+        counts = {d: int((c[c["method"] == methods[0]]["direction"] == d).sum()) if methods else 0
+                  for d in ("darker", "brighter")}
         for j, name in enumerate(methods):
             part = c[c["method"] == name]
             for k, direction in enumerate(("darker", "brighter")):
@@ -112,14 +118,15 @@ def draw_adaptation(csv_path: Path, png: Path, transitions_csv: Path | None = No
                     continue
                 n = d["n_frames"].to_numpy(dtype=np.float64)
                 gain = 100 * float(((d["frame_accuracy"] - d["fusion_frame_accuracy"]) * n).sum() / n.sum())
-                axt.bar(k + (j - (len(methods) - 1) / 2) * width, gain, width=width * 0.9, color=colors[name],
-                        label=name)
-                axt.text(k + (j - (len(methods) - 1) / 2) * width, gain, f"{len(d)}", ha="center",
-                         va="bottom" if gain >= 0 else "top", fontsize=7)
+                gains.append(gain)
+                axt.bar(k + (j - (len(methods) - 1) / 2) * width, gain, width=width * 0.9, color=colors[name], label=name)
+        labels, xs = [f"to darker\n({counts['darker']} changes)", f"to brighter\n({counts['brighter']} changes)"], [0, 1]
+        top = max([abs(g) for g in gains] + [1.0]) * 1.3
+        axt.set_ylim(-top, top)
         axt.set_xticks(xs, labels)
         axt.axhline(0, color="#444444", lw=0.8)
         axt.set_ylabel("gain over Fusion (points)")
-        axt.set_title(f"{AFTER_S:g} s after a 10x change of lux\n(number = changes)", fontsize=9)
+        axt.set_title(f"{AFTER_S:g} s after a 10x change of lux within 1 s", fontsize=9)
         axt.grid(axis="y", alpha=0.3)
         handles, names = axt.get_legend_handles_labels()
         seen = dict(zip(names, handles))

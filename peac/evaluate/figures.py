@@ -144,7 +144,10 @@ def draw_sweep(csv_path: Path, png: Path) -> Path:
         axk.set_xscale("log")
         axk.set_xlabel("feature_scale k  (G = pinv(k x); smaller k = stronger calibration)")
         axk.set_ylabel("frame accuracy (%)")
-        axk.set_title(f"against feature_scale at alpha = {a_best:g}", fontsize=9)
+        curves = [tuple(g.sort_values("feature_scale")["frame_accuracy"].round(9)) for _, g in at_a.groupby("beta")]
+        same = len(curves) > 1 and len(set(curves)) == 1
+        axk.set_title(f"against feature_scale at alpha = {a_best:g}" + ("  (every beta gives the same curve)" if same else ""),
+                      fontsize=9)
         axk.grid(alpha=0.3, which="both")
         axk.legend(fontsize=8, frameon=False)
     folds = int(t["folds"].iloc[0]) if "folds" in t.columns and len(t) else None
