@@ -18,7 +18,8 @@ from tests.test_yolo import constant_detector, v5_rows
 
 MINI = PRESETS["mini"]
 FAST = {"mCNN": {"stream_epochs": 1, "fusion_epochs": 1, "threads": 1}, "SRAL": {"max_iter": 5},
-        "ROPA": {"max_iter": 5}, "Fusion": {"max_iter": 5}}  # the solvers are checked elsewhere
+        "ROPA": {"max_iter": 5}, "Fusion": {"max_iter": 5},  # the solvers are checked elsewhere
+        "ROPA (CV)": {"max_iter": 5, "alpha": 1.0, "beta": 0.01, "feature_scale": 0.03, "chosen_by": "a test"}}
 
 
 @pytest.fixture(scope="module")
@@ -51,3 +52,8 @@ def test_method_on_synthetic_pipeline(pipeline, name):
     again = load_method(tmp / "models" / name, expected_hash=test.features.config_hash)
     np.testing.assert_array_equal(again.score(test), scores)
     assert again.display_name == method.display_name
+    weights = method.sensor_weights(test)  # the adaptation hook: None, or per-row shares summing to one
+    if weights is not None:
+        assert weights.weights.shape == (len(test.features.y), len(weights.sensors))
+        np.testing.assert_allclose(weights.weights.sum(axis=1), 1.0)
+        np.testing.assert_array_equal(again.sensor_weights(test).weights, weights.weights)
