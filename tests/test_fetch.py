@@ -602,3 +602,96 @@ def test_cli_option_misuse(tmp_path):
     assert result.stderr.strip() == "error: peac fetch: --sha256 and --name go with --url"
     bad = run_cli("--url", "http://127.0.0.1:9/x.tar.gz", "--sha256", "zz", "--dest", tmp_path)
     assert bad.stderr.strip() == "error: --sha256: sha256 'zz' is not 64 hexadecimal digits"
+
+
+# --- links that chain through each other: checked where they land, not by their names ----
+def _zip_of(entries) -> bytes:
+    """entries: (name, link target or None, data) in archive order."""
+    import stat
+    import zipfile
+
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as zf:
+        for name, target, data in entries:
+            info = zipfile.ZipInfo(name)
+            info.external_attr = ((stat.S_IFLNK | 0o777) if target is not None else (stat.S_IFREG | 0o644)) << 16
+            zf.writestr(info, target.encode() if target is not None else data)
+    return buf.getvalue()
+
+
+def _tar_of(entries) -> bytes:
+    buf = io.BytesIO()
+    with tarfile.open(fileobj=buf, mode="w:gz") as tf:
+        for name, target, data in entries:
+            info = _info(name, tarfile.SYMTYPE, target) if target is not None else _info(name)
+            info.size = 0 if target is not None else len(data)
+            tf.addfile(info, None if target is not None else io.BytesIO(data))
+    return buf.getvalue()
+
+
+# Each name is lexically inside the tree; the links only climb out once they exist on disk.
+LINK_CHAINS = {
+    # l2 -> l1/.. is "." on paper, but l1 -> . makes it the destination's parent
+    "one level": [("l1", ".", b""), ("l2", "l1/..", b""), ("l2/X", None, b"escaped")],
+    "two levels": [("l1", ".", b""), ("l2", "l1/..", b""), ("l2/up", "..", b""), ("l2/up/X", None, b"escaped")],
+    # the link that makes l2 climb comes after l2 itself
+    "late link": [("l2", "l1/..", b""), ("l1", ".", b""), ("l2/X", None, b"escaped")],
+    "late two levels": [("l2", "l1/..", b""), ("l1", ".", b""), ("l2/up", "..", b""), ("l2/up/X", None, b"escaped")],
+    # nothing written through them, but l2 is left pointing out of the tree
+    "late link left behind": [("l2", "l1/..", b""), ("l1", ".", b"")],
+    # a plain in-tree link, then a file written through it
+    "through a link": [("d", None, b"x"), ("sub", ".", b""), ("sub/X", None, b"through")],
+}
+
+
+@pytest.mark.parametrize("kind", ["zip", "tar.gz"])
+@pytest.mark.parametrize("chain", list(LINK_CHAINS), ids=list(LINK_CHAINS))
+def test_link_chains_never_write_outside(tmp_path, kind, chain):
+    from peac.fetch.unpack import unpack_into_place
+
+    dest = tmp_path / "a" / "b" / "dest"
+    dest.mkdir(parents=True)
+    archive = tmp_path / f"evil.{kind}"
+    archive.write_bytes((_zip_of if kind == "zip" else _tar_of)(LINK_CHAINS[chain]))
+    before = sorted(tmp_path.rglob("*"))
+    with pytest.raises(PeacError) as err:
+        unpack_into_place([archive], dest / "data")
+    assert str(err.value).startswith(f"{archive}: unsafe archive: ")
+    assert "\n" not in str(err.value)
+    assert sorted(tmp_path.rglob("*")) == before  # nothing written anywhere, no link left behind
+
+
+def test_second_archive_cannot_write_through_the_first_ones_link(tmp_path):
+    from peac.fetch.unpack import unpack_into_place
+
+    first = tmp_path / "first.zip"
+    first.write_bytes(_zip_of([("data/dataset.toml", None, b'name = "x"\n'), ("data/l1", ".", b""), ("data/l2", "l1/..", b"")]))
+    second = tmp_path / "second.tar.gz"
+    second.write_bytes(_tar_of([("data/l2/X", None, b"escaped")]))
+    with pytest.raises(PeacError, match="unsafe archive"):
+        unpack_into_place([first, second], tmp_path / "dest" / "data")
+    assert not list(tmp_path.rglob("X")) and not (tmp_path / "dest" / "data").exists()
+
+
+def test_link_to_the_wrapping_folder_is_refused(tmp_path):
+    """peac-fake/up -> .. is inside the unpacked tree, but points out of the dataset root it becomes."""
+    from peac.fetch.unpack import unpack_into_place
+
+    archive = tmp_path / "wrap.zip"
+    archive.write_bytes(_zip_of([("peac-fake/dataset.toml", None, b'name = "x"\n'), ("peac-fake/up", "..", b"")]))
+    with pytest.raises(PeacError, match=r"unsafe archive: link 'up' points outside the dataset root"):
+        unpack_into_place([archive], tmp_path / "dest" / "data")
+    assert not (tmp_path / "dest" / "data").exists()
+
+
+@pytest.mark.parametrize("kind", ["zip", "tar.gz"])
+def test_links_inside_the_tree_still_unpack(tmp_path, kind):
+    from peac.fetch.unpack import unpack_into_place
+
+    archive = tmp_path / f"ok.{kind}"
+    archive.write_bytes((_zip_of if kind == "zip" else _tar_of)([
+        ("data/dataset.toml", None, b'name = "x"\n'), ("data/s1/a.txt", None, b"a"),
+        ("data/latest", "s1", b""), ("data/s1/self", "a.txt", b""),
+    ]))
+    root = unpack_into_place([archive], tmp_path / "dest" / "data")
+    assert os.readlink(root / "latest") == "s1" and (root / "latest" / "self").read_bytes() == b"a"

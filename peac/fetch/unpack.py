@@ -1,7 +1,9 @@
 """Safe unpacking of tar (gz, bz2, xz) and zip archives into place.
 
 Every member is checked before anything is written: no absolute path, no ``..``, no
-link pointing out of the tree, no device or other special file. Archives are unpacked
+link pointing out of the tree, no device or other special file. Then each is checked
+again where it lands (``_Writer``): nothing is written through a link the archive made,
+and every link must resolve inside the tree through the links made before it. Archives are unpacked
 into a temporary folder beside the dataset root, which is renamed into place only
 when all of them unpacked, so a half-unpacked dataset never has the root's name and
 a previous good root survives any failure.
@@ -102,47 +104,152 @@ def _zip_members(zf: zipfile.ZipFile, archive: Path) -> int:
     return total
 
 
-def _extract_zip(zf: zipfile.ZipFile, into: Path) -> None:
+class _Writer:
+    """Writes members under ``into`` without ever following a link the archive made.
+
+    Names were checked on paper before; here each one is checked where it lands: every
+    folder on the way must be a real folder (never a link, so a chain of links such as
+    ``l1 -> .``, ``l2 -> l1/..`` cannot carry a write out), nothing is written over a
+    link, and each new link must resolve, through the links already made, inside the tree.
+    """
+
+    def __init__(self, into: Path, archive: Path):
+        self.root = Path(os.path.realpath(into))
+        self.archive = archive
+
+    def _refuse(self, what: str) -> PeacError:
+        return PeacError(f"unsafe archive: {what}", path=self.archive)
+
+    def _place(self, name: str) -> Path | None:
+        """The path of member ``name``, its folders made; None for the tree itself."""
+        parts = [p for p in _check_name(name, self.archive).split("/") if p not in ("", ".")]
+        if not parts:
+            return None
+        here = self.root
+        for k, part in enumerate(parts[:-1]):
+            here = here / part
+            try:
+                st = os.lstat(here)
+            except FileNotFoundError:
+                os.mkdir(here)
+                continue
+            if stat.S_ISLNK(st.st_mode):
+                raise self._refuse(f"member {name!r} would be written through the link {'/'.join(parts[: k + 1])!r}")
+            if not stat.S_ISDIR(st.st_mode):
+                raise self._refuse(f"member {name!r} is under {'/'.join(parts[: k + 1])!r}, which is not a folder")
+        out = here / parts[-1]
+        if os.path.islink(out):
+            raise self._refuse(f"member {name!r} would be written over a link")
+        return out
+
+    def folder(self, name: str) -> None:
+        out = self._place(name)
+        if out is not None and not out.is_dir():
+            os.mkdir(out)
+
+    def file(self, name: str, src, mtime: float | None = None) -> None:
+        out = self._place(name)
+        if out is None:
+            raise self._refuse(f"member {name!r} names the destination itself")
+        flags = os.O_WRONLY | os.O_CREAT | os.O_TRUNC | getattr(os, "O_NOFOLLOW", 0)
+        with open(os.open(out, flags, 0o666), "wb") as dst:
+            shutil.copyfileobj(src, dst, 1 << 20)
+        if mtime is not None:
+            os.utime(out, (mtime, mtime), follow_symlinks=False)
+
+    def symlink(self, name: str, target: str) -> None:
+        out = self._place(name)
+        if out is None or out.exists():
+            raise self._refuse(f"link {name!r} would replace a folder or file of the archive")
+        _check_link(name, target, self.archive)
+        if not _inside(os.path.realpath(out.parent / target), self.root):
+            raise self._refuse(f"link {name!r} points outside the tree ({target!r}, through the links before it)")
+        os.symlink(target, out)
+
+    def hardlink(self, name: str, target: str) -> None:
+        _check_link(name, target, self.archive, hard=True)
+        src = self._place(target)
+        if src is None or not os.path.isfile(src) or os.path.islink(src):
+            raise self._refuse(f"hard link {name!r} does not point to a file of the archive ({target!r})")
+        out = self._place(name)
+        if out is None or out.exists():
+            raise self._refuse(f"hard link {name!r} would replace a folder or file of the archive")
+        os.link(src, out, follow_symlinks=False)
+
+
+def _inside(path: str | Path, root: Path) -> bool:
+    path, root = str(path), str(root)
+    return path == root or path.startswith(root.rstrip(os.sep) + os.sep)
+
+
+def _extract_zip(zf: zipfile.ZipFile, writer: _Writer) -> None:
     for info in zf.infolist():
-        out = into / _check_name(info.filename, Path(zf.filename or ""))
         mode = info.external_attr >> 16
         if info.is_dir():
-            out.mkdir(parents=True, exist_ok=True)
+            writer.folder(info.filename)
         elif stat.S_ISLNK(mode):
-            out.parent.mkdir(parents=True, exist_ok=True)
-            os.symlink(zf.read(info).decode("utf-8"), out)
+            writer.symlink(info.filename, zf.read(info).decode("utf-8"))
         else:
-            out.parent.mkdir(parents=True, exist_ok=True)
-            with zf.open(info) as src, open(out, "wb") as dst:  # the CRC is checked on read
-                shutil.copyfileobj(src, dst, 1 << 20)
+            with zf.open(info) as src:  # the CRC is checked on read
+                writer.file(info.filename, src)
+
+
+def _extract_tar(tf: tarfile.TarFile, writer: _Writer) -> None:
+    for m in tf:
+        if m.isdir():
+            writer.folder(m.name)
+        elif m.issym():
+            writer.symlink(m.name, m.linkname)
+        elif m.islnk():
+            writer.hardlink(m.name, m.linkname)
+        else:
+            src = tf.extractfile(m)
+            if src is None:  # _tar_members let only files, folders and links through
+                raise writer._refuse(f"member {m.name!r} is a special file")
+            with src:
+                writer.file(m.name, src, m.mtime)
 
 
 def extract(archive: Path, into: Path) -> None:
     """Check every member of ``archive``, then unpack it into the folder ``into``."""
     archive, into = Path(archive), Path(into)
     kind = archive_kind(archive)
+    writer = _Writer(into, archive)
     try:
         if kind == "tar":
             with tarfile.open(archive, "r:*") as tf:
                 _ensure_space(_tar_members(tf, archive), into, archive)
-                # the "data" filter repeats the safety rules inside the standard library
-                tf.extractall(into, filter="data")
+                _extract_tar(tf, writer)
         else:
             with zipfile.ZipFile(archive) as zf:
                 _ensure_space(_zip_members(zf, archive), into, archive)
-                _extract_zip(zf, into)
+                _extract_zip(zf, writer)
     except PeacError:
         raise
-    except tarfile.FilterError as exc:
-        raise PeacError(f"unsafe archive: {exc}", path=archive) from None
     except _DAMAGED as exc:
         raise PeacError(f"truncated or damaged archive ({type(exc).__name__}: {exc})", path=archive) from None
+    except UnicodeDecodeError:
+        raise PeacError("damaged archive: a link target is not valid UTF-8", path=archive) from None
     except OSError as exc:
         if exc.errno == errno.ENOSPC:
             raise PeacError("no space left on the device while unpacking", path=archive) from None
         if exc.errno is None:  # gzip.BadGzipFile and kin: damaged data, not a failing disk
             raise PeacError(f"truncated or damaged archive ({type(exc).__name__}: {exc})", path=archive) from None
+        if exc.errno in (errno.ELOOP, errno.EEXIST, errno.ENOTDIR, errno.EISDIR):
+            raise PeacError(f"unsafe archive: {exc.strerror} at {exc.filename}", path=archive) from None
         raise
+
+
+def _links_stay_inside(root: Path, archives: list[Path]) -> None:
+    """Every link of the finished tree resolves inside ``root`` (the folder that becomes the dataset root)."""
+    real = Path(os.path.realpath(root))
+    for folder, dirs, files in os.walk(root):
+        for entry in dirs + files:
+            path = Path(folder) / entry
+            if path.is_symlink() and not _inside(os.path.realpath(path), real):
+                name = path.relative_to(root).as_posix()
+                raise PeacError(f"unsafe archive: link {name!r} points outside the dataset root ({os.readlink(path)!r})",
+                                path=archives[0] if len(archives) == 1 else ", ".join(map(str, archives)))
 
 
 def _ensure_space(needed: int, into: Path, archive: Path) -> None:
@@ -175,6 +282,7 @@ def unpack_into_place(
         for archive in archives:
             extract(archive, work)
         content = _content_root(work, layout)
+        _links_stay_inside(content, archives)
         if dataset is not None and not (content / "dataset.toml").exists():
             write_dataset_info(content, dataset)
         _swap_into_place(content, root)
