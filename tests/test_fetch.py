@@ -695,3 +695,63 @@ def test_links_inside_the_tree_still_unpack(tmp_path, kind):
     ]))
     root = unpack_into_place([archive], tmp_path / "dest" / "data")
     assert os.readlink(root / "latest") == "s1" and (root / "latest" / "self").read_bytes() == b"a"
+
+
+# --- archive bombs: unpacked size and member count bounded by the archive's own size -----
+def _zip_bomb(n_bytes: int) -> bytes:
+    import zipfile
+
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as zf:
+        zf.writestr("data/dataset.toml", 'name = "x"\n')
+        zf.writestr("data/zeros.bin", bytes(n_bytes))
+    return buf.getvalue()
+
+
+def test_zip_bomb_refused_before_anything_is_written(tmp_path):
+    from peac.fetch.unpack import MAX_RATIO, unpack_into_place
+
+    archive = tmp_path / "bomb.zip"
+    archive.write_bytes(_zip_bomb(200 * 2**20))  # 200 MiB of zeros in about 200 KB
+    size = archive.stat().st_size
+    with pytest.raises(PeacError) as err:
+        unpack_into_place([archive], tmp_path / "dest" / "data")
+    assert str(err.value) == (
+        f"{archive}: refused: would unpack to {200 * 2**20 + 11} bytes, more than {MAX_RATIO} times the archive's "
+        f"{size} bytes (the cap is {max(MAX_RATIO * size, 64 * 2**20)} bytes; an archive bomb?)"
+    )
+    assert not (tmp_path / "dest" / "data").exists() and list((tmp_path / "dest").iterdir()) == []
+
+
+def test_tar_bomb_refused(tmp_path):
+    from peac.fetch.unpack import unpack_into_place
+
+    archive = tmp_path / "bomb.tar.gz"
+    archive.write_bytes(_tar_of([("data/zeros.bin", None, bytes(100 * 2**20))]))
+    with pytest.raises(PeacError, match=r"bomb.tar.gz: refused: would unpack to 104857600 bytes, more than 100 times"):
+        unpack_into_place([archive], tmp_path / "dest" / "data")
+
+
+def test_too_many_members_refused(tmp_path):
+    import zipfile
+
+    from peac.fetch.unpack import unpack_into_place
+
+    archive = tmp_path / "many.zip"
+    with zipfile.ZipFile(archive, "w") as zf:
+        for k in range(20_000):
+            zf.writestr(f"data/{k}", b"")
+    with pytest.raises(PeacError) as err:
+        unpack_into_place([archive], tmp_path / "dest" / "data")
+    size = archive.stat().st_size
+    assert str(err.value) == (f"{archive}: refused: has 20000 members, more than one per KiB of its {size} bytes "
+                              "(the cap is 10000 members; an archive bomb?)")
+
+
+def test_a_dataset_archive_is_well_within_the_caps(tmp_path, dataset_archives):
+    from peac.fetch.unpack import unpack_into_place
+
+    for kind in ("zip", "tar.xz"):
+        archive = tmp_path / f"good.{kind}"
+        archive.write_bytes(dataset_archives[kind])
+        assert (unpack_into_place([archive], tmp_path / kind / "data") / "dataset.toml").is_file()

@@ -35,6 +35,13 @@ _MAGIC = (
     (b"PK\x03\x04", "zip"),
     (b"PK\x05\x06", "zip"),  # empty zip
 )
+# Archive-bomb caps, relative to the archive's size (which is the size the registry
+# declares, when it declares one: the download is verified against it). Recordings are
+# PNG and CSV, already compressed or nearly: they unpack to about 1-3 times the archive.
+MAX_RATIO = 100  # unpacked bytes per archive byte
+MIN_CAP_BYTES = 64 * 2**20  # a small archive may still unpack to this much
+BYTES_PER_MEMBER = 1024  # at most one member per KiB of archive (a frame's PNG is tens of KiB)
+MIN_CAP_MEMBERS = 10_000
 _DAMAGED = (tarfile.TarError, EOFError, zipfile.BadZipFile, zipfile.LargeZipFile, zlib.error, lzma.LZMAError)
 
 
@@ -116,6 +123,8 @@ class _Writer:
     def __init__(self, into: Path, archive: Path):
         self.root = Path(os.path.realpath(into))
         self.archive = archive
+        self.cap = MIN_CAP_BYTES  # bytes this archive may write (set from its size), counted as written
+        self.written = 0
 
     def _refuse(self, what: str) -> PeacError:
         return PeacError(f"unsafe archive: {what}", path=self.archive)
@@ -153,7 +162,12 @@ class _Writer:
             raise self._refuse(f"member {name!r} names the destination itself")
         flags = os.O_WRONLY | os.O_CREAT | os.O_TRUNC | getattr(os, "O_NOFOLLOW", 0)
         with open(os.open(out, flags, 0o666), "wb") as dst:
-            shutil.copyfileobj(src, dst, 1 << 20)
+            while chunk := src.read(1 << 20):
+                self.written += len(chunk)
+                if self.written > self.cap:  # headers that understate the sizes
+                    raise PeacError(f"refused: unpacks to more than {self.cap} bytes, more than its headers say "
+                                    "(an archive bomb?)", path=self.archive)
+                dst.write(chunk)
         if mtime is not None:
             os.utime(out, (mtime, mtime), follow_symlinks=False)
 
@@ -218,11 +232,15 @@ def extract(archive: Path, into: Path) -> None:
     try:
         if kind == "tar":
             with tarfile.open(archive, "r:*") as tf:
-                _ensure_space(_tar_members(tf, archive), into, archive)
+                total = _tar_members(tf, archive)
+                writer.cap = _within_caps(total, len(tf.getmembers()), archive)
+                _ensure_space(total, into, archive)
                 _extract_tar(tf, writer)
         else:
             with zipfile.ZipFile(archive) as zf:
-                _ensure_space(_zip_members(zf, archive), into, archive)
+                total = _zip_members(zf, archive)
+                writer.cap = _within_caps(total, len(zf.infolist()), archive)
+                _ensure_space(total, into, archive)
                 _extract_zip(zf, writer)
     except PeacError:
         raise
@@ -250,6 +268,20 @@ def _links_stay_inside(root: Path, archives: list[Path]) -> None:
                 name = path.relative_to(root).as_posix()
                 raise PeacError(f"unsafe archive: link {name!r} points outside the dataset root ({os.readlink(path)!r})",
                                 path=archives[0] if len(archives) == 1 else ", ".join(map(str, archives)))
+
+
+def _within_caps(total: int, members: int, archive: Path) -> int:
+    """Refuse an archive bomb from its headers; return the byte cap the writer enforces as it writes."""
+    size = archive.stat().st_size
+    cap = max(MAX_RATIO * size, MIN_CAP_BYTES)
+    if total > cap:
+        raise PeacError(f"refused: would unpack to {total} bytes, more than {MAX_RATIO} times the archive's {size} bytes "
+                        f"(the cap is {cap} bytes; an archive bomb?)", path=archive)
+    max_members = max(size // BYTES_PER_MEMBER, MIN_CAP_MEMBERS)
+    if members > max_members:
+        raise PeacError(f"refused: has {members} members, more than one per KiB of its {size} bytes "
+                        f"(the cap is {max_members} members; an archive bomb?)", path=archive)
+    return cap
 
 
 def _ensure_space(needed: int, into: Path, archive: Path) -> None:
