@@ -14,7 +14,7 @@ import typer
 from rich.console import Console
 
 from peac import __version__
-from peac.errors import PeacError
+from peac.errors import INTERRUPTED, PeacError
 
 app = typer.Typer(
     name="peac",
@@ -34,8 +34,16 @@ console = Console(width=_width(sys.stdout))
 err_console = Console(stderr=True, width=_width(sys.stderr))
 
 
+_reported: list[int] = []  # exit codes of the errors printed, so the entry point never repeats one
+
+
+def interrupt_reported() -> bool:
+    return 130 in _reported
+
+
 def fail(message: str, code: int = 2) -> typer.Exit:
     """Print ``error: message`` on stderr and return the Exit to raise."""
+    _reported.append(code)
     err_console.print(f"error: {message}", markup=False, emoji=False, highlight=False, soft_wrap=True)
     return typer.Exit(code)
 
@@ -51,7 +59,7 @@ def command(*args, **kwargs):
             except PeacError as exc:
                 raise fail(str(exc), exc.exit_code) from None
             except KeyboardInterrupt:
-                raise fail("interrupted; rerun the same command to resume", 130) from None
+                raise fail(INTERRUPTED, 130) from None
             except OSError as exc:
                 where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
                 raise fail(f"{where}{exc.strerror or exc}", 1) from None

@@ -1,25 +1,76 @@
-"""Entry point of the ``peac`` console script."""
+"""Entry point of the ``peac`` console script.
+
+Kept light on purpose: the toolkit's imports take a second or two, and a Ctrl-C in
+that second must end like one anywhere else (one line, exit code 130), so they happen
+inside ``main``.
+"""
 
 from __future__ import annotations
 
-import importlib
-import pkgutil
+import sys
 
-import cli.commands
-from cli.app import app
+from peac.errors import INTERRUPTED
 
 
 def load_commands() -> None:
     """Import every module in ``cli/commands`` so each registers its command."""
+    import importlib
+    import pkgutil
+
+    import cli.commands
+
     for mod in sorted(pkgutil.iter_modules(cli.commands.__path__), key=lambda m: m.name):
         importlib.import_module(f"cli.commands.{mod.name}")
 
 
-load_commands()
+def __getattr__(name: str):
+    """``cli.main.app``: the typer app with every command registered."""
+    if name == "app":
+        from cli.app import app
+
+        load_commands()
+        return app
+    raise AttributeError(name)
+
+
+class _Interrupts:
+    """Ctrl-C that Python swallowed (raised inside a callback it only reports as "ignored")."""
+
+    def __init__(self):
+        self.swallowed = False
+        self._default = sys.unraisablehook
+
+    def hook(self, unraisable) -> None:
+        if isinstance(unraisable.exc_value, KeyboardInterrupt):
+            self.swallowed = True
+        else:
+            self._default(unraisable)
+
+
+def _interrupted() -> None:
+    print(f"error: {INTERRUPTED}", file=sys.stderr, flush=True)
+    sys.exit(130)
 
 
 def main() -> None:
-    app(prog_name="peac")
+    interrupts = _Interrupts()
+    sys.unraisablehook = interrupts.hook
+    try:
+        load_commands()
+        from cli.app import app, interrupt_reported
+
+        app(prog_name="peac")
+    except KeyboardInterrupt:
+        _interrupted()
+    except SystemExit as exc:
+        # typer ends a Ctrl-C outside a command's body (while parsing, say) with a silent exit 130
+        if exc.code == 130 and not interrupt_reported():
+            _interrupted()
+        if interrupts.swallowed and exc.code != 130:
+            _interrupted()
+        raise
+    if interrupts.swallowed:
+        _interrupted()
 
 
 if __name__ == "__main__":

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+# What the command line says on Ctrl-C, wherever it lands (exit code 130).
+INTERRUPTED = "interrupted; rerun the same command to resume"
+
 
 class PeacError(Exception):
     """A problem with the user's input or environment, worded for the user.

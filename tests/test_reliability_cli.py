@@ -1,0 +1,77 @@
+"""The command line under interruption: one line, exit 130, at any point, imports included."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+INTERRUPTED = "error: interrupted; rerun the same command to resume"
+REPO = Path(__file__).resolve().parents[1]
+
+
+def test_ctrl_c_while_the_commands_load_is_one_line(monkeypatch, capsys):
+    import cli.main
+
+    def interrupted():
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli.main, "load_commands", interrupted)
+    monkeypatch.setattr(sys, "argv", ["peac", "eval", "--help"])
+    with pytest.raises(SystemExit) as exit_:
+        cli.main.main()
+    assert exit_.value.code == 130
+    assert capsys.readouterr().err == INTERRUPTED + "\n"
+
+
+# A real SIGINT, sent by the process to itself the moment it starts importing pandas.
+_SIGINT_MID_IMPORT = """
+import os, signal, sys
+class Bang:
+    def find_spec(self, name, path=None, target=None):
+        if name == "pandas":
+            os.kill(os.getpid(), signal.SIGINT)
+sys.meta_path.insert(0, Bang())
+sys.argv = ["peac"] + sys.argv[1:]
+import cli.main
+cli.main.main()
+"""
+
+
+def _peac(args, tmp_path, code=None):
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    head = ["-c", code] if code else ["-m", "cli.main"]
+    return subprocess.Popen([sys.executable, *head, *map(str, args)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            env=env, cwd=tmp_path)
+
+
+def test_ctrl_c_while_python_imports_the_toolkit(tmp_path):
+    proc = _peac(["eval", "--run", tmp_path, "--cache", tmp_path, "--out", tmp_path / "r"], tmp_path, _SIGINT_MID_IMPORT)
+    out, err = proc.communicate(timeout=120)
+    assert (proc.returncode, err.decode()) == (130, INTERRUPTED + "\n")
+
+
+def test_ctrl_c_while_eval_runs(tmp_path):
+    # eval waits on its run.json: a FIFO nobody writes
+    run = tmp_path / "run"
+    run.mkdir()
+    os.mkfifo(run / "run.json")
+    proc = _peac(["eval", "--run", run, "--cache", tmp_path, "--out", tmp_path / "r"], tmp_path)
+    deadline = time.monotonic() + 120
+    while True:  # opening the write end succeeds once eval has opened the read end; eval then waits in read()
+        try:
+            writer = os.open(run / "run.json", os.O_WRONLY | os.O_NONBLOCK)
+            break
+        except OSError:
+            assert time.monotonic() < deadline and proc.poll() is None, "eval never opened run.json"
+            time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=60)
+    os.close(writer)
+    assert (proc.returncode, err.decode()) == (130, INTERRUPTED + "\n")
+
