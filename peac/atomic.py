@@ -2,6 +2,8 @@
 
 Every stage writes to a temporary file in the target's folder and renames it into
 place, so an interrupted run (even ``kill -9``) never leaves a half-written file.
+A folder of files that belong together (a report, a dataset root) is built beside the
+old one and swapped in whole (``staged_folder``, ``swap_folder``).
 """
 
 from __future__ import annotations
@@ -9,9 +11,10 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import shutil
 import tempfile
 from pathlib import Path
-from typing import IO, Iterator
+from typing import IO, Callable, Iterator
 
 
 @contextlib.contextmanager
@@ -76,6 +79,72 @@ def read_json(path: str | os.PathLike, missing: str, where: str | os.PathLike | 
         raise PeacError(missing, path=where if where is not None else p) from None
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise PeacError(f"not valid JSON ({exc})", path=p) from None
+
+
+@contextlib.contextmanager
+def staged_folder(target: str | os.PathLike, owned: Callable[[str], bool]) -> Iterator[Path]:
+    """Yield a new folder beside ``target`` to build its next version in; swap it in whole on success.
+
+    ``owned(relative_posix_path)`` says which files of ``target`` the writer owns. The new
+    folder starts with every file of the old one that it does not own (a user's notes,
+    another stage's results), hard-linked where possible; the writer's own files from
+    before are left out, so stale ones disappear with the swap. On any exception, Ctrl-C
+    included, the new folder is removed and ``target`` is as it was.
+    """
+    target = Path(target)
+    if target.exists() and not target.is_dir():
+        from peac.errors import PeacError
+
+        raise PeacError("exists and is not a folder", path=target)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    stage = Path(tempfile.mkdtemp(prefix=f".{target.name}.new-", dir=target.parent))
+    try:
+        os.chmod(stage, (target.stat().st_mode & 0o7777) if target.is_dir() else 0o777 & ~_UMASK)
+        if target.is_dir():
+            _carry_over(target, stage, owned)
+        yield stage
+        swap_folder(stage, target)
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+
+
+def _carry_over(old: Path, new: Path, owned: Callable[[str], bool]) -> None:
+    for folder, dirs, files in os.walk(old):
+        here = Path(folder)
+        rel = here.relative_to(old)
+        for name in sorted(dirs + files):
+            src, dst = here / name, new / rel / name
+            key = (rel / name).as_posix()
+            if src.is_symlink():
+                if not owned(key):
+                    os.symlink(os.readlink(src), dst)
+            elif src.is_dir():
+                dst.mkdir()
+                shutil.copystat(src, dst)
+            elif not owned(key):
+                try:
+                    os.link(src, dst)  # the writer replaces files by rename, never in place
+                except OSError:
+                    shutil.copy2(src, dst)
+        dirs[:] = [d for d in dirs if not (here / d).is_symlink()]
+
+
+def swap_folder(new: str | os.PathLike, target: str | os.PathLike) -> None:
+    """Rename the folder ``new`` to ``target``, replacing a previous ``target`` only once ``new`` is in place."""
+    new, target = Path(new), Path(target)
+    if not target.exists():
+        os.rename(new, target)
+        return
+    old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old-", dir=target.parent))
+    os.rmdir(old)
+    os.rename(target, old)
+    try:
+        os.rename(new, target)
+    except BaseException:
+        os.rename(old, target)
+        raise
+    with contextlib.suppress(OSError):
+        shutil.rmtree(old)
 
 
 def fsync(path: str | os.PathLike) -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import fnmatch
 import json
 from pathlib import Path
 
@@ -16,6 +17,18 @@ LIGHT_CSV = "accuracy_vs_light.csv"
 SWEEP_CSV = "fig7_sweep.csv"
 SWEEP_FOLDS_CSV = "fig7_sweep_folds.csv"
 FIGURES_DIR = "figures"
+
+# The files of a report folder that `peac eval` writes, and so replaces or removes;
+# everything else in the folder (a user's files, `peac sweep`'s) is carried over.
+EVAL_OWNED = (
+    TABLE1_CSV, TABLE1_MD, PER_INSTANCE_CSV, RESULTS_FILE, REPORT_MD, FIG6_CSV, LIGHT_CSV,
+    f"{WEIGHTS_DIR}/scenario*_instance*.csv",
+    f"{FIGURES_DIR}/weights_scenario*.png", f"{FIGURES_DIR}/fig6_modalities.png", f"{FIGURES_DIR}/accuracy_vs_light.png",
+)
+
+
+def eval_owns(relative_path: str) -> bool:
+    return any(fnmatch.fnmatchcase(relative_path, pattern) for pattern in EVAL_OWNED)
 
 
 def read_results(report_dir: str | Path) -> dict | None:

@@ -12,18 +12,18 @@ REPORT/ receives (all CSVs and JSON byte-identical for the same run and cache):
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
-from peac.atomic import write_json, write_text
+from peac.atomic import staged_folder, write_json, write_text
 from peac.errors import PeacError
 from peac.evaluate import metrics
 from peac.evaluate.figures import redraw
-from peac.evaluate.names import FIG6_CSV, LIGHT_CSV, PER_INSTANCE_CSV, RESULTS_FILE, TABLE1_CSV, TABLE1_MD, WEIGHTS_DIR
+from peac.evaluate.names import FIG6_CSV, LIGHT_CSV, PER_INSTANCE_CSV, RESULTS_FILE, TABLE1_CSV, TABLE1_MD, WEIGHTS_DIR, eval_owns
 from peac.evaluate.report import render_report
 from peac.evaluate.tables import SCENARIOS, TABLE1_CAPTION, table1, table1_markdown, write_csv
 from peac.experiment.data import MethodInputs, cached_instances, resolve_cache_dir
@@ -46,6 +46,21 @@ def weights_csv_name(scenario: int, instance: int) -> str:
 
 
 def evaluate(
+    run: str | Path,
+    cache: str | Path,
+    out: str | Path,
+    yolo_weights: str | Path | None = None,
+    progress: bool = True,
+) -> EvalResult:
+    """Write the report of ``run`` into ``out``: built in a folder beside it, then swapped in whole,
+    so an interrupted eval leaves the previous report as it was; only the report's own files
+    (``EVAL_OWNED``) are replaced, anything else in ``out`` is kept."""
+    with staged_folder(out, owned=eval_owns) as stage:
+        result = _evaluate_into(run, cache, stage, yolo_weights, progress)
+    return replace(result, report_dir=Path(out))
+
+
+def _evaluate_into(
     run: str | Path,
     cache: str | Path,
     out: str | Path,
@@ -81,8 +96,6 @@ def evaluate(
     weights_model = getattr(methods.get(weights_name), "model_", None)
     inputs = MethodInputs(cache_root=Path(cache_dir).parent)
 
-    for old in (out / WEIGHTS_DIR).glob("scenario*_instance*.csv"):
-        old.unlink()  # weights of an earlier eval must not be drawn as this one's
     per_instance, frames_by_method = [], {name: [] for name in methods}
     weight_files = []
     with progress_bar(progress, "evaluating", total=len(split.test)) as bar:
@@ -126,8 +139,6 @@ def evaluate(
     fig6 = _fig6_table(methods.get(weights_name))
     if fig6 is not None:
         write_csv(out / FIG6_CSV, fig6)
-    else:
-        (out / FIG6_CSV).unlink(missing_ok=True)
 
     results = {
         "source": info.get("source", "unknown"),

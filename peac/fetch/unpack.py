@@ -11,7 +11,6 @@ a previous good root survives any failure.
 
 from __future__ import annotations
 
-import contextlib
 import errno
 import lzma
 import os
@@ -24,6 +23,7 @@ import zipfile
 import zlib
 from pathlib import Path
 
+from peac.atomic import swap_folder
 from peac.dataset import DatasetInfo, write_dataset_info
 from peac.errors import PeacError
 from peac.layout import Layout
@@ -317,23 +317,7 @@ def unpack_into_place(
         _links_stay_inside(content, archives)
         if dataset is not None and not (content / "dataset.toml").exists():
             write_dataset_info(content, dataset)
-        _swap_into_place(content, root)
+        swap_folder(content, root)
     finally:
         shutil.rmtree(work, ignore_errors=True)
     return root
-
-
-def _swap_into_place(new: Path, root: Path) -> None:
-    if not root.exists():
-        os.rename(new, root)
-        return
-    old = Path(tempfile.mkdtemp(prefix=f".{root.name}.old-", dir=root.parent))
-    os.rmdir(old)
-    os.rename(root, old)
-    try:
-        os.rename(new, root)
-    except BaseException:
-        os.rename(old, root)
-        raise
-    with contextlib.suppress(OSError):
-        shutil.rmtree(old)
