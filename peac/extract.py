@@ -47,6 +47,7 @@ from peac.index import instance_index, read_color, read_depth
 from peac.layout import Layout
 from peac.boxes import box_iou
 from peac.proposals import ProposalGenerator, proposal_recall
+from peac.scheduler import check_scheduler_address
 
 ExtractorFactory = Callable[[dict], Any]
 
@@ -183,6 +184,8 @@ def extract(
         raise PeacError("dataset root is not a folder", path=root)
     if jobs < 1:
         raise PeacError(f"--jobs must be at least 1, not {jobs}", path=root)
+    if scheduler:
+        check_scheduler_address(scheduler)
     layout = layout if isinstance(layout, Layout) else Layout.load(layout)
     info = read_dataset_info(root)
     source = str(feature_config_path or "configs/features.toml")
@@ -479,7 +482,7 @@ def _run_dask(todo: list[InstanceJob], scheduler: str, advance) -> list[Instance
 
     try:
         client = Client(scheduler, timeout="10s", set_as_default=False)
-    except (OSError, TimeoutError) as exc:
+    except (OSError, TimeoutError, ValueError) as exc:
         raise PeacError(f"cannot reach the Dask scheduler ({exc})", path=scheduler) from None
     try:
         name = f"peac-extract-{uuid.uuid4().hex}"
