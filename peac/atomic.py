@@ -9,6 +9,7 @@ old one and swapped in whole (``staged_folder``, ``swap_folder``).
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import os
 import shutil
@@ -31,6 +32,12 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
         # mkstemp makes the file private (0600); give it the mode a plain open() would.
         os.chmod(tmp_path, 0o666 & ~_UMASK)
         os.replace(tmp_path, target)
+    except OSError as exc:
+        if exc.errno in _FULL:  # raised by write() or fsync(), which name no file
+            from peac.errors import PeacError
+
+            raise PeacError(f"cannot write it: {_FULL[exc.errno]}", path=target) from None
+        raise
     finally:
         with contextlib.suppress(FileNotFoundError):
             tmp_path.unlink()
@@ -91,10 +98,10 @@ def staged_folder(target: str | os.PathLike, owned: Callable[[str], bool]) -> It
     before are left out, so stale ones disappear with the swap. On any exception, Ctrl-C
     included, the new folder is removed and ``target`` is as it was.
     """
+    from peac.errors import PeacError
+
     target = Path(target)
     if target.exists() and not target.is_dir():
-        from peac.errors import PeacError
-
         raise PeacError("exists and is not a folder", path=target)
     target.parent.mkdir(parents=True, exist_ok=True)
     stage = Path(tempfile.mkdtemp(prefix=f".{target.name}.new-", dir=target.parent))
@@ -104,6 +111,12 @@ def staged_folder(target: str | os.PathLike, owned: Callable[[str], bool]) -> It
             _carry_over(target, stage, owned)
         yield stage
         swap_folder(stage, target)
+    except PeacError as exc:
+        text = str(exc)
+        if not text.startswith(str(stage)):
+            raise
+        # name the file by where it was going, not by the hidden folder it was built in
+        raise PeacError(str(target) + text[len(str(stage)):], exit_code=exc.exit_code) from None
     finally:
         shutil.rmtree(stage, ignore_errors=True)
 
@@ -161,6 +174,8 @@ def _read_umask() -> int:
     os.umask(mask)
     return mask
 
+
+_FULL = {errno.ENOSPC: "no space left on the device", errno.EDQUOT: "disk quota exceeded"}
 
 # Read once: os.umask can only be read by setting it, which is not thread-safe.
 _UMASK = _read_umask()
