@@ -56,6 +56,21 @@ class MethodData:
     index: pd.DataFrame | None = None
 
 
+def value_type_problem(value: Any, default: Any) -> str | None:
+    """Why ``value`` cannot stand where ``default`` does (a TOML value, so no quiet casts), or None."""
+    if isinstance(default, bool):
+        return None if isinstance(value, bool) else f"must be true or false, not {value!r}"
+    if isinstance(default, int):
+        return None if isinstance(value, int) and not isinstance(value, bool) else f"must be an integer, not {value!r}"
+    if isinstance(default, float):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            return f"must be a number, not {value!r}"
+        return None if np.isfinite(value) else f"must be a finite number, not {value!r}"
+    if isinstance(default, str):
+        return None if isinstance(value, str) else f"must be a string, not {value!r}"
+    return None
+
+
 class Method:
     """Base class of every method. Subclasses set the class variables and implement
     ``fit``, ``score`` and the two state hooks ``_state`` / ``_set_state``."""
@@ -80,6 +95,27 @@ class Method:
         self.modalities_: list[tuple[str, str, int]] = []
         self.log_: dict[str, Any] = {}
         self.fitted_ = False
+
+    @classmethod
+    def check_params(cls, params: dict[str, Any]) -> None:
+        """Refuse unknown parameters, values of another type than the default's, and values
+        the method cannot use (``_param_problem``): a one-line PeacError naming [methods.NAME]."""
+        unknown = sorted(set(params) - set(cls.defaults))
+        if unknown:
+            known = ", ".join(sorted(cls.defaults)) or "none"
+            raise PeacError(f"[methods.{cls.name}]: unknown parameter(s) {', '.join(unknown)} (known: {known})")
+        for key, value in params.items():
+            problem = value_type_problem(value, cls.defaults[key])
+            if problem:
+                raise PeacError(f"[methods.{cls.name}]: {key} {problem}")
+        problem = cls._param_problem({**cls.defaults, **params})
+        if problem:
+            raise PeacError(f"[methods.{cls.name}]: {problem}")
+
+    @classmethod
+    def _param_problem(cls, params: dict[str, Any]) -> str | None:
+        """What is wrong with a whole set of parameters of the right types, or None."""
+        return None
 
     # --- description ----------------------------------------------------------------
     @classmethod

@@ -35,6 +35,17 @@ class RuleFiveMethod(Method):
         return ROPA(alpha=float(p["alpha"]), beta=float(p["beta"]), tol=float(p["tol"]),
                     max_iter=int(p["max_iter"]), calibrate=self.calibrate)
 
+    @classmethod
+    def _param_problem(cls, params) -> str | None:
+        from ropa import ROPA
+
+        p = params
+        try:  # ROPA's own rule, so the two never disagree
+            ROPA(alpha=float(p["alpha"]), beta=float(p["beta"]), tol=float(p["tol"]), max_iter=int(p["max_iter"]))._check_params()
+        except ValueError as exc:
+            return str(exc)
+        return None
+
     def _fit(self, data: MethodData) -> None:
         X, layout = select_modalities(data.features, self.modalities)
         fs = data.features

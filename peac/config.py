@@ -28,6 +28,8 @@ def load_toml(path: str | Path) -> dict[str, Any]:
         raise PeacError("config file not found", path=p) from None
     except tomllib.TOMLDecodeError as exc:
         raise PeacError(f"not valid TOML ({exc})", path=p) from None
+    except UnicodeDecodeError as exc:
+        raise PeacError(f"not valid UTF-8 (byte {exc.start}: {exc.reason})", path=p) from None
     except OSError as exc:
         raise PeacError(f"cannot read ({exc.strerror})", path=p) from None
 

@@ -44,14 +44,40 @@ def load_experiment_config(path: str | Path | None = None, overrides: Iterable[s
     """The shipped ``configs/experiment.toml`` merged with the user's file and ``--set`` items.
 
     A user's file only needs the values it changes; everything else keeps its default.
+    The file and each ``--set`` item are checked as they are merged in (unknown tables and
+    keys, types, ranges), so an error names the one that caused it.
     """
-    cfg = load_config("experiment")
-    if path is not None:
-        cfg = merge(cfg, load_config("experiment", path))
-    for item in overrides:
-        cfg = merge(cfg, parse_override(item))
-    Protocol.from_config(cfg, source=str(path or default_config_path("experiment")))
+    from peac.experiment.config_check import check_layer, check_methods, check_report
+
+    shipped = load_config("experiment")
+    layers = [(load_config("experiment", path), str(path))] if path is not None else []
+    layers += [(parse_override(item), f"--set {item}") for item in overrides]
+    cfg = shipped
+    for layer, source in layers:
+        check_layer(layer, shipped, source)
+        cfg = merge(cfg, layer)
+        Protocol.from_config(cfg, source=source)
+        check_report(cfg, source)
+        check_methods(layer, cfg, source)
+    if not layers:
+        Protocol.from_config(cfg, source=str(default_config_path("experiment")))
     return cfg
+
+
+def _integer(table: dict, key: str, default: int, where: str) -> int:
+    value = table.get(key, default)
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ValueError(f"{where}.{key} must be an integer, not {value!r}")
+    return value
+
+
+def _number(table: dict, key: str, default: float, where: str) -> float:
+    value = table.get(key, default)
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"{where}.{key} must be a number, not {value!r}")
+    if not np.isfinite(value):
+        raise ValueError(f"{where}.{key} must be a finite number, not {value!r}")
+    return float(value)
 
 
 @dataclass(frozen=True)
@@ -71,21 +97,24 @@ class Protocol:
     def from_config(cls, cfg: dict[str, Any], source: str = "experiment config") -> "Protocol":
         p, m = cfg.get("protocol", {}), cfg.get("metrics", {})
         d = cls()
+        if not isinstance(p.get("test_scenarios", []), list):
+            raise PeacError(f"protocol.test_scenarios must be a list of integers, not {p['test_scenarios']!r}", path=source)
         try:
             out = cls(
-                train_scenario=int(p.get("train_scenario", d.train_scenario)),
-                train_frames=int(p.get("train_frames", d.train_frames)),
-                held_out=int(p.get("held_out", d.held_out)),
-                test_scenarios=tuple(int(s) for s in p.get("test_scenarios", d.test_scenarios)),
-                iou_threshold=float(m.get("iou_threshold", d.iou_threshold)),
-                bootstrap_samples=int(m.get("bootstrap_samples", d.bootstrap_samples)),
-                confidence=float(m.get("confidence", d.confidence)),
-                seed=int(m.get("seed", d.seed)),
-                max_gap_s=float(m.get("max_gap_s", d.max_gap_s)),
-                light_bins=int(m.get("light_bins", d.light_bins)),
+                train_scenario=_integer(p, "train_scenario", d.train_scenario, "protocol"),
+                train_frames=_integer(p, "train_frames", d.train_frames, "protocol"),
+                held_out=_integer(p, "held_out", d.held_out, "protocol"),
+                test_scenarios=tuple(_integer({"test_scenarios": s}, "test_scenarios", 0, "protocol")
+                                     for s in p.get("test_scenarios", d.test_scenarios)),
+                iou_threshold=_number(m, "iou_threshold", d.iou_threshold, "metrics"),
+                bootstrap_samples=_integer(m, "bootstrap_samples", d.bootstrap_samples, "metrics"),
+                confidence=_number(m, "confidence", d.confidence, "metrics"),
+                seed=_integer(m, "seed", d.seed, "metrics"),
+                max_gap_s=_number(m, "max_gap_s", d.max_gap_s, "metrics"),
+                light_bins=_integer(m, "light_bins", d.light_bins, "metrics"),
             )
-        except (TypeError, ValueError) as exc:
-            raise PeacError(f"bad value in [protocol] or [metrics] ({exc})", path=source) from None
+        except ValueError as exc:
+            raise PeacError(str(exc), path=source) from None
         checks = [
             (out.train_frames >= 1, "protocol.train_frames must be at least 1"),
             (out.held_out >= 1, "protocol.held_out must be at least 1"),
