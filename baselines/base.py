@@ -31,6 +31,7 @@ import pandas as pd
 
 from peac.atomic import atomic_path, read_json, write_json
 from peac.errors import PeacError
+from peac.npz import check_arrays, read_npz  # noqa: F401  (read_npz: also for methods' own files)
 
 if TYPE_CHECKING:  # the cache module is only needed for the type
     from peac.cache import FeatureSet
@@ -141,7 +142,11 @@ class Method:
         # refuse a cache without the needed blocks before any work
         self.modalities_ = select_modalities(data.features, self.modalities)[1] if self.modalities else []
         start = time.perf_counter()
-        self._fit(data)
+        try:
+            self._fit(data)
+        except ValueError as exc:  # a degenerate training set (one class, constant rows): the estimator's words
+            where = data.features.meta.get("cache_dir") if isinstance(data.features.meta, dict) else None
+            raise PeacError(f"method {self.name} cannot be trained on this training set ({exc})", path=where) from None
         self.log_["fit_seconds"] = time.perf_counter() - start
         self.log_["train_rows"] = int(len(data.features.y))
         self.config_hash_ = None if self.pretrained else data.features.config_hash
@@ -206,7 +211,10 @@ class Method:
         method.modalities_ = [tuple(m) for m in meta.get("modalities", [])]
         method.log_ = dict(meta.get("training_log", {}))
         arrays = read_npz(folder / ARRAYS_FILE) if (folder / ARRAYS_FILE).is_file() else {}
-        method._set_state(arrays, meta.get("state", {}), folder)
+        try:
+            method._set_state(arrays, meta.get("state", {}), folder)
+        except (KeyError, TypeError, ValueError) as exc:  # what the method's own checks did not foresee
+            raise PeacError(f"inconsistent saved method ({type(exc).__name__}: {exc})", path=folder / METHOD_FILE) from None
         method.fitted_ = True
         return method
 
@@ -265,14 +273,6 @@ def write_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
                 info = zipfile.ZipInfo(f"{key}.npy", date_time=(1980, 1, 1, 0, 0, 0))
                 info.compress_type = zipfile.ZIP_DEFLATED
                 zf.writestr(info, buf.getvalue())
-
-
-def read_npz(path: Path) -> dict[str, np.ndarray]:
-    try:
-        with np.load(path, allow_pickle=False) as npz:
-            return {k: npz[k] for k in npz.files}
-    except (OSError, ValueError, zipfile.BadZipFile) as exc:
-        raise PeacError(f"not a readable array file ({exc})", path=path) from None
 
 
 def read_method_json(folder: Path) -> dict:

@@ -32,7 +32,8 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
-from baselines.base import Method, MethodData
+from baselines.base import ARRAYS_FILE, Method, MethodData, check_arrays
+from peac.errors import PeacError
 from baselines.registry import register
 from peac.crops import read_crops
 
@@ -280,6 +281,12 @@ class MCNNMethod(Method):
         import torch
 
         net = _build(self._size, int(self.params["width"]))
+        # write_npz stores a 0-d tensor (a BatchNorm counter) as shape (1,)
+        expected = {k: tuple(v.shape) or (1,) for k, v in net.state_dict().items()}
+        extra = sorted(set(arrays) - set(expected))
+        if extra:
+            raise PeacError(f"arrays {', '.join(extra)} are not weights of this network", path=folder / ARRAYS_FILE)
+        check_arrays(arrays, expected, folder / ARRAYS_FILE)
         net.load_state_dict({k: torch.from_numpy(np.array(v)) for k, v in arrays.items()})
         net.eval()
         self.net_ = net

@@ -25,7 +25,7 @@ import numpy as np
 import scipy.linalg
 from tqdm import tqdm
 
-from baselines.base import Method, MethodData, select_modalities
+from baselines.base import ARRAYS_FILE, Method, MethodData, check_arrays, select_modalities
 from baselines.registry import register
 
 EPS = 1e-10       # norm floor, so a group driven to zero does not divide by zero
@@ -307,6 +307,8 @@ class SRALMethod(Method):
         return {"W": self.W_, "b": self.b_}, {}
 
     def _set_state(self, arrays, state, folder) -> None:
+        d = sum(int(m[2]) for m in self.modalities_)
+        check_arrays(arrays, {"W": (d, "classes"), "b": ("classes",)}, folder / ARRAYS_FILE)
         self.W_, self.b_ = arrays["W"], arrays["b"]
         starts = np.cumsum([0] + [int(m[2]) for m in self.modalities_])
         self.blocks_ = [slice(int(a), int(z)) for a, z in zip(starts[:-1], starts[1:])]

@@ -16,6 +16,7 @@ import numpy as np
 
 from peac.atomic import atomic_open
 from peac.errors import PeacError
+from peac.npz import check_arrays, read_npz
 from ropa.groups import GroupLayout
 
 FORMAT = "ropa-model/1"
@@ -67,18 +68,18 @@ def save_model(model, path, extra_meta: dict | None = None) -> Path:
 
 def load_model(cls, path):
     target = model_path(path)
+    if not target.exists():
+        raise PeacError("no saved ROPA model here", path=target)
+    z = read_npz(target)
+    missing = [k for k in ARRAYS + ("meta",) if k not in z]
+    if missing:
+        raise PeacError(f"not a ROPA model (missing {', '.join(missing)})", path=target)
+    arrays = {k: z[k] for k in ARRAYS}
     try:
-        with np.load(target, allow_pickle=False) as z:
-            missing = [k for k in ARRAYS + ("meta",) if k not in z.files]
-            if missing:
-                raise PeacError(f"not a ROPA model (missing {', '.join(missing)})", path=target)
-            arrays = {k: np.asarray(z[k]) for k in ARRAYS}
-            meta = json.loads(bytes(z["meta"]).decode("utf-8"))
-    except FileNotFoundError:
-        raise PeacError("no saved ROPA model here", path=target) from None
-    except (zipfile.BadZipFile, OSError, ValueError, UnicodeDecodeError) as exc:
-        if isinstance(exc, PeacError):
-            raise
+        if z["meta"].dtype != np.uint8:
+            raise ValueError(f"meta is {z['meta'].dtype}, not bytes")
+        meta = json.loads(bytes(z["meta"]).decode("utf-8"))
+    except (ValueError, UnicodeDecodeError) as exc:
         raise PeacError(f"not a readable ROPA model ({type(exc).__name__}: {exc})", path=target) from None
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         raise PeacError(f"model format {meta.get('format') if isinstance(meta, dict) else None!r}, this peac reads {FORMAT}",
@@ -89,10 +90,8 @@ def load_model(cls, path):
     except (KeyError, TypeError, ValueError) as exc:
         raise PeacError(f"inconsistent model metadata ({exc})", path=target) from None
     d, c, s = layout.d, int(meta["n_classes"]), int(meta["n_context"])
-    expect = {"W": (d, c), "b": (c,), "V": (s, d)}
-    for name, shape in expect.items():
-        if arrays[name].shape != shape:
-            raise PeacError(f"array {name} has shape {arrays[name].shape}, the metadata says {shape}", path=target)
+    check_arrays(arrays, {"W": (d, c), "b": (c,), "V": (s, d)}, target)
+    check_arrays(arrays, {"objective": (None,), "objective_W": (None,), "objective_V": (None,)}, target, finite=False)
     model.modalities_ = layout.as_list()
     model.sensors_ = list(layout.sensors)
     model.layout_ = layout

@@ -90,6 +90,31 @@ def test_fit_score_deterministic_and_round_trip(tiny, tmp_path):
     np.testing.assert_array_equal(loaded.score(test), scores)
 
 
+
+def test_tampered_weights_are_one_line(tiny, tmp_path):
+    import io
+
+    from peac.errors import PeacError
+
+    train, _ = tiny
+    get_method("mCNN")(**TINY).fit(train).save(tmp_path / "m")
+    path = tmp_path / "m" / "arrays.npz"
+    with np.load(path) as z:
+        arrays = {k: z[k] for k in z.files}
+    name = sorted(k for k in arrays if arrays[k].ndim == 4)[0]  # a convolution kernel
+    for change, message in [
+        (lambda a: {**a, name: a[name][:1]}, rf"array {name} has shape \(1,"),
+        (lambda a: {**a, name: np.full(a[name].shape, np.nan, np.float32)}, rf"array {name} holds NaN"),
+        (lambda a: {**a, "extra.weight": np.zeros(3)}, r"arrays extra.weight are not weights of this network"),
+        (lambda a: {k: v for k, v in a.items() if k != name}, rf"missing array {name}"),
+    ]:
+        buf = io.BytesIO()
+        np.savez(buf, **change(arrays))
+        path.write_bytes(buf.getvalue())
+        with pytest.raises(PeacError, match=message) as err:
+            load_method(tmp_path / "m")
+        assert str(err.value).startswith(str(path))
+
 def test_negatives_are_subsampled():
     method = get_method("mCNN")(neg_per_pos=3, max_train_rows=100)
     y = np.zeros(1000, np.int64)
