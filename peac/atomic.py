@@ -101,6 +101,8 @@ def staged_folder(target: str | os.PathLike, owned: Callable[[str], bool]) -> It
     from peac.errors import PeacError
 
     target = Path(target)
+    if target.is_symlink():  # swap the folder it points to, and keep the link
+        target = Path(os.path.realpath(target))
     if target.exists() and not target.is_dir():
         raise PeacError("exists and is not a folder", path=target)
     target.parent.mkdir(parents=True, exist_ok=True)

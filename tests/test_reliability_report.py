@@ -107,3 +107,15 @@ def test_a_failing_eval_touches_nothing(tmp_path, run):
         evaluate(tmp_path / "no-run", run[1], out, progress=False)
     assert _snapshot(out) == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["cache", "report", "run"]
+
+
+def test_a_report_folder_reached_through_a_link_keeps_its_link(tmp_path, run):
+    real = tmp_path / "elsewhere" / "report"
+    real.mkdir(parents=True)
+    (real / "notes.txt").write_text("mine")
+    (tmp_path / "report").symlink_to(real)
+    evaluate(*run, tmp_path / "report", progress=False)
+    evaluate(*run, tmp_path / "report", progress=False)
+    assert (tmp_path / "report").is_symlink() and (real / "table1.csv").is_file()
+    assert (real / "notes.txt").read_text() == "mine"
+    assert sorted(p.name for p in (tmp_path / "elsewhere").iterdir()) == ["report"]
