@@ -1,8 +1,7 @@
-"""Entry point of the ``peac`` console script.
+"""Entry point of the ``peac`` console script; importing it registers every command.
 
-Kept light on purpose: the toolkit's imports take a second or two, and a Ctrl-C in
-that second must end like one anywhere else (one line, exit code 130), so they happen
-inside ``main``.
+The toolkit's imports take a second or two, and a Ctrl-C in that second must end like
+one anywhere else (one line, exit code 130), so they are guarded here.
 """
 
 from __future__ import annotations
@@ -21,16 +20,6 @@ def load_commands() -> None:
 
     for mod in sorted(pkgutil.iter_modules(cli.commands.__path__), key=lambda m: m.name):
         importlib.import_module(f"cli.commands.{mod.name}")
-
-
-def __getattr__(name: str):
-    """``cli.main.app``: the typer app with every command registered."""
-    if name == "app":
-        from cli.app import app
-
-        load_commands()
-        return app
-    raise AttributeError(name)
 
 
 class _Interrupts:
@@ -52,9 +41,18 @@ def _interrupted() -> None:
     sys.exit(130)
 
 
+_interrupts = _Interrupts()
+sys.unraisablehook = _interrupts.hook
+try:
+    from cli.app import app  # noqa: F401  (``from cli.main import app``: every command registered)
+
+    load_commands()
+except KeyboardInterrupt:
+    _interrupted()
+
+
 def main() -> None:
-    interrupts = _Interrupts()
-    sys.unraisablehook = interrupts.hook
+    interrupts = _interrupts
     try:
         load_commands()
         from cli.app import app, interrupt_reported
