@@ -31,6 +31,7 @@ import pandas as pd
 
 from peac.atomic import atomic_path, read_json, write_json
 from peac.errors import PeacError
+from peac.npz import check_arrays, read_npz  # noqa: F401  (read_npz: also for methods' own files)
 
 if TYPE_CHECKING:  # the cache module is only needed for the type
     from peac.cache import FeatureSet
@@ -70,6 +71,21 @@ class SensorWeights:
     calibration: np.ndarray | None = None
 
 
+def value_type_problem(value: Any, default: Any) -> str | None:
+    """Why ``value`` cannot stand where ``default`` does (a TOML value, so no quiet casts), or None."""
+    if isinstance(default, bool):
+        return None if isinstance(value, bool) else f"must be true or false, not {value!r}"
+    if isinstance(default, int):
+        return None if isinstance(value, int) and not isinstance(value, bool) else f"must be an integer, not {value!r}"
+    if isinstance(default, float):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            return f"must be a number, not {value!r}"
+        return None if np.isfinite(value) else f"must be a finite number, not {value!r}"
+    if isinstance(default, str):
+        return None if isinstance(value, str) else f"must be a string, not {value!r}"
+    return None
+
+
 class Method:
     """Base class of every method. Subclasses set the class variables and implement
     ``fit``, ``score`` and the two state hooks ``_state`` / ``_set_state``."""
@@ -95,6 +111,27 @@ class Method:
         self.log_: dict[str, Any] = {}
         self.fitted_ = False
 
+    @classmethod
+    def check_params(cls, params: dict[str, Any]) -> None:
+        """Refuse unknown parameters, values of another type than the default's, and values
+        the method cannot use (``_param_problem``): a one-line PeacError naming [methods.NAME]."""
+        unknown = sorted(set(params) - set(cls.defaults))
+        if unknown:
+            known = ", ".join(sorted(cls.defaults)) or "none"
+            raise PeacError(f"[methods.{cls.name}]: unknown parameter(s) {', '.join(unknown)} (known: {known})")
+        for key, value in params.items():
+            problem = value_type_problem(value, cls.defaults[key])
+            if problem:
+                raise PeacError(f"[methods.{cls.name}]: {key} {problem}")
+        problem = cls._param_problem({**cls.defaults, **params})
+        if problem:
+            raise PeacError(f"[methods.{cls.name}]: {problem}")
+
+    @classmethod
+    def _param_problem(cls, params: dict[str, Any]) -> str | None:
+        """What is wrong with a whole set of parameters of the right types, or None."""
+        return None
+
     # --- description ----------------------------------------------------------------
     @classmethod
     def availability(cls, params: dict | None = None) -> str | None:
@@ -119,7 +156,11 @@ class Method:
         # refuse a cache without the needed blocks before any work
         self.modalities_ = select_modalities(data.features, self.modalities)[1] if self.modalities else []
         start = time.perf_counter()
-        self._fit(data)
+        try:
+            self._fit(data)
+        except ValueError as exc:  # a degenerate training set (one class, constant rows): the estimator's words
+            where = data.features.meta.get("cache_dir") if isinstance(data.features.meta, dict) else None
+            raise PeacError(f"method {self.name} cannot be trained on this training set ({exc})", path=where) from None
         self.log_["fit_seconds"] = time.perf_counter() - start
         self.log_["train_rows"] = int(len(data.features.y))
         self.config_hash_ = None if self.pretrained else data.features.config_hash
@@ -190,7 +231,10 @@ class Method:
         method.modalities_ = [tuple(m) for m in meta.get("modalities", [])]
         method.log_ = dict(meta.get("training_log", {}))
         arrays = read_npz(folder / ARRAYS_FILE) if (folder / ARRAYS_FILE).is_file() else {}
-        method._set_state(arrays, meta.get("state", {}), folder)
+        try:
+            method._set_state(arrays, meta.get("state", {}), folder)
+        except (KeyError, TypeError, ValueError) as exc:  # what the method's own checks did not foresee
+            raise PeacError(f"inconsistent saved method ({type(exc).__name__}: {exc})", path=folder / METHOD_FILE) from None
         method.fitted_ = True
         return method
 
@@ -249,14 +293,6 @@ def write_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
                 info = zipfile.ZipInfo(f"{key}.npy", date_time=(1980, 1, 1, 0, 0, 0))
                 info.compress_type = zipfile.ZIP_DEFLATED
                 zf.writestr(info, buf.getvalue())
-
-
-def read_npz(path: Path) -> dict[str, np.ndarray]:
-    try:
-        with np.load(path, allow_pickle=False) as npz:
-            return {k: npz[k] for k in npz.files}
-    except (OSError, ValueError, zipfile.BadZipFile) as exc:
-        raise PeacError(f"not a readable array file ({exc})", path=path) from None
 
 
 def read_method_json(folder: Path) -> dict:

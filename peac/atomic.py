@@ -2,16 +2,20 @@
 
 Every stage writes to a temporary file in the target's folder and renames it into
 place, so an interrupted run (even ``kill -9``) never leaves a half-written file.
+A folder of files that belong together (a report, a dataset root) is built beside the
+old one and swapped in whole (``staged_folder``, ``swap_folder``).
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import os
+import shutil
 import tempfile
 from pathlib import Path
-from typing import IO, Iterator
+from typing import IO, Callable, Iterator
 
 
 @contextlib.contextmanager
@@ -28,6 +32,12 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
         # mkstemp makes the file private (0600); give it the mode a plain open() would.
         os.chmod(tmp_path, 0o666 & ~_UMASK)
         os.replace(tmp_path, target)
+    except OSError as exc:
+        if exc.errno in _FULL:  # raised by write() or fsync(), which name no file
+            from peac.errors import PeacError
+
+            raise PeacError(f"cannot write it: {_FULL[exc.errno]}", path=target) from None
+        raise
     finally:
         with contextlib.suppress(FileNotFoundError):
             tmp_path.unlink()
@@ -78,6 +88,80 @@ def read_json(path: str | os.PathLike, missing: str, where: str | os.PathLike | 
         raise PeacError(f"not valid JSON ({exc})", path=p) from None
 
 
+@contextlib.contextmanager
+def staged_folder(target: str | os.PathLike, owned: Callable[[str], bool]) -> Iterator[Path]:
+    """Yield a new folder beside ``target`` to build its next version in; swap it in whole on success.
+
+    ``owned(relative_posix_path)`` says which files of ``target`` the writer owns. The new
+    folder starts with every file of the old one that it does not own (a user's notes,
+    another stage's results), hard-linked where possible; the writer's own files from
+    before are left out, so stale ones disappear with the swap. On any exception, Ctrl-C
+    included, the new folder is removed and ``target`` is as it was.
+    """
+    from peac.errors import PeacError
+
+    target = Path(target)
+    if target.is_symlink():  # swap the folder it points to, and keep the link
+        target = Path(os.path.realpath(target))
+    if target.exists() and not target.is_dir():
+        raise PeacError("exists and is not a folder", path=target)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    stage = Path(tempfile.mkdtemp(prefix=f".{target.name}.new-", dir=target.parent))
+    try:
+        os.chmod(stage, (target.stat().st_mode & 0o7777) if target.is_dir() else 0o777 & ~_UMASK)
+        if target.is_dir():
+            _carry_over(target, stage, owned)
+        yield stage
+        swap_folder(stage, target)
+    except PeacError as exc:
+        text = str(exc)
+        if not text.startswith(str(stage)):
+            raise
+        # name the file by where it was going, not by the hidden folder it was built in
+        raise PeacError(str(target) + text[len(str(stage)):], exit_code=exc.exit_code) from None
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+
+
+def _carry_over(old: Path, new: Path, owned: Callable[[str], bool]) -> None:
+    for folder, dirs, files in os.walk(old):
+        here = Path(folder)
+        rel = here.relative_to(old)
+        for name in sorted(dirs + files):
+            src, dst = here / name, new / rel / name
+            key = (rel / name).as_posix()
+            if src.is_symlink():
+                if not owned(key):
+                    os.symlink(os.readlink(src), dst)
+            elif src.is_dir():
+                dst.mkdir()
+                shutil.copystat(src, dst)
+            elif not owned(key):
+                try:
+                    os.link(src, dst)  # the writer replaces files by rename, never in place
+                except OSError:
+                    shutil.copy2(src, dst)
+        dirs[:] = [d for d in dirs if not (here / d).is_symlink()]
+
+
+def swap_folder(new: str | os.PathLike, target: str | os.PathLike) -> None:
+    """Rename the folder ``new`` to ``target``, replacing a previous ``target`` only once ``new`` is in place."""
+    new, target = Path(new), Path(target)
+    if not target.exists():
+        os.rename(new, target)
+        return
+    old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old-", dir=target.parent))
+    os.rmdir(old)
+    os.rename(target, old)
+    try:
+        os.rename(new, target)
+    except BaseException:
+        os.rename(old, target)
+        raise
+    with contextlib.suppress(OSError):
+        shutil.rmtree(old)
+
+
 def fsync(path: str | os.PathLike) -> None:
     """Flush a file's content to disk before it is renamed into place."""
     fd = os.open(path, os.O_RDONLY)
@@ -92,6 +176,8 @@ def _read_umask() -> int:
     os.umask(mask)
     return mask
 
+
+_FULL = {errno.ENOSPC: "no space left on the device", errno.EDQUOT: "disk quota exceeded"}
 
 # Read once: os.umask can only be read by setting it, which is not thread-safe.
 _UMASK = _read_umask()
