@@ -3,8 +3,11 @@ leaves the previous report as it was, and files the report does not own survive.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
+from peac.evaluate import tables
 from peac.experiment import evaluation
 from peac.experiment.evaluation import evaluate
 from tests.test_experiment import HASH, small_config, toys, write_cache  # noqa: F401  (toys: a fixture)
@@ -44,16 +47,17 @@ def test_interrupted_eval_leaves_the_old_report_whole(tmp_path, run, other_run, 
     evaluate(*run, out, progress=False)
     _mine(out)
     before = _snapshot(out)
-    assert len([k for k in before if k.startswith("weights/scenario")]) == 4
+    assert len([k for k in before if k.startswith("weights/Toy/scenario")]) == 4
 
     calls = {"n": 0}
-    real_weights, real_redraw, real_render = evaluation._write_weights, evaluation.redraw, evaluation.render_report
+    real_csv, real_redraw, real_render = tables.write_csv, evaluation.redraw, evaluation.render_report
 
-    def weights(*a, **k):
-        calls["n"] += 1
-        if when == "third weights file" and calls["n"] == 3 or when == "first weights file":
-            raise KeyboardInterrupt
-        return real_weights(*a, **k)
+    def write_csv(path, *a, **k):
+        if "weights" in Path(path).parts:
+            calls["n"] += 1
+            if when == "third weights file" and calls["n"] == 3 or when == "first weights file":
+                raise KeyboardInterrupt
+        return real_csv(path, *a, **k)
 
     def redraw(folder):
         real_redraw(folder)
@@ -65,7 +69,7 @@ def test_interrupted_eval_leaves_the_old_report_whole(tmp_path, run, other_run, 
         if when == "report.md":
             raise KeyboardInterrupt
 
-    monkeypatch.setattr(evaluation, "_write_weights", weights)
+    monkeypatch.setattr(tables, "write_csv", write_csv)
     monkeypatch.setattr(evaluation, "redraw", redraw)
     monkeypatch.setattr(evaluation, "render_report", render)
     with pytest.raises(KeyboardInterrupt):
