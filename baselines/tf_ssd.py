@@ -375,6 +375,8 @@ def _pad_one_pixel_maps(body: list[Node], nodes: dict[str, Node], config: SSDCon
         if node.op == "Placeholder":
             out.append(node)
             continue
+        if not node.inputs or node.inputs[0] not in size:
+            raise PeacError(f"not the expected SSD graph: node {node.name} does not take a feature map first", path=pb)
         h, w = size[node.inputs[0]]
         if node.op in ("Conv2D", "DepthwiseConv2dNative"):
             kh, kw = _const_shape(nodes, node.inputs[1], pb)[:2]

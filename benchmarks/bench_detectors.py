@@ -32,21 +32,22 @@ def _frames(n: int, tmp: Path) -> tuple[list[np.ndarray], str]:
     from peac.index import build_index, read_color
 
     root = os.environ.get("PEAC_BENCH_ROOT")
+    name = root
     if not root:
         from peac.synth import synthesize
 
-        root = str(tmp / "mini")
+        root, name = str(tmp / "mini"), "the synthetic preset mini"
         synthesize(root, preset="mini", seed=0, progress=False)
     index = build_index(root)
     index = index[index.scenario == 1].head(n)
     frames = [read_color(p) for p in index.color_path]
     frames = [cv2.resize(f, (320, 240)) if f.shape[:2] != (240, 320) else f for f in frames]
-    return frames, f"{len(frames)} color frames of {root}, 320x240"
+    return frames, f"{len(frames)} color frames of {name}, 320x240"
 
 
 def run() -> None:
     from baselines.matching import match_scores
-    from baselines.registry import get_method, load_methods
+    from baselines.registry import load_methods
     from benchmarks.bench_extract import _pin_one_core
 
     _pin_one_core()
