@@ -103,6 +103,23 @@ def test_a_person_cut_by_the_image_border_counts_only_its_visible_part():
     assert renderer.frame(k, np.random.default_rng(0)).box is None
 
 
+def test_render_from_a_pose_is_the_frame_of_that_pose():
+    scene = build_scene(1, 1, 12, 4.0, 2, np.random.default_rng([5, 1, 1]))
+    renderer, k = Renderer(scene, intrinsics(96, 72)), 3
+    tr = scene.traj
+    by_index = renderer.frame(k, np.random.default_rng(1))
+    by_pose = renderer.render(tr.robot_pose(k), tr.person_pose(k), np.random.default_rng(1))
+    assert np.array_equal(by_index.color, by_pose.color) and np.array_equal(by_index.depth, by_pose.depth)
+    assert (by_index.lux, by_index.box, by_index.truth) == (by_pose.lux, by_pose.box, by_pose.truth)
+    # one metre closer to the person: the distance shrinks by it and the person grows in the image
+    pose, person = tr.robot_pose(k), tr.person_pose(k)
+    step = 1.0 / max(by_pose.truth["distance_m"], 1e-6)
+    closer = type(pose)(pose.x + step * (person.x - pose.x), pose.z + step * (person.z - pose.z), pose.yaw)
+    near = renderer.render(closer, person, np.random.default_rng(1))
+    assert near.truth["distance_m"] == pytest.approx(by_pose.truth["distance_m"] - 1.0, abs=1e-9)
+    assert by_pose.box is not None and near.box is not None and near.box[3] > by_pose.box[3]
+
+
 def test_same_seed_same_bytes_whatever_jobs(tmp_path, tiny):
     a = synthesize(tmp_path / "a", preset=tiny, seed=5, jobs=1, progress=False)
     b = synthesize(tmp_path / "b", preset=tiny, seed=5, jobs=2, progress=False)

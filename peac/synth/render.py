@@ -14,6 +14,7 @@ from peac.synth.geometry import cast, normals
 from peac.synth.illumination import LUMA, LampSet, irradiance
 from peac.synth.person import PERSON
 from peac.synth.scenes import Scene
+from peac.synth.trajectory import PersonPose, RobotPose
 from peac.synth import textures
 
 SHADOW_RANGE_M = 45.0  # solids farther than this from the robot cast no shadow into the view
@@ -45,16 +46,25 @@ class Renderer:
         self._caster_c = np.array([sp[0] if sp else (0.0, 0.0, 0.0) for sp in spheres], float).reshape(-1, 3)
         self._caster_r = np.array([sp[1] if sp else np.inf for sp in spheres], float)
 
+    def camera_at(self, robot: RobotPose) -> PoseCamera:
+        """The camera of the robot at ``robot`` (the scene's mount height and pitch)."""
+        origin = (robot.x, self.scene.camera_height, robot.z)
+        return PoseCamera.at(self.camera, origin, robot.yaw, self.scene.pitch)
+
     def pose(self, k: int) -> PoseCamera:
-        s, tr = self.scene, self.scene.traj
-        origin = (tr.robot_x[k], s.camera_height, tr.robot_z[k])
-        return PoseCamera.at(self.camera, origin, float(tr.yaw[k]), s.pitch)
+        return self.camera_at(self.scene.traj.robot_pose(k))
 
     def frame(self, k: int, rng: np.random.Generator) -> Frame:
-        s, tr = self.scene, self.scene.traj
-        cam = self.pose(k)
+        """Frame ``k`` of the scene's recorded run (robot and person where the trajectory has them)."""
+        tr = self.scene.traj
+        return self.render(tr.robot_pose(k), tr.person_pose(k), rng)
+
+    def render(self, robot: RobotPose, person: PersonPose, rng: np.random.Generator) -> Frame:
+        """Color, depth, lux, the person box and the truth seen from ``robot`` with the person at ``person``."""
+        s = self.scene
+        cam = self.camera_at(robot)
         dirs, axial = self._rays(cam)
-        body = s.person.parts(float(tr.person_x[k]), float(tr.person_z[k]), float(tr.heading[k]), float(tr.phase[k]))
+        body = s.person.parts(person.x, person.z, person.heading, person.phase)
         prims = s.prims + body
         t, idx, t_body = cast(prims, cam, dirs, track_from=len(s.prims))
 
@@ -112,7 +122,7 @@ class Renderer:
         cos[order] = -np.sum(d * n, axis=1)
         depth = self.depth_sensor.measure(z.reshape(h, w), amb.reshape(h, w), air.reshape(h, w), cos.reshape(h, w), cam.fx, rng)
 
-        lux_true = self._illuminance(np.array([tr.robot_x[k], s.sensor_height, tr.robot_z[k]]), np.array([0.0, 1.0, 0.0]))
+        lux_true = self._illuminance(np.array([robot.x, s.sensor_height, robot.z]), np.array([0.0, 1.0, 0.0]))
         lux = s.lux_sensor.read(lux_true, rng)
 
         visible = (label == PERSON).reshape(h, w)
@@ -122,12 +132,12 @@ class Renderer:
         if n_vis >= self.min_visible_px and n_vis >= MIN_VISIBLE_FRACTION * full:
             ys, xs = np.nonzero(visible)
             box = (int(xs.min()), int(ys.min()), int(xs.max() - xs.min() + 1), int(ys.max() - ys.min() + 1))
-        to_robot = np.array([tr.robot_x[k] - tr.person_x[k], 0.0, tr.robot_z[k] - tr.person_z[k]])
+        to_robot = np.array([robot.x - person.x, 0.0, robot.z - person.z])
         to_robot /= max(np.linalg.norm(to_robot), 1e-6)
-        torso = np.array([tr.person_x[k], 0.7 * s.person.height, tr.person_z[k]]) + 0.12 * to_robot
+        torso = np.array([person.x, 0.7 * s.person.height, person.z]) + 0.12 * to_robot
         truth = {
-            "distance_m": float(tr.distance[k]),
-            "lateral_m": float(tr.person_x[k] - tr.robot_x[k]),
+            "distance_m": float(np.hypot(person.x - robot.x, person.z - robot.z)),
+            "lateral_m": float(person.x - robot.x),
             "visible_fraction": n_vis / full if full else 0.0,
             "person_lux": self._illuminance(torso, to_robot),
             "true_lux": lux_true,

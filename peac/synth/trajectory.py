@@ -53,6 +53,25 @@ class Turn:
     aside: float
 
 
+@dataclass(frozen=True)
+class RobotPose:
+    """The robot on the ground: position (x, z) in metres and yaw (radians from +z, toward +x)."""
+
+    x: float
+    z: float
+    yaw: float
+
+
+@dataclass(frozen=True)
+class PersonPose:
+    """The person on the ground: position (x, z), walking ``heading`` (radians from +z), gait ``phase``."""
+
+    x: float
+    z: float
+    heading: float
+    phase: float
+
+
 @dataclass
 class Trajectory:
     t: np.ndarray
@@ -69,6 +88,12 @@ class Trajectory:
     @property
     def distance(self) -> np.ndarray:
         return np.hypot(self.person_x - self.robot_x, self.person_z - self.robot_z)
+
+    def robot_pose(self, k: int) -> RobotPose:
+        return RobotPose(float(self.robot_x[k]), float(self.robot_z[k]), float(self.yaw[k]))
+
+    def person_pose(self, k: int) -> PersonPose:
+        return PersonPose(float(self.person_x[k]), float(self.person_z[k]), float(self.heading[k]), float(self.phase[k]))
 
 
 def _turn_weights(rng: np.random.Generator, t: np.ndarray, aside: tuple[float, float]):

@@ -29,7 +29,7 @@ from peac.layout import Layout
 from peac.synth.camera import intrinsics
 from peac.synth.presets import Preset, get_preset
 from peac.synth.render import Renderer
-from peac.synth.scenes import build_scene
+from peac.synth.scenes import Scene, build_scene
 
 SYNTH_VERSION = "2"
 MARKER = ".peac-synth.json"  # what a partly written root is being synthesized as
@@ -58,6 +58,13 @@ def plan(preset: Preset, seed: int) -> list[Job]:
     return jobs
 
 
+def instance_scene(preset: Preset, seed: int, scenario: int, instance: int) -> tuple[Scene, np.random.Generator]:
+    """The scene of one instance and its random stream, positioned where the frames' noise starts."""
+    rng = instance_rng(seed, scenario, instance)
+    n_frames = int(rng.integers(preset.frames[0], preset.frames[1] + 1))
+    return build_scene(scenario, instance, n_frames, preset.fps, preset.instances[scenario], rng), rng
+
+
 def render_instance(root: Path, preset: Preset, seed: int, job: Job, on_frame=None) -> Path:
     """Render one instance into a temporary folder, then rename it into place."""
     layout = Layout()
@@ -65,39 +72,54 @@ def render_instance(root: Path, preset: Preset, seed: int, job: Job, on_frame=No
     tmp = final.parent / f".{final.name}{PARTIAL}-{os.getpid()}"
     if tmp.exists():
         shutil.rmtree(tmp)
-    rng = instance_rng(seed, job.scenario, job.instance)
-    n_frames = int(rng.integers(preset.frames[0], preset.frames[1] + 1))
+    scene, rng = instance_scene(preset, seed, job.scenario, job.instance)
+    n_frames = len(scene.traj.t)
     assert n_frames == job.n_frames
-    n_instances = preset.instances[job.scenario]
-    scene = build_scene(job.scenario, job.instance, n_frames, preset.fps, n_instances, rng)
     camera = intrinsics(preset.width, preset.height)
     renderer = Renderer(scene, camera)
-    for sub in ("color", "depth"):
-        (tmp / sub).mkdir(parents=True)
-    lux_rows, box_rows, truth_rows = ["frame,timestamp_s,lux"], ["frame,x,y,w,h"], [
-        "frame,distance_m,lateral_m,visible_fraction,person_lux,true_lux,inside"
-    ]
+    files = InstanceFiles(tmp, preset.fps, layout)
     for k in range(n_frames):
-        f = renderer.frame(k, rng)
-        _write_png(layout.color_path(tmp, k), f.color)
-        _write_png(layout.depth_path(tmp, k), f.depth)
-        lux_rows.append(f"{k},{k / preset.fps:.6f},{f.lux:.3f}")
+        files.add(k, renderer.frame(k, rng))
+        if on_frame is not None:
+            on_frame()
+    files.finish(dict(scene.meta, frames=n_frames, fps=preset.fps, preset=preset.name, seed=int(seed)))
+    os.replace(tmp, final)  # the instance appears whole or not at all
+    return final
+
+
+class InstanceFiles:
+    """One instance's files, written frame by frame into a fresh folder ``tmp``: color and
+    depth PNGs, lux.csv, boxes.csv, truth.csv and meta.json (``finish``). The caller renames
+    the folder into place once ``finish`` has returned."""
+
+    def __init__(self, tmp: Path, fps: float, layout: Layout | None = None):
+        self.tmp, self.fps, self.layout = Path(tmp), float(fps), layout or Layout()
+        for sub in ("color", "depth"):
+            (self.tmp / sub).mkdir(parents=True)
+        self.lux_rows, self.box_rows = ["frame,timestamp_s,lux"], ["frame,x,y,w,h"]
+        self.truth_rows = ["frame,distance_m,lateral_m,visible_fraction,person_lux,true_lux,inside"]
+
+    def add(self, k: int, f) -> None:
+        """Frame ``k`` (a ``peac.synth.render.Frame``)."""
+        layout = self.layout
+        _write_png(layout.color_path(self.tmp, k), f.color)
+        _write_png(layout.depth_path(self.tmp, k), f.depth)
+        self.lux_rows.append(f"{k},{k / self.fps:.6f},{f.lux:.3f}")
         if f.box is not None:
-            box_rows.append(f"{k},{f.box[0]},{f.box[1]},{f.box[2]},{f.box[3]}")
+            self.box_rows.append(f"{k},{f.box[0]},{f.box[1]},{f.box[2]},{f.box[3]}")
         t = f.truth
-        truth_rows.append(
+        self.truth_rows.append(
             f"{k},{t['distance_m']:.3f},{t['lateral_m']:.3f},{t['visible_fraction']:.4f},"
             f"{t['person_lux']:.3f},{t['true_lux']:.3f},{int(t['inside'])}"
         )
-        if on_frame is not None:
-            on_frame()
-    for name, rows in ((layout.lux_file, lux_rows), (layout.boxes_file, box_rows), (TRUTH_FILE, truth_rows)):
-        (tmp / name).write_text("\n".join(rows) + "\n", encoding="utf-8")
-    meta = dict(scene.meta, frames=n_frames, fps=preset.fps, preset=preset.name, seed=int(seed))
-    (tmp / layout.meta_file).write_text(json.dumps(meta, indent=2, sort_keys=True, allow_nan=False) + "\n", encoding="utf-8")
-    _fsync_tree(tmp)
-    os.replace(tmp, final)  # the instance appears whole or not at all
-    return final
+
+    def finish(self, meta: dict) -> None:
+        """The tables and ``meta.json``, then every file flushed to disk."""
+        layout, tmp = self.layout, self.tmp
+        for name, rows in ((layout.lux_file, self.lux_rows), (layout.boxes_file, self.box_rows), (TRUTH_FILE, self.truth_rows)):
+            (tmp / name).write_text("\n".join(rows) + "\n", encoding="utf-8")
+        (tmp / layout.meta_file).write_text(json.dumps(meta, indent=2, sort_keys=True, allow_nan=False) + "\n", encoding="utf-8")
+        _fsync_tree(tmp)
 
 
 def _write_png(path: Path, img: np.ndarray) -> None:
