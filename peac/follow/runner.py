@@ -1,0 +1,414 @@
+"""``peac follow``: every chosen method follows the person through every chosen test instance.
+
+One closed-loop run (an *episode*) per (method, scenario, instance). Per control step (the
+dataset's frame rate): the renderer draws color, depth and lux from the robot's current
+pose; proposals, descriptors and the method's score run exactly as in ``peac extract`` and
+``peac eval``; the tracker picks the teammate; the controller drives the robot, which the
+scene's solids may stop. Every method sees the same scene, the same person and the same
+sensor-noise stream (seeded by (seed, scenario, instance)), so runs differ only by what
+the method's decisions did to the robot's view.
+
+OUT/ receives
+- ``follow_trajectories/<method>/scenarioK_instanceNN.csv``: one row per step;
+- ``.../scenarioK_instanceNN.json``: what the episode was run with (for resuming);
+- ``.../scenarioK_instanceNN.png``: the top-down paths, losses marked;
+- ``follow.csv``: one row per episode (``metrics.METRIC_COLUMNS``), computed from the
+  trajectory files alone, so a resumed run writes the same bytes;
+- ``follow.md``: the means per method and scenario.
+
+An interrupted run resumes: an episode whose files record the same settings is not rerun.
+With ``record``, RECORD/<method>/ becomes a dataset root of the closed-loop frames.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import multiprocessing as mp
+import os
+import shutil
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from peac.atomic import atomic_open, read_json, write_json, write_text
+from peac.boxes import box_iou
+from peac.errors import PeacError
+from peac.follow.controller import Controller, ControllerParams
+from peac.follow.metrics import METRIC_COLUMNS, run_metrics
+from peac.follow.perception import Perception, RunInputs, open_run
+from peac.follow.tracker import Mount, Tracker, TrackerParams
+from peac.follow.world import World
+
+FOLLOW_VERSION = "1"
+TRAJ_DIR = "follow_trajectories"
+FOLLOW_CSV = "follow.csv"
+FOLLOW_MD = "follow.md"
+ORACLE = "Oracle"  # the true box as the score: what the loop does with a perfect detector
+TRAJECTORY_COLUMNS = [
+    "step", "t", "robot_x", "robot_z", "robot_yaw", "person_x", "person_z", "distance_m", "person_visible",
+    "proposals", "chosen", "chosen_iou", "correct", "status", "est_x", "est_z", "v", "w", "collision", "lux",
+]
+
+
+@dataclass(frozen=True)
+class Episode:
+    method: str
+    scenario: int
+    instance: int
+
+    @property
+    def stem(self) -> str:
+        return f"scenario{self.scenario}_instance{self.instance:02d}"
+
+
+@dataclass
+class FollowResult:
+    out: Path
+    table: pd.DataFrame
+    ran: list[Episode] = field(default_factory=list)
+    skipped: list[Episode] = field(default_factory=list)
+    not_run: dict[str, str] = field(default_factory=dict)
+
+
+def episode_rng(seed: int, scenario: int, instance: int) -> np.random.Generator:
+    """The sensor noise of a closed-loop run: the same stream for every method."""
+    return np.random.default_rng([int(seed), 7919, int(scenario), int(instance)])
+
+
+def run_episode(inputs: RunInputs, ep: Episode, method, seed: int, scratch: Path, tracker_p: TrackerParams,
+                controller_p: ControllerParams, record_tmp: Path | None = None) -> pd.DataFrame:
+    """One closed-loop run; returns its trajectory table (and writes the recording, if asked)."""
+    from peac.synth.camera import intrinsics
+    from peac.synth.render import Renderer
+    from peac.synth.writer import InstanceFiles, instance_scene
+
+    preset = inputs.preset
+    scene, _ = instance_scene(preset, inputs.dataset_seed, ep.scenario, ep.instance)
+    renderer = Renderer(scene, intrinsics(preset.width, preset.height))
+    world = World(scene, preset.fps)
+    cam = inputs.camera
+    tracker = Tracker(Mount(cam.fx, cam.fy, cam.cx, cam.cy, cam.width, cam.height, scene.camera_height, scene.pitch), tracker_p)
+    start = world.person(0)
+    tracker.designate(start.x, start.z, 0.0)
+    controller = Controller(world.dt, controller_p)
+    perception = Perception(inputs, method, scratch, ep.scenario, ep.instance)
+    rng = episode_rng(seed, ep.scenario, ep.instance)
+    files = InstanceFiles(record_tmp, preset.fps) if record_tmp is not None else None
+    rows = []
+    for k in range(world.steps):
+        t = k * world.dt
+        robot, person = world.robot, world.person(k)
+        frame = renderer.render(robot, person, rng)
+        if files is not None:
+            files.add(k, frame)
+        perception.truth_box = frame.box
+        boxes, scores = perception(k, t, frame.color, frame.depth, frame.lux)
+        chosen, est = tracker.update(t, boxes, scores, frame.depth.astype(np.float64) * cam.depth_unit_m, robot)
+        iou = float(box_iou(boxes[chosen], frame.box)[0]) if chosen is not None and frame.box is not None else 0.0
+        v, w = controller.command(robot, est, tracker.vel)
+        hit = world.drive(v, w)
+        if hit:
+            controller.stopped()
+        rows.append((
+            k, t, robot.x, robot.z, robot.yaw, person.x, person.z, frame.truth["distance_m"], frame.box is not None,
+            len(boxes), -1 if chosen is None else chosen, iou, iou >= inputs.iou_threshold, est.status if est else "lost",
+            est.x if est else np.nan, est.z if est else np.nan, v, w, hit, frame.lux,
+        ))
+    if files is not None:
+        files.finish(dict(scene.meta, frames=world.steps, fps=preset.fps, preset=preset.name, seed=inputs.dataset_seed,
+                          follow_method=ep.method, follow_seed=int(seed)))
+    traj = pd.DataFrame(rows, columns=TRAJECTORY_COLUMNS)
+    for col in ("person_visible", "correct", "collision"):
+        traj[col] = traj[col].astype(int)
+    return traj
+
+
+class OracleMethod:
+    """Scores a proposal by its overlap with the true box (> 0 at IoU >= the threshold):
+    the closed loop with a perfect detector, what the tracker and controller alone lose."""
+
+    name = display_name = ORACLE
+    consumes = "truth"
+
+    def __init__(self, threshold: float):
+        self.threshold = float(threshold)
+
+
+# --- settings, files, resuming --------------------------------------------------------------
+def settings(inputs: RunInputs, method: str, seed: int, tracker_p: TrackerParams, controller_p: ControllerParams,
+             record: bool) -> dict:
+    """What an episode's result depends on; an episode recorded with other settings is rerun."""
+    from peac.experiment.stamps import content_fingerprint, files_under
+
+    run_dir = inputs.run_dir
+    model = [] if method == ORACLE else files_under(run_dir / "models" / method)
+    return json_roundtrip({
+        "follow_version": FOLLOW_VERSION, "method": method, "seed": int(seed),
+        "feature_config_hash": inputs.info["feature_config_hash"],
+        "model": content_fingerprint(model, run_dir) if model else "",
+        "dataset": {"preset": inputs.preset.name, "seed": inputs.dataset_seed},
+        "tracker": asdict(tracker_p), "controller": asdict(controller_p), "record": bool(record),
+    })
+
+
+def json_roundtrip(obj):
+    import json
+
+    return json.loads(json.dumps(obj, sort_keys=True, allow_nan=False))
+
+
+def write_trajectory(path: Path, traj: pd.DataFrame) -> None:
+    with atomic_open(path, "w") as fh:
+        traj.to_csv(fh, index=False, float_format="%.4f", na_rep="", lineterminator="\n")
+
+
+def read_trajectory(path: Path) -> pd.DataFrame:
+    try:
+        return pd.read_csv(path, keep_default_na=False, na_values=[""])
+    except (OSError, ValueError) as exc:
+        raise PeacError(f"unreadable trajectory ({exc})", path=path) from None
+
+
+# --- one episode in a worker ------------------------------------------------------------------
+_METHODS: dict = {}
+
+
+def _method(inputs: RunInputs, name: str):
+    if name == ORACLE:
+        return OracleMethod(inputs.iou_threshold)
+    key = (str(inputs.run_dir), name)
+    if key not in _METHODS:
+        from baselines.registry import load_method
+
+        _METHODS[key] = load_method(inputs.run_dir / "models" / name, expected_hash=inputs.info["feature_config_hash"])
+    return _METHODS[key]
+
+
+@dataclass(frozen=True)
+class Task:
+    run_dir: str
+    out: str
+    episode: Episode
+    seed: int
+    tracker: TrackerParams
+    controller: ControllerParams
+    record: str | None
+    settings: dict
+
+
+def run_task(task: Task) -> Episode:
+    """Run one episode and write its files (trajectory, settings, plot, recording)."""
+    from peac.follow.plot import draw_episode
+
+    inputs = open_run(task.run_dir)
+    ep = task.episode
+    folder = Path(task.out) / TRAJ_DIR / ep.method
+    folder.mkdir(parents=True, exist_ok=True)
+    scratch = Path(task.out) / TRAJ_DIR / f".scratch-{os.getpid()}"
+    record_tmp = final = None
+    if task.record:
+        final = Path(task.record) / ep.method / f"scenario{ep.scenario}" / f"instance_{ep.instance:02d}"
+        final.parent.mkdir(parents=True, exist_ok=True)
+        record_tmp = final.parent / f".{final.name}.partial-{os.getpid()}"
+        shutil.rmtree(record_tmp, ignore_errors=True)
+    try:
+        traj = run_episode(inputs, ep, _method(inputs, ep.method), task.seed, scratch, task.tracker, task.controller, record_tmp)
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
+    if record_tmp is not None:
+        if final.exists():
+            shutil.rmtree(final)
+        os.replace(record_tmp, final)
+    write_trajectory(folder / f"{ep.stem}.csv", traj)
+    draw_episode(inputs, ep, read_trajectory(folder / f"{ep.stem}.csv"), folder / f"{ep.stem}.png")
+    write_json(folder / f"{ep.stem}.json", task.settings)  # last: the episode is complete
+    return ep
+
+
+def _done(out: Path, ep: Episode, want: dict, record: Path | None) -> bool:
+    folder = out / TRAJ_DIR / ep.method
+    js, csv, png = (folder / f"{ep.stem}{ext}" for ext in (".json", ".csv", ".png"))
+    if not (js.is_file() and csv.is_file() and png.is_file()):
+        return False
+    try:
+        have = read_json(js, "missing")
+    except PeacError:
+        return False
+    if have != want:
+        return False
+    return record is None or (record / ep.method / f"scenario{ep.scenario}" / f"instance_{ep.instance:02d}").is_dir()
+
+
+def _init_worker(slots) -> None:
+    import cv2
+    from threadpoolctl import threadpool_limits
+
+    cv2.setNumThreads(1)
+    threadpool_limits(1)
+    if slots is not None and hasattr(os, "sched_setaffinity"):
+        from peac.extract import pin_threads
+
+        cpus = sorted(os.sched_getaffinity(0))
+        with slots.get_lock():
+            k = slots.value
+            slots.value += 1
+        pin_threads(cpus[k % len(cpus)])
+
+
+# --- the whole command --------------------------------------------------------------------------
+def choose(inputs: RunInputs, methods: list[str] | None, scenarios: list[int] | None, runs: int | None):
+    """The methods (trained ones, in the run's order; ``Oracle`` allowed) and the episodes."""
+    trained = inputs.trained()
+    not_run: dict[str, str] = {}
+    if methods:
+        asked = [m.strip() for item in methods for m in str(item).split(",") if m.strip()]
+        known = set(inputs.info["methods"]) | {ORACLE}
+        unknown = [m for m in asked if m not in known]
+        if unknown:
+            raise PeacError(f"the run has no method {', '.join(map(repr, unknown))}; it has {', '.join(inputs.info['methods'])}",
+                            path=inputs.run_dir / "run.json")
+        for m in asked:
+            if m != ORACLE and m not in trained:
+                not_run[m] = inputs.info["methods"][m].get("reason") or "not trained in this run"
+        chosen = [m for m in trained if m in asked] + ([ORACLE] if ORACLE in asked else [])
+    else:
+        chosen = list(trained)
+    test = inputs.test
+    if scenarios:
+        bad = sorted(set(scenarios) - {s for s, _ in test})
+        if bad:
+            raise PeacError(f"the run's test split has no scenario {', '.join(map(str, bad))}", path=inputs.run_dir / "run.json")
+        test = [x for x in test if x[0] in set(scenarios)]
+    if runs is not None:
+        if runs < 1:
+            raise PeacError(f"--runs must be at least 1, not {runs}")
+        test = [x for x in test if sum(1 for y in test if y[0] == x[0] and y <= x) <= runs]
+    return chosen, [Episode(m, s, i) for m in chosen for s, i in test], not_run
+
+
+def follow(
+    run: str | Path,
+    out: str | Path,
+    methods: list[str] | None = None,
+    scenarios: list[int] | None = None,
+    runs: int | None = None,
+    seed: int = 0,
+    jobs: int = 1,
+    record: str | Path | None = None,
+    tracker: TrackerParams | None = None,
+    controller: ControllerParams | None = None,
+    progress: bool = True,
+) -> FollowResult:
+    from peac.experiment.progress import progress_bar
+
+    if jobs < 1:
+        raise PeacError(f"--jobs must be at least 1, not {jobs}")
+    tracker, controller = tracker or TrackerParams(), controller or ControllerParams()
+    inputs = open_run(run)
+    chosen, episodes, not_run = choose(inputs, methods, scenarios, runs)
+    if not episodes:
+        raise PeacError("nothing to follow: no trained method was chosen", path=inputs.run_dir / "run.json")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    record_dir = Path(record) if record is not None else None
+    want = {m: settings(inputs, m, seed, tracker, controller, record_dir is not None) for m in chosen}
+    todo, skipped = [], []
+    for ep in episodes:
+        (skipped if _done(out, ep, want[ep.method], record_dir) else todo).append(ep)
+    tasks = [Task(str(inputs.run_dir), str(out), ep, int(seed), tracker, controller,
+                  str(record_dir) if record_dir else None, want[ep.method]) for ep in todo]
+    with progress_bar(progress, "following", total=len(tasks)) as bar:
+        if jobs == 1 or len(tasks) <= 1:
+            for task in tasks:
+                bar.describe(f"following: {task.episode.method} {task.episode.stem}")
+                run_task(task)
+                bar.advance()
+        else:
+            ctx = mp.get_context("spawn")
+            workers = min(jobs, len(tasks))
+            pin = hasattr(os, "sched_setaffinity") and workers <= len(os.sched_getaffinity(0))
+            slots = ctx.Value("i", 0) if pin else None
+            with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker, initargs=(slots,)) as pool:
+                futures = [pool.submit(run_task, t) for t in tasks]
+                for fut in cf.as_completed(futures):
+                    fut.result()
+                    bar.advance()
+    if record_dir is not None:
+        _write_record_roots(inputs, record_dir, chosen, seed)
+    table = follow_table(out, episodes, controller)
+    _write_outputs(out, table, chosen, not_run, inputs, seed)
+    return FollowResult(out, table, ran=todo, skipped=skipped, not_run=not_run)
+
+
+def follow_table(out: Path, episodes: list[Episode], controller: ControllerParams) -> pd.DataFrame:
+    """follow.csv's rows, from the trajectory files."""
+    rows = []
+    for ep in episodes:
+        traj = read_trajectory(out / TRAJ_DIR / ep.method / f"{ep.stem}.csv")
+        rows.append({"method": ep.method, "scenario": ep.scenario, "instance": ep.instance,
+                     **run_metrics(traj, controller.near_m, controller.far_m)})
+    return pd.DataFrame(rows, columns=["method", "scenario", "instance", *METRIC_COLUMNS])
+
+
+def scenario_means(table: pd.DataFrame) -> pd.DataFrame:
+    """Mean of every figure per method and scenario (booleans as shares), in the table's method order."""
+    order = list(dict.fromkeys(table["method"]))
+    num = table.copy()
+    for col in ("ever_lost", "completes"):
+        num[col] = num[col].astype(float)
+    g = num.groupby(["method", "scenario"], sort=False)
+    means = g[[c for c in METRIC_COLUMNS if c != "steps"]].mean()
+    means.insert(0, "runs", g.size())
+    means = means.reset_index()
+    means["_o"] = means["method"].map({m: i for i, m in enumerate(order)})
+    return means.sort_values(["_o", "scenario"], kind="stable").drop(columns="_o").reset_index(drop=True)
+
+
+def follow_markdown(means: pd.DataFrame, not_run: dict[str, str] | None = None) -> str:
+    from peac.evaluate.tables import scenario_label
+
+    head = ("| method | scenario | runs | time to first loss (s) | in band (%) | distance error (m) | correct detections (%) "
+            "| losses | re-acquisitions | collisions | path ratio | completes (%) |")
+    lines = [head, "|" + " --- |" * 12]
+    for r in means.itertuples(index=False):
+        lines.append(
+            f"| {r.method} | {scenario_label(r.scenario)} | {r.runs} | {r.time_to_first_loss_s:.1f} | {100 * r.in_band:.1f} "
+            f"| {r.distance_error_m:.2f} | {100 * r.correct_detections:.1f} | {r.losses:.2f} | {r.reacquisitions:.2f} "
+            f"| {r.collisions:.2f} | {r.path_ratio:.2f} | {100 * r.completes:.0f} |"
+        )
+    for name, reason in (not_run or {}).items():
+        lines.append(f"| {name} | not run: {reason} |" + " |" * 10)
+    return "\n".join(lines) + "\n"
+
+
+def _write_outputs(out: Path, table: pd.DataFrame, chosen, not_run, inputs: RunInputs, seed: int) -> None:
+    with atomic_open(out / FOLLOW_CSV, "w") as fh:
+        table.to_csv(fh, index=False, float_format="%.4f", lineterminator="\n")
+    means = scenario_means(table)
+    text = (
+        "# Following, closed loop\n\n"
+        f"Run `{inputs.run_dir.name}` (feature config {inputs.info['feature_config_hash']}), synthetic preset "
+        f"`{inputs.preset.name}` (dataset seed {inputs.dataset_seed}), sensor-noise seed {int(seed)}. "
+        "Means over the runs of each scenario; definitions in docs/follow.md.\n\n"
+        + follow_markdown(means, not_run)
+    )
+    write_text(out / FOLLOW_MD, text)
+
+
+def _write_record_roots(inputs: RunInputs, record: Path, methods: list[str], seed: int) -> None:
+    from peac.dataset import DatasetInfo, write_dataset_info
+    from peac.synth.camera import intrinsics
+    from peac.synth.writer import SYNTH_VERSION
+
+    p = inputs.preset
+    for m in methods:
+        root = record / m
+        if not root.is_dir():
+            continue
+        write_dataset_info(root, DatasetInfo(
+            name=f"PEAC-follow-{m}", version=SYNTH_VERSION, source="synthetic", fps=p.fps, camera=intrinsics(p.width, p.height),
+            extra={"preset": p.name, "seed": inputs.dataset_seed, "synth_version": SYNTH_VERSION, "follow_method": m,
+                   "follow_seed": int(seed)},
+        ))
