@@ -1,5 +1,5 @@
 """The whole pipeline through the command line on the `mini` synthetic preset:
-synthesize, check, extract, train, eval, sweep (`peac reproduce`), then a rerun that skips
+synthesize, check, extract, train, eval, sweep, follow (`peac reproduce`), then a rerun that skips
 every stage, and `peac eval` again into another folder with byte-identical results.
 
 Methods are limited to the fast ones (ROPA, a single-modality baseline, the pretrained
@@ -67,10 +67,15 @@ def test_reproduce_mini_end_to_end(tmp_path, monkeypatch):
         assert (rep / "figures" / f"{png}.png").is_file(), png
     report = (rep / "report.md").read_text()
     assert "Computed on **synthetic** data" in report and "![Fig. 7](figures/fig7_sweep.png)" in report
+    # the closed-loop stage: ROPA, Fusion, mCNN and HOG, two test instances per scenario
+    follow = pd.read_csv(rep / "follow" / "follow.csv")
+    assert list(dict.fromkeys(follow["method"])) == ["ROPA", "HOG", "Fusion", "mCNN"]
+    assert follow.groupby("method").size().tolist() == [6, 6, 6, 6]
+    assert "## Following, closed loop" in report and "follow/follow_trajectories/ROPA/scenario1_instance03.png" in report
 
     again = runner.invoke(app, args)
     assert again.exit_code == 0, again.output
-    for stage in ("synthesize", "check", "extract", "train", "eval", "sweep"):
+    for stage in ("synthesize", "check", "extract", "train", "eval", "sweep", "follow"):
         assert f"stage {stage}: up to date, skipped" in again.output
 
     cache = tmp_path / "cache" / "synthetic-mini"

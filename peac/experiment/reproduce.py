@@ -1,13 +1,13 @@
 """``peac reproduce``: every stage in order, each skipped when its output is up to date.
 
 Stages: synthesize (only when no data is given or found), check, extract, train, eval,
-sweep. Under the output folder (default: the current directory):
+sweep, follow (closed-loop following, on synthetic data only; ``peac.follow.report``). Under the output folder (default: the current directory):
 
     data/synthetic-<preset>/     the synthetic dataset, when one is made
     cache/<name>/                feature cache of dataset <name> (one folder per feature config)
     cache/<name>/stamps/         one stamp per stage (peac.experiment.stamps)
     runs/<name>/                 trained models
-    reports/<name>/              the report, with Fig. 7 from the sweep
+    reports/<name>/              the report, with Fig. 7 from the sweep and follow/ (closed loop)
 
 Data is looked for in this order: ``--data ROOT``; ``OUT/data`` if it is a dataset root;
 ``$PEAC_DATA`` if it is one; where ``peac fetch`` unpacks the release by default
@@ -31,7 +31,7 @@ from peac.experiment.stamps import Stage, content_fingerprint, files_under, run_
 from peac.experiment.train import RUN_FILE
 
 DATA_ENV = "PEAC_DATA"
-STAGES = ("synthesize", "check", "extract", "train", "eval", "sweep")
+STAGES = ("synthesize", "check", "extract", "train", "eval", "sweep", "follow")
 
 
 @dataclass
@@ -65,6 +65,12 @@ def find_data(out: Path, data: Path | None, preset: str) -> tuple[Path, bool]:
     if _is_root(fetched):
         return fetched, False
     return out / "data" / f"synthetic-{preset}", True
+
+
+def _synthetic(root: Path) -> bool:
+    from peac.dataset import read_dataset_info
+
+    return _is_root(root) and read_dataset_info(root).synthetic
 
 
 def _file_stat(path: Path | None) -> str:
@@ -175,6 +181,10 @@ def reproduce(
         Stage("sweep", lambda: {"cache": cache_fp(), "config": config_hash({k: cfg.get(k) for k in ("protocol", "sweep", "methods", "metrics")}, 16)},
               sweep_fp, do_sweep),
     ]
+    if synthesize_it or _synthetic(root):  # closed-loop following re-renders the synthetic scenes
+        from peac.follow.report import follow_stage
+
+        stages.append(follow_stage(run_dir, report_dir, jobs, progress, run_fp))
     for stage in stages:
         log(f"stage {stage.name} ...")
         start = time.perf_counter()

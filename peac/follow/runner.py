@@ -78,8 +78,10 @@ def episode_rng(seed: int, scenario: int, instance: int) -> np.random.Generator:
 
 
 def run_episode(inputs: RunInputs, ep: Episode, method, seed: int, scratch: Path, tracker_p: TrackerParams,
-                controller_p: ControllerParams, record_tmp: Path | None = None) -> pd.DataFrame:
-    """One closed-loop run; returns its trajectory table (and writes the recording, if asked)."""
+                controller_p: ControllerParams, record_tmp: Path | None = None, steps: int | None = None,
+                timings: dict[str, float] | None = None) -> pd.DataFrame:
+    """One closed-loop run; returns its trajectory table (and writes the recording, if asked).
+    ``steps`` cuts the run short; ``timings`` collects CPU seconds per part (render, perception, control)."""
     from peac.synth.camera import intrinsics
     from peac.synth.render import Renderer
     from peac.synth.writer import InstanceFiles, instance_scene
@@ -97,20 +99,24 @@ def run_episode(inputs: RunInputs, ep: Episode, method, seed: int, scratch: Path
     rng = episode_rng(seed, ep.scenario, ep.instance)
     files = InstanceFiles(record_tmp, preset.fps) if record_tmp is not None else None
     rows = []
-    for k in range(world.steps):
+    clock = _Clock(timings)
+    for k in range(world.steps if steps is None else min(steps, world.steps)):
         t = k * world.dt
         robot, person = world.robot, world.person(k)
         frame = renderer.render(robot, person, rng)
+        clock("render")
         if files is not None:
             files.add(k, frame)
         perception.truth_box = frame.box
         boxes, scores = perception(k, t, frame.color, frame.depth, frame.lux)
+        clock("perception")
         chosen, est = tracker.update(t, boxes, scores, frame.depth.astype(np.float64) * cam.depth_unit_m, robot)
         iou = float(box_iou(boxes[chosen], frame.box)[0]) if chosen is not None and frame.box is not None else 0.0
         v, w = controller.command(robot, est, tracker.vel)
         hit = world.drive(v, w)
         if hit:
             controller.stopped()
+        clock("control")
         rows.append((
             k, t, robot.x, robot.z, robot.yaw, person.x, person.z, frame.truth["distance_m"], frame.box is not None,
             len(boxes), -1 if chosen is None else chosen, iou, iou >= inputs.iou_threshold, est.status if est else "lost",
@@ -123,6 +129,22 @@ def run_episode(inputs: RunInputs, ep: Episode, method, seed: int, scratch: Path
     for col in ("person_visible", "correct", "collision"):
         traj[col] = traj[col].astype(int)
     return traj
+
+
+class _Clock:
+    """CPU seconds since the last call, added to ``timings[part]`` (nothing when timings is None)."""
+
+    def __init__(self, timings: dict[str, float] | None):
+        import time
+
+        self.timings, self._now = timings, time.process_time
+        self.last = self._now()
+
+    def __call__(self, part: str) -> None:
+        if self.timings is not None:
+            now = self._now()
+            self.timings[part] = self.timings.get(part, 0.0) + now - self.last
+            self.last = now
 
 
 class OracleMethod:
