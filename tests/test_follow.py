@@ -204,3 +204,19 @@ def test_losses_and_reacquisitions_follow_the_two_second_rule():
     m = run_metrics(traj, 1.5, 3.0)
     assert m["time_to_first_loss_s"] == 3.0 and m["losses"] == 2 and m["reacquisitions"] == 1 and m["ever_lost"]
     assert m["path_ratio"] == pytest.approx(0.5) and m["completes"]
+
+
+def test_report_section_puts_the_closed_loop_beside_open_loop_accuracy(run_dir, tmp_path, tiny_preset):
+    import json
+
+    from peac.follow.report import follow_section
+
+    assert follow_section(tmp_path) == []  # no follow stage yet: no section
+    follow(run_dir, tmp_path / "follow", methods=["Oracle"], scenarios=[3], progress=False)
+    results = {"methods": {"Oracle": {"display_name": "Oracle", "scenarios": {"3": {"frame_accuracy": {"mean": 0.5}}}}}}
+    (tmp_path / "results.json").write_text(json.dumps(results))
+    lines = follow_section(tmp_path)
+    assert lines[0] == "## Following, closed loop"
+    row = next(line for line in lines if line.startswith("| Oracle | III |"))
+    assert "| 50.00 |" in row
+    assert "![Oracle, Scenario III, instance 1](follow/follow_trajectories/Oracle/scenario3_instance01.png)" in lines

@@ -58,7 +58,8 @@ def draw_trajectory(traj: pd.DataFrame, plan, png: Path, title: str, near_m: flo
     ax.set_xlabel("along the path z (m)")
     ax.set_ylabel("across x (m)")
     ax.set_title(title, fontsize=10)
-    ax.legend(loc="upper left", fontsize=7, ncol=3, framealpha=0.85)
+    # below the axes: inside, it would hide the walls along the path
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.28), fontsize=7, ncol=4, frameon=False)
     ax.grid(alpha=0.2)
     with atomic_path(png) as tmp:
         fig.savefig(tmp, format="png", dpi=110, metadata={"Software": None}, bbox_inches="tight")
