@@ -335,6 +335,7 @@ def follow(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     record_dir = Path(record) if record is not None else None
+    _remove_leftovers(out, record_dir)
     want = {m: settings(inputs, m, seed, tracker, controller, record_dir is not None) for m in chosen}
     todo, skipped = [], []
     for ep in episodes:
@@ -362,6 +363,15 @@ def follow(
     table = follow_table(out, episodes, controller)
     _write_outputs(out, table, chosen, not_run, inputs, seed)
     return FollowResult(out, table, ran=todo, skipped=skipped, not_run=not_run)
+
+
+def _remove_leftovers(out: Path, record: Path | None) -> None:
+    """Scratch folders and half-written recordings a killed run left behind (never read)."""
+    for stale in (out / TRAJ_DIR).glob(".scratch-*"):
+        shutil.rmtree(stale, ignore_errors=True)
+    if record is not None and record.is_dir():
+        for stale in record.glob("*/scenario*/.instance_*.partial-*"):
+            shutil.rmtree(stale, ignore_errors=True)
 
 
 def follow_table(out: Path, episodes: list[Episode], controller: ControllerParams) -> pd.DataFrame:
