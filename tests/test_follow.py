@@ -131,6 +131,16 @@ def test_a_wall_stops_the_robot_and_its_door_lets_it_through():
     assert not any(world.drive(1.0, 0.0) for _ in range(8)) and world.robot.z > 6.5
 
 
+def test_a_robot_driving_into_a_wall_at_an_angle_slides_along_it():
+    m = g.Material((0.5, 0.5, 0.5))
+    world = World.__new__(World)
+    world.plan, world.dt, world.radius = FloorPlan.of([g.plane(0, 1.0, (0, 0, -10), (0, 3, 10), m)]), 0.5, 0.3
+    world.robot = RobotPose(0.5, 0.0, 0.6)  # heading toward the wall at x = 1
+    hits = [world.drive(1.0, 0.0) for _ in range(6)]
+    assert any(hits)
+    assert world.robot.x <= 1.0 - 0.3 + 1e-9 and world.robot.z > 2.0  # blocked across, free along
+
+
 def test_floor_plan_ignores_what_the_robot_passes_under_or_over():
     m = g.Material((0.5, 0.5, 0.5))
     prims = [g.plane(1, 0.0, (-5, 0, -5), (5, 0, 5), m),  # the floor

@@ -31,8 +31,8 @@ class ControllerParams:
     k_w: float = 2.5  # 1/s
     v_max: float = 2.0  # m/s, a Jackal's top speed
     w_max: float = 4.0  # rad/s, a Jackal's top turn rate
-    a_max: float = 2.0  # m/s^2
-    alpha_max: float = 8.0  # rad/s^2
+    a_max: float = 5.0  # m/s^2: from full speed to a stop in 0.4 s
+    alpha_max: float = 10.0  # rad/s^2
     search_w: float = 1.0  # rad/s, turning on the spot while the person is lost
 
     @property

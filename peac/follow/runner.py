@@ -41,7 +41,7 @@ from peac.follow.perception import Perception, RunInputs, open_run
 from peac.follow.tracker import Mount, Tracker, TrackerParams
 from peac.follow.world import World
 
-FOLLOW_VERSION = "1"
+FOLLOW_VERSION = "2"
 TRAJ_DIR = "follow_trajectories"
 FOLLOW_CSV = "follow.csv"
 FOLLOW_MD = "follow.md"
@@ -340,6 +340,9 @@ def follow(
     todo, skipped = [], []
     for ep in episodes:
         (skipped if _done(out, ep, want[ep.method], record_dir) else todo).append(ep)
+    # instance by instance, every method in turn: a partial run already compares the methods
+    rank = {m: k for k, m in enumerate(chosen)}
+    todo.sort(key=lambda e: (e.scenario, e.instance, rank[e.method]))
     tasks = [Task(str(inputs.run_dir), str(out), ep, int(seed), tracker, controller,
                   str(record_dir) if record_dir else None, want[ep.method]) for ep in todo]
     with progress_bar(progress, "following", total=len(tasks)) as bar:

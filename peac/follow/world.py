@@ -6,8 +6,9 @@ no longer on the recorded path but wherever its controller drove it. The robot i
 on the ground plane (a Jackal's footprint) and the scene's solids are cut at the robot's
 height into a floor plan: wall segments (with their door and portal openings), box
 footprints and circles (posts, trunks, rocks). A move that would push the disk into a solid
-is refused: the robot stays where it was (turning on the spot is still possible) and the
-step counts as a collision.
+is refused: the robot keeps only the part of the move along the solid (it slides along a
+wall instead of sticking to it; turning on the spot is always possible), the controller's
+speed drops to zero, and the step counts as a collision.
 """
 
 from __future__ import annotations
@@ -116,7 +117,7 @@ class World:
 
     def drive(self, v: float, w: float) -> bool:
         """Move the robot by the unicycle command (v m/s forward, w rad/s turning toward +x)
-        for one step; returns whether a solid stopped it."""
+        for one step; returns whether a solid blocked it."""
         r = self.robot
         n = max(1, int(np.ceil(abs(v) * self.dt / MAX_SUBSTEP_M)))
         h = self.dt / n
@@ -126,10 +127,16 @@ class World:
             mid = yaw + 0.5 * w * h
             nx, nz = x + v * h * np.sin(mid), z + v * h * np.cos(mid)
             yaw = yaw + w * h
-            if not blocked and not self._free(x, z, nx, nz):
-                blocked = True
-            if not blocked:
+            if self._free(x, z, nx, nz):
                 x, z = nx, nz
+                continue
+            blocked = True
+            # slide along the solid: keep the part of the move that stays free (a bumper
+            # contact, not glue; otherwise a corner would hold the robot for good)
+            if self._free(x, z, nx, z):
+                x = nx
+            elif self._free(x, z, x, nz):
+                z = nz
         self.robot = RobotPose(float(x), float(z), float(_wrap(yaw)))
         return blocked
 
