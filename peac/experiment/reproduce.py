@@ -1,15 +1,16 @@
 """``peac reproduce``: every stage in order, each skipped when its output is up to date.
 
 Stages: synthesize (only when no data is given or found), check, extract, sweep, train,
-eval. The sweep runs before training because ``ROPA (CV)`` is trained with its choice
-(Scenario I training instances only). Under the output folder (default: the current directory):
+eval, follow. The sweep runs before training because ``ROPA (CV)`` is trained with its choice
+(Scenario I training instances only); follow is closed-loop following, on synthetic data only
+(``peac.follow.report``). Under the output folder (default: the current directory):
 
     data/synthetic-<preset>/     the synthetic dataset, when one is made
     cache/<name>/                feature cache of dataset <name> (one folder per feature config)
     cache/<name>/stamps/         one stamp per stage (peac.experiment.stamps)
     sweeps/<name>/               the cross-validated grid (Fig. 7) and its choice, sweep.json
     runs/<name>/                 trained models (with a copy of the sweep they were trained from)
-    reports/<name>/              the report, with Fig. 7 and the adaptation section
+    reports/<name>/              the report, with Fig. 7, the adaptation section and follow/ (closed loop)
 
 Data is looked for in this order: ``--data ROOT``; ``OUT/data`` if it is a dataset root;
 ``$PEAC_DATA`` if it is one; where ``peac fetch`` unpacks the release by default
@@ -33,7 +34,7 @@ from peac.experiment.stamps import Stage, content_fingerprint, files_under, run_
 from peac.experiment.train import RUN_FILE
 
 DATA_ENV = "PEAC_DATA"
-STAGES = ("synthesize", "check", "extract", "sweep", "train", "eval")
+STAGES = ("synthesize", "check", "extract", "sweep", "train", "eval", "follow")
 
 
 @dataclass
@@ -67,6 +68,12 @@ def find_data(out: Path, data: Path | None, preset: str) -> tuple[Path, bool]:
     if _is_root(fetched):
         return fetched, False
     return out / "data" / f"synthetic-{preset}", True
+
+
+def _synthetic(root: Path) -> bool:
+    from peac.dataset import read_dataset_info
+
+    return _is_root(root) and read_dataset_info(root).synthetic
 
 
 def _file_stat(path: Path | None) -> str:
@@ -179,6 +186,10 @@ def reproduce(
                                 "yolo": _file_stat(yolo_weights), "sweep": sweep_fp()}, run_fp, do_train),
         Stage("eval", lambda: {"cache": cache_fp(), "run": run_fp(), "yolo": _file_stat(yolo_weights)}, report_fp, do_eval),
     ]
+    if synthesize_it or _synthetic(root):  # closed-loop following re-renders the synthetic scenes
+        from peac.follow.report import follow_stage
+
+        stages.append(follow_stage(run_dir, report_dir, jobs, progress, run_fp))
     for stage in stages:
         log(f"stage {stage.name} ...")
         start = time.perf_counter()
