@@ -1,7 +1,8 @@
 """The feature cache: one parquet file per instance, and selective loading into a FeatureSet.
 
 ``CACHE/<hash>/scenario{S}/instance_{NN}.parquet`` holds one row per proposal: the key
-columns below and one ``fixed_size_list<float32>`` column per modality. The schema
+columns below, the context columns (``peac.context``: what the sensors say about their own
+conditions) and one ``fixed_size_list<float32>`` column per modality. The schema
 metadata (key ``peac``, JSON) records the feature config, the modality layout, the
 extractor version, the source files' fingerprints and the dataset root, so a later stage
 can find the frames and say what data it ran on. ``<hash>`` is ``config_hash`` of the
@@ -26,9 +27,11 @@ import pyarrow.parquet as pq
 
 from peac import proposals
 from peac.config import config_hash, load_config
+from peac.context import CONTEXT_COLUMNS
 from peac.errors import PeacError
 
-SCHEMA_VERSION = "1"
+# 2: the context columns (depth_valid, grey_mean, grey_std, saturated) beside the keys
+SCHEMA_VERSION = "2"
 METADATA_KEY = b"peac"
 FEATURE_TABLES = ("descriptors", "proposals", "labels")
 # Rows per parquet row group: fixed, so the bytes never depend on how frames were batched,
@@ -54,6 +57,9 @@ KEY_SCHEMA = pa.schema(
     ]
 )
 KEY_COLUMNS = KEY_SCHEMA.names
+CONTEXT_SCHEMA = pa.schema([(name, pa.float32()) for name in CONTEXT_COLUMNS])
+#: the context e of a proposal, as ``FeatureSet.context`` gives it (lux first)
+CONTEXT_VARIABLES = ("lux_norm",) + CONTEXT_COLUMNS
 _FILE = re.compile(r"instance_(\d+)\.parquet")
 _SCENARIO = re.compile(r"scenario(\d+)")
 
@@ -69,6 +75,15 @@ class FeatureSet:
     modalities: list[tuple[str, str, int]]
     config_hash: str
     meta: dict = field(default_factory=dict)
+
+    def context(self) -> np.ndarray:
+        """(n, 5) float64, the context of every row: ``CONTEXT_VARIABLES`` (normalized lux,
+        then the cached context columns). A cache written without them is a PeacError."""
+        lacking = [c for c in CONTEXT_COLUMNS if c not in self.keys.columns or self.keys[c].isna().any()]
+        if lacking:
+            raise PeacError(f"feature cache {self.config_hash} holds no context column(s) {', '.join(lacking)}; "
+                            "extract again with this peac (`peac extract ... --force`)", path=self.meta.get("cache_dir"))
+        return self.keys[list(CONTEXT_VARIABLES)].to_numpy(np.float64)
 
     def columns(self, name: str) -> slice:
         """The columns of X that hold modality ``name``."""
@@ -146,14 +161,14 @@ def instance_path(cache_dir: str | Path, scenario: int, instance: int) -> Path:
 def cache_schema(modalities: list[tuple[str, str, int]], meta: dict[str, Any]) -> pa.Schema:
     feats = [pa.field(name, pa.list_(pa.float32(), int(width))) for name, _, width in modalities]
     blob = json.dumps(meta, sort_keys=True, separators=(",", ":"), allow_nan=False).encode()
-    return pa.schema(list(KEY_SCHEMA) + feats, metadata={METADATA_KEY: blob})
+    return pa.schema(list(KEY_SCHEMA) + list(CONTEXT_SCHEMA) + feats, metadata={METADATA_KEY: blob})
 
 
 def _compression(modalities: list[tuple[str, str, int]]) -> dict[str, str]:
     """Codec per parquet column. LDB's 0/1 bits shrink 12-19x under zstd; real-valued
     descriptors only 1.1-2x, which lz4 keeps for a third of zstd's time (the writer is a
     tenth of extraction)."""
-    codecs = {c: "zstd" for c in KEY_COLUMNS}
+    codecs = {c: "zstd" for c in KEY_COLUMNS + CONTEXT_SCHEMA.names}
     for name, _, _ in modalities:
         codecs[f"{name}.list.element"] = "zstd" if name.split("-")[0] == "LBP" else "lz4"
     return codecs
@@ -164,7 +179,8 @@ class InstanceWriter:
 
     Rows are copied into one preallocated row group per column and flushed every
     ``ROW_GROUP_ROWS`` rows, so memory stays bounded however long the instance is, and
-    the file's layout never depends on how the caller batched its rows.
+    the file's layout never depends on how the caller batched its rows. Context columns
+    the caller does not give are written as NaN (not measured).
     """
 
     def __init__(self, path: str | Path, modalities: list[tuple[str, str, int]], meta: dict[str, Any]):
@@ -180,6 +196,7 @@ class InstanceWriter:
             store_schema=True,
         )
         self._keys = {c: np.empty(ROW_GROUP_ROWS, KEY_SCHEMA.field(c).type.to_pandas_dtype()) for c in KEY_COLUMNS}
+        self._keys.update({c: np.full(ROW_GROUP_ROWS, np.nan, np.float32) for c in CONTEXT_COLUMNS})
         self._feats = {name: np.empty((ROW_GROUP_ROWS, width), np.float32) for name, _, width in self.modalities}
         self._buffered = 0
         self.rows = 0
@@ -196,6 +213,8 @@ class InstanceWriter:
             at = slice(self._buffered, self._buffered + take)
             for c in KEY_COLUMNS:
                 self._keys[c][at] = keys[c][done:done + take]
+            for c in CONTEXT_COLUMNS:
+                self._keys[c][at] = keys[c][done:done + take] if c in keys else np.nan
             for name, _, _ in self.modalities:
                 self._feats[name][at] = feats[name][done:done + take]
             self._buffered += take
@@ -220,6 +239,7 @@ class InstanceWriter:
     def _flush(self) -> None:
         rows = self._buffered
         arrays = [pa.array(self._keys[c][:rows], type=KEY_SCHEMA.field(c).type) for c in KEY_COLUMNS]
+        arrays += [pa.array(self._keys[c][:rows], type=pa.float32()) for c in CONTEXT_COLUMNS]
         for name, _, width in self.modalities:
             flat = pa.array(self._feats[name][:rows].reshape(-1), type=pa.float32())  # no copy
             arrays.append(pa.FixedSizeListArray.from_arrays(flat, width))
@@ -327,13 +347,13 @@ def load_features(
     key_parts = []
     start = 0
     for (_, _, path), count in zip(files, counts):
-        table = pq.read_table(str(path), columns=KEY_COLUMNS + chosen)
+        table = pq.read_table(str(path), columns=KEY_COLUMNS + list(CONTEXT_COLUMNS) + chosen)
         col = 0
         for name, width in zip(chosen, widths):
             values = table.column(name).combine_chunks().flatten().to_numpy()
             X[start : start + count, col : col + width] = values.reshape(count, width)
             col += width
-        key_parts.append(table.select(KEY_COLUMNS).to_pandas())
+        key_parts.append(table.select(KEY_COLUMNS + list(CONTEXT_COLUMNS)).to_pandas())
         start += count
     keys = pd.concat(key_parts, ignore_index=True)
     meta = {k: v for k, v in first.items() if k not in ("sources", "scenario", "instance", "frames")}

@@ -46,6 +46,7 @@ from peac.errors import PeacError
 from peac.index import instance_index, read_color, read_depth
 from peac.layout import Layout
 from peac.boxes import box_iou
+from peac.context import proposal_context
 from peac.proposals import ProposalGenerator, proposal_recall
 
 ExtractorFactory = Callable[[dict], Any]
@@ -351,7 +352,7 @@ def run_job(job: InstanceJob, report: Callable[[int], None] | None = None) -> In
                     except PeacError as exc:  # name the frame the descriptors refused
                         raise PeacError(f"frame {int(row.frame)}: {exc}", path=row.color_path) from None
                     feats = _check_features(computed, modalities, len(boxes), row)
-                    keys = frame_rows(job, row, boxes, thr)
+                    keys = frame_rows(job, row, boxes, thr) | proposal_context(color, depth, boxes)
                     writer.write(keys, feats)
                     recall_keys.append({c: keys[c][:1] for c in ("frame", "has_person", "lux_norm")} | {"iou": keys["iou"].max(initial=0)[None]})
                     if report is not None:

@@ -11,6 +11,7 @@ import pytest
 
 import peac.cache as cache_mod
 from peac.cache import (
+    CONTEXT_VARIABLES,
     KEY_COLUMNS,
     ROW_GROUP_ROWS,
     InstanceWriter,
@@ -21,6 +22,7 @@ from peac.cache import (
     load_features,
     resolve_feature_config,
 )
+from peac.context import CONTEXT_COLUMNS
 from peac.errors import PeacError
 from tests.test_extract import TinyExtractor, run, write_config
 from tests.fakedata import write_fake_dataset
@@ -59,7 +61,8 @@ def test_schema_row_groups_and_bytes_do_not_depend_on_batching(tmp_path):
     f = pq.ParquetFile(tmp_path / "a.parquet")
     assert [f.metadata.row_group(i).num_rows for i in range(f.num_row_groups)] == [ROW_GROUP_ROWS, ROW_GROUP_ROWS, 70 * 32 - 2 * ROW_GROUP_ROWS]
     schema = f.schema_arrow
-    assert schema.names == KEY_COLUMNS + ["HOG", "LBP-D"]
+    assert schema.names == KEY_COLUMNS + list(CONTEXT_COLUMNS) + ["HOG", "LBP-D"]
+    assert schema.field("depth_valid").type == pa.float32()
     assert schema.field("HOG").type == pa.list_(pa.float32(), 3)
     assert schema.field("frame").type == pa.int64() and schema.field("iou").type == pa.float32()
     assert json.loads(schema.metadata[b"peac"]) == {"frames": 70}
@@ -73,12 +76,16 @@ def test_load_selects_instances_and_modalities_reading_only_their_columns(tmp_pa
     real = pq.read_table
     monkeypatch.setattr(cache_mod.pq, "read_table", lambda path, columns=None, **kw: asked.append(columns) or real(path, columns=columns, **kw))
     fs = load_features(summary.cache_dir, instances=[(1, 2), (2, 1)], modalities=["GIST-D", "HOG"])
-    assert asked == [KEY_COLUMNS + ["GIST-D", "HOG"]] * 2
+    assert asked == [KEY_COLUMNS + list(CONTEXT_COLUMNS) + ["GIST-D", "HOG"]] * 2
     assert fs.X.shape == (2 * 3 * 32, 4 + 12) and fs.X.dtype == np.float32
     assert fs.modalities == [("GIST-D", "depth", 4), ("HOG", "color", 12)]
     assert fs.y.dtype == np.int64 and fs.E.shape == (fs.X.shape[0], 1) and fs.E.dtype == np.float64
     assert fs.keys[["scenario", "instance"]].drop_duplicates().values.tolist() == [[1, 2], [2, 1]]
-    assert list(fs.keys.columns) == KEY_COLUMNS
+    assert list(fs.keys.columns) == KEY_COLUMNS + list(CONTEXT_COLUMNS)
+    C = fs.context()
+    assert C.shape == (len(fs.y), len(CONTEXT_VARIABLES)) and C.dtype == np.float64
+    np.testing.assert_array_equal(C[:, 0], fs.keys["lux_norm"])
+    assert ((C >= 0) & (C <= 1)).all()
     assert fs.config_hash == summary.cache_dir.name
     assert fs.meta["dataset_source"] == "recorded" and len(fs.meta["instances"]) == 2
     # the blocks are the stored columns, in the order asked for
@@ -131,3 +138,16 @@ def test_feature_cache_dir_names_the_folder_extract_writes(tmp_path):
     expected = tmp_path / cache_hash(resolve_feature_config(cfg, fx), fx.version)
     assert feature_cache_dir(tmp_path, cfg) == expected
     assert feature_cache_dir(tmp_path) == expected
+
+
+def test_context_columns_not_given_are_nan_and_context_refuses_them(tmp_path):
+    path = tmp_path / "scenario1" / "instance_02.parquet"
+    path.parent.mkdir()
+    write(path, [70])  # rows() gives the key columns only
+    table = pq.read_table(path, columns=list(CONTEXT_COLUMNS))
+    assert all(np.isnan(table.column(c).to_numpy()).all() for c in CONTEXT_COLUMNS)
+    keys = pq.read_table(path, columns=KEY_COLUMNS + list(CONTEXT_COLUMNS)).to_pandas()
+    fs = cache_mod.FeatureSet(X=np.zeros((len(keys), 1), np.float32), y=keys["label"].to_numpy(np.int64),
+                              E=keys[["lux_norm"]].to_numpy(), keys=keys, modalities=[("HOG", "color", 1)], config_hash="x")
+    with pytest.raises(PeacError, match="no context column"):
+        fs.context()
