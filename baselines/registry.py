@@ -22,8 +22,8 @@ from baselines.base import CONSUMES, METHOD_FILE, Method, read_method_json
 from peac.errors import PeacError
 
 #: The order of the rows of Table 1 (and of ``peac methods``).
-TABLE1_ORDER = ("ROPA", "HOG", "LBP", "GIST", "HOG-D", "LBP-D", "GIST-D", "Fusion", "SRAL", "mCNN", "YOLO", "HOG-SVM")
-BUILTIN_MODULES = ("baselines.linear", "baselines.sral", "baselines.mcnn", "baselines.yolo", "baselines.hog_svm")
+TABLE1_ORDER = ("ROPA", "ROPA (CV)", "ROPA+", "HOG", "LBP", "GIST", "HOG-D", "LBP-D", "GIST-D", "Fusion", "SRAL", "mCNN", "YOLO", "HOG-SVM")
+BUILTIN_MODULES = ("baselines.linear", "baselines.ropa_plus", "baselines.sral", "baselines.mcnn", "baselines.yolo", "baselines.hog_svm")
 ENV_VAR = "PEAC_METHODS"
 ENTRY_POINT_GROUP = "peac.methods"
 

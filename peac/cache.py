@@ -347,13 +347,19 @@ def load_features(
     key_parts = []
     start = 0
     for (_, _, path), count in zip(files, counts):
-        table = pq.read_table(str(path), columns=KEY_COLUMNS + list(CONTEXT_COLUMNS) + chosen)
+        # a file of an older schema lacks the context columns: they read as NaN (not measured)
+        ctx = [c for c in CONTEXT_COLUMNS if c in pq.read_schema(str(path)).names]
+        table = pq.read_table(str(path), columns=KEY_COLUMNS + ctx + chosen)
         col = 0
         for name, width in zip(chosen, widths):
             values = table.column(name).combine_chunks().flatten().to_numpy()
             X[start : start + count, col : col + width] = values.reshape(count, width)
             col += width
-        key_parts.append(table.select(KEY_COLUMNS + list(CONTEXT_COLUMNS)).to_pandas())
+        part = table.select(KEY_COLUMNS + ctx).to_pandas()
+        for c in CONTEXT_COLUMNS:
+            if c not in part.columns:
+                part[c] = np.float32(np.nan)
+        key_parts.append(part)
         start += count
     keys = pd.concat(key_parts, ignore_index=True)
     meta = {k: v for k, v in first.items() if k not in ("sources", "scenario", "instance", "frames")}

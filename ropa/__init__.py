@@ -7,5 +7,6 @@
 
 from ropa.groups import GroupLayout
 from ropa.model import NotFittedError, ROPA
+from ropa.plus import ROPAPlus
 
-__all__ = ["ROPA", "GroupLayout", "NotFittedError"]
+__all__ = ["ROPA", "ROPAPlus", "GroupLayout", "NotFittedError"]

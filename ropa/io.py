@@ -104,3 +104,47 @@ def load_model(cls, path):
     model.meta_ = dict(meta.get("extra", {}))
     model._prepare_scoring()
     return model
+
+
+# --- other models of this package (ROPA+): the same container, their own format name ----------
+def save_arrays(path, arrays: dict, meta: dict) -> Path:
+    """``arrays`` and the JSON ``meta`` (which names its ``format``) as one .npz, no pickle,
+    fixed zip timestamps (the same model gives the same bytes)."""
+    target = model_path(path)
+    try:
+        text = json.dumps(meta, sort_keys=True, allow_nan=False)
+    except (TypeError, ValueError) as exc:
+        raise PeacError(f"model metadata is not JSON-able ({exc})", path=target) from None
+    members = dict(arrays, meta=np.frombuffer(text.encode("utf-8"), dtype=np.uint8))
+    with atomic_open(target, "wb") as fh:
+        with zipfile.ZipFile(fh, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+            for name, arr in members.items():
+                buf = io.BytesIO()
+                np.lib.format.write_array(buf, np.ascontiguousarray(arr), allow_pickle=False)
+                info = zipfile.ZipInfo(f"{name}.npy", date_time=_ZIP_TIME)
+                info.compress_type = zipfile.ZIP_DEFLATED
+                info.external_attr = 0o644 << 16
+                zf.writestr(info, buf.getvalue())
+    return target
+
+
+def load_arrays(path, fmt: str, names: tuple[str, ...]) -> tuple[dict, dict, Path]:
+    """(arrays, meta, file) of a file ``save_arrays`` wrote in format ``fmt``; anything else is a PeacError."""
+    target = model_path(path)
+    try:
+        with np.load(target, allow_pickle=False) as z:
+            missing = [k for k in names + ("meta",) if k not in z.files]
+            if missing:
+                raise PeacError(f"not a {fmt} model (missing {', '.join(missing)})", path=target)
+            arrays = {k: np.asarray(z[k]) for k in names}
+            meta = json.loads(bytes(z["meta"]).decode("utf-8"))
+    except FileNotFoundError:
+        raise PeacError("no saved model here", path=target) from None
+    except (zipfile.BadZipFile, OSError, ValueError, UnicodeDecodeError) as exc:
+        if isinstance(exc, PeacError):
+            raise
+        raise PeacError(f"not a readable model ({type(exc).__name__}: {exc})", path=target) from None
+    if not isinstance(meta, dict) or meta.get("format") != fmt:
+        raise PeacError(f"model format {meta.get('format') if isinstance(meta, dict) else None!r}, expected {fmt}",
+                        path=target)
+    return arrays, meta, target

@@ -87,3 +87,51 @@ def row_dots(X: np.ndarray, M: np.ndarray) -> np.ndarray:
             k = min(j + 1, q - 1)
             _kernel(X, M[j], M[k], out[j], out[k])
     return out.T
+
+
+# --- ROPA+: one fused dot product and one per modality block, in one pass ------------------------
+_block_kernel = None
+
+
+def _compile_blocks():
+    from numba import njit, prange
+
+    def blocked_dots(X, a, u, starts, out_a, out_u):  # pragma: no cover - compiled
+        """out_a = X @ a; out_u[:, j] = X[:, block j] @ u[block j]; X read once."""
+        n, d = X.shape
+        m = starts.shape[0]
+        for i in prange(n):
+            acc_a = X.dtype.type(0)
+            for j in range(m):
+                lo = starts[j]
+                hi = starts[j + 1] if j + 1 < m else d
+                acc_u = X.dtype.type(0)
+                for c in range(lo, hi):
+                    x = X[i, c]
+                    acc_a += x * a[c]
+                    acc_u += x * u[c]
+                out_u[i, j] = acc_u
+            out_a[i] = acc_a
+
+    options = dict(parallel=True, fastmath=True, boundscheck=False, nogil=True)
+    try:
+        return njit(cache=True, **options)(blocked_dots)
+    except RuntimeError:  # nowhere writable for numba's disk cache
+        return njit(**options)(blocked_dots)
+
+
+def block_dots(X: np.ndarray, a: np.ndarray, u: np.ndarray, starts: np.ndarray, m: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(X @ a, [X_j @ u_j]_j)`` for a C-contiguous X (n, d) and blocks starting at ``starts`` (m,), in X's dtype."""
+    global _block_kernel
+    X = np.ascontiguousarray(X)
+    a = np.ascontiguousarray(a, dtype=X.dtype)
+    u = np.ascontiguousarray(u, dtype=X.dtype)
+    out_a = np.empty(X.shape[0], dtype=X.dtype)
+    out_u = np.empty((X.shape[0], m), dtype=X.dtype)
+    if X.shape[0] == 0:
+        return out_a, out_u
+    with _lock:
+        if _block_kernel is None:
+            _block_kernel = _compile_blocks()
+        _block_kernel(X, a, u, np.ascontiguousarray(starts, dtype=np.int64), out_a, out_u)
+    return out_a, out_u

@@ -1,0 +1,96 @@
+"""``ROPA+``: context-dependent fusion weights learned from labels (``ropa.ROPAPlus``).
+
+The context of a proposal is ``FeatureSet.context()``: normalized lux, the fraction of
+valid depth readings in the box, the box's grey mean and contrast, the frame's saturated
+fraction. alpha and gamma are chosen inside ``fit`` by cross-validation over whole
+training instances (the folds of ``peac sweep``: instance k of the sorted training
+instances in fold k mod ``folds``), scored by frame accuracy averaged per instance, then
+over instances; the model is then refitted on every training row. ``fit`` only ever sees
+the training rows ``peac train`` gives it (Scenario I), so nothing of Scenarios II and III
+enters the choice. The per-fold data work is shared across the grid: X^T X once per
+instance, one context-free fit and one pass for the context terms per fold and alpha, one
+solve per (fold, alpha, gamma).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from baselines.base import Method, MethodData, select_modalities
+from baselines.linear import ALL_MODALITIES, MODEL_STEM, PERSON, named
+from baselines.registry import register
+
+
+@register
+class ROPAPlusMethod(Method):
+    name = "ROPA+"
+    consumes = "features"
+    modalities = ALL_MODALITIES
+    summary = "all six blocks, weights that move with the sensors' context, learned from labels (cross-validated)"
+    defaults = {"alphas": [0.01, 0.1, 1.0], "gammas": [0.01, 0.1, 1.0], "folds": 3, "tol": 1e-8, "max_iter": 500}
+
+    def _grid(self) -> tuple[list[float], list[float], int]:
+        from peac.errors import PeacError
+
+        p = self.params
+        try:
+            alphas = [float(a) for a in np.atleast_1d(p["alphas"])]
+            gammas = [float(g) for g in np.atleast_1d(p["gammas"])]
+            folds = int(p["folds"])
+        except (TypeError, ValueError) as exc:
+            raise PeacError(f"[methods.ROPA+]: bad grid ({exc})") from None
+        if not alphas or not gammas or min(alphas) <= 0 or min(gammas) <= 0:
+            raise PeacError("[methods.ROPA+]: alphas and gammas must be non-empty lists of positive numbers")
+        if folds < 2:
+            raise PeacError("[methods.ROPA+]: folds must be at least 2")
+        return alphas, gammas, folds
+
+    def _fit(self, data: MethodData) -> None:
+        from peac.cache import CONTEXT_VARIABLES
+        from peac.experiment.sweep_plus import cross_validate_plus, fit_plus
+
+        fs = data.features
+        X, layout = select_modalities(fs, self.modalities)
+        E = fs.context()
+        alphas, gammas, folds = self._grid()
+        tol, max_iter = float(self.params["tol"]), int(self.params["max_iter"])
+        instances = list(zip(fs.keys["scenario"].to_numpy(), fs.keys["instance"].to_numpy()))
+        if len(alphas) * len(gammas) > 1:
+            grid = cross_validate_plus(X, fs.y, E, [tuple(m) for m in layout], list(CONTEXT_VARIABLES), fs.keys,
+                                       instances, alphas, gammas, folds, tol, max_iter)
+            best = max(grid, key=lambda r: (r["frame_accuracy"], -r["alpha"], -r["gamma"]))
+            self.log_["cv"] = grid
+            alpha, gamma = best["alpha"], best["gamma"]
+        else:
+            alpha, gamma = alphas[0], gammas[0]
+        self.model_ = fit_plus(X, fs.y, E, [tuple(m) for m in layout], list(CONTEXT_VARIABLES), alpha, gamma, tol, max_iter)
+        self.log_["alpha"], self.log_["gamma"] = alpha, gamma
+        self.log_["n_iter"] = int(self.model_.n_iter_)
+        self.log_["objective"] = [float(v) for v in self.model_.objective_]
+        self.log_["modality_weights"] = self.modality_weights()
+        self.log_["modality_calibration"] = self.modality_calibration()
+
+    def _score(self, data: MethodData) -> np.ndarray:
+        X, _ = select_modalities(data.features, self.modalities)
+        S = np.asarray(self.model_.decision_function(X, data.features.context()), dtype=np.float64)
+        return S[:, PERSON] - np.delete(S, PERSON, axis=1).max(axis=1)
+
+    def context(self, features) -> np.ndarray:
+        """The context rows the model reads (for sensor weights along a run)."""
+        return features.context()
+
+    def modality_weights(self) -> dict[str, float]:
+        return named(self.model_.modality_importance(), self.modalities)
+
+    def modality_calibration(self) -> dict[str, float]:
+        return named(self.model_.modality_calibration(), self.modalities)
+
+    def _save_extra(self, folder: Path) -> None:
+        self.model_.save(folder / MODEL_STEM, extra_meta={"method": self.name})
+
+    def _set_state(self, arrays, state, folder: Path) -> None:
+        from ropa import ROPAPlus
+
+        self.model_ = ROPAPlus.load(folder / MODEL_STEM)

@@ -1,0 +1,474 @@
+"""ROPA+: fusion weights that move with the sensors' conditions, learned from the labels.
+
+ROPA's calibration V regresses the representativeness G on lux and never sees a label.
+ROPA+ lets the weights depend on a context e (lux and what the sensors say about their own
+conditions, ``peac.context``) and fits that dependence by the labels, with the same
+group-sparse least squares as the W part of objective (4):
+
+    w(e) = w_0 + sum_p phi_p(e) w_p,      w_p^j = g_pj u_j  (modality block j)
+
+- phi is a small basis of the context (``ContextBasis``): per variable, the variable and a
+  hinge max(0, e_v - median_v) at its training median, each centred on its training mean,
+  so w_0 is the weight at the average condition;
+- u_j is the unit direction of modality j in a first fit without context (Fusion, the W
+  part of (4) at the same alpha): w_p moves modality j along its own fused direction, so
+  g_pj is how much condition p turns modality j up or down;
+- the intercept moves with the context too: b(e) = b + sum_p phi_p(e) c_p.
+
+The score x^T w(e) + b(e) is linear in (w_0, g, c): it is least squares on the design
+[X, phi_p(e) (x_j^T u_j) for every (p, j), phi(e)], penalized by alpha (R_M + R_S) on w_0
+(modality and sensor groups, as in (4)) and by gamma on the context terms with groups per
+(modality, basis function) and per (sensor, basis function), so the solver learns which
+modalities are recalibrated by which conditions. A sum of a convex quadratic and norms:
+convex, solved by Algorithm 1 (``ropa.solver.solve_w``), whose monotone descent holds.
+The expanded Gram matrix is formed blockwise, [[X^T X, X^T Z], [Z^T X, Z^T Z]], X^T X by
+the one pass ROPA makes and the thin Z (m (P + 1) + P columns) in a second pass, never
+materializing phi * X.
+
+gamma is applied by scaling each context column (after standardizing it to unit RMS on
+the training rows) by alpha / gamma: a group penalty alpha ||w|| on columns scaled by t is
+a penalty (alpha / t) ||w|| on the unscaled coefficients, so one solver call serves both.
+"""
+
+from __future__ import annotations
+
+import inspect
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from ropa import solver
+from ropa.groups import GroupLayout
+from ropa.kernels import block_dots
+from ropa.model import _check_E, _check_X, _check_y, _normalize_rows, _row_sq_norms
+from ropa.threads import single_thread_if
+
+FUSED_ROWS = 4096          # from this many rows, scoring reads X once in the compiled kernel
+SMALL_FIT_D = 1024
+
+
+class NotFittedError(ValueError, AttributeError):
+    """The model is used before ``fit`` (or ``load``)."""
+
+
+class ContextBasis:
+    """phi(e): per context variable v, e_v and max(0, e_v - median_v), each minus its training mean.
+
+    A hinge is left out when its knot is at the variable's minimum or maximum on the
+    training rows (it would repeat the linear term or be zero).
+    """
+
+    def __init__(self, names, knots, means, variables, spread=None):
+        self.names = list(names)                  # one per basis function
+        self.knots = np.asarray(knots, float)     # per basis function: nan for linear, else the knot
+        self.means = np.asarray(means, float)     # training mean of each basis function
+        self.variables = [int(v) for v in variables]   # the variable index of each basis function
+        # training standard deviation of each basis function (to compare their effects)
+        self.spread = np.ones(len(self.names)) if spread is None else np.asarray(spread, float)
+
+    @classmethod
+    def fit(cls, E: np.ndarray, context_names) -> "ContextBasis":
+        names, knots, variables = [], [], []
+        for v in range(E.shape[1]):
+            col = E[:, v]
+            names.append(str(context_names[v]))
+            knots.append(np.nan)
+            variables.append(v)
+            knot = float(np.median(col))
+            if col.min() < knot < col.max():
+                names.append(f"{context_names[v]}>{knot:.3g}")
+                knots.append(knot)
+                variables.append(v)
+        basis = cls(names, knots, np.zeros(len(names)), variables)
+        raw = basis.raw(E)
+        basis.means = raw.mean(axis=0)
+        basis.spread = raw.std(axis=0)
+        return basis
+
+    def raw(self, E: np.ndarray) -> np.ndarray:
+        cols = E[:, self.variables]
+        hinge = ~np.isnan(self.knots)
+        out = cols.copy()
+        out[:, hinge] = np.maximum(cols[:, hinge] - self.knots[hinge], 0.0)
+        return out
+
+    def __call__(self, E: np.ndarray) -> np.ndarray:
+        """(n, P) basis values of the context rows E (n, s)."""
+        return self.raw(np.asarray(E, dtype=np.float64)) - self.means
+
+    @property
+    def size(self) -> int:
+        return len(self.names)
+
+
+class ROPAPlus:
+    """Context-dependent fusion weights learned from labels (see the module docstring).
+
+    Parameters
+    ----------
+    alpha : weight of the modality and sensor norms on w_0 (and of the first, context-free fit).
+    gamma : weight of the (modality, basis) and (sensor, basis) norms of the context terms.
+    tol, max_iter, eps : as ``ROPA``.
+    verbose : progress bars for the data passes and the iterations.
+    """
+
+    def __init__(self, alpha: float = 0.1, gamma: float = 0.1, tol: float = 1e-8, max_iter: int = 500,
+                 eps: float = 1e-12, verbose: bool = False):
+        self.alpha = alpha
+        self.gamma = gamma
+        self.tol = tol
+        self.max_iter = max_iter
+        self.eps = eps
+        self.verbose = verbose
+
+    # --- parameters ------------------------------------------------------------------------
+    @classmethod
+    def _param_names(cls) -> list[str]:
+        return [p for p in inspect.signature(cls.__init__).parameters if p != "self"]
+
+    def get_params(self, deep: bool = True) -> dict:
+        return {name: getattr(self, name) for name in self._param_names()}
+
+    def set_params(self, **params) -> "ROPAPlus":
+        valid = self._param_names()
+        for name, value in params.items():
+            if name not in valid:
+                raise ValueError(f"ROPAPlus has no parameter {name!r}; valid: {', '.join(valid)}")
+            setattr(self, name, value)
+        return self
+
+    def __repr__(self) -> str:
+        return f"ROPAPlus({', '.join(f'{k}={v!r}' for k, v in self.get_params().items())})"
+
+    # --- fit --------------------------------------------------------------------------------
+    def fit(self, X, y, E, modalities, context_names=None) -> "ROPAPlus":
+        """Learn w_0, the context gains and the context intercepts from X (n, d), y (n,), E (n, s)."""
+        for name in ("alpha", "gamma", "tol", "eps"):
+            v = getattr(self, name)
+            if not np.isfinite(v) or v < 0:
+                raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
+        if not self.gamma > 0:
+            raise ValueError(f"gamma must be > 0, got {self.gamma!r}")
+        X = _check_X(X)
+        n, d = X.shape
+        layout = GroupLayout.from_modalities(modalities, d)
+        y, c = _check_y(y, n)
+        E = _check_E(E, n, required=True, name="E")
+        names = list(context_names) if context_names is not None else [f"e{p}" for p in range(E.shape[1])]
+        if len(names) != E.shape[1]:
+            raise ValueError(f"context_names: {len(names)} names for {E.shape[1]} context columns")
+        flat = [p for p in range(E.shape[1]) if np.ptp(E[:, p]) == 0]
+        if flat:
+            raise ValueError(f"E: context column(s) {flat} are constant; the context must vary")
+        if not np.any(_row_sq_norms(X) > 0):
+            raise ValueError("X: every row is zero")
+        start = time.perf_counter()
+        Y, b = solver.label_residuals(y, c)
+        R = Y - b
+        ws, _ = solver.data_statistics(X, R, None, layout, "primal", False, progress=self.verbose)
+        t_stats = time.perf_counter() - start
+        with single_thread_if(d < SMALL_FIT_D):
+            first = solver.solve_w(ws, layout, float(self.alpha), float(self.tol), int(self.max_iter), float(self.eps)).value
+        problem = context_problem(X, E, R, ws, layout, names, first, progress=self.verbose)
+        self._solve(problem, b)
+        self.fit_time_ = {"statistics_s": t_stats, "total_s": time.perf_counter() - start}
+        return self
+
+    def _solve(self, problem: "ContextProblem", b: np.ndarray) -> "ROPAPlus":
+        """The penalized least squares on the expanded design at this model's alpha and gamma."""
+        pr = problem
+        d = pr.ws.A.shape[0]
+        # standardize every context column to unit RMS, then scale by alpha / gamma
+        rms = np.sqrt(np.maximum(np.diag(pr.C) / pr.n, 0.0))
+        t = np.divide(1.0, rms, out=np.zeros_like(rms), where=rms > 0) * (float(self.alpha) / float(self.gamma))
+        A = np.empty((d + len(t), d + len(t)))
+        A[:d, :d] = pr.ws.A
+        A[:d, d:] = pr.B * t
+        A[d:, :d] = A[:d, d:].T
+        A[d:, d:] = pr.C * np.outer(t, t)
+        dead = np.flatnonzero(t == 0) + d
+        if dead.size:            # a context column that is zero on every row stays out of the solve
+            A[dead, :] = 0.0
+            A[:, dead] = 0.0
+            A[dead, dead] = 1.0
+        full = solver.WStatistics("primal", np.vstack([pr.ws.XtR, pr.ZtR * t[:, None]]), pr.ws.rtr, A=A)
+        layout, basis = pr.layout, pr.basis
+        with single_thread_if(d < SMALL_FIT_D):
+            res = solver.solve_w(full, expanded_layout(layout, basis), float(self.alpha), float(self.tol),
+                                 int(self.max_iter), float(self.eps), progress=self.verbose)
+        coef = res.value[d:] * t[:, None]            # on the unscaled context columns
+        m, P = layout.n_modalities, basis.size
+        self.modalities_ = layout.as_list()
+        self.sensors_ = list(layout.sensors)
+        self.layout_ = layout
+        self.n_classes_ = pr.ws.XtR.shape[1]
+        self.n_features_in_ = d
+        self.n_context_ = len(pr.names)
+        self.context_names_ = list(pr.names)
+        self.basis_ = basis
+        self.W0_ = res.value[:d]
+        self.U_ = pr.U
+        self.gains_ = coef[: P * m].reshape(P, m, -1)       # (P, m, c)
+        self.context_bias_ = coef[P * m:]                  # (P, c)
+        self.b_ = np.asarray(b, dtype=np.float64)
+        self.objective_ = np.asarray(res.objective)
+        self.n_iter_ = res.n_iter
+        self.solver_info_ = dict(res.info, n_iter=res.n_iter)
+        self.meta_ = {}
+        self._prepare_scoring()
+        return self
+
+    # --- scoring ------------------------------------------------------------------------------
+    def _prepare_scoring(self) -> None:
+        antisym = self.n_classes_ == 2 and np.array_equal(self.W0_[:, 0], -self.W0_[:, 1]) \
+            and np.array_equal(self.gains_[..., 0], -self.gains_[..., 1]) \
+            and np.array_equal(self.context_bias_[:, 0], -self.context_bias_[:, 1])
+        self._antisym = antisym
+        self._plans = {}
+        cls = [1] if antisym else list(range(self.n_classes_))
+        starts = self.layout_.starts.astype(np.int64)
+        for dt in (np.dtype(np.float32), np.dtype(np.float64)):
+            self._plans[dt] = (np.ascontiguousarray(self.W0_[:, cls].astype(dt)), np.ascontiguousarray(self.U_.astype(dt)), starts)
+        self._cls = cls
+
+    def _projections(self, X) -> tuple[np.ndarray, np.ndarray]:
+        """x^T w_0 per class (n, k) and x_j^T u_j per modality (n, m)."""
+        W0, U, starts = self._plans[X.dtype]
+        m = self.layout_.n_modalities
+        if X.shape[0] >= FUSED_ROWS and W0.shape[1] == 1:
+            t0, S = block_dots(X, W0[:, 0], U, starts, m)
+            return t0[:, None].astype(np.float64), S.astype(np.float64)
+        Ublk = np.zeros((X.shape[1], m), dtype=X.dtype)
+        for j, sl in enumerate(self.layout_.slices()):
+            Ublk[sl, j] = U[sl]
+        with single_thread_if(X.size < (1 << 20)):
+            P = X @ np.concatenate([W0, Ublk], axis=1)
+        return P[:, : W0.shape[1]].astype(np.float64), P[:, W0.shape[1]:].astype(np.float64)
+
+    def decision_function(self, X, E) -> np.ndarray:
+        """(n, c) scores x^T w(e) + b(e)."""
+        self._require_fitted()
+        X = np.asarray(X)
+        if X.ndim != 2 or X.shape[1] != self.n_features_in_:
+            raise ValueError(f"X: expected shape (n, {self.n_features_in_}), got {X.shape}")
+        if X.dtype not in (np.float32, np.float64):
+            X = X.astype(np.float64)
+        E = _check_E(E, X.shape[0], required=True, name="E", finite=False)
+        if E.shape[1] != self.n_context_:
+            raise ValueError(f"E: expected {self.n_context_} context column(s), got {E.shape[1]}")
+        Phi = self.basis_(E)                                            # (n, P)
+        t0, S = self._projections(np.ascontiguousarray(X))
+        cls = self._cls
+        gain = Phi @ self.gains_[:, :, cls].reshape(Phi.shape[1], -1)  # (n, m k)
+        k = len(cls)
+        out = t0 + np.einsum("njk,nj->nk", gain.reshape(len(X), -1, k), S) + Phi @ self.context_bias_[:, cls]
+        if self._antisym:
+            full = np.empty((len(X), 2))
+            full[:, 1] = out[:, 0] + self.b_[1]
+            full[:, 0] = self.b_[0] - out[:, 0]
+            return full.astype(X.dtype)
+        return (out + self.b_).astype(X.dtype)
+
+    def predict(self, X, E) -> np.ndarray:
+        return np.argmax(self.decision_function(X, E), axis=1)
+
+    # --- what the figures show --------------------------------------------------------------
+    def modality_gains(self, E, label: int = 1) -> np.ndarray:
+        """(n, m) g_j(e) = sum_p phi_p(e) g_pj: how far modality j's weights move along u_j at e."""
+        self._require_fitted()
+        E = _check_E(E, None, required=True, name="E")
+        return self.basis_(E) @ self.gains_[:, :, self._label(label)]
+
+    def sensor_importance(self, E, label: int = 1) -> np.ndarray:
+        """(n, l) per-sensor weight at each context row, columns aligned with ``sensors_``.
+
+        u = w(e)_label = w_0 + sum_j g_j(e) u_j on block j; ||u[sensor k]||_2 normalized so
+        each row sums to one (the same reading as ``ROPA.sensor_importance``).
+        """
+        g = self.modality_gains(E, label)                           # (n, m)
+        w0 = self.W0_[:, self._label(label)]
+        w0sq = self.layout_.modality_sq_norms(w0)                   # (m,)
+        cross = np.add.reduceat(w0 * self.U_, self.layout_.starts)  # (m,) w_0^j . u_j
+        usq = self.layout_.modality_sq_norms(self.U_)               # (m,) 1 or 0
+        sq = w0sq[None] + 2 * g * cross[None] + g ** 2 * usq[None]  # (n, m)
+        per_sensor = np.maximum(sq, 0.0) @ self.layout_.membership.T
+        return _normalize_rows(np.sqrt(per_sensor))
+
+    def modality_importance(self, label: int = 1) -> np.ndarray:
+        """(m,) ||w_0^j||_2 per modality, summing to one (Fig. 6)."""
+        self._require_fitted()
+        w0 = self.W0_[:, self._label(label)]
+        return _normalize_rows(np.sqrt(self.layout_.modality_sq_norms(w0))[None])[0]
+
+    def context_calibration(self, label: int = 1) -> np.ndarray:
+        """(m, s) how strongly each context variable moves each modality: the norm over that
+        variable's basis functions of g_pj times the basis function's spread on the training
+        rows (so variables of different ranges compare), all entries summing to one."""
+        self._require_fitted()
+        g = self.gains_[:, :, self._label(label)]                  # (P, m)
+        spread = self.basis_.spread
+        out = np.zeros((self.layout_.n_modalities, self.n_context_))
+        for p, v in enumerate(self.basis_.variables):
+            out[:, v] += (g[p] * spread[p]) ** 2
+        out = np.sqrt(out)
+        tot = out.sum()
+        return out / tot if tot > 0 else out
+
+    def modality_calibration(self) -> np.ndarray:
+        """(m,) the share of each modality in ``context_calibration`` (Fig. 6)."""
+        return self.context_calibration().sum(axis=1)
+
+    def _label(self, label: int) -> int:
+        if not 0 <= int(label) < self.n_classes_:
+            raise ValueError(f"label {label} is not a class of this model (0..{self.n_classes_ - 1})")
+        return int(label)
+
+    def _require_fitted(self) -> None:
+        if not hasattr(self, "W0_"):
+            raise NotFittedError("this ROPAPlus model is not fitted yet; call fit(X, y, E, modalities) or ROPAPlus.load(path)")
+
+    # --- persistence --------------------------------------------------------------------------
+    def save(self, path, extra_meta: dict | None = None):
+        """Write the model as one .npz (arrays and JSON metadata, no pickle); returns its path."""
+        from ropa.io import save_arrays
+
+        self._require_fitted()
+        meta = {
+            "format": PLUS_FORMAT,
+            "params": self.get_params(),
+            "modalities": [list(m) for m in self.modalities_],
+            "n_classes": int(self.n_classes_),
+            "n_features": int(self.n_features_in_),
+            "context_names": list(self.context_names_),
+            "basis_names": list(self.basis_.names),
+            "basis_variables": [int(v) for v in self.basis_.variables],
+            "n_iter": int(self.n_iter_),
+            "solver": dict(self.solver_info_),
+            "extra": dict(extra_meta or {}),
+        }
+        arrays = {"W0": self.W0_, "U": self.U_, "gains": self.gains_, "context_bias": self.context_bias_, "b": self.b_,
+                  "objective": self.objective_, "basis_knots": self.basis_.knots, "basis_means": self.basis_.means,
+                  "basis_spread": self.basis_.spread}
+        return save_arrays(path, arrays, meta)
+
+    @classmethod
+    def load(cls, path) -> "ROPAPlus":
+        from peac.errors import PeacError
+        from ropa.io import load_arrays
+
+        arrays, meta, target = load_arrays(path, PLUS_FORMAT, PLUS_ARRAYS)
+        try:
+            layout = GroupLayout.from_modalities([tuple(m) for m in meta["modalities"]], int(meta["n_features"]))
+            model = cls(**meta["params"])
+            names = [str(v) for v in meta["context_names"]]
+            basis = ContextBasis(meta["basis_names"], arrays["basis_knots"], arrays["basis_means"],
+                                 [int(v) for v in meta["basis_variables"]], arrays["basis_spread"])
+            c = int(meta["n_classes"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise PeacError(f"inconsistent model metadata ({exc})", path=target) from None
+        d, m, P = layout.d, layout.n_modalities, basis.size
+        expect = {"W0": (d, c), "U": (d,), "gains": (P, m, c), "context_bias": (P, c), "b": (c,),
+                  "basis_knots": (P,), "basis_means": (P,), "basis_spread": (P,)}
+        for name, shape in expect.items():
+            if arrays[name].shape != shape:
+                raise PeacError(f"array {name} has shape {arrays[name].shape}, the metadata says {shape}", path=target)
+        if any(not 0 <= v < len(names) for v in basis.variables):
+            raise PeacError("basis refers to a context variable the model does not have", path=target)
+        model.modalities_, model.sensors_, model.layout_ = layout.as_list(), list(layout.sensors), layout
+        model.n_classes_, model.n_features_in_, model.n_context_ = c, d, len(names)
+        model.context_names_, model.basis_ = names, basis
+        model.W0_, model.U_, model.gains_ = arrays["W0"], arrays["U"], arrays["gains"]
+        model.context_bias_, model.b_, model.objective_ = arrays["context_bias"], arrays["b"], arrays["objective"]
+        model.n_iter_ = int(meta["n_iter"])
+        model.solver_info_ = dict(meta.get("solver", {}))
+        model.meta_ = dict(meta.get("extra", {}))
+        model._prepare_scoring()
+        return model
+
+
+PLUS_FORMAT = "ropa-plus-model/1"
+PLUS_ARRAYS = ("W0", "U", "gains", "context_bias", "b", "objective", "basis_knots", "basis_means", "basis_spread")
+
+
+# --- the pieces of the fit ----------------------------------------------------------------------
+@dataclass
+class ContextProblem:
+    """What every gamma's solve needs: X's statistics, the directions, the basis, the context terms."""
+
+    ws: solver.WStatistics          # X^T X, X^T R, ||r||^2 of the training rows
+    layout: GroupLayout
+    names: list
+    U: np.ndarray                   # (d,) unit fused direction per modality block
+    basis: "ContextBasis"
+    B: np.ndarray                   # (d, K) X^T Z
+    C: np.ndarray                   # (K, K) Z^T Z
+    ZtR: np.ndarray                 # (K, c) Z^T R
+    n: int                          # training rows
+
+
+def context_problem(X, E, R, ws, layout, names, first, rows=None, progress: bool = False) -> ContextProblem:
+    """The gamma-free part of a ROPA+ fit on ``rows`` of X (all by default): the directions u_j
+    of the context-free fit ``first``, the basis fitted on those rows' context, the second pass."""
+    U = fused_directions(first, layout)
+    Et = E if rows is None else E[rows]
+    basis = ContextBasis.fit(Et, names)
+    B, C, ZtR = context_statistics(X, E, R, U, layout, basis, rows=rows, progress=progress)
+    return ContextProblem(ws, layout, list(names), U, basis, B, C, ZtR, len(Et))
+
+
+def fused_directions(W: np.ndarray, layout: GroupLayout) -> np.ndarray:
+    """(d,) per modality block, the unit direction of W's columns there (its top left singular
+    vector, signed to agree with the last class); zero where W's block is zero."""
+    U = np.zeros(W.shape[0])
+    for sl in layout.slices():
+        block = W[sl]
+        if not np.any(block):
+            continue
+        u = np.linalg.svd(block, full_matrices=False)[0][:, 0]
+        if u @ block[:, -1] < 0:
+            u = -u
+        U[sl] = u / np.linalg.norm(u)
+    return U
+
+
+def expanded_layout(layout: GroupLayout, basis: ContextBasis) -> GroupLayout:
+    """The groups of the expanded design: X's modalities, then one single-column group per
+    (basis function, modality) in a sensor group per (basis function, sensor), then the
+    context intercepts in one group."""
+    mods = layout.as_list()
+    for name in basis.names:
+        mods += [(f"{mod}@{name}", f"{sensor}@{name}", 1) for mod, sensor, _ in layout.as_list()]
+    mods += [(f"bias@{name}", "bias", 1) for name in basis.names]
+    return GroupLayout.from_modalities(mods)
+
+
+def context_design(Xc: np.ndarray, Phi: np.ndarray, U: np.ndarray, layout: GroupLayout) -> np.ndarray:
+    """The context columns of some rows: phi_p(e) (x_j^T u_j) for p, j (p-major), then phi(e)."""
+    S = np.column_stack([Xc[:, sl] @ U[sl] for sl in layout.slices()])           # (k, m)
+    prod = (Phi[:, :, None] * S[:, None, :]).reshape(len(Xc), -1)                  # (k, P m)
+    return np.concatenate([prod, Phi], axis=1)
+
+
+def context_statistics(X, E, R, U, layout: GroupLayout, basis: ContextBasis, rows=None,
+                       chunk_rows: int = solver.CHUNK_ROWS, progress: bool = False):
+    """X^T Z (d, K), Z^T Z (K, K) and Z^T R (K, c) of the context design Z, one pass over X
+    (over ``rows`` of it when given)."""
+    d = X.shape[1]
+    K = basis.size * (layout.n_modalities + 1)
+    B, C, ZtR = np.zeros((d, K)), np.zeros((K, K)), np.zeros((K, R.shape[1]))
+    index = np.arange(X.shape[0]) if rows is None else np.asarray(rows)
+    starts = range(0, len(index), chunk_rows)
+    if progress:
+        from tqdm import tqdm
+
+        starts = tqdm(starts, desc="context terms", unit="chunk", leave=False)
+    for a in starts:
+        at = index[a:a + chunk_rows]
+        contiguous = len(at) and at[-1] - at[0] == len(at) - 1
+        Xc = np.asarray(X[at[0]:at[-1] + 1] if contiguous else X[at], dtype=np.float64)
+        Z = context_design(Xc, basis(E[at]), U, layout)
+        B += Xc.T @ Z
+        C += Z.T @ Z
+        ZtR += Z.T @ R[at]
+    return B, C, ZtR

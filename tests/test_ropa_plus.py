@@ -1,0 +1,132 @@
+"""ROPA+: context-dependent fusion weights learned from labels."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from peac.errors import PeacError
+from ropa import ROPA, GroupLayout, ROPAPlus
+from ropa.plus import ContextBasis, context_design, context_statistics, expanded_layout, fused_directions
+
+MODS = [("HOG", "color", 6), ("LBP", "color", 5), ("HOG-D", "depth", 5), ("LBP-D", "depth", 4)]
+NAMES = ["lux", "depth_valid"]
+
+
+def toy(n=3000, seed=0):
+    """Each sensor is noisy where its condition is poor: color in the dark (lux low), depth
+    where few depth readings are valid; both carry the person equally where they work."""
+    rng = np.random.default_rng(seed)
+    E = rng.random((n, 2))
+    y = (rng.random(n) < 0.3).astype(np.int64)
+    X = rng.normal(size=(n, 20))
+    X[:, :11] *= 1 + 4 * (1 - E[:, :1])
+    X[:, 11:] *= 1 + 4 * (1 - E[:, 1:2])
+    X += y[:, None] * 1.0
+    return X.astype(np.float32), y, E
+
+
+def accuracy(S, y):
+    return float(np.mean(np.argmax(S, axis=1) == y))
+
+
+def test_learns_which_sensor_to_trust_and_beats_fusion_on_new_rows():
+    X, y, E = toy()
+    Xt, yt, Et = toy(seed=1)
+    plus = ROPAPlus(alpha=0.1, gamma=0.1).fit(X, y, E, MODS, NAMES)
+    fusion = ROPA(alpha=0.1, calibrate=False).fit(X, y, None, MODS)
+    assert accuracy(plus.decision_function(Xt, Et), yt) > accuracy(fusion.decision_function(Xt), yt) + 0.01
+    shares = plus.sensor_importance(np.array([[0.95, 0.05], [0.05, 0.95]]))
+    assert plus.sensors_ == ["color", "depth"]
+    assert shares[0, 0] > 0.7 and shares[1, 1] > 0.7          # color in the light, depth where it is valid
+    np.testing.assert_allclose(shares.sum(axis=1), 1.0)
+    cal = plus.context_calibration()
+    assert cal.shape == (4, 2) and np.isclose(cal.sum(), 1.0)
+    assert cal[:2, 0].sum() > cal[:2, 1].sum() and cal[2:, 1].sum() > cal[2:, 0].sum()   # lux moves color, validity depth
+    np.testing.assert_allclose(plus.modality_calibration(), cal.sum(axis=1))
+    assert np.isclose(plus.modality_importance().sum(), 1.0)
+
+
+def test_objective_never_rises_and_two_classes_are_antisymmetric():
+    X, y, E = toy()
+    m = ROPAPlus(alpha=0.3, gamma=0.05).fit(X, y, E, MODS, NAMES)
+    obj = m.objective_
+    assert np.all(np.diff(obj) <= 1e-9 * np.abs(obj[:-1]))
+    np.testing.assert_array_equal(m.W0_[:, 0], -m.W0_[:, 1])
+    np.testing.assert_array_equal(m.gains_[..., 0], -m.gains_[..., 1])
+
+
+def test_blockwise_statistics_equal_the_materialized_expanded_design():
+    X, y, E = toy(n=900)
+    layout = GroupLayout.from_modalities(MODS, 20)
+    W = ROPA(calibrate=False).fit(X, y, None, MODS).W_
+    U = fused_directions(W, layout)
+    basis = ContextBasis.fit(E, NAMES)
+    R = np.random.default_rng(2).normal(size=(len(y), 2))
+    rows = np.r_[np.arange(0, 300), np.arange(450, 900)]
+    B, C, ZtR = context_statistics(X, E, R, U, layout, basis, rows=rows, chunk_rows=128)
+    X64 = X.astype(np.float64)[rows]
+    Phi = basis(E[rows])
+    S = np.column_stack([X64[:, sl] @ U[sl] for sl in layout.slices()])
+    Z = np.concatenate([(Phi[:, :, None] * S[:, None, :]).reshape(len(rows), -1), Phi], axis=1)
+    np.testing.assert_allclose(B, X64.T @ Z, atol=1e-9)
+    np.testing.assert_allclose(C, Z.T @ Z, atol=1e-9)
+    np.testing.assert_allclose(ZtR, Z.T @ R[rows], atol=1e-9)
+    np.testing.assert_allclose(context_design(X64, Phi, U, layout), Z)
+    big = expanded_layout(layout, basis)
+    assert big.d == 20 + basis.size * 5 and big.n_modalities == 4 + basis.size * 5
+    assert set(big.sensors) == {"color", "depth", "bias"} | {f"{s}@{p}" for s in ("color", "depth") for p in basis.names}
+
+
+def test_basis_is_centred_and_documents_its_knots():
+    E = np.column_stack([np.linspace(0, 1, 101), np.r_[np.zeros(60), np.linspace(0.1, 1, 41)]])
+    b = ContextBasis.fit(E, ["a", "b"])
+    assert b.names == ["a", "a>0.5", "b"]              # b's median is its minimum: no hinge
+    np.testing.assert_allclose(b(E).mean(axis=0), 0, atol=1e-12)
+    np.testing.assert_allclose(b(np.array([[0.75, 0.0]]))[0] + b.means, [0.75, 0.25, 0.0])
+
+
+def test_batched_kernel_scoring_equals_small_batches_and_keeps_float32():
+    X, y, E = toy()
+    m = ROPAPlus().fit(X, y, E, MODS, NAMES)
+    big = np.repeat(X, 3, axis=0)
+    Eb = np.repeat(E, 3, axis=0)
+    S = m.decision_function(big, Eb)                      # >= 4096 rows: the compiled kernel
+    assert S.dtype == np.float32 and S.shape == (len(big), 2)
+    np.testing.assert_allclose(S[:500], m.decision_function(big[:500], Eb[:500]), rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(m.decision_function(X.astype(np.float64), E)[:, 1], S[::3, 1], rtol=1e-4, atol=1e-4)
+    np.testing.assert_array_equal(m.predict(X, E), np.argmax(m.decision_function(X, E), axis=1))
+
+
+def test_save_load_round_trip_and_same_bytes(tmp_path):
+    X, y, E = toy()
+    a = ROPAPlus(gamma=0.2).fit(X, y, E, MODS, NAMES)
+    b = ROPAPlus(gamma=0.2).fit(X, y, E, MODS, NAMES)
+    pa, pb = a.save(tmp_path / "a", extra_meta={"k": 1}), b.save(tmp_path / "b", extra_meta={"k": 1})
+    assert pa.read_bytes() == pb.read_bytes()
+    c = ROPAPlus.load(tmp_path / "a")
+    assert c.meta_ == {"k": 1} and c.gamma == 0.2 and c.context_names_ == NAMES
+    np.testing.assert_array_equal(c.decision_function(X, E), a.decision_function(X, E))
+    np.testing.assert_array_equal(c.sensor_importance(E[:5]), a.sensor_importance(E[:5]))
+    ROPA(calibrate=False).fit(X, y, None, MODS).save(tmp_path / "ropa")
+    with pytest.raises(PeacError, match="not a ropa-plus-model"):
+        ROPAPlus.load(tmp_path / "ropa")
+    (tmp_path / "junk.npz").write_bytes(b"junk")
+    with pytest.raises(PeacError):
+        ROPAPlus.load(tmp_path / "junk.npz")
+
+
+def test_refuses_bad_input():
+    X, y, E = toy(n=200)
+    with pytest.raises(ValueError, match="constant"):
+        ROPAPlus().fit(X, y, np.column_stack([E[:, 0], np.ones(200)]), MODS, NAMES)
+    with pytest.raises(ValueError, match="gamma"):
+        ROPAPlus(gamma=0).fit(X, y, E, MODS, NAMES)
+    with pytest.raises(ValueError, match="context_names"):
+        ROPAPlus().fit(X, y, E, MODS, ["one"])
+    with pytest.raises(ValueError, match="not fitted"):
+        ROPAPlus().decision_function(X, E)
+    m = ROPAPlus().fit(X, y, E, MODS, NAMES)
+    with pytest.raises(ValueError, match="context column"):
+        m.decision_function(X, E[:, :1])
