@@ -55,7 +55,7 @@ class NotFittedError(ValueError, AttributeError):
 class ContextBasis:
     """phi(e): per context variable v, e_v and max(0, e_v - median_v), each minus its training mean.
 
-    A hinge is left out when its knot is at the variable's minimum or maximum on the
+    A variable constant on the training rows gets no basis function. A hinge is left out when its knot is at the variable's minimum or maximum on the
     training rows (it would repeat the linear term or be zero).
     """
 
@@ -72,6 +72,8 @@ class ContextBasis:
         names, knots, variables = [], [], []
         for v in range(E.shape[1]):
             col = E[:, v]
+            if np.ptp(col) == 0:       # constant on the training rows: nothing to learn from it
+                continue
             names.append(str(context_names[v]))
             knots.append(np.nan)
             variables.append(v)
@@ -87,7 +89,7 @@ class ContextBasis:
         return basis
 
     def raw(self, E: np.ndarray) -> np.ndarray:
-        cols = E[:, self.variables]
+        cols = E[:, self.variables] if self.variables else np.zeros((len(E), 0))
         hinge = ~np.isnan(self.knots)
         out = cols.copy()
         out[:, hinge] = np.maximum(cols[:, hinge] - self.knots[hinge], 0.0)
@@ -158,9 +160,6 @@ class ROPAPlus:
         names = list(context_names) if context_names is not None else [f"e{p}" for p in range(E.shape[1])]
         if len(names) != E.shape[1]:
             raise ValueError(f"context_names: {len(names)} names for {E.shape[1]} context columns")
-        flat = [p for p in range(E.shape[1]) if np.ptp(E[:, p]) == 0]
-        if flat:
-            raise ValueError(f"E: context column(s) {flat} are constant; the context must vary")
         if not np.any(_row_sq_norms(X) > 0):
             raise ValueError("X: every row is zero")
         start = time.perf_counter()

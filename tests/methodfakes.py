@@ -22,9 +22,13 @@ PROPOSALS = 4
 
 def rows_for_index(index: pd.DataFrame, seed: int = 0, proposals: int = PROPOSALS) -> pd.DataFrame:
     """``proposals`` boxes per frame: the first on the labelled person (jittered), the rest random."""
+    from peac.context import proposal_context
+    from peac.index import read_color, read_depth
+
     rng = np.random.default_rng(seed)
     recs = []
     for _, fr in index.iterrows():
+        first = len(recs)
         img_w, img_h = 64.0, 48.0
         person = np.array([fr.box_x, fr.box_y, fr.box_w, fr.box_h]) if fr.has_box else None
         for p in range(proposals):
@@ -40,6 +44,11 @@ def rows_for_index(index: pd.DataFrame, seed: int = 0, proposals: int = PROPOSAL
                 "label": int(iou >= 0.5), "has_person": bool(fr.has_box), "lux": float(fr.lux),
                 "lux_norm": float(fr.lux_norm), "timestamp_s": float(fr.timestamp_s),
             })
+        # the context columns as peac extract measures them on the frame's images
+        boxes = np.array([[r[c] for c in ("x", "y", "w", "h")] for r in recs[first:]])
+        context = proposal_context(read_color(fr.color_path), read_depth(fr.depth_path), boxes)
+        for k, rec in enumerate(recs[first:]):
+            rec.update({name: float(v[k]) for name, v in context.items()})
     return pd.DataFrame(recs)
 
 

@@ -119,8 +119,10 @@ def test_save_load_round_trip_and_same_bytes(tmp_path):
 
 def test_refuses_bad_input():
     X, y, E = toy(n=200)
-    with pytest.raises(ValueError, match="constant"):
-        ROPAPlus().fit(X, y, np.column_stack([E[:, 0], np.ones(200)]), MODS, NAMES)
+    flat = ROPAPlus().fit(X, y, np.column_stack([E[:, 0], np.ones(200)]), MODS, NAMES)
+    assert flat.basis_.variables == [0, 0] and (flat.context_calibration()[:, 1] == 0).all()   # a constant one is left out
+    with pytest.raises(ValueError, match="NaN"):
+        ROPAPlus().fit(X, y, np.column_stack([E[:, 0], np.full(200, np.nan)]), MODS, NAMES)
     with pytest.raises(ValueError, match="gamma"):
         ROPAPlus(gamma=0).fit(X, y, E, MODS, NAMES)
     with pytest.raises(ValueError, match="context_names"):
@@ -130,3 +132,53 @@ def test_refuses_bad_input():
     m = ROPAPlus().fit(X, y, E, MODS, NAMES)
     with pytest.raises(ValueError, match="context column"):
         m.decision_function(X, E[:, :1])
+
+
+# --- the Table-1 method --------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def split(tmp_path_factory):
+    from tests.fakedata import write_fake_dataset
+    from tests.methodfakes import method_data
+
+    root = write_fake_dataset(tmp_path_factory.mktemp("plus") / "peac", instances={1: 3, 2: 1, 3: 1}, n_frames=10)
+    return method_data(root, seed=0, scenarios=[1]), method_data(root, seed=1, scenarios=[2, 3])
+
+
+def test_method_cross_validates_on_training_instances_then_refits(split, tmp_path):
+    from baselines.registry import TABLE1_ORDER, get_method, load_method
+
+    assert TABLE1_ORDER.index("ROPA+") == TABLE1_ORDER.index("ROPA") + 2      # after ROPA and ROPA (CV)
+    train, test = split
+    method = get_method("ROPA+")(alphas=[0.1, 1.0], gammas=[0.1, 1.0], folds=3).fit(train)
+    grid = method.log_["cv"]
+    assert [(r["alpha"], r["gamma"]) for r in grid] == [(0.1, 0.1), (0.1, 1.0), (1.0, 0.1), (1.0, 1.0)]
+    assert all(r["n_instances"] == 3 for r in grid)          # each training instance validated once
+    best = max(grid, key=lambda r: r["frame_accuracy"])
+    assert (method.log_["alpha"], method.log_["gamma"]) == (best["alpha"], best["gamma"])
+    assert method.model_.alpha == best["alpha"] and method.model_.context_names_[0] == "lux_norm"
+    scores = method.score(test)
+    assert scores.shape == (len(test.features.y),) and np.isfinite(scores).all()
+    method.save(tmp_path / "m")
+    again = load_method(tmp_path / "m")
+    np.testing.assert_array_equal(again.score(test), scores)
+    assert set(method.modality_weights()) == set(method.modalities)
+    assert method.context(test.features).shape == (len(test.features.y), 5)
+
+
+def test_cross_validation_equals_fitting_on_the_other_folds(split):
+    from baselines.base import select_modalities
+    from peac.cache import CONTEXT_VARIABLES
+    from peac.experiment.sweep_plus import cross_validate_plus, frame_accuracy
+
+    fs = split[0].features
+    X, layout = select_modalities(fs, ("HOG", "LBP", "GIST", "HOG-D", "LBP-D", "GIST-D"))
+    E = fs.context()
+    inst = list(zip(fs.keys["scenario"], fs.keys["instance"]))
+    grid = cross_validate_plus(X, fs.y, E, layout, list(CONTEXT_VARIABLES), fs.keys, inst, [0.1], [0.3], 3, 1e-8, 500)
+    accs = []
+    for held in sorted(set(inst)):
+        out = np.array([i == held for i in inst])
+        m = ROPAPlus(alpha=0.1, gamma=0.3).fit(X[~out], fs.y[~out], E[~out], layout, list(CONTEXT_VARIABLES))
+        S = m.decision_function(X[out], E[out])
+        accs += frame_accuracy(fs.keys[out].reset_index(drop=True), S[:, 1] - S[:, 0]).tolist()
+    assert grid[0]["frame_accuracy"] == pytest.approx(np.mean(accs), abs=1e-9)
