@@ -142,3 +142,37 @@ def test_results_json_round_trip_is_stable(tmp_path):
     first = (rep / "results.json").read_bytes()
     write_json(rep / "results.json", json.loads(first))
     assert (rep / "results.json").read_bytes() == first
+
+
+def test_context_map_of_fig6_joins_the_report(tmp_path):
+    rep = hand_made_report(tmp_path)
+    rows = [{"method": "ROPA+", "modality": m, "sensor": s, "context": c, "calibration": v}
+            for (m, s), vals in ((("HOG", "color"), (0.3, 0.1)), (("HOG-D", "depth"), (0.05, 0.55)))
+            for c, v in zip(("lux_norm", "depth_valid"), vals)]
+    write_csv(rep / "fig6_context.csv", pd.DataFrame(rows))
+    written = {p.name for p in redraw(rep)}
+    assert "fig6_context.png" in written
+    first = (rep / "figures" / "fig6_context.png").read_bytes()
+    redraw(rep)
+    assert (rep / "figures" / "fig6_context.png").read_bytes() == first
+    text = render_report(rep).read_text()
+    assert "![Fig. 6 context](figures/fig6_context.png)" in text and "`fig6_context.csv`" in text
+
+
+def test_context_map_table_of_a_trained_model():
+    from peac.experiment.evaluation import _context_map
+    from ropa import ROPAPlus
+
+    rng = np.random.default_rng(0)
+    X, E = rng.normal(size=(400, 5)), rng.random((400, 2))
+    y = (X[:, 0] * E[:, 0] + X[:, 3] * E[:, 1] > 0.3).astype(int)
+    model = ROPAPlus().fit(X, y, E, [("HOG", "color", 3), ("HOG-D", "depth", 2)], ["lux_norm", "depth_valid"])
+
+    class Fitted:
+        model_ = model
+
+    t = _context_map({"ROPA+": Fitted(), "HOG": object()})
+    assert list(t.columns) == ["method", "modality", "sensor", "context", "calibration"]
+    assert t["method"].unique().tolist() == ["ROPA+"] and len(t) == 4
+    assert np.isclose(t["calibration"].sum(), 1.0)
+    assert _context_map({"HOG": object()}) is None

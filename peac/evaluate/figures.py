@@ -15,7 +15,7 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 from peac.atomic import atomic_path
-from peac.evaluate.names import FIG6_CSV, FIGURES_DIR, LIGHT_CSV, SWEEP_CSV, WEIGHTS_DIR, weights_method
+from peac.evaluate.names import FIG6_CONTEXT_CSV, FIG6_CSV, FIGURES_DIR, LIGHT_CSV, SWEEP_CSV, WEIGHTS_DIR, weights_method
 from peac.evaluate.tables import ROMAN
 
 SENSOR_COLORS = {"color": "#d95f02", "depth": "#1b6ac9"}
@@ -94,6 +94,31 @@ def draw_fig6(csv_path: Path, png: Path, method: str = "ROPA") -> Path:
     handles = [Patch(color=c, label=f"{s} sensor") for s, c in SENSOR_COLORS.items() if s in set(t["sensor"])]
     axes[1].legend(handles=handles, fontsize=8, frameon=False)
     fig.suptitle(f"Fig. 6: {method} feature modality analysis (trained on Scenario I)")
+    fig.tight_layout()
+    return _save(fig, png)
+
+
+def draw_fig6_context(csv_path: Path, png: Path) -> Path:
+    """Fig. 6, context map: per method, how strongly each context variable recalibrates each modality."""
+    t = pd.read_csv(csv_path)
+    methods = list(dict.fromkeys(t["method"]))
+    fig = Figure(figsize=(1.2 * t["context"].nunique() + 3.2, 3.0 * len(methods) + 0.6))
+    axes = fig.subplots(len(methods), 1, squeeze=False)[:, 0]
+    for ax, name in zip(axes, methods):
+        m = t[t["method"] == name]
+        mods, ctxs = list(dict.fromkeys(m["modality"])), list(dict.fromkeys(m["context"]))
+        grid = m.pivot(index="modality", columns="context", values="calibration").loc[mods, ctxs].to_numpy()
+        im = ax.imshow(grid, cmap="magma", aspect="auto", vmin=0)
+        ax.set_xticks(range(len(ctxs)), ctxs, rotation=25, ha="right", fontsize=8)
+        ax.set_yticks(range(len(mods)), mods, fontsize=8)
+        top = float(np.nanmax(grid)) if grid.size else 0.0
+        for i in range(len(mods)):
+            for j in range(len(ctxs)):
+                ax.text(j, i, f"{grid[i, j]:.2f}", ha="center", va="center", fontsize=8,
+                        color="black" if grid[i, j] > 0.6 * top else "white")
+        ax.set_title(f"{name}: share of the context calibration per (modality, context variable)", fontsize=9)
+        fig.colorbar(im, ax=ax, label="share (all cells sum to 1)")
+    fig.suptitle("Fig. 6 (context): which conditions move which modality's weights")
     fig.tight_layout()
     return _save(fig, png)
 
@@ -183,6 +208,8 @@ def redraw(report_dir: str | Path) -> list[Path]:
         written.append(draw_sensor_weights(paths, out_dir / f"weights_scenario{s}.png", s, method))
     if (report_dir / FIG6_CSV).is_file():
         written.append(draw_fig6(report_dir / FIG6_CSV, out_dir / "fig6_modalities.png", method))
+    if (report_dir / FIG6_CONTEXT_CSV).is_file():
+        written.append(draw_fig6_context(report_dir / FIG6_CONTEXT_CSV, out_dir / "fig6_context.png"))
     if (report_dir / LIGHT_CSV).is_file() and len(pd.read_csv(report_dir / LIGHT_CSV)):
         written.append(draw_light(report_dir / LIGHT_CSV, out_dir / "accuracy_vs_light.png"))
     if (report_dir / SWEEP_CSV).is_file():

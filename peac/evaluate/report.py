@@ -121,6 +121,12 @@ def _figures(report_dir: Path, results: dict) -> list[str]:
     if (figs / "fig6_modalities.png").is_file():
         lines += ["## Modality importance and calibration (Fig. 6)", "",
                   f"![Fig. 6]({FIGURES_DIR}/fig6_modalities.png)", "", "Data: `fig6_modalities.csv`.", ""]
+    if (figs / "fig6_context.png").is_file():
+        lines += ["## Which conditions recalibrate which modality (Fig. 6, context map)", "",
+                  "For each method that learns weights as a function of the sensors' context (ROPA+, "
+                  "`docs/ropa-plus.md`): how strongly each context variable moves each modality's weights, "
+                  "as shares of the whole map.", "",
+                  f"![Fig. 6 context]({FIGURES_DIR}/fig6_context.png)", "", "Data: `fig6_context.csv`.", ""]
     if (figs / "accuracy_vs_light.png").is_file():
         lines += ["## Accuracy against light", "", f"![accuracy against light]({FIGURES_DIR}/accuracy_vs_light.png)", "",
                   "Data: `accuracy_vs_light.csv`.", ""]

@@ -6,6 +6,8 @@ REPORT/ receives (all CSVs and JSON byte-identical for the same run and cache):
 - ``results.json``: every figure, machine-readable;
 - ``weights/scenarioS_instanceNN.csv``: the calibrated sensor weights along each test run;
 - ``fig6_modalities.csv``: modality importance and calibration;
+- ``fig6_context.csv``: per method that learns one (ROPA+), how strongly each context
+  variable recalibrates each modality;
 - ``accuracy_vs_light.csv``: frame accuracy per bin of normalized lux, per method;
 - ``figures/*.png`` drawn from those CSVs, and ``report.md``.
 """
@@ -23,7 +25,7 @@ from peac.atomic import write_json, write_text
 from peac.errors import PeacError
 from peac.evaluate import metrics
 from peac.evaluate.figures import redraw
-from peac.evaluate.names import FIG6_CSV, LIGHT_CSV, PER_INSTANCE_CSV, RESULTS_FILE, TABLE1_CSV, TABLE1_MD, WEIGHTS_DIR
+from peac.evaluate.names import FIG6_CONTEXT_CSV, FIG6_CSV, LIGHT_CSV, PER_INSTANCE_CSV, RESULTS_FILE, TABLE1_CSV, TABLE1_MD, WEIGHTS_DIR
 from peac.evaluate.report import render_report
 from peac.evaluate.tables import SCENARIOS, TABLE1_CAPTION, table1, table1_markdown, write_csv
 from peac.experiment.data import MethodInputs, cached_instances, resolve_cache_dir
@@ -129,6 +131,12 @@ def evaluate(
     else:
         (out / FIG6_CSV).unlink(missing_ok=True)
 
+    context_map = _context_map(methods)
+    if context_map is not None:
+        write_csv(out / FIG6_CONTEXT_CSV, context_map)
+    else:
+        (out / FIG6_CONTEXT_CSV).unlink(missing_ok=True)
+
     results = {
         "source": info.get("source", "unknown"),
         "dataset_root": info.get("dataset_root", ""),
@@ -220,6 +228,21 @@ def _fig6_table(method) -> pd.DataFrame | None:
         "importance": importance,
         "calibration": calibration,
     })
+
+
+def _context_map(methods: dict) -> pd.DataFrame | None:
+    """Long table (method, modality, sensor, context, calibration) of every model with a
+    per-(modality, context variable) calibration map (``context_calibration``)."""
+    parts = []
+    for name, method in methods.items():
+        model = getattr(method, "model_", None)
+        if model is None or not hasattr(model, "context_calibration"):
+            continue
+        cal = np.asarray(model.context_calibration(), dtype=np.float64)
+        for j, (mod, sensor, _) in enumerate(model.modalities_):
+            for v, ctx in enumerate(model.context_names_):
+                parts.append({"method": name, "modality": mod, "sensor": sensor, "context": ctx, "calibration": cal[j, v]})
+    return pd.DataFrame(parts) if parts else None
 
 
 def _values(values, layout) -> list[float]:
