@@ -29,7 +29,7 @@ class ROPAPlusMethod(Method):
     consumes = "features"
     modalities = ALL_MODALITIES
     summary = "all six blocks, weights that move with the sensors' context, learned from labels (cross-validated)"
-    defaults = {"alphas": [0.01, 0.1, 1.0], "gammas": [0.01, 0.1, 1.0], "folds": 3, "tol": 1e-8, "max_iter": 500}
+    defaults = {"alphas": [0.1], "gammas": [0.1, 1.0, 10.0], "folds": 3, "tol": 1e-8, "max_iter": 500}
 
     def _grid(self) -> tuple[list[float], list[float], int]:
         from peac.errors import PeacError

@@ -46,6 +46,7 @@ from ropa.threads import single_thread_if
 
 FUSED_ROWS = 4096          # from this many rows, scoring reads X once in the compiled kernel
 SMALL_FIT_D = 1024
+MAX_HINGE_CORR = 0.95      # a hinge more correlated than this with its variable is left out
 
 
 class NotFittedError(ValueError, AttributeError):
@@ -55,8 +56,11 @@ class NotFittedError(ValueError, AttributeError):
 class ContextBasis:
     """phi(e): per context variable v, e_v and max(0, e_v - median_v), each minus its training mean.
 
-    A variable constant on the training rows gets no basis function. A hinge is left out when its knot is at the variable's minimum or maximum on the
-    training rows (it would repeat the linear term or be zero).
+    A variable constant on the training rows gets no basis function. A hinge is left out
+    when its knot is at the variable's minimum or maximum on the training rows, or when it
+    is nearly the linear term again (correlation above ``MAX_HINGE_CORR``, e.g. a variable
+    that is zero on half the rows): two nearly collinear columns let the fit trade large
+    opposite coefficients.
     """
 
     def __init__(self, names, knots, means, variables, spread=None):
@@ -78,7 +82,8 @@ class ContextBasis:
             knots.append(np.nan)
             variables.append(v)
             knot = float(np.median(col))
-            if col.min() < knot < col.max():
+            hinge = np.maximum(col - knot, 0.0)
+            if col.min() < knot < col.max() and abs(np.corrcoef(col, hinge)[0, 1]) < MAX_HINGE_CORR:
                 names.append(f"{context_names[v]}>{knot:.3g}")
                 knots.append(knot)
                 variables.append(v)

@@ -19,7 +19,7 @@ import cli.main  # noqa: F401  (registers every command)
 from cli.app import app
 
 # every registered method, in Table-1 order (YOLO has no weights here and keeps its row)
-METHODS = ["ROPA", "HOG", "LBP", "GIST", "HOG-D", "LBP-D", "GIST-D", "Fusion", "SRAL", "mCNN", "YOLO", "HOG-SVM"]
+METHODS = ["ROPA", "ROPA+", "HOG", "LBP", "GIST", "HOG-D", "LBP-D", "GIST-D", "Fusion", "SRAL", "mCNN", "YOLO", "HOG-SVM"]
 TABLE1_COLUMNS = ["method", "display_name", "status", "reason"] + [
     f"scenario{s}_{k}" for s in (1, 2, 3) for k in ("mean_pct", "ci_low_pct", "ci_high_pct", "instances")
 ] + ["paper_scenario1_pct", "paper_scenario2_pct", "paper_scenario3_pct"]
@@ -31,7 +31,9 @@ def test_reproduce_mini_end_to_end(tmp_path, monkeypatch):
     runner = CliRunner()
     # a 2 x 2 grid keeps the sweep short; the shipped 3 x 3 grid runs in `make reproduce`
     args = ["reproduce", "--out", str(tmp_path), "--preset", "mini", "--jobs", "2",
-            "--set", "sweep.alphas=[0.1, 1.0]", "--set", "sweep.betas=[0.1, 1.0]"]
+            "--set", "sweep.alphas=[0.1, 1.0]", "--set", "sweep.betas=[0.1, 1.0]",
+            # one ROPA+ grid point (no cross-validation inside fit): its CV has its own test
+            "--set", "methods.ROPA+.alphas=[0.1]", "--set", "methods.ROPA+.gammas=[0.1]"]
     first = runner.invoke(app, args)
     assert first.exit_code == 0, first.output
     rep = tmp_path / "reports" / "synthetic-mini"
