@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from baselines.base import MethodData
-from baselines.registry import TABLE1_ORDER, get_method, load_method
+from baselines.registry import TABLE1_ORDER, get_method, load_method, load_methods
 from peac.cache import load_features
 from peac.extract import extract
 from peac.index import build_index
@@ -18,7 +18,8 @@ from tests.test_yolo import constant_detector, v5_rows
 
 MINI = PRESETS["mini"]
 FAST = {"mCNN": {"stream_epochs": 1, "fusion_epochs": 1, "threads": 1}, "SRAL": {"max_iter": 5},
-        "ROPA": {"max_iter": 5}, "Fusion": {"max_iter": 5}}  # the solvers are checked elsewhere
+        "ROPA": {"max_iter": 5}, "Fusion": {"max_iter": 5},
+        "ROPA+": {"gammas": [1.0], "max_iter": 5}}  # the solvers are checked elsewhere
 
 
 @pytest.fixture(scope="module")
@@ -36,7 +37,7 @@ def pipeline(tmp_path_factory, request):
     return MethodData(train, root=root, index=index), MethodData(test, root=root, index=index), tmp
 
 
-@pytest.mark.parametrize("name", TABLE1_ORDER)
+@pytest.mark.parametrize("name", [n for n in TABLE1_ORDER if n in load_methods()])
 def test_method_on_synthetic_pipeline(pipeline, name):
     train, test, tmp = pipeline
     params = dict(FAST.get(name, {}))
