@@ -97,21 +97,44 @@ def _compile_blocks():
     from numba import njit, prange
 
     def blocked_dots(X, a, u, starts, out_a, out_u):  # pragma: no cover - compiled
-        """out_a = X @ a; out_u[:, j] = X[:, block j] @ u[block j]; X read once."""
+        """out_a = X @ a; out_u[:, j] = X[:, block j] @ u[block j]; X read once, four rows at a
+        time (each weight loaded once for four rows), as ``paired_dots``."""
         n, d = X.shape
         m = starts.shape[0]
-        for i in prange(n):
-            acc_a = X.dtype.type(0)
+        blocks = (n + 3) // 4
+        for q in prange(blocks):
+            i0 = 4 * q
+            i1 = min(i0 + 1, n - 1)
+            i2 = min(i0 + 2, n - 1)
+            i3 = min(i0 + 3, n - 1)
+            a0 = a1 = a2 = a3 = X.dtype.type(0)
             for j in range(m):
                 lo = starts[j]
                 hi = starts[j + 1] if j + 1 < m else d
-                acc_u = X.dtype.type(0)
+                b0 = b1 = b2 = b3 = X.dtype.type(0)
                 for c in range(lo, hi):
-                    x = X[i, c]
-                    acc_a += x * a[c]
-                    acc_u += x * u[c]
-                out_u[i, j] = acc_u
-            out_a[i] = acc_a
+                    w = a[c]
+                    v = u[c]
+                    x0 = X[i0, c]
+                    x1 = X[i1, c]
+                    x2 = X[i2, c]
+                    x3 = X[i3, c]
+                    a0 += x0 * w
+                    a1 += x1 * w
+                    a2 += x2 * w
+                    a3 += x3 * w
+                    b0 += x0 * v
+                    b1 += x1 * v
+                    b2 += x2 * v
+                    b3 += x3 * v
+                out_u[i0, j] = b0
+                out_u[i1, j] = b1
+                out_u[i2, j] = b2
+                out_u[i3, j] = b3
+            out_a[i0] = a0
+            out_a[i1] = a1
+            out_a[i2] = a2
+            out_a[i3] = a3
 
     options = dict(parallel=True, fastmath=True, boundscheck=False, nogil=True)
     try:
