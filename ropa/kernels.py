@@ -87,3 +87,74 @@ def row_dots(X: np.ndarray, M: np.ndarray) -> np.ndarray:
             k = min(j + 1, q - 1)
             _kernel(X, M[j], M[k], out[j], out[k])
     return out.T
+
+
+# --- ROPA+: one fused dot product and one per modality block, in one pass ------------------------
+_block_kernel = None
+
+
+def _compile_blocks():
+    from numba import njit, prange
+
+    def blocked_dots(X, a, u, starts, out_a, out_u):  # pragma: no cover - compiled
+        """out_a = X @ a; out_u[:, j] = X[:, block j] @ u[block j]; X read once, four rows at a
+        time (each weight loaded once for four rows), as ``paired_dots``."""
+        n, d = X.shape
+        m = starts.shape[0]
+        blocks = (n + 3) // 4
+        for q in prange(blocks):
+            i0 = 4 * q
+            i1 = min(i0 + 1, n - 1)
+            i2 = min(i0 + 2, n - 1)
+            i3 = min(i0 + 3, n - 1)
+            a0 = a1 = a2 = a3 = X.dtype.type(0)
+            for j in range(m):
+                lo = starts[j]
+                hi = starts[j + 1] if j + 1 < m else d
+                b0 = b1 = b2 = b3 = X.dtype.type(0)
+                for c in range(lo, hi):
+                    w = a[c]
+                    v = u[c]
+                    x0 = X[i0, c]
+                    x1 = X[i1, c]
+                    x2 = X[i2, c]
+                    x3 = X[i3, c]
+                    a0 += x0 * w
+                    a1 += x1 * w
+                    a2 += x2 * w
+                    a3 += x3 * w
+                    b0 += x0 * v
+                    b1 += x1 * v
+                    b2 += x2 * v
+                    b3 += x3 * v
+                out_u[i0, j] = b0
+                out_u[i1, j] = b1
+                out_u[i2, j] = b2
+                out_u[i3, j] = b3
+            out_a[i0] = a0
+            out_a[i1] = a1
+            out_a[i2] = a2
+            out_a[i3] = a3
+
+    options = dict(parallel=True, fastmath=True, boundscheck=False, nogil=True)
+    try:
+        return njit(cache=True, **options)(blocked_dots)
+    except RuntimeError:  # nowhere writable for numba's disk cache
+        return njit(**options)(blocked_dots)
+
+
+def block_dots(X: np.ndarray, a: np.ndarray, u: np.ndarray, starts: np.ndarray, m: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(X @ a, [X_j @ u_j]_j)`` for a C-contiguous X (n, d) and blocks starting at ``starts`` (m,), in X's dtype."""
+    global _block_kernel
+    X = np.ascontiguousarray(X)
+    a = np.ascontiguousarray(a, dtype=X.dtype)
+    u = np.ascontiguousarray(u, dtype=X.dtype)
+    out_a = np.empty(X.shape[0], dtype=X.dtype)
+    out_u = np.empty((X.shape[0], m), dtype=X.dtype)
+    if X.shape[0] == 0:
+        return out_a, out_u
+    with _lock:
+        if _block_kernel is None:
+            _block_kernel = _compile_blocks()
+        _block_kernel(X, a, u, np.ascontiguousarray(starts, dtype=np.int64), out_a, out_u)
+    return out_a, out_u

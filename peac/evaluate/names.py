@@ -13,6 +13,7 @@ RESULTS_FILE = "results.json"
 REPORT_MD = "report.md"
 WEIGHTS_DIR = "weights"
 FIG6_CSV = "fig6_modalities.csv"
+FIG6_CONTEXT_CSV = "fig6_context.csv"
 LIGHT_CSV = "accuracy_vs_light.csv"
 SWEEP_CSV = "fig7_sweep.csv"
 SWEEP_FOLDS_CSV = "fig7_sweep_folds.csv"
@@ -29,6 +30,7 @@ EVAL_OWNED = (
     f"{WEIGHTS_DIR}/scenario*_instance*.csv", f"{WEIGHTS_DIR}/*/scenario*_instance*.csv",
     f"{FIGURES_DIR}/weights_*scenario*.png", f"{FIGURES_DIR}/adaptation.png",
     f"{FIGURES_DIR}/fig6_modalities.png", f"{FIGURES_DIR}/accuracy_vs_light.png",
+    FIG6_CONTEXT_CSV, f"{FIGURES_DIR}/fig6_context.png",
 )
 
 
