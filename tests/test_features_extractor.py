@@ -67,12 +67,12 @@ def test_fast_path_matches_the_per_crop_reference():
 def test_fast_path_matches_the_reference_with_other_parameters():
     config = {
         "hog": {"window": [48, 96], "block": [16, 16], "block_stride": [16, 16], "cell": [8, 8], "bins": 12},
-        "ldb": {"patch": 48, "grids": [2, 4]},
+        "ldb": {"patch": 48, "window": 44, "grids": [2, 4], "selected_bits": 100, "selection_seed": 3},
         "gist": {"patch": [32, 40], "boundary": 6, "scales": 3, "orientations": 6, "grid": 2},
         "depth": {"near_m": 1.0, "far_m": 4.0, "fill_radius": 3},
     }
     fx = FeatureExtractor(config)
-    assert [m[2] for m in fx.modalities] == [3 * 6 * 4 * 12, 3 * (6 + 120), 3 * 6 * 4] * 2
+    assert [m[2] for m in fx.modalities] == [3 * 6 * 4 * 12, 100, 3 * 6 * 4] * 2
     color, depth = scene(seed=2)
     camera = Camera(width=160, height=120)
     fast = fx.compute(color, depth, BOXES[:3], camera)

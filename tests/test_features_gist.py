@@ -1,4 +1,4 @@
-"""GIST: the batched path matches the per-crop FFT reference, and responds to orientation and scale as it should."""
+"""GIST: the batched path matches the line-by-line LMgist.m reference, and responds to contrast, place, orientation and scale as LMgist does."""
 
 import cv2
 import numpy as np
@@ -19,7 +19,14 @@ def grating(size, period, vertical_stripes=True):
 
 
 @pytest.mark.parametrize(
-    "params", [GistParams(), GistParams(patch=(32, 48), boundary=8), GistParams(patch=(30, 26), boundary=3, grid=3)]
+    "params",
+    [
+        GistParams(),
+        GistParams(boundary=32),  # LMgist.m's own boundary extension
+        GistParams(patch=(32, 48), boundary=8),
+        GistParams(patch=(30, 26), boundary=3, grid=3),
+        GistParams(patch=(25, 25), boundary=4, grid=3),  # odd sides: createGabor's half-integer frequencies
+    ],
 )
 def test_batched_matches_reference(params):
     rng = np.random.default_rng(5)
@@ -53,20 +60,47 @@ def test_orientation_selectivity_on_gratings():
 
 
 def test_scale_selectivity_on_gratings():
+    # coarser gratings move the energy to coarser scales (the centres of scales 0-3 are
+    # periods of 3.3, 6.2, 11.4 and 21.1 pixels); the finest excites scale 0 most
     params = GistParams()
     bank = GistBank.build(params)
-    by_scale = []
-    for period in (1 / 0.3, 1 / 0.088):  # the centres of scales 0 and 2
-        values = gist_batch(bank, grating(params.patch, period)[None])[0]
-        by_scale.append(np.argmax(values.reshape(params.scales, -1).sum(axis=1)))
-    assert by_scale == [0, 2]
+    mean_scale = []
+    for period in (1 / 0.3, 1 / 0.162, 1 / 0.088, 1 / 0.0475):
+        energy = gist_batch(bank, grating(params.patch, period)[None])[0].reshape(params.scales, -1).sum(axis=1)
+        mean_scale.append(float(np.arange(params.scales) @ energy / energy.sum()))
+        if period < 4:
+            assert np.argmax(energy) == 0
+    assert np.all(np.diff(mean_scale) > 0.2), mean_scale
 
 
-def test_flat_patch_is_zero_and_matches_reference():
+def test_flat_patch_is_zero_where_lmgist_gives_nan():
     params = GistParams()
     flat = np.full((1, 24, 24), 90, np.uint8)
     assert not gist_batch(GistBank.build(params), flat).any()
-    assert not reference_gist(flat[0], params).any()
+    assert np.isnan(reference_gist(flat[0], params)).all()  # LMgist.m: 255 * 0 / 0
+
+
+def test_contrast_is_rescaled_to_the_full_range_first():
+    # LMgist.m stretches every crop to [0, 255] before log(1 + I): a low-contrast crop and
+    # its exact stretch give the same GIST
+    rng = np.random.default_rng(2)
+    low = cv2.GaussianBlur(rng.integers(0, 6, (24, 24), dtype=np.uint8), (3, 3), 1.0)
+    low[0, 0], low[1, 1] = 0, 5
+    stretched = (low.astype(np.int64) * 51).astype(np.uint8)  # 0..5 -> 0..255 exactly
+    bank = GistBank.build(GistParams())
+    a, b = gist_batch(bank, np.stack([low + 100, stretched]))
+    np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
+    assert np.abs(b).max() > 0.01
+
+
+def test_each_filter_lists_its_block_means_column_by_column():
+    # structure in the top-right block only (grid row 0, column 3): LMgist's column-major
+    # reshape puts it at 3 * grid + 0 of each filter's 16 values
+    params = GistParams()
+    patch = np.full((24, 24), 128, np.uint8)
+    patch[:6, 18:] = grating((6, 6), 3.0)
+    values = gist_batch(GistBank.build(params), patch[None])[0].reshape(-1, params.grid**2)
+    assert np.argmax(values.sum(axis=0)) == 3 * params.grid + 0
 
 
 def test_many_crops_are_processed_in_bounded_chunks():

@@ -3,9 +3,11 @@
 ```python
 fx = FeatureExtractor.from_config_file()          # the [descriptors] table of configs/features.toml
 feats = fx.compute(color, depth, boxes, camera)   # {name: (k, width) float32}, in MODALITIES order
+rows = describe("GIST", patches)                  # one descriptor on patches cut to its input size
 ```
 """
 
+from peac.features.describe import describe
 from peac.features.extractor import EXTRACTOR_VERSION, MODALITIES, FeatureExtractor, normalize_rows
 
-__all__ = ["EXTRACTOR_VERSION", "MODALITIES", "FeatureExtractor", "normalize_rows"]
+__all__ = ["EXTRACTOR_VERSION", "MODALITIES", "FeatureExtractor", "describe", "normalize_rows"]

@@ -24,12 +24,14 @@ from peac.dataset import Camera
 from peac.errors import PeacError
 from peac.features.crops import Pyramid, sample_patches
 from peac.features.depth_image import DepthParams, depth_to_image
-from peac.features.gist import GistBank, GistParams, gist_batch
-from peac.features.hog import HogParams, hog_batch
-from peac.features.ldb import LdbLayout, LdbParams, ldb_batch
+from peac.features.describe import describe
+from peac.features.gist import GistParams
+from peac.features.hog import HogParams
+from peac.features.ldb import LdbParams
 
 # Bump whenever any descriptor's output values change.
-EXTRACTOR_VERSION = "1"
+# 2: GIST as LMgist.m, LDB as OpenABLE's Ldb.cpp (tests/data/golden).
+EXTRACTOR_VERSION = "2"
 
 MODALITIES: list[tuple[str, str]] = [
     ("HOG", "color"), ("LBP", "color"), ("GIST", "color"),
@@ -144,9 +146,6 @@ class FeatureExtractor:
         self.params = DescriptorParams.from_config(config or {}, source)
         self.config = self.params.to_config()
         self.version = EXTRACTOR_VERSION
-        self._hog = self.params.hog.descriptor()
-        self._ldb = LdbLayout.build(self.params.ldb)
-        self._gist = GistBank.build(self.params.gist)
         widths = {"HOG": self.params.hog.width, "LBP": self.params.ldb.width, "GIST": self.params.gist.width}
         self.modalities: list[tuple[str, str, int]] = [
             (name, sensor, widths[name.removesuffix("-D")]) for name, sensor in MODALITIES
@@ -187,14 +186,13 @@ class FeatureExtractor:
         kind = name.removesuffix("-D")
         if kind == "HOG":
             source = frame.depth if depth else frame.color
-            patches = sample_patches(source, boxes, self.params.hog.window)
-            return hog_batch(self._hog, patches, self.params.hog.width)
+            return describe(kind, sample_patches(source, boxes, self.params.hog.window), self.params.hog)
         source = frame.depth if depth else frame.grey
         if kind == "LBP":
             p = self.params.ldb.patch
-            return ldb_batch(self._ldb, sample_patches(source, boxes, (p, p)))
+            return describe(kind, sample_patches(source, boxes, (p, p)), self.params.ldb)
         if kind == "GIST":
-            return gist_batch(self._gist, sample_patches(source, boxes, self.params.gist.patch))
+            return describe(kind, sample_patches(source, boxes, self.params.gist.patch), self.params.gist)
         raise KeyError(f"unknown modality {name!r}")
 
     def compute(self, color: np.ndarray, depth: np.ndarray, boxes: np.ndarray, camera: Camera) -> dict[str, np.ndarray]:
@@ -213,7 +211,7 @@ class FeatureExtractor:
             return {}
         patch, k = self.params.gist.patch, len(boxes)
         both = np.concatenate([sample_patches(frame.grey, boxes, patch), sample_patches(frame.depth, boxes, patch)])
-        out = gist_batch(self._gist, both)
+        out = describe("GIST", both, self.params.gist)
         return {"GIST": out[:k], "GIST-D": out[k:]}
 
     def describe(self) -> dict[str, Any]:

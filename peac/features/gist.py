@@ -1,28 +1,38 @@
-"""GIST (Oliva-Torralba), as in their reference code, on small grey patches, batched.
+"""GIST (Oliva-Torralba) as ``LMgist.m`` of the LabelMe toolbox computes it, on small grey patches, batched.
 
-Per crop (resampled to ``patch = (w, h)`` grey pixels, values 0-255):
+Per ``patch = (w, h)`` grey crop (values 0-255), step for step as ``LMgist.m`` with
+``prefilt.m``, ``createGabor.m`` and ``gistGabor.m``:
 
-1. Prefilter: ``log(1 + I)``, padded by at least 5 pixels (symmetric) to an even square
-   of a size FFTs handle fast (36 for a 24-pixel patch); whitened
-   by subtracting its Gaussian low-pass ``exp(-(fx^2 + fy^2) / s^2)``, ``s = fc / sqrt(ln 2)``
-   (fx, fy in cycles per padded side, ``fc = 4``); divided by ``0.2 +`` the local standard
-   deviation (the same low-pass of the squared result); cropped back.
-2. Gabor bank in the frequency domain, on the prefiltered patch padded by ``boundary``
-   pixels (symmetric): scale ``s`` (0-based) is centred on ``0.3 / 1.85**s`` cycles per
-   pixel, orientation ``o`` on angle ``pi * o / orientations``; transfer function
-   ``exp(-3.5 (f / f_s - 1)^2 - 2 pi (16 n_o^2 / 32^2) dtheta^2)``.
-3. Energy ``|ifft(F G)|`` over the patch (the boundary cut away), averaged over a
-   ``grid x grid`` grid: ``scales x orientations x grid^2`` values (512 by default),
-   ordered ``(scale, orientation, row, column)``.
+1. Rescale the intensities to [0, 255]: ``I - min(I)``, then ``255 * I / max(I)``.
+2. Prefilter: ``log(I + 1)``, padded by 5 pixels (symmetric), then at the end of each axis
+   (symmetric again) to the even square ``n = max(h, w) + 10`` rounded up to even (34 for a
+   24-pixel patch); whitened by subtracting its Gaussian low-pass
+   ``exp(-(fx^2 + fy^2) / s^2)``, ``s = fc / sqrt(ln 2)`` (fx, fy in cycles per padded
+   side, ``fc = 4``); divided by ``0.2 +`` the local standard deviation (the same low-pass
+   of the squared result); cropped back.
+3. Gabor bank in the frequency domain, on the prefiltered patch padded by ``boundary``
+   pixels (symmetric): filter ``(s, o)`` (0-based) is
+   ``exp(-3.5 (r / f_s - 1)^2 - 2 pi (16 n_o^2 / 32^2) dtheta^2)``, ``f_s = 0.3 / 1.85**s``,
+   ``r`` the frequency in cycles per grid column count (``createGabor``'s ``fr / n(2)``),
+   ``dtheta`` the angle plus ``pi * o / orientations``, wrapped to [-pi, pi].
+4. Energy ``|ifft(F G)|`` over the patch (the boundary cut away), averaged over a
+   ``grid x grid`` grid (edges ``fix(linspace(0, side, grid + 1))``): ``scales x orientations
+   x grid^2`` values (512 by default), ordered ``(scale, orientation, grid column, grid
+   row)``: LMgist's column-major ``reshape`` of each filter's block means.
 
-A crop with no contrast at all (one grey value) has no structure to describe: its GIST
-is zero, which the whitening gives in exact arithmetic and floating point only nearly.
+Two choices differ from ``LMgist.m``, each a parameter or a documented rule:
+
+- ``boundary`` (default 4): the LabelMe ``LMgist.m`` hard-wires ``boundaryExtension = 32``
+  (a 24-pixel patch in an 88x88 grid); 4 keeps the Gabor stage on a 32x32 grid.
+  ``GistParams(boundary=32)`` is the published value.
+- A crop of a single grey value has no structure to describe: its GIST is zero, where
+  ``LMgist.m`` divides 0 by 0 in step 1 and returns NaN.
 
 The batched path transforms all crops of a frame with one FFT, then, per filter, takes
 the inverse transform as two matrix products restricted to the frequencies where the
 filter exceeds ``SUPPORT_FLOOR`` and to the patch pixels (the boundary is never formed),
-in single precision, for all crops at once. It matches the per-crop double-precision
-FFT computation to within 1e-5 (4e-6 measured; the tests pin 1e-4 on normalized vectors).
+in single precision (as ``LMgist.m``), for all crops at once. It matches ``LMgist.m`` run
+in Octave to within 1e-4 on L2-normalized rows (``tests/data/golden``).
 """
 
 from __future__ import annotations
@@ -33,7 +43,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.fft
 
-PREFILTER_PAD = 5  # pixels of symmetric padding before whitening, as in the reference code
+PREFILTER_PAD = 5  # pixels of symmetric padding before whitening (prefilt.m's w)
+MAX_BOUNDARY = 256  # gist.boundary upper bound: far beyond any use, and it bounds the FFT size
 # Transfer-function values below this are dropped by the batched path: it shrinks the
 # frequency boxes of the products by an eighth and moves normalized GIST by under 1e-5
 # (measured on synthetic crops; 1e-3 would move it by 4e-5, 1e-2 by 6e-4).
@@ -44,7 +55,7 @@ CHUNK = 64  # crops per batch (one frame's color and depth crops): bounds the sc
 @dataclass(frozen=True)
 class GistParams:
     patch: tuple[int, int] = (24, 24)  # width, height
-    boundary: int = 4
+    boundary: int = 4  # LMgist.m hard-wires 32 (docs/features.md)
     scales: int = 4
     orientations: int = 8
     grid: int = 4
@@ -58,8 +69,8 @@ class GistParams:
         out = []
         if len(self.patch) != 2 or min(self.patch) < self.grid or min(self.patch) < 2:
             out.append("gist.patch must be two integers no smaller than gist.grid")
-        if self.boundary < 0 or (len(self.patch) == 2 and self.boundary > min(self.patch)):
-            out.append("gist.boundary must be between 0 and the patch side")
+        if not 0 <= self.boundary <= MAX_BOUNDARY:
+            out.append(f"gist.boundary must be between 0 and {MAX_BOUNDARY}")
         if self.scales < 1 or self.orientations < 1 or self.grid < 1:
             out.append("gist.scales, gist.orientations and gist.grid must be positive")
         if self.prefilter_fc <= 0:
@@ -68,28 +79,30 @@ class GistParams:
 
 
 def prefilter_size(patch: tuple[int, int]) -> int:
-    """The square whitening grid: the padded patch, grown to an even size FFTs handle fast."""
+    """``prefilt.m``'s square whitening grid: the patch padded by 5 pixels a side, rounded up to even."""
     n = max(patch) + 2 * PREFILTER_PAD
-    while n % 2 or scipy.fft.next_fast_len(n, real=True) != n:
-        n += 1
-    return n
+    return n + n % 2
 
 
 def prefilter_transfer(n: int, fc: float) -> np.ndarray:
-    """The whitening low-pass on an ``n x n`` grid, in FFT order."""
+    """The whitening low-pass on an (even) ``n x n`` grid, in FFT order."""
     f = np.fft.fftfreq(n) * n
     s1 = fc / math.sqrt(math.log(2.0))
     return np.exp(-(f[:, None] ** 2 + f[None, :] ** 2) / s1**2)
 
 
 def gabor_bank(params: GistParams) -> np.ndarray:
-    """``(scales * orientations, h + 2b, w + 2b)`` transfer functions in FFT order."""
+    """``(scales * orientations, h + 2b, w + 2b)`` transfer functions in FFT order, as ``createGabor.m``.
+
+    Frequencies are ``-n/2 .. n/2 - 1`` cycles along each axis (half-integers for an odd
+    side, as there), the radius is divided by the column count ``n(2)`` for both axes.
+    """
     w, h = params.patch
     ny, nx = h + 2 * params.boundary, w + 2 * params.boundary
-    fy = np.fft.fftfreq(ny)[:, None]
-    fx = np.fft.fftfreq(nx)[None, :]
-    radius = np.hypot(fx, fy)
-    angle = np.arctan2(np.broadcast_to(fy, radius.shape), np.broadcast_to(fx, radius.shape))
+    fx = np.arange(nx) - nx / 2
+    fy = np.arange(ny) - ny / 2
+    radius = np.fft.fftshift(np.hypot(fx[None, :], fy[:, None]))
+    angle = np.fft.fftshift(np.arctan2(np.broadcast_to(fy[:, None], (ny, nx)), np.broadcast_to(fx[None, :], (ny, nx))))
     n_o = params.orientations
     sharp = 16.0 * n_o**2 / 32.0**2
     bank = []
@@ -98,13 +111,13 @@ def gabor_bank(params: GistParams) -> np.ndarray:
         for o in range(n_o):
             dtheta = angle + math.pi * o / n_o
             dtheta = dtheta + 2 * math.pi * (dtheta < -math.pi) - 2 * math.pi * (dtheta > math.pi)
-            bank.append(np.exp(-10.0 * 0.35 * (radius / centre - 1.0) ** 2 - 2.0 * sharp * math.pi * dtheta**2))
+            bank.append(np.exp(-10.0 * 0.35 * (radius / nx / centre - 1.0) ** 2 - 2.0 * sharp * math.pi * dtheta**2))
     return np.stack(bank)
 
 
 def grid_edges(size: int, n: int) -> np.ndarray:
-    """Block edges ``fix(linspace(0, size, n + 1))`` as in the reference code."""
-    return np.floor(np.linspace(0, size, n + 1) + 1e-9).astype(np.int64)
+    """Block edges ``fix(linspace(0, size, n + 1))``, as ``gistGabor.m``'s ``downN``."""
+    return np.floor(np.linspace(0, size, n + 1)).astype(np.int64)
 
 
 def averaging_matrix(size: int, n: int) -> np.ndarray:
@@ -201,7 +214,9 @@ def _prefilter(images: np.ndarray, transfer: np.ndarray, patch: tuple[int, int])
     """Whitening and local contrast normalization of ``(k, h, w)`` float32 log images."""
     w, h = patch
     n, p = transfer.shape[0], PREFILTER_PAD
-    x = np.pad(images, [(0, 0), (p, n - h - p), (p, n - w - p)], mode="symmetric")
+    x = np.pad(images, [(0, 0), (p, p), (p, p)], mode="symmetric")
+    if (h, w) != (n - 2 * p, n - 2 * p):  # then to the square, mirroring the padded image
+        x = np.pad(x, [(0, 0), (0, n - h - 2 * p), (0, n - w - 2 * p)], mode="symmetric")
     # the low-pass is real and symmetric, so real input stays real: half-spectrum transforms
     half = transfer[:, : n // 2 + 1]
     x = x - scipy.fft.irfft2(scipy.fft.rfft2(x) * half, s=(n, n))
@@ -223,15 +238,26 @@ def gist_batch(bank: GistBank, patches: np.ndarray) -> np.ndarray:
         return out.reshape(k, prm.width)
     for start in range(0, len(live), CHUNK):
         rows = live[start : start + CHUNK]
-        out[rows] = _gabor_energy(bank, patches[rows])
+        # LMgist's column-major reshape: each filter's block means column by column
+        out[rows] = _gabor_energy(bank, patches[rows]).transpose(0, 1, 3, 2)
     return out.reshape(k, prm.width)
 
 
+def _rescale_log(patches: np.ndarray) -> np.ndarray:
+    """``log(I + 1)`` of each crop rescaled to [0, 255], in single precision as ``LMgist.m``."""
+    x = patches.astype(np.float32)
+    x -= x.min(axis=(1, 2), keepdims=True)
+    top = x.max(axis=(1, 2), keepdims=True)  # crops with contrast only: never 0
+    x *= np.float32(255.0)
+    x /= top
+    return np.log1p(x, out=x)
+
+
 def _gabor_energy(bank: GistBank, patches: np.ndarray) -> np.ndarray:
-    """``(n, h, w)`` uint8 patches with contrast -> ``(n, filters, grid, grid)`` mean energies."""
+    """``(n, h, w)`` uint8 patches with contrast -> ``(n, filters, grid rows, grid columns)`` mean energies."""
     prm = bank.params
     n, (w, h), b = len(patches), prm.patch, prm.boundary
-    x = _prefilter(np.log1p(patches.astype(np.float32)), bank.prefilter, prm.patch)
+    x = _prefilter(_rescale_log(patches), bank.prefilter, prm.patch)
     spectrum = np.fft.fftshift(scipy.fft.fft2(np.pad(x, [(0, 0), (b, b), (b, b)], mode="symmetric")), axes=(1, 2))
     # The inverse FFT of each filter as two small matrix products over the filter's support
     # only, evaluated on the patch pixels only (the boundary is never formed).
