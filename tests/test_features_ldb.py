@@ -27,6 +27,7 @@ def test_width_is_1386_bits_for_the_paper_grids():
         LdbParams(patch=48, window=44, grids=(2, 4)),
         LdbParams(patch=37, window=31, grids=(3, 5)),
         LdbParams(patch=64, window=60, grids=(2, 6)),
+        LdbParams(patch=60, window=60),  # cells 1 pixel from the crop edge: reflected rows above and below
         LdbParams(selected_bits=1384, selection_seed=7),
     ],
 )

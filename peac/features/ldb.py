@@ -30,9 +30,10 @@ subset chosen anew by ``rand()`` seeded with the clock in every run; ``selected_
 1384`` here keeps that many, a sorted subset drawn from ``selection_seed``, the same in
 every run.
 
-The batched path blurs all crops of a frame in one call (each crop in a tile with its own
-reflect-101 border, so it is blurred as if alone) and takes every sum from one integral
-image of all crops; the sums are exact integers, so the bits are exactly ``Ldb.cpp``'s.
+The batched path blurs all crops of a frame in one call (stacked, with the few reflected
+rows that make every row a cell reads blurred as if its crop were alone) and takes every
+sum from one integral image of all crops; the sums are exact integers, so the bits are
+exactly ``Ldb.cpp``'s.
 """
 
 from __future__ import annotations
@@ -110,18 +111,50 @@ class LdbParams:
 
 @dataclass(frozen=True)
 class LdbLayout:
-    """Index arrays that turn a batch of integral images into all cell tests at once."""
+    """Index arrays that turn a batch of blurred crops' integral image into all cell tests at once.
+
+    The crops are blurred stacked top to bottom, each extended by ``top`` and ``bottom``
+    reflected rows: just enough that every row a cell reads is blurred from the rows a
+    reflect-101 blur of that crop alone reads (none above and one below by default, as
+    the cells start 3 rows from the top and end 2 rows from the bottom of a 64-pixel
+    crop). Left and right, each stacked row is an image row, so OpenCV's own border is it.
+    """
 
     params: LdbParams
-    corners: np.ndarray = field(repr=False)  # (4, R) flat integral-image indices: y1x1, y0x1, y1x0, y0x0
+    top: int  # reflected rows above each crop in the stack
+    bottom: int  # and below
+    corners: np.ndarray = field(repr=False)  # (4, R) flat indices into one tile's integral image: y1x1, y0x1, y1x0, y0x0
     first: np.ndarray = field(repr=False)  # (P,) cell index i of each pair
     second: np.ndarray = field(repr=False)  # (P,) cell index j of each pair
     kept: np.ndarray | None = field(repr=False)  # flat bit indices kept, or None for all
+    # Scratch arrays (the stacked tiles, their blur and integral image), grown to the
+    # largest batch seen and reused: fresh arrays every frame cost page faults that rival
+    # the arithmetic. One layout serves one thread (``describe`` keeps one per thread).
+    _scratch: dict = field(default_factory=dict, repr=False, compare=False)
+
+    def scratch(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Views for ``k`` crops: tiles and blurred ``(k * tile_rows, patch)`` uint8, integral ``(k * tile_rows + 1, patch + 1)``."""
+        p, rows = self.params.patch, self.tile_rows
+        if self._scratch.get("k", 0) < k:
+            depth = np.int32 if _int32_sums(k, rows, p) else np.float64
+            self._scratch.update(
+                k=k,
+                tiles=np.empty((k, rows, p), np.uint8),
+                blurred=np.empty((k * rows, p), np.uint8),
+                integral=np.empty(((k * rows + 1) * (p + 1),), depth),
+            )
+        w = self._scratch
+        integral = w["integral"][: (k * rows + 1) * (p + 1)].reshape(k * rows + 1, p + 1)
+        return w["tiles"][:k], w["blurred"][: k * rows], integral
+
+    @property
+    def tile_rows(self) -> int:
+        return self.top + self.params.patch + self.bottom
 
     @classmethod
     def build(cls, params: LdbParams) -> "LdbLayout":
-        side = params.patch + 1
-        origin = params.patch // 2 - params.window // 2  # the window's first patch row and column
+        p = params.patch
+        origin = p // 2 - params.window // 2  # the window's first patch row and column
         rects, first, second = [], [], []
         for n in params.grids:
             base = len(rects) // 3
@@ -134,22 +167,48 @@ class LdbLayout:
                 second.append(base + j)
         r = np.array(rects, np.int64)
         y0, y1, x0, x1 = r.T
+        top = max(0, _BLUR_BORDER - int(y0.min()))
+        bottom = max(0, _BLUR_BORDER - (p - int(y1.max())))
+        side = p + 1
+        y0, y1 = y0 + top, y1 + top
         corners = np.stack([y1 * side + x1, y0 * side + x1, y1 * side + x0, y0 * side + x0])
-        return cls(params, corners, np.array(first), np.array(second), params.kept_bits())
+        return cls(params, top, bottom, corners, np.array(first), np.array(second), params.kept_bits())
+
+
+def _int32_sums(k: int, rows: int, p: int) -> bool:
+    """Whether the integral image of ``k`` stacked tiles fits in int32 (else float64, exact to 2**53)."""
+    return 255 * k * rows * p < 2**31
+
+
+def blur_stack(patches: np.ndarray, top: int, bottom: int, tiles: np.ndarray | None = None,
+               out: np.ndarray | None = None) -> np.ndarray:
+    """``Ldb.cpp``'s Gaussian blur (step 1) of ``(k, p, p)`` crops in one OpenCV call.
+
+    Each crop is extended by ``top`` and ``bottom`` reflect-101 rows and the tiles are
+    stacked: ``(k * (top + p + bottom), p)``. A blurred row equals that row of the crop
+    blurred alone when it lies at least ``BLUR_KERNEL // 2`` rows inside its tile (or
+    its tile is at the stack's end on that side). ``tiles`` (``(k, top + p + bottom, p)``
+    uint8) and ``out`` are optional scratch arrays.
+    """
+    k, p = patches.shape[:2]
+    if tiles is None:
+        tiles = np.empty((k, top + p + bottom, p), np.uint8)
+    tiles[:, top : top + p] = patches
+    if top:
+        tiles[:, :top] = patches[:, top:0:-1]  # rows top .. 1: reflect-101 of rows -top .. -1
+    if bottom:
+        tiles[:, top + p :] = patches[:, p - 2 : p - 2 - bottom : -1]  # rows p-2 .. p-1-bottom
+    flat = tiles.reshape(-1, p)
+    if out is None:
+        return cv2.sepFilter2D(flat, cv2.CV_8U, _BLUR_TAPS, _BLUR_TAPS, borderType=cv2.BORDER_REFLECT_101)
+    return cv2.sepFilter2D(flat, cv2.CV_8U, _BLUR_TAPS, _BLUR_TAPS, dst=out, borderType=cv2.BORDER_REFLECT_101)
 
 
 def blur_batch(patches: np.ndarray) -> np.ndarray:
-    """``Ldb.cpp``'s Gaussian blur (step 1) of each ``(k, p, p)`` crop alone, in one OpenCV call.
-
-    Each crop sits in a tile with a reflect-101 border as wide as the kernel's reach, so
-    the blur of the stacked tiles reads, for every crop pixel, exactly what a reflect-101
-    blur of that crop alone reads.
-    """
+    """Every pixel of each ``(k, p, p)`` crop blurred as ``Ldb.cpp`` blurs it."""
     k, p = patches.shape[:2]
     b = _BLUR_BORDER
-    tiles = np.pad(patches, [(0, 0), (b, b), (b, b)], mode="reflect").reshape(k * (p + 2 * b), p + 2 * b)
-    blurred = cv2.sepFilter2D(tiles, cv2.CV_8U, _BLUR_TAPS, _BLUR_TAPS, borderType=cv2.BORDER_REFLECT_101)
-    return blurred.reshape(k, p + 2 * b, p + 2 * b)[:, b : b + p, b : b + p]
+    return blur_stack(patches, b, b).reshape(k, p + 2 * b, p)[:, b : b + p]
 
 
 def ldb_batch(layout: LdbLayout, patches: np.ndarray) -> np.ndarray:
@@ -157,20 +216,23 @@ def ldb_batch(layout: LdbLayout, patches: np.ndarray) -> np.ndarray:
     k = len(patches)
     if k == 0:
         return np.zeros((0, layout.params.width), np.float32)
-    # One integral image of all blurred crops stacked top to bottom: a rectangle's sum needs
-    # only the four corners, so crop i's rectangles read it i * patch rows down. Float64
-    # holds every sum exactly (at most 255 * 1024 * 1024 * k, far below 2**53).
-    p = layout.params.patch
-    blurred = np.ascontiguousarray(blur_batch(np.asarray(patches)))
-    whole = cv2.integral(blurred.reshape(k * p, p), sdepth=cv2.CV_64F)
-    flat = whole.reshape(-1)
-    base = (np.arange(k) * (p * (p + 1)))[:, None]  # where crop i's corner (0, 0) lies
+    p, rows = layout.params.patch, layout.tile_rows
+    tiles, blurred, integral = layout.scratch(k)
+    blurred = blur_stack(np.asarray(patches), layout.top, layout.bottom, tiles, blurred)
+    # One integral image of all blurred tiles: a rectangle's sum needs only its four
+    # corners, so tile i's rectangles read it i * rows rows down. The sums are exact
+    # integers: in int32 while the whole stack's sum fits, else in float64.
+    depth = cv2.CV_32S if integral.dtype == np.int32 else cv2.CV_64F
+    flat = cv2.integral(blurred, sum=integral, sdepth=depth).reshape(-1)  # written into the scratch array
+    base = (np.arange(k) * (rows * (p + 1)))[:, None]  # where tile i's corner (0, 0) lies
     c = layout.corners
-    sums = (flat[base + c[0]] - flat[base + c[1]] - flat[base + c[2]] + flat[base + c[3]]).reshape(k, -1, 3)
+    corner = [np.take(flat, base + c[i]) for i in range(4)]
+    sums = (corner[0] - corner[1] - corner[2] + corner[3]).reshape(k, -1, 3)
     whole_cell = sums[..., 0]
     # per cell: intensity, right - left (S - 2 L), bottom - top (S - 2 T)
     cell = np.stack([whole_cell, whole_cell - 2 * sums[..., 1], whole_cell - 2 * sums[..., 2]], axis=-1)
-    bits = (cell[:, layout.first] > cell[:, layout.second]).reshape(k, -1)  # (k, pairs * 3)
+    # np.take: several times faster than fancy indexing for these gathers
+    bits = (np.take(cell, layout.first, axis=1) > np.take(cell, layout.second, axis=1)).reshape(k, -1)  # (k, pairs * 3)
     if layout.kept is not None:
-        bits = bits[:, layout.kept]
+        bits = np.take(bits, layout.kept, axis=1)
     return bits.astype(np.float32)
