@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from peac.features.extractor import normalize_rows
-from peac.features.gist import GistBank, GistParams, gist_batch
+from peac.features.gist import GistBank, GistParams, gist_batch, prefilter_circulant, prefilter_factor
 from tests.reference_descriptors import reference_gist, reference_normalize
 
 TOLERANCE = 1e-4  # on L2-normalized vectors (float32 and the dropped filter tails)
@@ -115,3 +115,15 @@ def test_many_crops_are_processed_in_bounded_chunks():
     assert not whole[3].any()
     np.testing.assert_allclose(whole[-6:], gist_batch(bank, patches[-6:]), rtol=1e-5, atol=1e-7)
     np.testing.assert_allclose(whole[:2], np.stack([reference_gist(p, params) for p in patches[:2]]), rtol=1e-3, atol=1e-5)
+
+
+def test_the_prefilter_circulant_is_prefilts_frequency_domain_lowpass():
+    n, fc = 34, 4.0
+    x = np.random.default_rng(1).random((n, n))
+    g = prefilter_factor(n, fc)
+    s1 = fc / np.sqrt(np.log(2))
+    f = np.fft.fftfreq(n) * n
+    np.testing.assert_allclose(np.outer(g, g), np.exp(-(f[:, None] ** 2 + f[None, :] ** 2) / s1**2), rtol=1e-12)
+    by_fft = np.real(np.fft.ifft2(np.fft.fft2(x) * np.outer(g, g)))
+    c = prefilter_circulant(n, fc)
+    np.testing.assert_allclose(c @ x @ c, by_fft, rtol=0, atol=1e-12)

@@ -84,11 +84,23 @@ def prefilter_size(patch: tuple[int, int]) -> int:
     return n + n % 2
 
 
-def prefilter_transfer(n: int, fc: float) -> np.ndarray:
-    """The whitening low-pass on an (even) ``n x n`` grid, in FFT order."""
+def prefilter_factor(n: int, fc: float) -> np.ndarray:
+    """The whitening low-pass along one axis, ``exp(-f^2 / s^2)`` in FFT order (f in cycles per
+    ``n``): ``prefilt.m``'s ``exp(-(fx^2 + fy^2) / s^2)`` is its outer product with itself."""
     f = np.fft.fftfreq(n) * n
     s1 = fc / math.sqrt(math.log(2.0))
-    return np.exp(-(f[:, None] ** 2 + f[None, :] ** 2) / s1**2)
+    return np.exp(-(f**2) / s1**2)
+
+
+def prefilter_circulant(n: int, fc: float) -> np.ndarray:
+    """``(n, n)``: the low-pass along one axis as a circular convolution matrix (real and symmetric).
+
+    Filtering an ``n x n`` image with ``prefilt.m``'s transfer function in the frequency
+    domain is ``C @ x @ C``.
+    """
+    kernel = np.real(np.fft.ifft(prefilter_factor(n, fc)))
+    i = np.arange(n)
+    return kernel[(i[:, None] - i[None, :]) % n]
 
 
 def gabor_bank(params: GistParams) -> np.ndarray:
@@ -152,7 +164,7 @@ class GaborTerm:
 @dataclass(frozen=True)
 class GistBank:
     params: GistParams
-    prefilter: np.ndarray = field(repr=False)  # (n, n) float32
+    prefilter: np.ndarray = field(repr=False)  # (n, n) float32 circulant, see prefilter_circulant
     terms: tuple[GaborTerm, ...] = field(repr=False)
     average_x: np.ndarray = field(repr=False)  # (w, grid) float32
     average_y: np.ndarray = field(repr=False)  # (h, grid) float32
@@ -200,7 +212,7 @@ class GistBank:
                     inverse_dft_rows(ny, b, h, fy).astype(np.complex64),
                 )
             )
-        pre = prefilter_transfer(prefilter_size(params.patch), params.prefilter_fc)
+        pre = prefilter_circulant(prefilter_size(params.patch), params.prefilter_fc)
         return cls(
             params,
             pre.astype(np.float32),
@@ -210,19 +222,22 @@ class GistBank:
         )
 
 
-def _prefilter(images: np.ndarray, transfer: np.ndarray, patch: tuple[int, int]) -> np.ndarray:
-    """Whitening and local contrast normalization of ``(k, h, w)`` float32 log images."""
+def _prefilter(images: np.ndarray, circulant: np.ndarray, patch: tuple[int, int]) -> np.ndarray:
+    """Whitening and local contrast normalization of ``(k, h, w)`` float32 log images.
+
+    ``prefilt.m`` filters in the frequency domain; the separable low-pass is the same
+    circular convolution as two products with its circulant ``C`` (``C x C``), cheaper on
+    a 34-pixel grid than FFTs of that length, and the local deviation is needed on the
+    crop only (``C[crop rows] (x^2) C[:, crop columns]``).
+    """
     w, h = patch
-    n, p = transfer.shape[0], PREFILTER_PAD
+    n, p = circulant.shape[0], PREFILTER_PAD
     x = np.pad(images, [(0, 0), (p, p), (p, p)], mode="symmetric")
     if (h, w) != (n - 2 * p, n - 2 * p):  # then to the square, mirroring the padded image
         x = np.pad(x, [(0, 0), (0, n - h - 2 * p), (0, n - w - 2 * p)], mode="symmetric")
-    # the low-pass is real and symmetric, so real input stays real: half-spectrum transforms
-    half = transfer[:, : n // 2 + 1]
-    x = x - scipy.fft.irfft2(scipy.fft.rfft2(x) * half, s=(n, n))
-    local = np.sqrt(np.abs(scipy.fft.irfft2(scipy.fft.rfft2(x * x) * half, s=(n, n))))
-    x = x / (0.2 + local)
-    return x[:, p : p + h, p : p + w]
+    x -= np.matmul(circulant, x @ circulant)  # whitened
+    local = np.matmul(circulant[p : p + h], (x * x) @ circulant[:, p : p + w])
+    return x[:, p : p + h, p : p + w] / (np.float32(0.2) + np.sqrt(np.abs(local)))
 
 
 def gist_batch(bank: GistBank, patches: np.ndarray) -> np.ndarray:
