@@ -171,6 +171,13 @@ def fsync(path: str | os.PathLike) -> None:
         os.close(fd)
 
 
+def fsync_tree(folder: str | os.PathLike) -> None:
+    """Flush every file under ``folder`` before a rename publishes the folder (one pass, not per write)."""
+    for dirpath, _, files in os.walk(folder):
+        for name in files:
+            fsync(os.path.join(dirpath, name))
+
+
 def _read_umask() -> int:
     mask = os.umask(0)
     os.umask(mask)

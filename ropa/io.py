@@ -31,7 +31,6 @@ def model_path(path) -> Path:
 
 
 def save_model(model, path, extra_meta: dict | None = None) -> Path:
-    target = model_path(path)
     meta = {
         "format": FORMAT,
         "params": model.get_params(),
@@ -45,25 +44,11 @@ def save_model(model, path, extra_meta: dict | None = None) -> Path:
         "solver": {k: v for k, v in model.solver_info_.items()},
         "extra": dict(extra_meta or {}),
     }
-    try:
-        text = json.dumps(meta, sort_keys=True, allow_nan=False)
-    except (TypeError, ValueError) as exc:
-        raise PeacError(f"model metadata is not JSON-able ({exc})", path=target) from None
     arrays = {
         "W": model.W_, "b": model.b_, "V": model.V_, "objective": model.objective_,
         "objective_W": model.objective_W_, "objective_V": model.objective_V_,
-        "meta": np.frombuffer(text.encode("utf-8"), dtype=np.uint8),
     }
-    with atomic_open(target, "wb") as fh:
-        with zipfile.ZipFile(fh, "w", compression=zipfile.ZIP_DEFLATED) as zf:
-            for name, arr in arrays.items():
-                buf = io.BytesIO()
-                np.lib.format.write_array(buf, np.ascontiguousarray(arr), allow_pickle=False)
-                info = zipfile.ZipInfo(f"{name}.npy", date_time=_ZIP_TIME)
-                info.compress_type = zipfile.ZIP_DEFLATED
-                info.external_attr = 0o644 << 16
-                zf.writestr(info, buf.getvalue())
-    return target
+    return save_arrays(path, arrays, meta)
 
 
 def load_model(cls, path):

@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from peac.atomic import fsync_tree
 from peac.dataset import Camera, DatasetInfo, dataset_toml, read_dataset_info, write_dataset_info
 from peac.errors import PeacError
 from peac.importers import images
@@ -321,15 +322,6 @@ def _renumber(tmp: Path, layout: Layout, n: int, first: int, last: int) -> None:
             os.replace(layout.depth_path(tmp, k), layout.depth_path(tmp, k - first))
 
 
-def _fsync_tree(folder: Path) -> None:
-    for dirpath, _, files in os.walk(folder):
-        for name in files:
-            fd = os.open(os.path.join(dirpath, name), os.O_RDONLY)
-            try:
-                os.fsync(fd)
-            finally:
-                os.close(fd)
-
 
 def _place(tmp: Path, final: Path) -> None:
     """Rename the finished instance into place; an old one is swapped out only now."""
@@ -403,7 +395,7 @@ def import_bag(
                          AnyReader, Stores, get_typestore)
         record["identity"] = identity
         _write_tables(tmp, layout, record, final.name)
-        _fsync_tree(tmp)
+        fsync_tree(tmp)
         if root_info is None:
             _write_root_info(root, record)
         elif not _same_camera(root_info.camera, Camera(**record["camera"])):

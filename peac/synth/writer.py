@@ -22,7 +22,7 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
-from peac.atomic import write_json
+from peac.atomic import fsync_tree, write_json
 from peac.dataset import DatasetInfo, dataset_toml, read_dataset_info, write_dataset_info
 from peac.errors import PeacError
 from peac.layout import Layout
@@ -119,7 +119,7 @@ class InstanceFiles:
         for name, rows in ((layout.lux_file, self.lux_rows), (layout.boxes_file, self.box_rows), (TRUTH_FILE, self.truth_rows)):
             (tmp / name).write_text("\n".join(rows) + "\n", encoding="utf-8")
         (tmp / layout.meta_file).write_text(json.dumps(meta, indent=2, sort_keys=True, allow_nan=False) + "\n", encoding="utf-8")
-        _fsync_tree(tmp)
+        fsync_tree(tmp)
 
 
 def _write_png(path: Path, img: np.ndarray) -> None:
@@ -129,16 +129,6 @@ def _write_png(path: Path, img: np.ndarray) -> None:
     with open(path, "wb") as fh:
         fh.write(buf.tobytes())
 
-
-def _fsync_tree(folder: Path) -> None:
-    """Flush the instance's files before the rename publishes them (one pass, not per write)."""
-    for dirpath, _, files in os.walk(folder):
-        for name in files:
-            fd = os.open(os.path.join(dirpath, name), os.O_RDONLY)
-            try:
-                os.fsync(fd)
-            finally:
-                os.close(fd)
 
 
 def _check_root(root: Path, preset: Preset, seed: int) -> None:
