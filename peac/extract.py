@@ -189,6 +189,10 @@ def extract(
     """
     if not Path(root).is_dir():
         raise PeacError("dataset root is not a folder", path=Path(root).resolve())
+    if jobs < 1:
+        raise PeacError(f"--jobs must be at least 1, not {jobs}", path=Path(root).resolve())
+    if scheduler:  # before the lock, which creates the cache folder
+        check_scheduler_address(scheduler)
     with exclusive(cache_root):
         return _extract(root, cache_root, jobs, scheduler, force, layout, feature_config_path, progress, extractor_factory)
 
@@ -196,10 +200,6 @@ def extract(
 def _extract(root, cache_root, jobs, scheduler, force, layout, feature_config_path, progress, extractor_factory) -> ExtractSummary:
     started = time.perf_counter()
     root = Path(root).resolve()
-    if jobs < 1:
-        raise PeacError(f"--jobs must be at least 1, not {jobs}", path=root)
-    if scheduler:
-        check_scheduler_address(scheduler)
     layout = layout if isinstance(layout, Layout) else Layout.load(layout)
     info = read_dataset_info(root)
     source = str(feature_config_path or "configs/features.toml")

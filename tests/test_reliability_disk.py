@@ -62,6 +62,6 @@ def test_eval_on_a_full_disk_is_one_line_naming_the_file(tmp_path, toys, monkeyp
     assert result.exit_code == 2
     assert "Traceback" not in result.output
     errors = [line for line in result.stderr.splitlines() if line.startswith("error")]
-    assert errors == [f"error: {tmp_path / 'report' / 'weights' / 'scenario1_instance03.csv'}: "
+    assert errors == [f"error: {tmp_path / 'report' / 'weights' / 'Toy' / 'scenario1_instance03.csv'}: "
                       "cannot write it: no space left on the device"]
     assert not (tmp_path / "report").exists()
