@@ -194,3 +194,12 @@ def test_context_map_table_of_a_trained_model():
     assert t["method"].unique().tolist() == ["ROPA+"] and len(t) == 4
     assert np.isclose(t["calibration"].sum(), 1.0)
     assert _context_map({"HOG": object()}) is None
+
+
+def test_every_registered_method_has_its_own_weights_folder():
+    from baselines.registry import TABLE1_ORDER
+    from peac.evaluate.adaptation import method_slug
+
+    slugs = [method_slug(name) for name in TABLE1_ORDER]
+    assert len(set(slugs)) == len(slugs), slugs
+    assert method_slug("ROPA+") == "ROPA-plus" and method_slug("ROPA (CV)") == "ROPA-CV"

@@ -24,6 +24,8 @@ import re
 import numpy as np
 import pandas as pd
 
+from peac.errors import PeacError
+
 REFERENCE = "Fusion"          # the same W without calibration: what adaptation is measured against
 CHANGE_RATIO = 10.0           # a large change of light: lux changing by this factor ...
 CHANGE_WITHIN_S = 1.0         # ... within this many seconds
@@ -34,8 +36,10 @@ FRAME_COLUMNS = ["scenario", "instance", "frame", "timestamp_s", "lux", "lux_nor
 
 
 def method_slug(name: str) -> str:
-    """A file-system name for a method ("ROPA (CV)" -> "ROPA-CV")."""
-    return re.sub(r"[^A-Za-z0-9._]+", "-", name).strip("-") or "method"
+    """A file-system name for a method ("ROPA (CV)" -> "ROPA-CV", "ROPA+" -> "ROPA-plus").
+
+    "+" is spelt out: dropped, "ROPA+" would write into ROPA's folder."""
+    return re.sub(r"[^A-Za-z0-9._]+", "-", name.replace("+", " plus ")).strip("-") or "method"
 
 
 def representativeness(X: np.ndarray, modalities: list, sensors: list[str]) -> np.ndarray:
@@ -251,6 +255,9 @@ class AdaptationSection:
         sw = method.sensor_weights(data)
         if sw is None:
             return
+        twin = next((other for other in self.tables if other != name and method_slug(other) == method_slug(name)), None)
+        if twin is not None:
+            raise PeacError(f"methods {twin!r} and {name!r} would share the folder weights/{method_slug(name)}; rename one")
         fs = data.features
         rep = representativeness(fs.X, fs.modalities, list(sw.sensors))
         table = frame_weights(rows, frames, sw, rep)
