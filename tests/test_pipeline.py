@@ -71,7 +71,7 @@ def test_reproduce_mini_end_to_end(tmp_path, monkeypatch):
     weights = sorted((rep / "weights" / "ROPA").glob("*.csv"))
     assert [p.name for p in weights][:2] == ["scenario1_instance03.csv", "scenario1_instance04.csv"]
     assert list(pd.read_csv(weights[0]).columns)[:6] == ["frame", "timestamp_s", "lux", "lux_norm", "color_weight", "depth_weight"]
-    assert sorted(p.name for p in (rep / "weights").iterdir()) == ["ROPA", "ROPA-CV"]
+    assert sorted(p.name for p in (rep / "weights").iterdir()) == ["ROPA", "ROPA-CV", "ROPA-plus"]
     assert set(pd.read_csv(rep / "adaptation.csv")["method"]) == {"ROPA", "ROPA (CV)", "ROPA+"}
     assert (rep / "transitions.csv").is_file()
     assert list(pd.read_csv(rep / "fig6_modalities.csv").columns) == ["modality", "sensor", "importance", "calibration"]
