@@ -50,7 +50,8 @@ def match_scores(
 class FrameDetector(Method):
     """Base of the pretrained frame detectors: detect people in each color frame, then
     score that frame's proposal rows by ``match_scores``. Subclasses implement ``detect``
-    and say their decision ``threshold`` and lowest reported confidence ``floor``."""
+    and say their decision ``threshold`` and lowest reported confidence ``floor`` (by default
+    the ``conf_threshold`` and ``floor`` parameters the CNN detectors share)."""
 
     consumes = "frames"
     pretrained = True
@@ -61,11 +62,11 @@ class FrameDetector(Method):
 
     @property
     def threshold(self) -> float:
-        raise NotImplementedError
+        return float(self.params["conf_threshold"])
 
     @property
     def floor(self) -> float:
-        raise NotImplementedError
+        return float(self.params["floor"])
 
     def _fit(self, data: MethodData) -> None:
         """Nothing to learn; subclasses may record what they need from the training frames."""

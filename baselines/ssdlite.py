@@ -77,14 +77,6 @@ class SSDLiteMethod(FrameDetector):
     def display_name(self) -> str:
         return "SSDLite (COCO, pretrained)"
 
-    @property
-    def threshold(self) -> float:
-        return float(self.params["conf_threshold"])
-
-    @property
-    def floor(self) -> float:
-        return float(self.params["floor"])
-
     def _graph(self) -> Path:
         path = graph_path()
         if path is None:

@@ -88,14 +88,6 @@ class YOLOMethod(FrameDetector):
         stem = Path(str(self.params["weights"])).stem
         return f"YOLO ({stem})" if stem else "YOLO"
 
-    @property
-    def threshold(self) -> float:
-        return float(self.params["conf_threshold"])
-
-    @property
-    def floor(self) -> float:
-        return float(self.params["floor"])
-
     def _weights(self) -> Path:
         return Path(str(self.params["weights"]))
 
