@@ -1,6 +1,6 @@
 """The interface every method of Table 1 implements, ROPA included.
 
-A method is a small class registered under its Table-1 name (``baselines.registry``).
+A method is a small class registered under its Table-1 name (``peac.baselines.registry``).
 It declares what it consumes:
 
 - ``"features"``: cached descriptor blocks of a ``FeatureSet`` (``modalities`` names them);
@@ -193,7 +193,7 @@ class Method:
     def sensor_weights(self, data: MethodData) -> SensorWeights | None:
         """Per row of ``data``: each sensor's share of the decision weights, for methods that adapt
         it to the context (ROPA); None for the others. A method returning one gets the report's
-        adaptation section (``peac.evaluate.adaptation``) with no change to the report code."""
+        adaptation section (``peac.report.adaptation``) with no change to the report code."""
         return None
 
     # --- persistence ------------------------------------------------------------------

@@ -6,7 +6,7 @@ window holds a person about 96 pixels tall; frames whose people are smaller are
 upscaled first: ``fit`` looks at the person boxes of the training rows and records the
 factor that brings the 10th-percentile person height to ``target_height`` (at most
 ``max_upscale``). The detections' SVM margins are the confidences (threshold 0, the
-detector's own decision); proposals are scored by ``baselines.matching``.
+detector's own decision); proposals are scored by ``peac.baselines.matching``.
 """
 
 from __future__ import annotations
@@ -14,8 +14,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from baselines.matching import FrameDetector
-from baselines.registry import register
+from peac.baselines.matching import FrameDetector
+from peac.baselines.registry import register
 
 
 @register

@@ -13,8 +13,8 @@ from typing import ClassVar
 
 import numpy as np
 
-from baselines.base import Method, MethodData, SensorWeights, select_modalities
-from baselines.registry import register
+from peac.baselines.base import Method, MethodData, SensorWeights, select_modalities
+from peac.baselines.registry import register
 
 ALL_MODALITIES = ("HOG", "LBP", "GIST", "HOG-D", "LBP-D", "GIST-D")
 PERSON = 1

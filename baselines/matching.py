@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from baselines.base import Method, MethodData
+from peac.baselines.base import Method, MethodData
 from peac.boxes import iou_matrix as _iou_matrix
 from peac.crops import iter_frames
 

@@ -32,9 +32,9 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
-from baselines.base import ARRAYS_FILE, Method, MethodData, check_arrays
+from peac.baselines.base import ARRAYS_FILE, Method, MethodData, check_arrays
 from peac.errors import PeacError
-from baselines.registry import register
+from peac.baselines.registry import register
 from peac.crops import read_crops
 
 SCORE_CHUNK = 4096  # rows whose crops are held in memory at once when scoring

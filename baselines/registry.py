@@ -1,6 +1,6 @@
 """The method registry: Table-1 name -> method class, built-ins first, then plug-ins.
 
-A user's own method is a ``baselines.base.Method`` subclass decorated with ``@register``
+A user's own method is a ``peac.baselines.base.Method`` subclass decorated with ``@register``
 in any importable module. Two ways make ``peac`` import it (docs/adding-a-method.md):
 
 - the environment variable ``PEAC_METHODS=module:Class,other.module:Other``;
@@ -18,12 +18,12 @@ import os
 from importlib import metadata
 from pathlib import Path
 
-from baselines.base import CONSUMES, METHOD_FILE, Method, read_method_json
+from peac.baselines.base import CONSUMES, METHOD_FILE, Method, read_method_json
 from peac.errors import PeacError
 
 #: The order of the rows of Table 1 (and of ``peac methods``).
 TABLE1_ORDER = ("ROPA", "ROPA (CV)", "ROPA+", "HOG", "LBP", "GIST", "HOG-D", "LBP-D", "GIST-D", "Fusion", "SRAL", "mCNN", "YOLO", "SSDLite", "HOG-SVM")
-BUILTIN_MODULES = ("baselines.linear", "baselines.ropa_plus", "baselines.sral", "baselines.mcnn", "baselines.yolo", "baselines.ssdlite", "baselines.hog_svm")
+BUILTIN_MODULES = ("peac.baselines.linear", "peac.baselines.ropa_plus", "peac.baselines.sral", "peac.baselines.mcnn", "peac.baselines.yolo", "peac.baselines.ssdlite", "peac.baselines.hog_svm")
 ENV_VAR = "PEAC_METHODS"
 ENTRY_POINT_GROUP = "peac.methods"
 
@@ -34,7 +34,7 @@ _loaded = False
 def register(cls: type[Method]) -> type[Method]:
     """Class decorator: add a method under ``cls.name``."""
     if not (isinstance(cls, type) and issubclass(cls, Method)):
-        raise TypeError(f"{cls!r} is not a baselines.base.Method subclass")
+        raise TypeError(f"{cls!r} is not a peac.baselines.base.Method subclass")
     name = getattr(cls, "name", None)
     if not isinstance(name, str) or not name:
         raise TypeError(f"{cls.__qualname__} needs a class attribute name = '...'")
@@ -97,7 +97,7 @@ def _import_plugin(item: str, origin: str) -> type[Method]:
         if obj is None:
             raise PeacError(f"{origin}: {module_name} has no {attr} (from {item!r})")
     if not (isinstance(obj, type) and issubclass(obj, Method)):
-        raise PeacError(f"{origin}: {item!r} is not a baselines.base.Method subclass")
+        raise PeacError(f"{origin}: {item!r} is not a peac.baselines.base.Method subclass")
     return obj
 
 

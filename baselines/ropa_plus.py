@@ -18,9 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
-from baselines.base import Method, MethodData, SensorWeights, select_modalities
-from baselines.linear import ALL_MODALITIES, MODEL_STEM, PERSON, named
-from baselines.registry import register
+from peac.baselines.base import Method, MethodData, SensorWeights, select_modalities
+from peac.baselines.linear import ALL_MODALITIES, MODEL_STEM, PERSON, named
+from peac.baselines.registry import register
 
 
 @register

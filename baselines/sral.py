@@ -25,8 +25,8 @@ import numpy as np
 import scipy.linalg
 from tqdm import tqdm
 
-from baselines.base import ARRAYS_FILE, Method, MethodData, check_arrays, select_modalities
-from baselines.registry import register
+from peac.baselines.base import ARRAYS_FILE, Method, MethodData, check_arrays, select_modalities
+from peac.baselines.registry import register
 
 EPS = 1e-10       # norm floor, so a group driven to zero does not divide by zero
 CHUNK = 8192      # rows per float64 chunk when forming X^T X

@@ -11,7 +11,7 @@ experiment config). Two common output layouts are decoded:
 Boxes are in the letterboxed ``input_size`` x ``input_size`` image (the frame resized
 with its aspect kept and padded with grey, as the exporters expect) and are mapped back
 to frame pixels; person boxes above ``floor`` go through NMS, and the frame's proposals
-are scored by ``baselines.matching``. Nothing is learned: ``fit`` records the weights
+are scored by ``peac.baselines.matching``. Nothing is learned: ``fit`` records the weights
 file's SHA-256, and scoring refuses a file that changed since.
 """
 
@@ -23,8 +23,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from baselines.matching import FrameDetector
-from baselines.registry import register
+from peac.baselines.matching import FrameDetector
+from peac.baselines.registry import register
 from peac.errors import PeacError
 
 FLAG = "--yolo-weights FILE"

@@ -2,7 +2,7 @@
 
 ``python -m benchmarks detectors`` (part of ``make bench``). Per frame it times what
 scoring does after the PNG is decoded: ``detect`` on the color frame and the matching of
-that frame's proposals (``baselines.matching.match_scores``, 30 proposals). The process is
+that frame's proposals (``peac.baselines.matching.match_scores``, 30 proposals). The process is
 pinned to one CPU with one OpenCV and one BLAS thread. Both wall-clock and CPU time of
 the process are reported: on a shared machine the CPU time is the steadier figure.
 
@@ -46,8 +46,8 @@ def _frames(n: int, tmp: Path) -> tuple[list[np.ndarray], str]:
 
 
 def run() -> None:
-    from baselines.matching import match_scores
-    from baselines.registry import load_methods
+    from peac.baselines.matching import match_scores
+    from peac.baselines.registry import load_methods
     from benchmarks.bench_extract import _pin_one_core
 
     _pin_one_core()

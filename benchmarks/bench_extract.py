@@ -166,7 +166,7 @@ def _child_stages(root: str) -> dict:
 def _child_extract(root: str, cache: str, jobs: int, one_core: bool, reference: bool) -> dict:
     import resource
 
-    from peac.extract import extract
+    from peac.extract import extract_dataset
 
     import peac.features  # noqa: F401  (imported on first use: a one-time cost, not a per-frame one)
 
@@ -174,7 +174,7 @@ def _child_extract(root: str, cache: str, jobs: int, one_core: bool, reference: 
         _pin_one_core()
     factory = ReferenceExtractor if reference else None
     cpu0 = _cpu_seconds()
-    summary = extract(root, cache, jobs=jobs, progress=False, extractor_factory=factory)
+    summary = extract_dataset(root, cache, jobs=jobs, progress=False, extractor_factory=factory)
     cpu = _cpu_seconds() - cpu0
     failed = [r.reason for r in summary.failed]
     if failed:

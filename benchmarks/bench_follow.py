@@ -27,13 +27,13 @@ def _run(folder: Path) -> Path:
     """A run with ROPA, trained on a short 320x240 synthetic dataset."""
     from peac.experiment.protocol import load_experiment_config
     from peac.experiment.train import train
-    from peac.extract import extract
+    from peac.extract import extract_dataset
     from peac.synth import PRESETS, Preset, synthesize
 
     preset = Preset("bench-follow", SIZE[0], SIZE[1], 5.0, {1: 2, 2: 1, 3: 1}, (60, 60))
     PRESETS[preset.name] = preset
     root = synthesize(folder / "data", preset=preset.name, seed=0, progress=False)
-    summary = extract(root, folder / "cache", progress=False)
+    summary = extract_dataset(root, folder / "cache", progress=False)
     train(summary.cache_dir, folder / "run", load_experiment_config(), methods=["ROPA"], progress=False)
     return folder / "run"
 

@@ -45,7 +45,7 @@ def _from_cache(cache: str):
 
 
 def _stand_in(folder: Path):
-    from baselines.base import MethodData
+    from peac.baselines.base import MethodData
     from peac.cache import FeatureSet
     from peac.index import build_index
     from tests.fakedata import write_fake_dataset
@@ -79,7 +79,7 @@ def _first_frames(fs, n_frames: int):
 
 
 def run() -> None:
-    from baselines.registry import get_method, load_methods
+    from peac.baselines.registry import get_method, load_methods
 
     chosen = [m for m in os.environ.get("PEAC_BENCH_METHODS", "").split(",") if m] or list(load_methods())
     with tempfile.TemporaryDirectory() as tmp:

@@ -16,10 +16,10 @@ def load_commands() -> None:
     import importlib
     import pkgutil
 
-    import cli.commands
+    import peac.cli.commands
 
-    for mod in sorted(pkgutil.iter_modules(cli.commands.__path__), key=lambda m: m.name):
-        importlib.import_module(f"cli.commands.{mod.name}")
+    for mod in sorted(pkgutil.iter_modules(peac.cli.commands.__path__), key=lambda m: m.name):
+        importlib.import_module(f"peac.cli.commands.{mod.name}")
 
 
 class _Interrupts:
@@ -44,7 +44,7 @@ def _interrupted() -> None:
 _interrupts = _Interrupts()
 sys.unraisablehook = _interrupts.hook
 try:
-    from cli.app import app  # noqa: F401  (``from cli.main import app``: every command registered)
+    from peac.cli.app import app  # noqa: F401  (``from peac.cli.main import app``: every command registered)
 
     load_commands()
 except KeyboardInterrupt:
@@ -55,7 +55,7 @@ def main() -> None:
     interrupts = _interrupts
     try:
         load_commands()
-        from cli.app import app, interrupt_reported
+        from peac.cli.app import app, interrupt_reported
 
         app(prog_name="peac")
     except KeyboardInterrupt:

@@ -15,7 +15,7 @@ from peac.errors import PeacError
 
 def default_config_path(name: str) -> Path:
     """The path of a shipped config, e.g. ``default_config_path("layout")``."""
-    return Path(str(resources.files("configs").joinpath(f"{name}.toml")))
+    return Path(str(resources.files("peac.configs").joinpath(f"{name}.toml")))
 
 
 def load_toml(path: str | Path) -> dict[str, Any]:

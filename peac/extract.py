@@ -168,7 +168,7 @@ def _default_factory(descriptors: dict):
     return FeatureExtractor(descriptors)
 
 
-def extract(
+def extract_dataset(
     root: str | Path,
     cache_root: str | Path,
     jobs: int = 1,

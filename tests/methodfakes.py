@@ -10,8 +10,8 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from baselines.base import MethodData
-from baselines.matching import iou_matrix
+from peac.baselines.base import MethodData
+from peac.baselines.matching import iou_matrix
 from peac.cache import FeatureSet
 from peac.index import build_index
 

@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-import baselines.registry as registry
-from baselines.base import MethodData, select_modalities
-from baselines.registry import TABLE1_ORDER, get_method, load_method, load_methods, load_plugins
+import peac.baselines.registry as registry
+from peac.baselines.base import MethodData, select_modalities
+from peac.baselines.registry import TABLE1_ORDER, get_method, load_method, load_methods, load_plugins
 from peac.errors import PeacError
 from peac.context import CONTEXT_COLUMNS
 from tests.fakedata import write_fake_dataset
@@ -166,15 +166,15 @@ def test_bad_plugin_spec_is_one_line(monkeypatch, clean_registry):
         load_plugins("nomodule_xyz:X")
     with pytest.raises(PeacError, match="'just_a_name' is not of the form module:Class"):
         load_plugins("just_a_name")
-    with pytest.raises(PeacError, match="'json:dumps' is not a baselines.base.Method subclass"):
+    with pytest.raises(PeacError, match="'json:dumps' is not a peac.baselines.base.Method subclass"):
         load_plugins("json:dumps")
     with pytest.raises(PeacError, match="json has no Nope"):
         load_plugins("json:Nope")
 
 
 def run_cli(args, monkeypatch, code=0) -> str:
-    from cli.app import console
-    from cli.main import app
+    from peac.cli.app import console
+    from peac.cli.main import app
 
     monkeypatch.setattr(console, "width", 200)
     result = CliRunner().invoke(app, args)

@@ -7,10 +7,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from baselines.base import MethodData
-from baselines.registry import TABLE1_ORDER, get_method, load_method, load_methods
+from peac.baselines.base import MethodData
+from peac.baselines.registry import TABLE1_ORDER, get_method, load_method, load_methods
 from peac.cache import load_features
-from peac.extract import extract
+from peac.extract import extract_dataset
 from peac.index import build_index
 from peac.synth import PRESETS, Preset, synthesize
 from peac.synth.presets import get_preset
@@ -31,7 +31,7 @@ def pipeline(tmp_path_factory, request):
     request.addfinalizer(lambda: PRESETS.pop(tiny.name, None))
     assert get_preset(tiny.name) is tiny
     root = synthesize(tmp / "root", preset=tiny.name, seed=3, jobs=1, progress=False)
-    summary = extract(root, tmp / "cache", progress=False)
+    summary = extract_dataset(root, tmp / "cache", progress=False)
     index = build_index(root)
     train = load_features(summary.cache_dir, scenarios=[1])
     test = load_features(summary.cache_dir, scenarios=[2])

@@ -190,7 +190,7 @@ def test_file_copied_from_another_instance_is_refused_and_rebuilt(tmp_path):
 def test_train_on_a_damaged_file_is_one_line_naming_it(tmp_path):
     from typer.testing import CliRunner
 
-    from cli.main import app
+    from peac.cli.main import app
 
     root = write_fake_dataset(tmp_path / "data", instances={1: 3}, n_frames=3, size=(64, 48))
     summary = run(root, tmp_path / "cache", write_config(tmp_path / "f.toml", variant=0))

@@ -8,7 +8,7 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
-from cli.main import app
+from peac.cli.main import app
 from peac.check import Problem, check_dataset, png_info, summary_table
 from peac.index import build_index
 from peac.layout import Layout

@@ -9,8 +9,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from baselines import registry
-from baselines.base import Method, SensorWeights
+from peac.baselines import registry
+from peac.baselines.base import Method, SensorWeights
 from peac.cache import InstanceWriter, instance_path
 from peac.errors import PeacError
 from peac.experiment.evaluation import evaluate

@@ -6,8 +6,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from baselines.base import MethodData
-from baselines.linear import ROPAMethod
+from peac.baselines.base import MethodData
+from peac.baselines.linear import ROPAMethod
 from peac.cache import FeatureSet
 from peac.experiment.data import subset
 from peac.experiment.sweep_ropa import ropa_cv_margins

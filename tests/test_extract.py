@@ -14,7 +14,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from peac.cache import read_meta
-from peac.extract import extract
+from peac.extract import extract_dataset
 from tests.fakedata import write_fake_dataset
 
 WIDTHS = {"HOG": 12, "LBP": 6, "GIST": 4}
@@ -64,7 +64,7 @@ def setup(tmp_path):
 
 def run(root, cache, cfg, **kw):
     kw.setdefault("progress", False)
-    return extract(root, cache, feature_config_path=cfg, extractor_factory=TinyExtractor, **kw)
+    return extract_dataset(root, cache, feature_config_path=cfg, extractor_factory=TinyExtractor, **kw)
 
 
 def file_bytes(cache_dir: Path) -> dict[str, bytes]:
@@ -173,9 +173,9 @@ def test_dask_cluster_writes_the_same_bytes(setup):
 
 KILL_SCRIPT = """
 import sys
-from peac.extract import extract
+from peac.extract import extract_dataset
 from tests.test_extract import TinyExtractor
-extract(sys.argv[1], sys.argv[2], feature_config_path=sys.argv[3], extractor_factory=TinyExtractor, progress=False)
+extract_dataset(sys.argv[1], sys.argv[2], feature_config_path=sys.argv[3], extractor_factory=TinyExtractor, progress=False)
 """
 
 
@@ -208,7 +208,7 @@ def test_cli_reports_recall_and_fails_with_one_line(setup, monkeypatch):
     from typer.testing import CliRunner
 
     import peac.extract
-    from cli.main import app
+    from peac.cli.main import app
 
     root, cache, cfg = setup
     monkeypatch.setattr(peac.extract, "_default_factory", TinyExtractor)

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from cli.main import app
+from peac.cli.main import app
 from peac.errors import PeacError
 from peac.fetch import RetryPolicy, data_dir, fetch_release, load_registry, single_archive_registry
 from peac.fetch import download as download_module
@@ -540,13 +540,13 @@ def test_interrupted_unpack_leaves_no_trace(server, tmp_path, dataset_archives, 
     before = sorted(p.relative_to(tmp_path) for p in (tmp_path / "data").rglob("*"))
     from peac.fetch import unpack
 
-    real = unpack.extract
+    real = unpack.unpack_archive
 
     def interrupted(archive, into):
         real(archive, into)
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(unpack, "extract", interrupted)
+    monkeypatch.setattr(unpack, "unpack_archive", interrupted)
     other = dataset_archives["zip"]
     url2 = server.add("/other.zip", other)
     result = run_cli("--url", url2, "--sha256", sha(other), "--name", "data", "--dest", tmp_path)

@@ -28,13 +28,13 @@ TINY = Preset("tinyfollow", 96, 72, 4.0, {1: 2, 2: 1, 3: 1}, (12, 14))
 def run_dir(tmp_path_factory) -> Path:
     from peac.experiment.protocol import load_experiment_config
     from peac.experiment.train import train
-    from peac.extract import extract
+    from peac.extract import extract_dataset
 
     mp = pytest.MonkeyPatch()
     mp.setitem(PRESETS, TINY.name, TINY)
     base = tmp_path_factory.mktemp("follow")
     root = synthesize(base / "data", preset=TINY.name, seed=0, progress=False)
-    summary = extract(root, base / "cache", progress=False)
+    summary = extract_dataset(root, base / "cache", progress=False)
     train(summary.cache_dir, base / "run", load_experiment_config(), methods=["HOG"], progress=False)
     yield base / "run"
     mp.undo()
@@ -106,7 +106,7 @@ def test_choices_are_checked(run_dir, tmp_path, tiny_preset):
 
 
 def test_cli_follow_and_its_one_line_errors(run_dir, tmp_path, tiny_preset):
-    from cli.main import app
+    from peac.cli.main import app
 
     runner = CliRunner()
     ok = runner.invoke(app, ["follow", "--run", str(run_dir), "--out", str(tmp_path / "c"), "--methods", "Oracle", "--scenarios", "3"])

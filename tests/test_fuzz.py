@@ -186,7 +186,7 @@ def _no_traceback(result, what: str) -> None:
 
 def test_random_damage_is_refused_cleanly_and_spares_the_other_instances(pristine, tmp_path, monkeypatch):
     import peac.extract
-    from cli.main import app
+    from peac.cli.main import app
 
     monkeypatch.setattr(peac.extract, "_default_factory", TinyExtractor)
     root0, cache0, chash, cfg = pristine

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from baselines.hog_svm import HOGSVMMethod
-from baselines.matching import iou_matrix, match_scores
-from baselines.registry import get_method, load_method
+from peac.baselines.hog_svm import HOGSVMMethod
+from peac.baselines.matching import iou_matrix, match_scores
+from peac.baselines.registry import get_method, load_method
 from tests.fakedata import write_fake_dataset
 from tests.methodfakes import method_data
 

@@ -12,8 +12,8 @@ from typer.testing import CliRunner
 
 pytest.importorskip("rosbags")
 
-import cli.main  # noqa: E402,F401  (registers every command)
-from cli.app import app  # noqa: E402
+import peac.cli.main  # noqa: E402,F401  (registers every command)
+from peac.cli.app import app  # noqa: E402
 from peac.check import check_dataset  # noqa: E402
 from peac.dataset import read_dataset_info  # noqa: E402
 from peac.errors import PeacError  # noqa: E402

@@ -8,8 +8,8 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
-import cli.main  # noqa: F401  (registers every command)
-from cli.app import app
+import peac.cli.main  # noqa: F401  (registers every command)
+from peac.cli.app import app
 from peac.check import check_dataset
 from peac.errors import PeacError
 from peac.importers.labels import import_labels, ranges

@@ -12,8 +12,8 @@ from typer.testing import CliRunner
 
 pytest.importorskip("rosbags")
 
-import cli.main  # noqa: E402,F401  (registers every command)
-from cli.app import app  # noqa: E402
+import peac.cli.main  # noqa: E402,F401  (registers every command)
+from peac.cli.app import app  # noqa: E402
 from tests import rosbagfakes as rf  # noqa: E402
 
 

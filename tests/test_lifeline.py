@@ -18,9 +18,9 @@ from tests.test_extract import write_config
 REPO = Path(__file__).parents[1]
 JOBS_SCRIPT = """
 import sys
-from peac.extract import extract
+from peac.extract import extract_dataset
 from tests.test_extract import TinyExtractor
-extract(sys.argv[1], sys.argv[2], jobs=2, feature_config_path=sys.argv[3], extractor_factory=TinyExtractor, progress=False)
+extract_dataset(sys.argv[1], sys.argv[2], jobs=2, feature_config_path=sys.argv[3], extractor_factory=TinyExtractor, progress=False)
 """
 
 

@@ -28,7 +28,7 @@ def _dead_pid() -> int:
 
 def test_second_extract_on_the_same_cache_is_refused_and_the_first_finishes(tmp_path, monkeypatch):
     import peac.extract
-    from cli.main import app
+    from peac.cli.main import app
 
     root = write_fake_dataset(tmp_path / "data", instances={1: 2}, n_frames=6, size=(64, 48))
     cfg = write_config(tmp_path / "features.toml", variant=0)

@@ -8,8 +8,8 @@ import cv2
 import numpy as np
 import pytest
 
-from baselines.mcnn import render_depth_jet
-from baselines.registry import get_method, load_method
+from peac.baselines.mcnn import render_depth_jet
+from peac.baselines.registry import get_method, load_method
 from peac.crops import read_crops
 from peac.index import build_index
 from tests.fakedata import write_fake_dataset

@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from peac.evaluate import metrics
+from peac.report import metrics
 
 
 def rows_of(frames: list[dict]) -> pd.DataFrame:

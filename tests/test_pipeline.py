@@ -16,9 +16,9 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
-import cli.main  # noqa: F401  (registers every command)
-from baselines import ssdlite
-from cli.app import app
+import peac.cli.main  # noqa: F401  (registers every command)
+from peac.baselines import ssdlite
+from peac.cli.app import app
 
 # every registered method, in Table-1 order (YOLO has no weights here and keeps its row)
 METHODS = ["ROPA", "ROPA (CV)", "ROPA+", "HOG", "LBP", "GIST", "HOG-D", "LBP-D", "GIST-D", "Fusion", "SRAL", "mCNN", "YOLO", "SSDLite", "HOG-SVM"]

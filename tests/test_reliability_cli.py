@@ -16,15 +16,15 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def test_ctrl_c_while_the_commands_load_is_one_line(monkeypatch, capsys):
-    import cli.main
+    import peac.cli.main
 
     def interrupted():
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(cli.main, "load_commands", interrupted)
+    monkeypatch.setattr(peac.cli.main, "load_commands", interrupted)
     monkeypatch.setattr(sys, "argv", ["peac", "eval", "--help"])
     with pytest.raises(SystemExit) as exit_:
-        cli.main.main()
+        peac.cli.main.main()
     assert exit_.value.code == 130
     assert capsys.readouterr().err == INTERRUPTED + "\n"
 
@@ -38,14 +38,14 @@ class Bang:
             os.kill(os.getpid(), signal.SIGINT)
 sys.meta_path.insert(0, Bang())
 sys.argv = ["peac"] + sys.argv[1:]
-import cli.main
-cli.main.main()
+import peac.cli.main
+peac.cli.main.main()
 """
 
 
 def _peac(args, tmp_path, code=None):
     env = {**os.environ, "PYTHONPATH": str(REPO)}
-    head = ["-c", code] if code else ["-m", "cli.main"]
+    head = ["-c", code] if code else ["-m", "peac.cli.main"]
     return subprocess.Popen([sys.executable, *head, *map(str, args)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             env=env, cwd=tmp_path)
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 from typer.testing import CliRunner
 
-from cli.main import app
+from peac.cli.main import app
 from peac.config import default_config_path
 from peac.errors import PeacError
 from peac.experiment.protocol import load_experiment_config

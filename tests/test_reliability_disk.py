@@ -8,7 +8,7 @@ import io
 import pytest
 from typer.testing import CliRunner
 
-from cli.main import app
+from peac.cli.main import app
 from peac import atomic
 from peac.errors import PeacError
 from tests.test_experiment import small_config, toys, write_cache  # noqa: F401  (toys: a fixture)

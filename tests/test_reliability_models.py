@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from baselines.base import ARRAYS_FILE, write_npz
-from baselines.registry import get_method, load_method
-from cli.main import app
+from peac.baselines.base import ARRAYS_FILE, write_npz
+from peac.baselines.registry import get_method, load_method
+from peac.cli.main import app
 from peac.errors import PeacError
 from tests.fakedata import write_fake_dataset
 from tests.methodfakes import method_data

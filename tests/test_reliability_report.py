@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from peac.evaluate import tables
+from peac.report import tables
 from peac.experiment import evaluation
 from peac.experiment.evaluation import evaluate
 from tests.test_experiment import HASH, small_config, toys, write_cache  # noqa: F401  (toys: a fixture)

@@ -7,7 +7,7 @@ import time
 import pytest
 from typer.testing import CliRunner
 
-from cli.main import app
+from peac.cli.main import app
 from peac.errors import PeacError
 from peac.scheduler import check_scheduler_address
 from tests.fakedata import write_fake_dataset

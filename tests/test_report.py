@@ -9,10 +9,10 @@ import pandas as pd
 import pytest
 
 from peac.atomic import write_json, write_text
-from peac.evaluate import adaptation
-from peac.evaluate.figures import redraw
-from peac.evaluate.report import render_report
-from peac.evaluate.tables import table1, table1_markdown, write_csv
+from peac.report import adaptation
+from peac.report.figures import redraw
+from peac.report.page import render_report
+from peac.report.tables import table1, table1_markdown, write_csv
 
 
 def summary(mean, lo, hi, n=5):
@@ -197,8 +197,8 @@ def test_context_map_table_of_a_trained_model():
 
 
 def test_every_registered_method_has_its_own_weights_folder():
-    from baselines.registry import TABLE1_ORDER
-    from peac.evaluate.adaptation import method_slug
+    from peac.baselines.registry import TABLE1_ORDER
+    from peac.report.adaptation import method_slug
 
     slugs = [method_slug(name) for name in TABLE1_ORDER]
     assert len(set(slugs)) == len(slugs), slugs

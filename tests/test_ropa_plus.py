@@ -145,7 +145,7 @@ def split(tmp_path_factory):
 
 
 def test_method_cross_validates_on_training_instances_then_refits(split, tmp_path):
-    from baselines.registry import TABLE1_ORDER, get_method, load_method
+    from peac.baselines.registry import TABLE1_ORDER, get_method, load_method
 
     assert TABLE1_ORDER.index("ROPA+") == TABLE1_ORDER.index("ROPA") + 2      # after ROPA and ROPA (CV)
     train, test = split
@@ -166,7 +166,7 @@ def test_method_cross_validates_on_training_instances_then_refits(split, tmp_pat
 
 
 def test_cross_validation_equals_fitting_on_the_other_folds(split):
-    from baselines.base import select_modalities
+    from peac.baselines.base import select_modalities
     from peac.cache import CONTEXT_VARIABLES
     from peac.experiment.sweep_plus import cross_validate_plus, frame_accuracy
 

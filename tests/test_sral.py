@@ -6,8 +6,8 @@ import cvxpy as cp
 import numpy as np
 import pytest
 
-from baselines.registry import get_method, load_method
-from baselines.sral import one_hot_centred, solve_sral, sral_objective
+from peac.baselines.registry import get_method, load_method
+from peac.baselines.sral import one_hot_centred, solve_sral, sral_objective
 from tests.fakedata import write_fake_dataset
 from tests.methodfakes import method_data
 
@@ -54,7 +54,7 @@ def test_matches_cvxpy(n, d, c, lam):
 def test_preconditioned_cg_steps_match_cvxpy(monkeypatch, n, d, c):
     """Large systems reuse an earlier step's factor as CG preconditioner: same optimum as
     factorizing every step, in the primal (n >= d) and the dual (n < d) form."""
-    import baselines.sral as sral
+    import peac.baselines.sral as sral
 
     rng = np.random.default_rng(n + d)
     X, y = rng.normal(size=(n, d)), rng.integers(0, c, n)

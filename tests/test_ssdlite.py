@@ -17,9 +17,9 @@ import cv2
 import numpy as np
 import pytest
 
-from baselines import ssdlite
-from baselines.registry import get_method, load_method, method_table
-from baselines.tf_ssd import SSDConfig, format_text_proto, parse_text_proto, resize_bilinear, text_graph
+from peac.baselines import ssdlite
+from peac.baselines.registry import get_method, load_method, method_table
+from peac.baselines.tf_ssd import SSDConfig, format_text_proto, parse_text_proto, resize_bilinear, text_graph
 from peac.errors import PeacError
 from tests.fakedata import write_fake_dataset
 from tests.methodfakes import method_data

@@ -235,8 +235,8 @@ def test_hog_people_detector_finds_the_synthetic_person(mini_root):
 
 
 def test_cli_synth(tmp_path, tiny):
-    import cli.main  # noqa: F401  (registers the commands)
-    from cli.app import app
+    import peac.cli.main  # noqa: F401  (registers the commands)
+    from peac.cli.app import app
 
     runner = CliRunner()
     out = tmp_path / "cli"

@@ -127,7 +127,7 @@ import sys
 import peac.extract
 from tests.test_extract import TinyExtractor
 peac.extract._default_factory = TinyExtractor
-from cli.main import app
+from peac.cli.main import app
 app(sys.argv[1:], prog_name="peac")
 """
 

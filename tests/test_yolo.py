@@ -8,8 +8,8 @@ import onnx
 import pytest
 from onnx import TensorProto, helper, numpy_helper
 
-from baselines.registry import get_method, load_method
-from baselines.yolo import decode_yolo
+from peac.baselines.registry import get_method, load_method
+from peac.baselines.yolo import decode_yolo
 from peac.errors import PeacError
 from tests.fakedata import write_fake_dataset
 from tests.methodfakes import method_data

@@ -1,1 +1,1 @@
-"""One module per ``peac`` command; ``cli.main`` imports them all."""
+"""One module per ``peac`` command; ``peac.cli.main`` imports them all."""

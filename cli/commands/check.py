@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from cli.app import command, console, fail
+from peac.cli.app import command, console, fail
 from peac.check import check_dataset, summary_table
 from peac.layout import Layout
 

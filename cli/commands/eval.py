@@ -7,8 +7,8 @@ from typing import Optional
 
 import typer
 
-from cli.app import command, console
-from peac.evaluate.tables import table1_rich
+from peac.cli.app import command, console
+from peac.report.tables import table1_rich
 from peac.experiment.evaluation import evaluate
 
 

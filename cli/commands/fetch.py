@@ -8,7 +8,7 @@ from typing import List, Optional
 
 import typer
 
-from cli.app import command, console, err_console
+from peac.cli.app import command, console, err_console
 from peac.check import summary_table
 from peac.errors import PeacError
 from peac.fetch import data_dir, fetch_release, load_registry, single_archive_registry

@@ -8,7 +8,7 @@ from typing import List, Optional
 
 import typer
 
-from cli.app import command, console
+from peac.cli.app import command, console
 from peac.follow import follow
 
 

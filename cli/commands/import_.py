@@ -7,7 +7,7 @@ from typing import List, Optional
 
 import typer
 
-from cli.app import app, command, console, fail
+from peac.cli.app import app, command, console, fail
 from peac.check import summary_table
 
 import_app = typer.Typer(help="Bring real recordings in: ROS bags to instances, annotation files to boxes.csv.",

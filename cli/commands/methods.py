@@ -8,7 +8,7 @@ from pathlib import Path
 import typer
 from rich.table import Table
 
-from cli.app import command, console
+from peac.cli.app import command, console
 
 
 @command("methods")
@@ -18,8 +18,8 @@ def methods(
     as_json: bool = typer.Option(False, "--json", help="Print the table as JSON."),
 ):
     """List every registered method (Table-1 order, then plug-ins) and why any cannot run."""
-    from baselines.linear import ALL_MODALITIES
-    from baselines.registry import load_methods, method_table
+    from peac.baselines.linear import ALL_MODALITIES
+    from peac.baselines.registry import load_methods, method_table
     from peac.experiment.protocol import load_experiment_config
     from peac.experiment.train import params_for
 

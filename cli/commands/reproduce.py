@@ -7,8 +7,8 @@ from typing import List, Optional
 
 import typer
 
-from cli.app import command, console, err_console
-from peac.evaluate.tables import table1_rich
+from peac.cli.app import command, console, err_console
+from peac.report.tables import table1_rich
 from peac.experiment.protocol import load_experiment_config
 from peac.experiment.reproduce import reproduce
 

@@ -8,7 +8,7 @@ from typing import List, Optional
 import typer
 from rich.table import Table
 
-from cli.app import command, console
+from peac.cli.app import command, console
 from peac.experiment.protocol import load_experiment_config
 from peac.experiment.sweep import sweep
 

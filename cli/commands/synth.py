@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from cli.app import command, console
+from peac.cli.app import command, console
 from peac.synth import PRESETS, synthesize
 from peac.synth.summary import summarize
 

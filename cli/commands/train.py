@@ -7,7 +7,7 @@ from typing import List, Optional
 
 import typer
 
-from cli.app import command, console
+from peac.cli.app import command, console
 from peac.experiment.protocol import load_experiment_config
 from peac.experiment.train import train
 

@@ -31,7 +31,7 @@ def check_layer(layer: dict[str, Any], shipped: dict[str, Any], source: str) -> 
 
 def check_methods(layer: dict[str, Any], cfg: dict[str, Any], source: str) -> None:
     """Every [methods.NAME] the layer touches names a registered method, with parameters it takes."""
-    from baselines.registry import load_methods
+    from peac.baselines.registry import load_methods
 
     touched = layer.get("methods", {})
     if not touched:

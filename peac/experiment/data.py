@@ -134,7 +134,7 @@ class MethodInputs:
         self._index = {}
 
     def __call__(self, features, consumes: str):
-        from baselines.base import MethodData
+        from peac.baselines.base import MethodData
 
         if consumes == "features":
             return MethodData(features)

@@ -6,7 +6,7 @@ REPORT/ receives (all CSVs and JSON byte-identical for the same run and cache):
 - ``results.json``: every figure, machine-readable;
 - ``weights/<method>/scenarioS_instanceNN.csv``: per frame of each test run, for every method
   exposing sensor weights, its sensor shares, calibration factor and the sensor
-  representativeness of its chosen proposal (``peac.evaluate.adaptation``);
+  representativeness of its chosen proposal (``peac.report.adaptation``);
 - ``adaptation.csv``, ``transitions.csv``: those per lux bin, and after large changes of
   light, against Fusion on the same frames;
 - ``fig7_sweep*.csv``, ``sweep.json``: the sweep the run's ``ROPA (CV)`` was trained with;
@@ -28,12 +28,12 @@ import pandas as pd
 
 from peac.atomic import staged_folder, write_json, write_text
 from peac.errors import PeacError
-from peac.evaluate import metrics
-from peac.evaluate.adaptation import AdaptationSection
-from peac.evaluate.figures import redraw
-from peac.evaluate.names import FIG6_CONTEXT_CSV, FIG6_CSV, LIGHT_CSV, PER_INSTANCE_CSV, RESULTS_FILE, TABLE1_CSV, TABLE1_MD, WEIGHTS_DIR, eval_owns
-from peac.evaluate.report import render_report
-from peac.evaluate.tables import SCENARIOS, TABLE1_CAPTION, table1, table1_markdown, write_csv
+from peac.report import metrics
+from peac.report.adaptation import AdaptationSection
+from peac.report.figures import redraw
+from peac.report.names import FIG6_CONTEXT_CSV, FIG6_CSV, LIGHT_CSV, PER_INSTANCE_CSV, RESULTS_FILE, TABLE1_CSV, TABLE1_MD, WEIGHTS_DIR, eval_owns
+from peac.report.page import render_report
+from peac.report.tables import SCENARIOS, TABLE1_CAPTION, table1, table1_markdown, write_csv
 from peac.experiment.data import MethodInputs, cached_instances, resolve_cache_dir
 from peac.experiment.progress import progress_bar
 from peac.experiment.protocol import Protocol, Split
@@ -71,7 +71,7 @@ def _evaluate_into(
     yolo_weights: str | Path | None = None,
     progress: bool = True,
 ) -> EvalResult:
-    from baselines.registry import load_method
+    from peac.baselines.registry import load_method
     from peac.cache import load_features
 
     run_dir, out = Path(run), Path(out)
@@ -201,7 +201,7 @@ def _check_layout(fs, info: dict, cache_dir: Path) -> None:
 def _copy_sweep(src: Path, out: Path) -> dict | None:
     """The run's sweep (the choice ``ROPA (CV)`` was trained with) into the report, for Fig. 7."""
     from peac.atomic import atomic_open, read_json
-    from peac.evaluate.names import SWEEP_CSV, SWEEP_FOLDS_CSV, SWEEP_JSON
+    from peac.report.names import SWEEP_CSV, SWEEP_FOLDS_CSV, SWEEP_JSON
 
     if not (src / SWEEP_JSON).is_file():
         return None

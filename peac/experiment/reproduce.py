@@ -29,7 +29,7 @@ from typing import Any, Callable
 from peac.config import config_hash
 from peac.fetch import default_root
 from peac.errors import PeacError
-from peac.evaluate.names import RESULTS_FILE, SWEEP_CSV, SWEEP_JSON, TABLE1_CSV
+from peac.report.names import RESULTS_FILE, SWEEP_CSV, SWEEP_JSON, TABLE1_CSV
 from peac.experiment.stamps import Stage, content_fingerprint, files_under, run_stage, stat_fingerprint
 from peac.experiment.train import RUN_FILE
 
@@ -150,9 +150,9 @@ def reproduce(
                             path=root)
 
     def do_extract():
-        from peac.extract import extract
+        from peac.extract import extract_dataset
 
-        summary = extract(root, cache_root, jobs=jobs, progress=progress)
+        summary = extract_dataset(root, cache_root, jobs=jobs, progress=progress)
         if summary.failed:
             first = summary.failed[0]
             raise PeacError(f"{len(summary.failed)} instance(s) failed to extract; first: {first.reason}", path=cache_root)

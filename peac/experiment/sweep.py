@@ -24,11 +24,11 @@ import pandas as pd
 
 from peac.atomic import write_json
 from peac.errors import PeacError
-from peac.evaluate import metrics
-from peac.evaluate.figures import draw_sweep
-from peac.evaluate.names import FIGURES_DIR, RESULTS_FILE, SWEEP_CSV, SWEEP_FOLDS_CSV, SWEEP_JSON
-from peac.evaluate.report import render_report
-from peac.evaluate.tables import write_csv
+from peac.report import metrics
+from peac.report.figures import draw_sweep
+from peac.report.names import FIGURES_DIR, RESULTS_FILE, SWEEP_CSV, SWEEP_FOLDS_CSV, SWEEP_JSON
+from peac.report.page import render_report
+from peac.report.tables import write_csv
 from peac.experiment.data import MethodInputs, cached_instances, load_training_set, resolve_cache_dir, subset
 from peac.experiment.evaluation import ROW_COLUMNS
 from peac.experiment.progress import progress_bar
@@ -87,7 +87,7 @@ def sweep(
     feature_config_path: str | Path | None = None,
     progress: bool = True,
 ) -> SweepResult:
-    from baselines.registry import get_method
+    from peac.baselines.registry import get_method
     protocol = Protocol.from_config(cfg)
     settings = sweep_settings(cfg)
     name, alphas, betas, n_folds = settings.method, settings.alphas, settings.betas, settings.folds
@@ -177,13 +177,13 @@ def choose(grid: pd.DataFrame) -> dict[str, float]:
 def _shares_statistics(cls) -> bool:
     """Whether ``cls`` is ROPA itself (rule (5) with calibration on its modality blocks), whose
     grid can share one data pass per fold (``sweep_ropa``)."""
-    from baselines.linear import RuleFiveMethod
+    from peac.baselines.linear import RuleFiveMethod
 
     return issubclass(cls, RuleFiveMethod) and cls.calibrate and bool(cls.modalities) and cls.consumes == "features"
 
 
 def _ropa_margins(cls, params, features, fold_of_row, alphas, betas, scales):
-    from baselines.base import select_modalities
+    from peac.baselines.base import select_modalities
     from peac.experiment.sweep_ropa import ropa_cv_margins
 
     X, layout = select_modalities(features, cls.modalities)

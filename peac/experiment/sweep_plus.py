@@ -39,7 +39,7 @@ def frame_accuracy(keys: pd.DataFrame, margin: np.ndarray) -> pd.Series:
     """Per instance, the share of frames decided right from proposal margins, the labels being
     the truth (a frame is right when its best proposal is labelled a person and scores > 0,
     or, without a person, when no proposal scores > 0)."""
-    from peac.evaluate import metrics
+    from peac.report import metrics
 
     rows = keys[["scenario", "instance", "frame", "proposal", "timestamp_s", "lux_norm", "has_person"]].copy()
     rows["iou"] = keys["label"].to_numpy(np.float64)

@@ -48,7 +48,7 @@ class TrainResult:
 
 def choose_methods(names: Iterable[str] | None) -> list[str]:
     """The registry names asked for (all registered ones by default), in Table-1 order."""
-    from baselines.registry import get_method, load_methods
+    from peac.baselines.registry import get_method, load_methods
 
     registry = list(load_methods())
     if not names:
@@ -64,7 +64,7 @@ def choose_methods(names: Iterable[str] | None) -> list[str]:
 
 def params_for(cfg: dict[str, Any], name: str, yolo_weights: str | Path | None) -> dict[str, Any]:
     """``[methods.NAME]`` plus, for a method that takes ``weights``, the ``--yolo-weights`` file."""
-    from baselines.registry import get_method
+    from peac.baselines.registry import get_method
 
     params = method_params(cfg, name)
     if yolo_weights is not None and YOLO_PARAM in get_method(name).defaults:
@@ -87,7 +87,7 @@ def train(
     ``sweep`` is a folder written by ``peac sweep`` (or its ``sweep.json``): ``ROPA (CV)`` is
     trained with the values it chose; without it that row is not run.
     """
-    from baselines.registry import get_method
+    from peac.baselines.registry import get_method
     protocol = Protocol.from_config(cfg)
     cache_dir = resolve_cache_dir(cache, feature_config_path)
     split = make_split(cached_instances(cache_dir), protocol, where=cache_dir)
@@ -155,7 +155,7 @@ def train(
 
 def read_sweep_choice(sweep: str | Path, config_hash: str, protocol: Protocol) -> dict[str, Any]:
     """The choice of a ``peac sweep`` folder (or its sweep.json), checked against this training set."""
-    from peac.evaluate.names import SWEEP_JSON
+    from peac.report.names import SWEEP_JSON
     from peac.experiment.sweep import SWEEP_FORMAT
 
     path = Path(sweep)
@@ -185,7 +185,7 @@ def read_sweep_choice(sweep: str | Path, config_hash: str, protocol: Protocol) -
 def _keep_sweep(choice: dict[str, Any] | None, target: Path) -> None:
     """A copy of the sweep's files in the run (or no folder at all without one)."""
     from peac.atomic import atomic_open
-    from peac.evaluate.names import SWEEP_CSV, SWEEP_FOLDS_CSV, SWEEP_JSON
+    from peac.report.names import SWEEP_CSV, SWEEP_FOLDS_CSV, SWEEP_JSON
 
     if target.exists():
         shutil.rmtree(target)  # a sweep of an earlier run must not be reported as this one's

@@ -11,9 +11,9 @@ from peac.fetch.destination import data_dir
 from peac.fetch.download import sha256_of
 from peac.fetch.registry import Archive, Registry, RetryPolicy, load_registry, single_archive_registry
 from peac.fetch.release import FetchResult, default_root, fetch_release
-from peac.fetch.unpack import extract, unpack_into_place
+from peac.fetch.unpack import unpack_archive, unpack_into_place
 
 __all__ = [
-    "Archive", "FetchResult", "Registry", "RetryPolicy", "data_dir", "default_root", "extract",
+    "Archive", "FetchResult", "Registry", "RetryPolicy", "data_dir", "default_root", "unpack_archive",
     "fetch_release", "load_registry", "sha256_of", "single_archive_registry", "unpack_into_place",
 ]

@@ -224,7 +224,7 @@ def _extract_tar(tf: tarfile.TarFile, writer: _Writer) -> None:
                 writer.file(m.name, src, m.mtime)
 
 
-def extract(archive: Path, into: Path) -> None:
+def unpack_archive(archive: Path, into: Path) -> None:
     """Check every member of ``archive``, then unpack it into the folder ``into``."""
     archive, into = Path(archive), Path(into)
     kind = archive_kind(archive)
@@ -312,7 +312,7 @@ def unpack_into_place(
     work = Path(tempfile.mkdtemp(prefix=f".{root.name}.unpack-", dir=root.parent))
     try:
         for archive in archives:
-            extract(archive, work)
+            unpack_archive(archive, work)
         content = _content_root(work, layout)
         _links_stay_inside(content, archives)
         if dataset is not None and not (content / "dataset.toml").exists():

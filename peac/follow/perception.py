@@ -118,7 +118,7 @@ class Perception:
 
     def __call__(self, k: int, t: float, color: np.ndarray, depth: np.ndarray, lux: float) -> tuple[np.ndarray, np.ndarray]:
         """The frame's proposal boxes (k, 4) and the method's score of each."""
-        from baselines.base import MethodData
+        from peac.baselines.base import MethodData
         from peac.cache import FeatureSet
 
         boxes = np.asarray(self.proposals(color, depth), np.float64).reshape(-1, 4)

@@ -67,7 +67,7 @@ def draw_trajectory(traj: pd.DataFrame, plan, png: Path, title: str, near_m: flo
 
 
 def draw_episode(inputs, ep, traj: pd.DataFrame, png: Path) -> Path:
-    from peac.evaluate.tables import scenario_label
+    from peac.report.tables import scenario_label
     from peac.follow.metrics import run_metrics
     from peac.follow.world import FloorPlan
     from peac.synth.writer import instance_scene

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from peac.evaluate.tables import ROMAN
+from peac.report.tables import ROMAN
 
 FOLLOW_SUBDIR = "follow"
 STAGE_METHODS = ("ROPA", "Fusion", "mCNN", "HOG")
@@ -20,7 +20,7 @@ STAGE_RUNS = 2  # test instances per scenario
 
 def follow_section(report_dir: str | Path) -> list[str]:
     """Markdown lines of the section ([] when the follow stage has not run)."""
-    from peac.evaluate.names import read_results
+    from peac.report.names import read_results
     from peac.follow.runner import FOLLOW_CSV, TRAJ_DIR, scenario_means
 
     report_dir = Path(report_dir)
@@ -66,7 +66,7 @@ def follow_section(report_dir: str | Path) -> list[str]:
 
 def follow_stage(run_dir: Path, report_dir: Path, jobs: int, progress: bool, run_fp, seed: int = 0):
     """The ``follow`` stage of ``peac reproduce``: up to date while the run and these settings are."""
-    from peac.evaluate.report import render_report
+    from peac.report.page import render_report
     from peac.experiment.stamps import Stage, content_fingerprint
     from peac.follow.runner import FOLLOW_CSV, follow
 

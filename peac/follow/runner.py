@@ -202,7 +202,7 @@ def _method(inputs: RunInputs, name: str):
         return OracleMethod(inputs.iou_threshold)
     key = (str(inputs.run_dir), name)
     if key not in _METHODS:
-        from baselines.registry import load_method
+        from peac.baselines.registry import load_method
 
         _METHODS[key] = load_method(inputs.run_dir / "models" / name, expected_hash=inputs.info["feature_config_hash"])
     return _METHODS[key]
@@ -402,7 +402,7 @@ def scenario_means(table: pd.DataFrame) -> pd.DataFrame:
 
 
 def follow_markdown(means: pd.DataFrame, not_run: dict[str, str] | None = None) -> str:
-    from peac.evaluate.tables import scenario_label
+    from peac.report.tables import scenario_label
 
     head = ("| method | scenario | runs | time to first loss (s) | in band (%) | distance error (m) | correct detections (%) "
             "| losses | re-acquisitions | collisions | path ratio | completes (%) |")

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from peac.evaluate.names import ADAPTATION_CSV, FIGURES_DIR, TRANSITIONS_CSV
+from peac.report.names import ADAPTATION_CSV, FIGURES_DIR, TRANSITIONS_CSV
 
 
 def _pct(x) -> str:

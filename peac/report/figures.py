@@ -14,8 +14,8 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 from peac.atomic import atomic_path
-from peac.evaluate.names import FIG6_CONTEXT_CSV, FIG6_CSV, FIGURES_DIR, LIGHT_CSV, SWEEP_CSV, WEIGHTS_DIR, weights_method
-from peac.evaluate.tables import ROMAN
+from peac.report.names import FIG6_CONTEXT_CSV, FIG6_CSV, FIGURES_DIR, LIGHT_CSV, SWEEP_CSV, WEIGHTS_DIR, weights_method
+from peac.report.tables import ROMAN
 
 SENSOR_COLORS = {"color": "#d95f02", "depth": "#1b6ac9"}
 
@@ -194,7 +194,7 @@ def redraw(report_dir: str | Path) -> list[Path]:
     """Draw every figure whose CSV is in ``report_dir``; returns the PNGs written."""
     report_dir = Path(report_dir)
     out_dir = report_dir / FIGURES_DIR
-    from peac.evaluate.adaptation_figures import redraw_adaptation
+    from peac.report.adaptation_figures import redraw_adaptation
 
     method = weights_method(report_dir)
     written = redraw_adaptation(report_dir)  # sensor weights along the runs (Fig. 3-5) and adaptation.png

@@ -12,9 +12,9 @@ import pandas as pd
 
 from peac.atomic import write_text
 from peac.errors import PeacError
-from peac.evaluate.adaptation_report import adaptation_lines
-from peac.evaluate.names import FIGURES_DIR, REPORT_MD, SWEEP_CSV, TABLE1_MD, read_results
-from peac.evaluate.tables import ROMAN
+from peac.report.adaptation_report import adaptation_lines
+from peac.report.names import FIGURES_DIR, REPORT_MD, SWEEP_CSV, TABLE1_MD, read_results
+from peac.report.tables import ROMAN
 from peac.follow.report import follow_section
 
 SOURCE_TEXT = {

@@ -1,4 +1,4 @@
-"""The adaptation section's figures, drawn only from the CSVs of ``peac.evaluate.adaptation``.
+"""The adaptation section's figures, drawn only from the CSVs of ``peac.report.adaptation``.
 
 - ``weights_<method>_scenarioS.png``: per test run, normalized lux, the method's sensor
   weights and the representativeness of each sensor in the chosen proposal (Fig. 3-5);
@@ -15,9 +15,9 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from peac.evaluate.adaptation import AFTER_S, light_changes, method_slug
-from peac.evaluate.figures import SENSOR_COLORS, _method_colors, _save, scenario_title
-from peac.evaluate.names import ADAPTATION_CSV, FIGURES_DIR, TRANSITIONS_CSV, WEIGHTS_DIR, read_results
+from peac.report.adaptation import AFTER_S, light_changes, method_slug
+from peac.report.figures import SENSOR_COLORS, _method_colors, _save, scenario_title
+from peac.report.names import ADAPTATION_CSV, FIGURES_DIR, TRANSITIONS_CSV, WEIGHTS_DIR, read_results
 
 _RUN_FILE = re.compile(r"scenario(?P<s>\d+)_instance(?P<i>\d+)\.csv")
 

@@ -1,6 +1,6 @@
 """The adaptation section of the report: how a method's reliance on each sensor moves with light.
 
-Any method whose ``sensor_weights(data)`` hook returns a ``baselines.base.SensorWeights``
+Any method whose ``sensor_weights(data)`` hook returns a ``peac.baselines.base.SensorWeights``
 (ROPA, ROPA (CV), any later adaptive method) gets, per test frame, taken at the proposal
 the method chose (its best-scoring one):
 
@@ -237,7 +237,7 @@ class AdaptationSection:
     def __init__(self, out, bins: int):
         from pathlib import Path
 
-        from peac.evaluate.names import WEIGHTS_DIR
+        from peac.report.names import WEIGHTS_DIR
 
         self.out = Path(out)
         self.bins = int(bins)
@@ -249,8 +249,8 @@ class AdaptationSection:
             old.unlink()
 
     def add(self, name: str, method, data, rows: pd.DataFrame, frames: pd.DataFrame) -> None:
-        from peac.evaluate.names import WEIGHTS_DIR
-        from peac.evaluate.tables import write_csv
+        from peac.report.names import WEIGHTS_DIR
+        from peac.report.tables import write_csv
 
         sw = method.sensor_weights(data)
         if sw is None:
@@ -268,8 +268,8 @@ class AdaptationSection:
         self.tables.setdefault(name, []).append(table)
 
     def write(self, frames_by_method: dict[str, list[pd.DataFrame]]) -> dict:
-        from peac.evaluate.names import ADAPTATION_CSV, TRANSITIONS_CSV
-        from peac.evaluate.tables import write_csv
+        from peac.report.names import ADAPTATION_CSV, TRANSITIONS_CSV
+        from peac.report.tables import write_csv
 
         tables = {name: pd.concat(parts, ignore_index=True) for name, parts in self.tables.items()}
         ref_parts = frames_by_method.get(REFERENCE) or []
