@@ -100,7 +100,14 @@ def test_a_person_cut_by_the_image_border_counts_only_its_visible_part():
     assert half.box is not None and half.box[0] == 0
     assert half.box[2] < 0.75 * whole.box[2]
     tr.yaw[k] = bearing + 2 * np.arctan((cam.cx + 0.5) / cam.fx)  # far out of the frame
-    assert renderer.frame(k, np.random.default_rng(0)).box is None
+    out = renderer.frame(k, np.random.default_rng(0))
+    assert out.box is None and out.truth["visible_fraction"] == 0.0
+    # the silhouette count the renderer skips when nothing is visible: a whole body off the
+    # image, so 0 visible pixels over it is the same 0.0
+    pose = renderer.camera_at(tr.robot_pose(k))
+    p = tr.person_pose(k)
+    body = scene.person.parts(p.x, p.z, p.heading, p.phase)
+    assert renderer._silhouette_px(body, pose, np.full((cam.height, cam.width), np.inf, np.float32)) > 0
 
 
 def test_render_from_a_pose_is_the_frame_of_that_pose():
@@ -249,3 +256,48 @@ def test_cli_synth(tmp_path, tiny):
     assert "Traceback" not in res.output
     res = runner.invoke(app, ["synth", str(tmp_path / "y"), "--preset", "huge"])
     assert res.exit_code == 2 and "unknown preset 'huge'" in res.stderr
+
+
+def _silhouette_on_one_virtual_image(body, cam, t_body):
+    """The reference count: the whole body cast on one virtual image around the frame."""
+    from dataclasses import replace
+
+    from peac.synth.geometry import cast
+    from peac.synth.render import _unclipped_rect
+
+    full = int(np.isfinite(t_body).sum())
+    rect = _unclipped_rect(body, cam)
+    if rect is None:
+        return full
+    y0, y1, x0, x1 = rect
+    if y0 >= 0 and x0 >= 0 and y1 <= cam.height and x1 <= cam.width:
+        return full
+    y0, y1 = max(y0, -4 * cam.height), min(y1, 5 * cam.height)
+    x0, x1 = max(x0, -4 * cam.width), min(x1, 5 * cam.width)
+    wide = replace(cam, width=x1 - x0, height=y1 - y0, cx=cam.cx - x0, cy=cam.cy - y0)
+    ys, xs = np.nonzero(np.isfinite(cast(body, wide, wide.rays()[0])[0]))
+    inside = (ys + y0 >= 0) & (ys + y0 < cam.height) & (xs + x0 >= 0) & (xs + x0 < cam.width)
+    return full + int((~inside).sum())
+
+
+def test_silhouette_count_cut_by_the_border_equals_one_virtual_image():
+    """Close up (cut at the top and bottom) and at the sides: the count of the rows-only cast is
+    exactly the count on one virtual image extending the frame."""
+    from peac.synth.geometry import cast
+
+    scene = build_scene(1, 1, 12, 4.0, 2, np.random.default_rng([5, 1, 1]))
+    renderer, cam = Renderer(scene, intrinsics(160, 120)), intrinsics(160, 120)
+    tr, k = scene.traj, 4
+    p = tr.person_pose(k)
+    body = scene.person.parts(p.x, p.z, p.heading, p.phase)
+    cut = 0
+    for dist in (0.6, 0.9, 1.3, 2.0):
+        for turn in (0.0, 0.25, 0.45, 0.7):
+            pose = type(tr.robot_pose(k))(p.x, p.z - dist, turn)
+            pc = renderer.camera_at(pose)
+            dirs, _ = renderer._rays(pc)
+            _, _, t_body = cast(scene.prims + body, pc, dirs, track_from=len(scene.prims))
+            want = _silhouette_on_one_virtual_image(body, pc, t_body)
+            assert renderer._silhouette_px(body, pc, t_body) == want
+            cut += want > int(np.isfinite(t_body).sum())
+    assert cut >= 8  # most of these views cut the body at the border

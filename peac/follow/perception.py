@@ -159,7 +159,7 @@ class Perception:
         self.scratch.mkdir(parents=True, exist_ok=True)
         cpath, dpath = self.scratch / "color.png", self.scratch / "depth.png"
         for path, img in ((cpath, color), (dpath, depth)):
-            ok, buf = cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+            ok, buf = cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, 0])
             if not ok:
                 raise PeacError("cannot encode PNG", path=path)
             path.write_bytes(buf.tobytes())

@@ -126,8 +126,10 @@ class Renderer:
         lux = s.lux_sensor.read(lux_true, rng)
 
         visible = (label == PERSON).reshape(h, w)
-        full = self._silhouette_px(body, cam, t_body)
         n_vis = int(visible.sum())
+        # nothing visible: no box and a visible fraction of 0 whatever the silhouette, whose
+        # count (a virtual image up to 9 x 9 frames when the person is out of view) is skipped
+        full = self._silhouette_px(body, cam, t_body) if n_vis else 0
         box = None
         if n_vis >= self.min_visible_px and n_vis >= MIN_VISIBLE_FRACTION * full:
             ys, xs = np.nonzero(visible)
@@ -176,12 +178,20 @@ class Renderer:
             return full
         y0, y1 = max(y0, -4 * cam.height), min(y1, 5 * cam.height)  # bounded work when very close
         x0, x1 = max(x0, -4 * cam.width), min(x1, 5 * cam.width)
-        wide = replace(cam, width=x1 - x0, height=y1 - y0, cx=cam.cx - x0, cy=cam.cy - y0)
-        t_wide, _ = cast(body, wide, wide.rays()[0])
-        hit = np.isfinite(t_wide)
-        ys, xs = np.nonzero(hit)
-        inside = (ys + y0 >= 0) & (ys + y0 < cam.height) & (xs + x0 >= 0) & (xs + x0 < cam.width)
-        return full + int((~inside).sum())
+        # the virtual image's rows, whole: cast row by row the numbers are those of one cast of
+        # the whole virtual image; when the body lies within the image's columns, the rows
+        # beside the image hold nothing outside it and are not cast
+        rows = [(y0, y1)]
+        if x0 >= 0 and x1 <= cam.width:
+            rows = [(a, b) for a, b in ((y0, min(y1, 0)), (max(y0, cam.height), y1)) if b > a]
+        outside = 0
+        for r0, r1 in rows:
+            band = replace(cam, width=x1 - x0, height=r1 - r0, cx=cam.cx - x0, cy=cam.cy - r0)
+            t_band, _ = cast(body, band, band.rays()[0])
+            ys, xs = np.nonzero(np.isfinite(t_band))
+            inside = (ys + r0 >= 0) & (ys + r0 < cam.height) & (xs + x0 >= 0) & (xs + x0 < cam.width)
+            outside += int((~inside).sum())
+        return full + outside
 
 
 def _unclipped_rect(body, cam: PoseCamera):
