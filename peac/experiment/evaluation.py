@@ -19,19 +19,22 @@ REPORT/ receives (all CSVs and JSON byte-identical for the same run and cache):
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
-from peac.atomic import staged_folder, write_json, write_text
+from peac.atomic import atomic_open, read_json, staged_folder, write_json, write_text
+from peac.baselines.registry import load_method
+from peac.cache import load_features
 from peac.errors import PeacError
 from peac.report import metrics
-from peac.report.adaptation import AdaptationSection
+from peac.report.adaptation import REFERENCE, Adaptation, frame_weights, sensor_rows, summarize_adaptation, write_adaptation
 from peac.report.figures import redraw
-from peac.report.names import FIG6_CONTEXT_CSV, FIG6_CSV, LIGHT_CSV, PER_INSTANCE_CSV, RESULTS_FILE, TABLE1_CSV, TABLE1_MD, WEIGHTS_DIR, eval_owns
+from peac.report.names import (FIG6_CONTEXT_CSV, FIG6_CSV, LIGHT_CSV, PER_INSTANCE_CSV, RESULTS_FILE, SWEEP_CSV,
+                               SWEEP_FOLDS_CSV, SWEEP_JSON, TABLE1_CSV, TABLE1_MD, eval_owns)
 from peac.report.page import render_report
 from peac.report.tables import SCENARIOS, TABLE1_CAPTION, table1, table1_markdown, write_csv
 from peac.experiment.data import MethodInputs, cached_instances, resolve_cache_dir
@@ -40,6 +43,7 @@ from peac.experiment.protocol import Protocol, Split
 from peac.experiment.train import MODELS_DIR, SWEEP_DIR, YOLO_PARAM, read_run, read_run_config
 
 ROW_COLUMNS = ["scenario", "instance", "frame", "proposal", "timestamp_s", "lux", "lux_norm", "has_person", "iou", "label"]
+DECISION_COLUMNS = ["scenario", "instance", "frame", "lux_norm", "correct"]
 
 
 @dataclass
@@ -49,6 +53,51 @@ class EvalResult:
     source: str
 
 
+@dataclass
+class Scores:
+    """What scoring a run gives, before any figure: every test proposal row with each trained
+    method's score, the per-row sensor weights of the adaptive methods, and what the report
+    takes from the models themselves (Fig. 6, modality weights). Nothing here is written."""
+
+    run_dir: Path
+    info: dict[str, Any]                  # the run's run.json
+    cfg: dict[str, Any]                   # the run's config.json
+    rows: pd.DataFrame                    # ROW_COLUMNS of every test proposal row, test instances in split order
+    scores: pd.DataFrame                  # one column per trained method (Table-1 order), aligned with ``rows``
+    sensor_rows: dict[str, pd.DataFrame] = field(default_factory=dict)   # ``adaptation.sensor_rows``, aligned too
+    display_names: dict[str, str] = field(default_factory=dict)
+    modality_weights: dict[str, Any] = field(default_factory=dict)
+    fig6: pd.DataFrame | None = None      # modality importance and calibration of ``report.weights_method``
+    context_map: pd.DataFrame | None = None
+
+    @property
+    def protocol(self) -> Protocol:
+        return Protocol.from_config(self.cfg, source=str(self.run_dir / "config.json"))
+
+    @property
+    def split(self) -> Split:
+        return Split.from_dict(self.info["split"])
+
+    @property
+    def weights_method(self) -> str:
+        return _weights_method(self.cfg)
+
+
+@dataclass
+class Summary:
+    """Every table and figure of a report as data, ready to be written (``write_report``)."""
+
+    per_instance: pd.DataFrame
+    table: pd.DataFrame                   # Table 1
+    scenarios: tuple[int, ...]            # Table 1's scenario columns
+    light: pd.DataFrame                   # accuracy against light
+    adaptation: Adaptation
+    fig6: pd.DataFrame | None
+    context_map: pd.DataFrame | None
+    results: dict[str, Any]               # results.json
+    sweep_dir: Path                       # the run's copy of its sweep (Fig. 7), copied into the report
+
+
 def evaluate(
     run: str | Path,
     cache: str | Path,
@@ -56,28 +105,23 @@ def evaluate(
     yolo_weights: str | Path | None = None,
     progress: bool = True,
 ) -> EvalResult:
-    """Write the report of ``run`` into ``out``: built in a folder beside it, then swapped in whole,
-    so an interrupted eval leaves the previous report as it was; only the report's own files
-    (``EVAL_OWNED``) are replaced, anything else in ``out`` is kept."""
-    with staged_folder(out, owned=eval_owns) as stage:
-        result = _evaluate_into(run, cache, stage, yolo_weights, progress)
-    return replace(result, report_dir=Path(out))
+    """Score ``run`` on its test instances, summarize and write the report into ``out``."""
+    summary = summarize(score(run, cache, yolo_weights=yolo_weights, progress=progress))
+    write_report(summary, out)
+    return EvalResult(report_dir=Path(out), table=summary.table, source=summary.results["source"])
 
 
-def _evaluate_into(
+def score(
     run: str | Path,
     cache: str | Path,
-    out: str | Path,
     yolo_weights: str | Path | None = None,
     progress: bool = True,
-) -> EvalResult:
-    from peac.baselines.registry import load_method
-    from peac.cache import load_features
-
-    run_dir, out = Path(run), Path(out)
+) -> Scores:
+    """Every trained method of ``run`` on every test proposal row of ``cache``."""
+    run_dir = Path(run)
     info = read_run(run_dir)
     cfg = read_run_config(run_dir)
-    protocol = Protocol.from_config(cfg, source=str(run_dir / "config.json"))
+    Protocol.from_config(cfg, source=str(run_dir / "config.json"))  # a damaged config fails before any scoring
     want_hash = info["feature_config_hash"]
     cache_dir = resolve_cache_dir(cache, want_hash=want_hash)
     split = Split.from_dict(info["split"])
@@ -89,81 +133,105 @@ def _evaluate_into(
                         "extract the whole dataset", path=cache_dir)
 
     order = info.get("method_order") or list(info["methods"])
-    status = {name: dict(info["methods"][name]) for name in order}
     methods: dict[str, Any] = {}
-    for name, st in status.items():
-        if st["status"] == "trained":
+    for name in order:
+        if info["methods"][name]["status"] == "trained":
             methods[name] = load_method(run_dir / MODELS_DIR / name, expected_hash=want_hash)
             if yolo_weights is not None and YOLO_PARAM in methods[name].params:
                 methods[name].params[YOLO_PARAM] = str(Path(yolo_weights).resolve())
-    weights_name = cfg.get("report", {}).get("weights_method", "ROPA")
-    weights_model = getattr(methods.get(weights_name), "model_", None)
     inputs = MethodInputs(cache_root=Path(cache_dir).parent)
 
-    per_instance, frames_by_method = [], {name: [] for name in methods}
-    section = AdaptationSection(out, protocol.light_bins)
+    row_parts: list[pd.DataFrame] = []
+    score_parts: dict[str, list[np.ndarray]] = {name: [] for name in methods}
+    weight_parts: dict[str, list[pd.DataFrame]] = {}
     with progress_bar(progress, "evaluating", total=len(split.test)) as bar:
         for s, i in split.test:
             bar.describe(f"evaluating scenario {s} instance {i}")
             fs = load_features(cache_dir, instances=[(s, i)])
             _check_layout(fs, info, cache_dir)
-            rows = fs.keys[ROW_COLUMNS].copy()
+            rows = fs.keys[ROW_COLUMNS].reset_index(drop=True)
+            row_parts.append(rows)
             for name, method in methods.items():
                 data = inputs(fs, method.consumes)
-                rows["score"] = method.score(data)
-                frames = metrics.frame_decisions(rows, protocol.iou_threshold)
-                inst = metrics.instance_metrics(rows, frames, protocol.max_gap_s)
-                inst.insert(0, "method", name)
-                per_instance.append(inst)
-                frames_by_method[name].append(frames[["scenario", "instance", "frame", "lux_norm", "correct"]])
-                section.add(name, method, data, rows, frames)
+                score_parts[name].append(np.asarray(method.score(data)))
+                per_row = sensor_rows(name, method, data, rows, others=weight_parts)
+                if per_row is not None:
+                    weight_parts.setdefault(name, []).append(per_row)
             bar.advance()
 
-    columns = ["method"] + metrics.INSTANCE_COLUMNS
-    per_inst = pd.concat(per_instance, ignore_index=True) if per_instance else pd.DataFrame(columns=columns)
-    write_csv(out / PER_INSTANCE_CSV, per_inst)
+    return Scores(
+        run_dir=run_dir,
+        info=info,
+        cfg=cfg,
+        rows=pd.concat(row_parts, ignore_index=True) if row_parts else pd.DataFrame(columns=ROW_COLUMNS),
+        scores=pd.DataFrame({name: np.concatenate(parts) if parts else np.empty(0) for name, parts in score_parts.items()}),
+        sensor_rows={name: pd.concat(parts, ignore_index=True) for name, parts in weight_parts.items()},
+        display_names={name: method.display_name for name, method in methods.items()},
+        modality_weights={name: method.modality_weights() for name, method in methods.items()},
+        fig6=_fig6_table(methods.get(_weights_method(cfg))),
+        context_map=_context_map(methods),
+    )
 
+
+def summarize(scores: Scores, protocol: Protocol | None = None) -> Summary:
+    """Frame decisions, per-instance metrics, Table 1, accuracy against light, the adaptation
+    section and results.json from ``scores``; ``protocol`` (default: the run's) sets the IoU
+    threshold, the gap of a loss, the bootstrap and the lux bins, so saved scores can be
+    summarized again under other settings without rescoring."""
+    protocol = protocol if protocol is not None else scores.protocol
+    info, cfg, split = scores.info, scores.cfg, scores.split
+    names = list(scores.scores.columns)
+    status = {name: dict(info["methods"][name]) for name in (info.get("method_order") or list(info["methods"]))}
+
+    per_instance: list[pd.DataFrame] = []
+    frames_by_method: dict[str, list[pd.DataFrame]] = {name: [] for name in names}
+    weight_tables: dict[str, list[pd.DataFrame]] = {name: [] for name in scores.sensor_rows}
+    rows_by_instance = scores.rows.groupby(["scenario", "instance"], sort=False).indices
+    for s, i in split.test:
+        at = rows_by_instance.get((s, i), np.empty(0, dtype=np.int64))
+        rows = scores.rows.iloc[at].reset_index(drop=True)
+        for name in names:
+            rows["score"] = scores.scores[name].to_numpy()[at]
+            frames = metrics.frame_decisions(rows, protocol.iou_threshold)
+            inst = metrics.instance_metrics(rows, frames, protocol.max_gap_s, protocol.iou_threshold)
+            inst.insert(0, "method", name)
+            per_instance.append(inst)
+            frames_by_method[name].append(frames[DECISION_COLUMNS])
+            if name in scores.sensor_rows:
+                weight_tables[name].append(frame_weights(scores.sensor_rows[name].iloc[at].reset_index(drop=True), frames))
+
+    columns = ["method"] + metrics.instance_columns()
+    per_inst = pd.concat(per_instance, ignore_index=True) if per_instance else pd.DataFrame(columns=columns)
     summaries: dict[str, dict[int, dict]] = {}
-    for name in methods:
+    for name in names:
         mine = per_inst[per_inst["method"] == name]
         summaries[name] = {
             int(s): metrics.summarize(g, protocol.bootstrap_samples, protocol.confidence, protocol.seed)
             for s, g in mine.groupby("scenario", sort=True)
         }
-    for name, method in methods.items():
-        status[name]["display_name"] = method.display_name
+    for name in names:
+        status[name]["display_name"] = scores.display_names[name]
     scenarios = tuple(sorted(set(SCENARIOS) | set(split.test_scenarios())))
     paper = cfg.get("paper", {}).get("table1", {})
     table = table1(summaries, status, paper, scenarios)
-    write_csv(out / TABLE1_CSV, table)
-    write_text(out / TABLE1_MD, table1_markdown(table, scenarios) + "\n" + TABLE1_CAPTION + "\n")
 
     light = _light_table(frames_by_method, protocol.light_bins)
-    write_csv(out / LIGHT_CSV, light)
-    adaptation = section.write(frames_by_method)
-    sweep_info = _copy_sweep(run_dir / SWEEP_DIR, out)
-    fig6 = _fig6_table(methods.get(weights_name))
-    if fig6 is not None:
-        write_csv(out / FIG6_CSV, fig6)
-
-    context_map = _context_map(methods)
-    if context_map is not None:
-        write_csv(out / FIG6_CONTEXT_CSV, context_map)
-    else:
-        (out / FIG6_CONTEXT_CSV).unlink(missing_ok=True)
-
+    ref_parts = frames_by_method.get(REFERENCE) or []
+    adaptation = summarize_adaptation({name: pd.concat(parts, ignore_index=True) for name, parts in weight_tables.items()},
+                                      pd.concat(ref_parts, ignore_index=True) if ref_parts else None, protocol.light_bins)
+    sweep_dir = scores.run_dir / SWEEP_DIR
     results = {
         "source": info.get("source", "unknown"),
         "dataset_root": info.get("dataset_root", ""),
-        "feature_config_hash": want_hash,
+        "feature_config_hash": info["feature_config_hash"],
         "modalities": info["modalities"],
         "protocol": {**cfg.get("protocol", {}), "metrics": cfg.get("metrics", {})},
         "split": split.as_dict(),
         "train_frames": info.get("train_frames"),
         "train_rows": info.get("train_rows"),
-        "weights_method": weights_name if weights_model is not None else None,
-        "adaptation": adaptation,
-        "sweep": sweep_info,
+        "weights_method": scores.weights_method if scores.fig6 is not None else None,
+        "adaptation": adaptation.info,
+        "sweep": _sweep_info(sweep_dir),
         "method_order": list(status),
         "methods": {
             name: {
@@ -171,19 +239,48 @@ def _evaluate_into(
                 "reason": status[name].get("reason", ""),
                 "display_name": status[name].get("display_name", name),
                 "scenarios": {str(s): v for s, v in summaries.get(name, {}).items()},
-                "modality_weights": methods[name].modality_weights() if name in methods else None,
+                "modality_weights": scores.modality_weights.get(name),
             }
             for name in status
         },
         "per_instance": per_inst.to_dict("records"),
         "accuracy_vs_light": light.to_dict("records"),
-        "fig6": fig6.to_dict("records") if fig6 is not None else None,
+        "fig6": scores.fig6.to_dict("records") if scores.fig6 is not None else None,
         "paper_table1": paper,
     }
-    write_json(out / RESULTS_FILE, _clean(results))
-    redraw(out)
-    render_report(out)
-    return EvalResult(report_dir=out, table=table, source=results["source"])
+    return Summary(per_instance=per_inst, table=table, scenarios=scenarios, light=light, adaptation=adaptation, fig6=scores.fig6,
+                   context_map=scores.context_map, results=results, sweep_dir=sweep_dir)
+
+
+def write_report(summary: Summary, out: str | Path) -> Path:
+    """Write ``summary`` into the report folder ``out``, draw its figures and render report.md.
+
+    The report is built in a folder beside ``out``, then swapped in whole, so an interrupted
+    eval leaves the previous report as it was; only the report's own files (``EVAL_OWNED``)
+    are replaced, anything else in ``out`` is kept."""
+    with staged_folder(out, owned=eval_owns) as stage:
+        stage = Path(stage)
+        write_csv(stage / PER_INSTANCE_CSV, summary.per_instance)
+        write_csv(stage / TABLE1_CSV, summary.table)
+        write_text(stage / TABLE1_MD, table1_markdown(summary.table, summary.scenarios) + "\n" + TABLE1_CAPTION + "\n")
+        write_csv(stage / LIGHT_CSV, summary.light)
+        write_adaptation(stage, summary.adaptation)
+        _copy_sweep(summary.sweep_dir, stage)
+        if summary.fig6 is not None:
+            write_csv(stage / FIG6_CSV, summary.fig6)
+        if summary.context_map is not None:
+            write_csv(stage / FIG6_CONTEXT_CSV, summary.context_map)
+        else:
+            (stage / FIG6_CONTEXT_CSV).unlink(missing_ok=True)
+        write_json(stage / RESULTS_FILE, _clean(summary.results))
+        redraw(stage)
+        render_report(stage)
+    return Path(out)
+
+
+def _weights_method(cfg: dict) -> str:
+    """The method whose modality weights Fig. 6 shows (``report.weights_method``)."""
+    return cfg.get("report", {}).get("weights_method", "ROPA")
 
 
 def _check_layout(fs, info: dict, cache_dir: Path) -> None:
@@ -198,17 +295,20 @@ def _check_layout(fs, info: dict, cache_dir: Path) -> None:
                         path=cache_dir)
 
 
-def _copy_sweep(src: Path, out: Path) -> dict | None:
+def _copy_sweep(src: Path, out: Path) -> None:
     """The run's sweep (the choice ``ROPA (CV)`` was trained with) into the report, for Fig. 7."""
-    from peac.atomic import atomic_open, read_json
-    from peac.report.names import SWEEP_CSV, SWEEP_FOLDS_CSV, SWEEP_JSON
-
     if not (src / SWEEP_JSON).is_file():
-        return None
+        return
     for name in (SWEEP_CSV, SWEEP_FOLDS_CSV, SWEEP_JSON):
         if (src / name).is_file():
             with atomic_open(out / name, "wb") as fh:
                 fh.write((src / name).read_bytes())
+
+
+def _sweep_info(src: Path) -> dict | None:
+    """What results.json records of the run's sweep (None without one)."""
+    if not (src / SWEEP_JSON).is_file():
+        return None
     info = read_json(src / SWEEP_JSON, "no sweep result", where=src)
     return {k: info.get(k) for k in ("method", "chosen", "frame_accuracy", "folds", "grid")}
 

@@ -11,7 +11,9 @@ the method chose (its best-scoring one):
   says how much each sensor's features carry in the data themselves (a blank depth image
   gives depth 0), whatever the method learned, and it does not depend on the feature scale.
 
-From those per-frame tables (``weights/<method>/scenarioS_instanceNN.csv``) come
+``sensor_rows`` takes those per proposal row while the method scores; ``frame_weights``
+keeps the chosen proposal's once the frame decisions are made. From those per-frame tables
+(``weights/<method>/scenarioS_instanceNN.csv``) come
 ``adaptation.csv`` (per method, scope and lux bin) and ``transitions.csv`` (frame accuracy
 in the seconds after every large, fast change of light, against Fusion on the same frames).
 Everything here is a function of DataFrames, so the tables can be recomputed from the CSVs.
@@ -20,11 +22,16 @@ Everything here is a function of DataFrames, so the tables can be recomputed fro
 from __future__ import annotations
 
 import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterable
 
 import numpy as np
 import pandas as pd
 
 from peac.errors import PeacError
+from peac.report.names import ADAPTATION_CSV, TRANSITIONS_CSV, WEIGHTS_DIR
+from peac.report import tables as _tables
 
 REFERENCE = "Fusion"          # the same W without calibration: what adaptation is measured against
 CHANGE_RATIO = 10.0           # a large change of light: lux changing by this factor ...
@@ -61,28 +68,35 @@ def representativeness(X: np.ndarray, modalities: list, sensors: list[str]) -> n
     return np.divide(out, tot, out=np.zeros_like(out), where=tot > 0)
 
 
-def frame_weights(rows: pd.DataFrame, frames: pd.DataFrame, sw, rep: np.ndarray) -> pd.DataFrame:
-    """One row per frame of one run: lux, the method's sensor shares, calibration factor and the
-    representativeness of the chosen proposal, and whether the frame is right.
-
-    ``rows`` are the run's proposal rows (in the order ``sw`` and ``rep`` follow), ``frames``
-    the method's ``metrics.frame_decisions`` of them.
-    """
-    per_row = rows[["scenario", "instance", "frame", "proposal"]].reset_index(drop=True).copy()
+def row_weights(rows: pd.DataFrame, sw, rep: np.ndarray) -> pd.DataFrame:
+    """One row per proposal row of a run: its frame keys, the method's sensor shares and
+    calibration factor (``sw``, in the order of ``rows``) and the representativeness ``rep``."""
+    per_row = rows[FRAME_COLUMNS + ["proposal"]].reset_index(drop=True).copy()
     for k, sensor in enumerate(sw.sensors):
         per_row[f"{sensor}_weight"] = np.asarray(sw.weights, dtype=np.float64)[:, k]
     per_row["calibration_factor"] = (np.asarray(sw.calibration, dtype=np.float64) if sw.calibration is not None
                                      else np.nan)
     for k, sensor in enumerate(sw.sensors):
         per_row[f"{sensor}_representativeness"] = rep[:, k]
+    return per_row
+
+
+def frame_weights(per_row: pd.DataFrame, frames: pd.DataFrame) -> pd.DataFrame:
+    """One row per frame of one run: lux, the method's sensor shares, calibration factor and the
+    representativeness of the chosen proposal, and whether the frame is right.
+
+    ``per_row`` is ``row_weights`` of the run's proposal rows, ``frames`` the method's
+    ``metrics.frame_decisions`` of them.
+    """
+    sensors = sensors_of(per_row)
     chosen = frames[["scenario", "instance", "frame", "best_proposal", "correct"]].rename(columns={"best_proposal": "proposal"})
-    keys = rows[FRAME_COLUMNS].drop_duplicates(["scenario", "instance", "frame"])
+    keys = per_row[FRAME_COLUMNS].drop_duplicates(["scenario", "instance", "frame"])
     table = keys.merge(chosen, on=["scenario", "instance", "frame"], how="inner")
-    table = table.merge(per_row, on=["scenario", "instance", "frame", "proposal"], how="left")
+    table = table.merge(per_row.drop(columns=FRAME_COLUMNS[3:]), on=["scenario", "instance", "frame", "proposal"], how="left")
     table = table.rename(columns={"proposal": "best_proposal"})
     table["correct"] = table["correct"].astype(np.int64)
-    order = (FRAME_COLUMNS + [f"{s}_weight" for s in sw.sensors] + ["calibration_factor"]
-             + [f"{s}_representativeness" for s in sw.sensors] + ["best_proposal", "correct"])
+    order = (FRAME_COLUMNS + [f"{s}_weight" for s in sensors] + ["calibration_factor"]
+             + [f"{s}_representativeness" for s in sensors] + ["best_proposal", "correct"])
     return table[order].sort_values(["scenario", "instance", "frame"], kind="stable").reset_index(drop=True)
 
 
@@ -225,70 +239,73 @@ def transition_summary(table: pd.DataFrame) -> list[dict]:
     return out
 
 
-class AdaptationSection:
-    """Collects the per-frame tables of every adaptive method during eval and writes the section.
+def sensor_rows(name: str, method, data, rows: pd.DataFrame, others: Iterable[str] = ()) -> pd.DataFrame | None:
+    """``row_weights`` of ``method`` on one run (``data``, whose proposal rows are ``rows``), or
+    None for a method without a ``sensor_weights`` hook. ``others`` are the adaptive methods
+    already seen: two whose folder names (``method_slug``) clash are refused."""
+    sw = method.sensor_weights(data)
+    if sw is None:
+        return None
+    twin = next((other for other in others if other != name and method_slug(other) == method_slug(name)), None)
+    if twin is not None:
+        raise PeacError(f"methods {twin!r} and {name!r} would share the folder weights/{method_slug(name)}; rename one")
+    fs = data.features
+    return row_weights(rows, sw, representativeness(fs.X, fs.modalities, list(sw.sensors)))
 
-    ``add`` is called per method and test run with the method's scored rows and frame
-    decisions; methods whose ``sensor_weights`` hook gives None are skipped. ``write`` puts
-    ``adaptation.csv``, ``transitions.csv`` and ``weights/<method>/`` into the report folder
-    and returns what results.json records.
-    """
 
-    def __init__(self, out, bins: int):
-        from pathlib import Path
+@dataclass
+class Adaptation:
+    """The adaptation section as data: per adaptive method one row per test frame
+    (``weights/<method>/``), ``adaptation.csv``, ``transitions.csv`` and what results.json records."""
 
-        from peac.report.names import WEIGHTS_DIR
+    tables: dict[str, pd.DataFrame]
+    by_light: pd.DataFrame | None
+    transitions: pd.DataFrame | None
+    info: dict
 
-        self.out = Path(out)
-        self.bins = int(bins)
-        self.tables: dict[str, list[pd.DataFrame]] = {}
-        self.files: dict[str, list[str]] = {}
-        weights = self.out / WEIGHTS_DIR
-        # the weights of an earlier eval must not be drawn as this one's
-        for old in list(weights.glob("scenario*_instance*.csv")) + list(weights.glob("*/scenario*_instance*.csv")):
-            old.unlink()
 
-    def add(self, name: str, method, data, rows: pd.DataFrame, frames: pd.DataFrame) -> None:
-        from peac.report.names import WEIGHTS_DIR
-        from peac.report.tables import write_csv
+def run_files(name: str, table: pd.DataFrame) -> dict[str, pd.DataFrame]:
+    """``weights/``-relative file name -> per-frame table of each run of ``table``."""
+    return {f"{method_slug(name)}/scenario{int(s)}_instance{int(i):02d}.csv": g.drop(columns=["scenario", "instance"])
+            for (s, i), g in table.groupby(["scenario", "instance"], sort=True)}
 
-        sw = method.sensor_weights(data)
-        if sw is None:
-            return
-        twin = next((other for other in self.tables if other != name and method_slug(other) == method_slug(name)), None)
-        if twin is not None:
-            raise PeacError(f"methods {twin!r} and {name!r} would share the folder weights/{method_slug(name)}; rename one")
-        fs = data.features
-        rep = representativeness(fs.X, fs.modalities, list(sw.sensors))
-        table = frame_weights(rows, frames, sw, rep)
-        for (s, i), g in table.groupby(["scenario", "instance"], sort=True):
-            fname = f"scenario{int(s)}_instance{int(i):02d}.csv"
-            write_csv(self.out / WEIGHTS_DIR / method_slug(name) / fname, g.drop(columns=["scenario", "instance"]))
-            self.files.setdefault(name, []).append(f"{method_slug(name)}/{fname}")
-        self.tables.setdefault(name, []).append(table)
 
-    def write(self, frames_by_method: dict[str, list[pd.DataFrame]]) -> dict:
-        from peac.report.names import ADAPTATION_CSV, TRANSITIONS_CSV
-        from peac.report.tables import write_csv
+def summarize_adaptation(tables: dict[str, pd.DataFrame], reference: pd.DataFrame | None, bins: int) -> Adaptation:
+    """``tables``: per adaptive method, ``frame_weights`` of every test run; ``reference``: Fusion's
+    frame decisions on the same runs (None when Fusion was not run)."""
+    ref_name = REFERENCE if reference is not None else None
+    if not tables:
+        return Adaptation({}, None, None, {"methods": {}, "reference": ref_name})
+    light = by_light(tables, reference, bins)
+    changes = transitions(tables, reference)
+    info = {
+        "reference": ref_name,
+        "change_rule": {"ratio": CHANGE_RATIO, "within_s": CHANGE_WITHIN_S, "after_s": AFTER_S},
+        "methods": {name: {"slug": method_slug(name), "files": sorted(run_files(name, table)),
+                           "swing": swing(light, name),
+                           "swing_by_scenario": {scope: swing(light, name, scope)
+                                                 for scope in sorted(set(light["scope"])) if scope != "all"}}
+                    for name, table in tables.items()},
+        "transitions": transition_summary(changes),
+    }
+    return Adaptation(tables, light, changes, info)
 
-        tables = {name: pd.concat(parts, ignore_index=True) for name, parts in self.tables.items()}
-        ref_parts = frames_by_method.get(REFERENCE) or []
-        reference = pd.concat(ref_parts, ignore_index=True) if ref_parts else None
-        if not tables:
-            for name in (ADAPTATION_CSV, TRANSITIONS_CSV):
-                (self.out / name).unlink(missing_ok=True)
-            return {"methods": {}, "reference": REFERENCE if reference is not None else None}
-        light = by_light(tables, reference, self.bins)
-        changes = transitions(tables, reference)
-        write_csv(self.out / ADAPTATION_CSV, light)
-        write_csv(self.out / TRANSITIONS_CSV, changes)
-        return {
-            "reference": REFERENCE if reference is not None else None,
-            "change_rule": {"ratio": CHANGE_RATIO, "within_s": CHANGE_WITHIN_S, "after_s": AFTER_S},
-            "methods": {name: {"slug": method_slug(name), "files": sorted(self.files.get(name, [])),
-                               "swing": swing(light, name),
-                               "swing_by_scenario": {scope: swing(light, name, scope)
-                                                     for scope in sorted(set(light["scope"])) if scope != "all"}}
-                        for name in tables},
-            "transitions": transition_summary(changes),
-        }
+
+def write_adaptation(out: str | Path, adaptation: Adaptation) -> None:
+    """``weights/<method>/``, ``adaptation.csv`` and ``transitions.csv`` into the report folder
+    ``out``; the per-run weights of an earlier eval, and its tables when there is no adaptive
+    method now, are removed."""
+    out = Path(out)
+    weights = out / WEIGHTS_DIR
+    # the weights of an earlier eval must not be drawn as this one's
+    for old in list(weights.glob("scenario*_instance*.csv")) + list(weights.glob("*/scenario*_instance*.csv")):
+        old.unlink()
+    for name, table in adaptation.tables.items():
+        for fname, run in run_files(name, table).items():
+            _tables.write_csv(weights / fname, run)
+    if adaptation.by_light is None:
+        for name in (ADAPTATION_CSV, TRANSITIONS_CSV):
+            (out / name).unlink(missing_ok=True)
+        return
+    _tables.write_csv(out / ADAPTATION_CSV, adaptation.by_light)
+    _tables.write_csv(out / TRANSITIONS_CSV, adaptation.transitions)

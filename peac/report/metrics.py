@@ -5,25 +5,97 @@ frame keys, ``iou``, ``label``, ``has_person``, ``timestamp_s``, ``lux_norm`` an
 method's ``score``). ``frame_decisions`` turns it into one decision per frame, the same
 way for every method; the other functions compute per-instance figures from those
 tables and summarize them over instances.
+
+The per-instance figures are registered metrics (``register_metric``): per_instance.csv,
+results.json, the report's table and (when asked) Table 1 show every registered one, in
+registration order, so a new metric needs no edit elsewhere (docs/metrics.md).
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Callable
 
 import numpy as np
 import pandas as pd
 
 FRAME_KEYS = ["scenario", "instance", "frame"]
 INSTANCE_KEYS = ["scenario", "instance"]
+HEADLINE = "frame_accuracy"  # Table 1's metric
+# Counts of every instance, before its metrics in per_instance.csv.
+INSTANCE_COUNTS = ["n_frames", "n_person_frames", "n_proposals"]
 
-# Per-instance figures that ``summarize`` averages over instances.
-INSTANCE_METRICS = (
-    "frame_accuracy",
-    "proposal_accuracy",
-    "balanced_accuracy",
-    "losses",
-    "longest_gap_s",
-)
-INSTANCE_COLUMNS = ["scenario", "instance", "n_frames", "n_person_frames", "n_proposals", *INSTANCE_METRICS]
+
+@dataclass(frozen=True)
+class Settings:
+    """The protocol's values a metric may depend on (``[metrics]`` of the experiment config)."""
+
+    iou_threshold: float = 0.5
+    max_gap_s: float = 1.0
+
+
+@dataclass(frozen=True)
+class Metric:
+    """A per-instance figure of the report.
+
+    ``compute(rows, frames, settings)`` gets one instance's scored proposal rows and its
+    ``frame_decisions`` and returns one number. ``summarize`` gives every metric a mean,
+    spread and bootstrap interval over instances, plus the named ``extra`` aggregates
+    (a function of the per-instance column). Where it is shown:
+
+    - ``per_instance.csv`` and ``results.json``: always, as column / key ``name``;
+    - the report's "beside frame accuracy" table: column ``label``, the summary's ``shown``
+      statistic times ``scale``, formatted with ``fmt``;
+    - Table 1 (CSV and Markdown): when ``table1`` is true, a mean and interval per scenario.
+    """
+
+    name: str
+    compute: Callable[[pd.DataFrame, pd.DataFrame, Settings], float]
+    label: str
+    fmt: str = ".2f"
+    scale: float = 1.0
+    shown: str = "mean"
+    extra: dict[str, Callable[[pd.Series], Any]] = field(default_factory=dict)
+    table1: bool = False
+
+    def cell(self, summary: dict) -> str:
+        """The report's text for this metric's summary (``-`` when there is no value)."""
+        value = (summary.get(self.name) or {}).get(self.shown)
+        if value is None:
+            return "-"
+        return format(value * self.scale if self.scale != 1 else value, self.fmt)
+
+
+_REGISTRY: dict[str, Metric] = {}
+
+
+def register_metric(name: str, label: str, **options) -> Callable:
+    """Decorator: register ``compute(rows, frames, settings) -> float`` as metric ``name``
+    (options: the other fields of ``Metric``). Metrics are reported in registration order."""
+
+    def decorate(compute: Callable) -> Callable:
+        if name in _REGISTRY or name in INSTANCE_KEYS or name in INSTANCE_COUNTS:
+            raise ValueError(f"a metric named {name!r} is already registered")
+        _REGISTRY[name] = Metric(name=name, compute=compute, label=label, **options)
+        return compute
+
+    return decorate
+
+
+def unregister_metric(name: str) -> None:
+    if name not in _REGISTRY:
+        raise ValueError(f"no metric named {name!r}; registered: {', '.join(_REGISTRY)}")
+    del _REGISTRY[name]
+
+
+def registered_metrics() -> list[Metric]:
+    """Every registered metric, in registration order (the order of their columns)."""
+    return list(_REGISTRY.values())
+
+
+def instance_columns() -> list[str]:
+    """The columns of ``instance_metrics`` (and of per_instance.csv after ``method``)."""
+    return [*INSTANCE_KEYS, *INSTANCE_COUNTS, *(m.name for m in registered_metrics())]
 
 
 def frame_decisions(rows: pd.DataFrame, iou_threshold: float = 0.5) -> pd.DataFrame:
@@ -96,29 +168,53 @@ def following(frames: pd.DataFrame, max_gap_s: float = 1.0) -> tuple[int, float]
     return int(np.sum(gaps > max_gap_s)), float(gaps.max())
 
 
-def instance_metrics(rows: pd.DataFrame, frames: pd.DataFrame, max_gap_s: float = 1.0) -> pd.DataFrame:
-    """One row per instance: frame, proposal and balanced accuracy, losses and the longest gap."""
+def instance_metrics(rows: pd.DataFrame, frames: pd.DataFrame, max_gap_s: float = 1.0,
+                     iou_threshold: float = 0.5) -> pd.DataFrame:
+    """One row per instance: its counts, then every registered metric (``instance_columns``)."""
+    settings = Settings(iou_threshold=iou_threshold, max_gap_s=max_gap_s)
+    chosen = registered_metrics()
     records = []
     row_groups = dict(iter(rows.groupby(INSTANCE_KEYS, sort=True)))
     for key, f in frames.groupby(INSTANCE_KEYS, sort=True):
-        p_acc, b_acc = proposal_scores(row_groups[key])
-        losses, longest = following(f, max_gap_s)
-        records.append(
-            {
-                "scenario": int(key[0]),
-                "instance": int(key[1]),
-                "n_frames": int(len(f)),
-                "n_person_frames": int(f["has_person"].sum()),
-                "n_proposals": int(len(row_groups[key])),
-                "frame_accuracy": float(f["correct"].mean()),
-                "proposal_accuracy": p_acc,
-                "balanced_accuracy": b_acc,
-                "losses": losses,
-                "longest_gap_s": longest,
-            }
-        )
-    return pd.DataFrame.from_records(records, columns=INSTANCE_COLUMNS)
+        r = row_groups[key]
+        record = {
+            "scenario": int(key[0]),
+            "instance": int(key[1]),
+            "n_frames": int(len(f)),
+            "n_person_frames": int(f["has_person"].sum()),
+            "n_proposals": int(len(r)),
+        }
+        for metric in chosen:
+            record[metric.name] = metric.compute(r, f, settings)
+        records.append(record)
+    return pd.DataFrame.from_records(records, columns=instance_columns())
 
+
+# --- the built-in metrics (docs/metrics.md), in the order of their columns ---------------
+@register_metric("frame_accuracy", "Frame acc. (%)", scale=100.0, table1=True)
+def _frame_accuracy(rows: pd.DataFrame, frames: pd.DataFrame, settings: Settings) -> float:
+    return float(frames["correct"].mean())
+
+
+@register_metric("proposal_accuracy", "Proposal acc. (%)", scale=100.0)
+def _proposal_accuracy(rows: pd.DataFrame, frames: pd.DataFrame, settings: Settings) -> float:
+    return proposal_scores(rows)[0]
+
+
+@register_metric("balanced_accuracy", "Balanced acc. (%)", scale=100.0)
+def _balanced_accuracy(rows: pd.DataFrame, frames: pd.DataFrame, settings: Settings) -> float:
+    return proposal_scores(rows)[1]
+
+
+@register_metric("losses", "Losses per instance", extra={"total": lambda col: int(col.sum())})
+def _losses(rows: pd.DataFrame, frames: pd.DataFrame, settings: Settings) -> int:
+    return following(frames, settings.max_gap_s)[0]
+
+
+@register_metric("longest_gap_s", "Longest gap (s)", fmt=".1f", shown="max",
+                 extra={"max": lambda col: float(col.max()) if len(col) else float("nan")})
+def _longest_gap(rows: pd.DataFrame, frames: pd.DataFrame, settings: Settings) -> float:
+    return following(frames, settings.max_gap_s)[1]
 
 
 def bootstrap_interval(values: np.ndarray, samples: int, confidence: float, rng: np.random.Generator) -> tuple[float, float]:
@@ -135,25 +231,28 @@ def bootstrap_interval(values: np.ndarray, samples: int, confidence: float, rng:
 
 
 def summarize(per_instance: pd.DataFrame, samples: int = 1000, confidence: float = 0.95, seed: int = 0) -> dict:
-    """Mean over instances, spread (sample std) and bootstrap interval of every instance metric.
+    """Mean over instances, spread (sample std) and bootstrap interval of every registered metric
+    (with its ``extra`` aggregates).
 
     The bootstrap draws depend only on ``seed`` and the number of instances, so methods
     scored on the same instances are resampled identically (a paired comparison).
     """
     out = {"n_instances": int(len(per_instance))}
-    for name in INSTANCE_METRICS:
-        v = per_instance[name].to_numpy(dtype=np.float64)
+    for metric in registered_metrics():
+        if metric.name not in per_instance.columns:  # scores summarized before the metric was registered
+            continue
+        v = per_instance[metric.name].to_numpy(dtype=np.float64)
         v = v[~np.isnan(v)]
         rng = np.random.default_rng([seed, len(v)])
         lo, hi = bootstrap_interval(v, samples, confidence, rng)
-        out[name] = {
+        out[metric.name] = {
             "mean": float(v.mean()) if len(v) else float("nan"),
             "std": float(v.std(ddof=1)) if len(v) > 1 else 0.0,
             "ci_low": lo,
             "ci_high": hi,
         }
-    out["losses"]["total"] = int(per_instance["losses"].sum())
-    out["longest_gap_s"]["max"] = float(per_instance["longest_gap_s"].max()) if len(per_instance) else float("nan")
+        for key, aggregate in metric.extra.items():
+            out[metric.name][key] = aggregate(per_instance[metric.name])
     return out
 
 

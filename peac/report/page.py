@@ -13,6 +13,7 @@ import pandas as pd
 from peac.atomic import write_text
 from peac.errors import PeacError
 from peac.report.adaptation_report import adaptation_lines
+from peac.report.metrics import registered_metrics
 from peac.report.names import FIGURES_DIR, REPORT_MD, SWEEP_CSV, TABLE1_MD, read_results
 from peac.report.tables import ROMAN
 from peac.follow.report import follow_section
@@ -90,22 +91,17 @@ def _not_run(results: dict) -> list[str]:
     return ["Not run:", "", *(f"- {name}: {reason}" for name, reason in skipped), ""]
 
 
-def _fmt(x, spec: str) -> str:
-    return "-" if x is None else format(x, spec)
-
-
 def _beside(results: dict) -> list[str]:
+    shown = registered_metrics()
     lines = ["## Beside frame accuracy: proposals and following", "",
              "Means over test instances. Losses: times per instance the robot would lose its teammate; "
              "longest gap: the longest stretch without a correct detection, in seconds (worst instance).", "",
-             "| Method | Scenario | Frame acc. (%) | Proposal acc. (%) | Balanced acc. (%) | Losses per instance | Longest gap (s) |",
-             "| --- | --- | ---: | ---: | ---: | ---: | ---: |"]
+             "| Method | Scenario | " + " | ".join(m.label for m in shown) + " |",
+             "| --- | --- | " + " | ".join("---:" for _ in shown) + " |"]
     for name, v in _methods(results):
         for s, summ in sorted(v.get("scenarios", {}).items(), key=lambda kv: int(kv[0])):
-            pct = lambda key: _fmt(None if summ[key]["mean"] is None else 100 * summ[key]["mean"], ".2f")  # noqa: E731
-            lines.append(f"| {v.get('display_name', name)} | {ROMAN.get(int(s), s)} | {pct('frame_accuracy')} | "
-                         f"{pct('proposal_accuracy')} | {pct('balanced_accuracy')} | {_fmt(summ['losses']['mean'], '.2f')} | "
-                         f"{_fmt(summ['longest_gap_s'].get('max'), '.1f')} |")
+            lines.append(f"| {v.get('display_name', name)} | {ROMAN.get(int(s), s)} | "
+                         + " | ".join(m.cell(summ) for m in shown) + " |")
     lines.append("")
     return lines
 
