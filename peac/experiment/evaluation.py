@@ -40,7 +40,7 @@ from peac.report.tables import SCENARIOS, TABLE1_CAPTION, table1, table1_markdow
 from peac.experiment.data import MethodInputs, cached_instances, resolve_cache_dir
 from peac.experiment.progress import progress_bar
 from peac.experiment.protocol import Protocol, Split
-from peac.experiment.train import MODELS_DIR, SWEEP_DIR, YOLO_PARAM, read_run, read_run_config
+from peac.experiment.runs import MODELS_DIR, SWEEP_DIR, YOLO_PARAM, read_run, read_run_config
 
 ROW_COLUMNS = ["scenario", "instance", "frame", "proposal", "timestamp_s", "lux", "lux_norm", "has_person", "iou", "label"]
 DECISION_COLUMNS = ["scenario", "instance", "frame", "lux_norm", "correct"]

@@ -26,15 +26,28 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
+import pandas as pd
+
+from peac.cache import feature_cache_dir
+from peac.check import check_dataset
 from peac.config import config_hash
-from peac.fetch import default_root
+from peac.dataset import read_dataset_info
 from peac.errors import PeacError
+from peac.extract import extract_dataset
+from peac.fetch import default_root
+from peac.follow.report import follow_stage
+from peac.index import root_fingerprint
+from peac.layout import Layout
 from peac.report.names import RESULTS_FILE, SWEEP_CSV, SWEEP_JSON, TABLE1_CSV
+from peac.synth import synthesize
+from peac.experiment.evaluation import evaluate
+from peac.experiment.protocol import load_experiment_config
 from peac.experiment.stamps import Stage, content_fingerprint, files_under, run_stage, stat_fingerprint
-from peac.experiment.train import RUN_FILE
+from peac.experiment.sweep import sweep
+from peac.experiment.runs import RUN_FILE
+from peac.experiment.train import train
 
 DATA_ENV = "PEAC_DATA"
-STAGES = ("synthesize", "check", "extract", "sweep", "train", "eval", "follow")
 
 
 @dataclass
@@ -71,8 +84,6 @@ def find_data(out: Path, data: Path | None, preset: str) -> tuple[Path, bool]:
 
 
 def _synthetic(root: Path) -> bool:
-    from peac.dataset import read_dataset_info
-
     return _is_root(root) and read_dataset_info(root).synthetic
 
 
@@ -81,6 +92,180 @@ def _file_stat(path: Path | None) -> str:
         return ""
     p = Path(path)
     return stat_fingerprint([p]) if p.is_file() else f"missing:{p}"
+
+
+@dataclass
+class Context:
+    """One ``reproduce`` call: its settings and folders, what the stages share."""
+
+    root: Path
+    synthesize: bool                      # the dataset is made here (no data was given or found)
+    out: Path
+    preset: str
+    seed: int
+    jobs: int
+    cfg: dict[str, Any]
+    methods: list[str] | None
+    yolo_weights: str | Path | None
+    progress: bool
+    result: ReproduceResult | None = None
+    _cache_dir: Path | None = None
+    _follow: Stage | None = None
+
+    @property
+    def name(self) -> str:
+        return self.root.name if self.root.name else "data"
+
+    @property
+    def cache_root(self) -> Path:
+        return self.out / "cache" / self.name
+
+    @property
+    def stamps(self) -> Path:
+        return self.cache_root / "stamps"
+
+    @property
+    def run_dir(self) -> Path:
+        return self.out / "runs" / self.name
+
+    @property
+    def report_dir(self) -> Path:
+        return self.out / "reports" / self.name
+
+    @property
+    def sweep_dir(self) -> Path:
+        return self.out / "sweeps" / self.name
+
+    def cache_dir(self) -> Path:
+        """The feature config's folder of the cache (resolved once: the config does not change)."""
+        if self._cache_dir is None:
+            self._cache_dir = Path(feature_cache_dir(self.cache_root.resolve()))
+        return self._cache_dir
+
+    def follow(self) -> Stage:
+        """The closed-loop stage, which ``peac.follow.report`` defines."""
+        if self._follow is None:
+            self._follow = follow_stage(self.run_dir, self.report_dir, self.jobs, self.progress, lambda: run_fp(self))
+        return self._follow
+
+
+# --- fingerprints of what the stages write (None: missing) -------------------------------
+def dataset_fp(c: Context) -> str | None:
+    return root_fingerprint(c.root, Layout.load()) if _is_root(c.root) else None
+
+
+def cache_fp(c: Context) -> str | None:
+    files = files_under(c.cache_dir(), "scenario*/instance_*.parquet") if c.cache_dir().is_dir() else []
+    return stat_fingerprint(files, c.cache_dir()) if files else None
+
+
+def sweep_fp(c: Context) -> str | None:
+    files = [c.sweep_dir / SWEEP_CSV, c.sweep_dir / SWEEP_JSON]
+    return content_fingerprint(files, c.sweep_dir) if all(f.is_file() for f in files) else None
+
+
+def run_fp(c: Context) -> str | None:
+    if not (c.run_dir / RUN_FILE).is_file():
+        return None
+    return content_fingerprint(files_under(c.run_dir / "models") + [c.run_dir / RUN_FILE], c.run_dir)
+
+
+def report_fp(c: Context) -> str | None:
+    files = [c.report_dir / RESULTS_FILE, c.report_dir / TABLE1_CSV]
+    return content_fingerprint(files, c.report_dir) if all(f.is_file() for f in files) else None
+
+
+# --- the stages ---------------------------------------------------------------------------
+def run_synthesize(c: Context) -> None:
+    synthesize(c.root, preset=c.preset, seed=c.seed, jobs=c.jobs, progress=c.progress)
+
+
+def run_check(c: Context) -> None:
+    report = check_dataset(c.root, progress=c.progress)
+    if not report.ok:
+        raise PeacError(f"the dataset has {len(report.problems)} problem(s) (run `peac check`); first: {report.problems[0]}",
+                        path=c.root)
+
+
+def run_extract(c: Context) -> None:
+    summary = extract_dataset(c.root, c.cache_root, jobs=c.jobs, progress=c.progress)
+    if summary.failed:
+        first = summary.failed[0]
+        raise PeacError(f"{len(summary.failed)} instance(s) failed to extract; first: {first.reason}", path=c.cache_root)
+
+
+def run_sweep(c: Context) -> None:
+    sweep(c.cache_dir(), c.sweep_dir, c.cfg, progress=c.progress)
+
+
+def run_train(c: Context) -> None:
+    train(c.cache_dir(), c.run_dir, c.cfg, methods=c.methods, yolo_weights=c.yolo_weights, progress=c.progress,
+          sweep=c.sweep_dir)
+
+
+def run_eval(c: Context) -> None:
+    c.result.table = evaluate(c.run_dir, c.cache_dir(), c.report_dir, yolo_weights=c.yolo_weights,
+                              progress=c.progress).table
+
+
+# What each stage's stamp records: a stage is skipped while these and its output are unchanged.
+def synthesize_inputs(c: Context) -> dict:
+    return {"preset": c.preset, "seed": c.seed, "root": str(c.root.resolve())}
+
+
+def check_inputs(c: Context) -> dict:
+    return {"dataset": dataset_fp(c)}
+
+
+def extract_inputs(c: Context) -> dict:
+    return {"dataset": dataset_fp(c), "cache": c.cache_dir().name}
+
+
+def sweep_inputs(c: Context) -> dict:
+    return {"cache": cache_fp(c), "config": config_hash({k: c.cfg.get(k) for k in ("protocol", "sweep", "methods", "metrics")}, 16)}
+
+
+def train_inputs(c: Context) -> dict:
+    return {"cache": cache_fp(c), "config": config_hash(c.cfg, 16), "methods": sorted(c.methods or []),
+            "yolo": _file_stat(c.yolo_weights), "sweep": sweep_fp(c)}
+
+
+def eval_inputs(c: Context) -> dict:
+    return {"cache": cache_fp(c), "run": run_fp(c), "yolo": _file_stat(c.yolo_weights)}
+
+
+@dataclass(frozen=True)
+class StageSpec:
+    """One row of ``STAGES``: a stage runs when ``applies``, and is skipped while its stamp's
+    ``inputs`` and the fingerprint of its ``output`` match what is there now."""
+
+    name: str
+    reads: str
+    writes: str
+    inputs: Callable[[Context], dict]
+    output: Callable[[Context], str | None]
+    run: Callable[[Context], None]
+    applies: Callable[[Context], bool] = lambda c: True
+
+    def stage(self, c: Context) -> Stage:
+        return Stage(self.name, lambda: self.inputs(c), lambda: self.output(c), lambda: self.run(c))
+
+
+STAGES: tuple[StageSpec, ...] = (
+    StageSpec("synthesize", "preset, seed", "data/synthetic-<preset>/", synthesize_inputs, dataset_fp, run_synthesize,
+              applies=lambda c: c.synthesize),
+    StageSpec("check", "the dataset", "nothing (fails on a problem)", check_inputs, dataset_fp, run_check),
+    StageSpec("extract", "the dataset", "cache/<name>/<hash>/", extract_inputs, cache_fp, run_extract),
+    StageSpec("sweep", "the cache; protocol, sweep, methods, metrics config", "sweeps/<name>/", sweep_inputs, sweep_fp,
+              run_sweep),
+    StageSpec("train", "the cache, the config, the sweep, YOLO weights", "runs/<name>/", train_inputs, run_fp, run_train),
+    StageSpec("eval", "the cache, the run, YOLO weights", "reports/<name>/", eval_inputs, report_fp, run_eval),
+    # closed-loop following re-renders the synthetic scenes: synthetic data only
+    StageSpec("follow", "the run (its stamp: peac.follow.report)", "reports/<name>/follow/",
+              lambda c: c.follow().inputs(), lambda c: c.follow().outputs(), lambda c: c.follow().run(),
+              applies=lambda c: c.synthesize or _synthetic(c.root)),
+)
+STAGE_NAMES = tuple(spec.name for spec in STAGES)
 
 
 def reproduce(
@@ -95,109 +280,20 @@ def reproduce(
     progress: bool = True,
     log: Callable[[str], None] = lambda _msg: None,
 ) -> ReproduceResult:
-    from peac.experiment.protocol import load_experiment_config
-
+    """Run every stage of ``STAGES`` that applies, in order, each skipped when up to date."""
     cfg = cfg if cfg is not None else load_experiment_config()
     out = Path(out)
     root, synthesize_it = find_data(out, Path(data) if data is not None else None, preset)
-    name = root.name if root.name else "data"
-    cache_root = out / "cache" / name
-    stamps = cache_root / "stamps"
-    run_dir, report_dir = out / "runs" / name, out / "reports" / name
-    sweep_dir = out / "sweeps" / name
-    result = ReproduceResult(root=root, cache=cache_root, run=run_dir, report=report_dir)
-    state: dict[str, Any] = {}
-
-    def dataset_fp() -> str:
-        from peac.index import root_fingerprint
-        from peac.layout import Layout
-
-        return root_fingerprint(root, Layout.load()) if _is_root(root) else None
-
-    def cache_dir() -> Path:
-        from peac.cache import feature_cache_dir
-
-        if "cache_dir" not in state:
-            state["cache_dir"] = Path(feature_cache_dir(cache_root.resolve()))
-        return state["cache_dir"]
-
-    def cache_fp() -> str | None:
-        files = files_under(cache_dir(), "scenario*/instance_*.parquet") if cache_dir().is_dir() else []
-        return stat_fingerprint(files, cache_dir()) if files else None
-
-    def run_fp() -> str | None:
-        return content_fingerprint(files_under(run_dir / "models") + [run_dir / RUN_FILE], run_dir) if (run_dir / RUN_FILE).is_file() else None
-
-    def report_fp() -> str | None:
-        files = [report_dir / RESULTS_FILE, report_dir / TABLE1_CSV]
-        return content_fingerprint(files, report_dir) if all(f.is_file() for f in files) else None
-
-    def sweep_fp() -> str | None:
-        files = [sweep_dir / SWEEP_CSV, sweep_dir / SWEEP_JSON]
-        return content_fingerprint(files, sweep_dir) if all(f.is_file() for f in files) else None
-
-    def do_synth():
-        from peac.synth import synthesize
-
-        synthesize(root, preset=preset, seed=seed, jobs=jobs, progress=progress)
-
-    def do_check():
-        from peac.check import check_dataset
-
-        report = check_dataset(root, progress=progress)
-        if not report.ok:
-            raise PeacError(f"the dataset has {len(report.problems)} problem(s) (run `peac check`); first: {report.problems[0]}",
-                            path=root)
-
-    def do_extract():
-        from peac.extract import extract_dataset
-
-        summary = extract_dataset(root, cache_root, jobs=jobs, progress=progress)
-        if summary.failed:
-            first = summary.failed[0]
-            raise PeacError(f"{len(summary.failed)} instance(s) failed to extract; first: {first.reason}", path=cache_root)
-
-    def do_train():
-        from peac.experiment.train import train
-
-        train(cache_dir(), run_dir, cfg, methods=methods, yolo_weights=yolo_weights, progress=progress, sweep=sweep_dir)
-
-    def do_eval():
-        from peac.experiment.evaluation import evaluate
-
-        result.table = evaluate(run_dir, cache_dir(), report_dir, yolo_weights=yolo_weights, progress=progress).table
-
-    def do_sweep():
-        from peac.experiment.sweep import sweep
-
-        sweep(cache_dir(), sweep_dir, cfg, progress=progress)
-
-    experiment = config_hash(cfg, 16)
-    stages = []
-    if synthesize_it:
-        stages.append(Stage("synthesize", lambda: {"preset": preset, "seed": seed, "root": str(root.resolve())},
-                            dataset_fp, do_synth))
-    stages += [
-        Stage("check", lambda: {"dataset": dataset_fp()}, dataset_fp, do_check),
-        Stage("extract", lambda: {"dataset": dataset_fp(), "cache": cache_dir().name}, cache_fp, do_extract),
-        Stage("sweep", lambda: {"cache": cache_fp(), "config": config_hash({k: cfg.get(k) for k in ("protocol", "sweep", "methods", "metrics")}, 16)},
-              sweep_fp, do_sweep),
-        Stage("train", lambda: {"cache": cache_fp(), "config": experiment, "methods": sorted(methods or []),
-                                "yolo": _file_stat(yolo_weights), "sweep": sweep_fp()}, run_fp, do_train),
-        Stage("eval", lambda: {"cache": cache_fp(), "run": run_fp(), "yolo": _file_stat(yolo_weights)}, report_fp, do_eval),
-    ]
-    if synthesize_it or _synthetic(root):  # closed-loop following re-renders the synthetic scenes
-        from peac.follow.report import follow_stage
-
-        stages.append(follow_stage(run_dir, report_dir, jobs, progress, run_fp))
+    c = Context(root=root, synthesize=synthesize_it, out=out, preset=preset, seed=seed, jobs=jobs, cfg=cfg,
+                methods=methods, yolo_weights=yolo_weights, progress=progress)
+    result = c.result = ReproduceResult(root=root, cache=c.cache_root, run=c.run_dir, report=c.report_dir)
+    stages = [spec.stage(c) for spec in STAGES if spec.applies(c)]
     for stage in stages:
         log(f"stage {stage.name} ...")
         start = time.perf_counter()
-        result.ran[stage.name] = run_stage(stage, stamps)
+        result.ran[stage.name] = run_stage(stage, c.stamps)
         result.seconds[stage.name] = time.perf_counter() - start
         log(f"stage {stage.name}: {'done' if result.ran[stage.name] else 'up to date, skipped'} ({result.seconds[stage.name]:.1f} s)")
-    if result.table is None and (report_dir / TABLE1_CSV).is_file():
-        import pandas as pd
-
-        result.table = pd.read_csv(report_dir / TABLE1_CSV, keep_default_na=False, na_values=[""])
+    if result.table is None and (c.report_dir / TABLE1_CSV).is_file():
+        result.table = pd.read_csv(c.report_dir / TABLE1_CSV, keep_default_na=False, na_values=[""])
     return result

@@ -20,20 +20,18 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable
 
-from peac.atomic import read_json, write_json
+from peac.atomic import atomic_open, read_json, write_json
+from peac.baselines.registry import get_method, load_methods
 from peac.errors import PeacError
+from peac.report.names import SWEEP_CSV, SWEEP_FOLDS_CSV, SWEEP_JSON
 from peac.experiment.data import MethodInputs, cached_instances, data_source, dataset_root, load_training_set, resolve_cache_dir
 from peac.experiment.progress import progress_bar
 from peac.experiment.protocol import Protocol, make_split, method_params
+from peac.experiment.runs import (  # noqa: F401  (read_run, read_run_config: readers of what train writes)
+    CONFIG_FILE, LOG_FILE, MODELS_DIR, RUN_FILE, RUN_FORMAT, SWEEP_DIR, YOLO_PARAM, read_run, read_run_config)
+from peac.experiment.sweep import SWEEP_FORMAT
 
-RUN_FILE = "run.json"
-CONFIG_FILE = "config.json"
-LOG_FILE = "training_log.json"
-MODELS_DIR = "models"
-SWEEP_DIR = "sweep"
 CV_METHOD = "ROPA (CV)"
-RUN_FORMAT = 1
-YOLO_PARAM = "weights"
 
 
 @dataclass
@@ -48,8 +46,6 @@ class TrainResult:
 
 def choose_methods(names: Iterable[str] | None) -> list[str]:
     """The registry names asked for (all registered ones by default), in Table-1 order."""
-    from peac.baselines.registry import get_method, load_methods
-
     registry = list(load_methods())
     if not names:
         return registry
@@ -64,8 +60,6 @@ def choose_methods(names: Iterable[str] | None) -> list[str]:
 
 def params_for(cfg: dict[str, Any], name: str, yolo_weights: str | Path | None) -> dict[str, Any]:
     """``[methods.NAME]`` plus, for a method that takes ``weights``, the ``--yolo-weights`` file."""
-    from peac.baselines.registry import get_method
-
     params = method_params(cfg, name)
     if yolo_weights is not None and YOLO_PARAM in get_method(name).defaults:
         params[YOLO_PARAM] = str(Path(yolo_weights).resolve())
@@ -87,7 +81,6 @@ def train(
     ``sweep`` is a folder written by ``peac sweep`` (or its ``sweep.json``): ``ROPA (CV)`` is
     trained with the values it chose; without it that row is not run.
     """
-    from peac.baselines.registry import get_method
     protocol = Protocol.from_config(cfg)
     cache_dir = resolve_cache_dir(cache, feature_config_path)
     split = make_split(cached_instances(cache_dir), protocol, where=cache_dir)
@@ -155,9 +148,6 @@ def train(
 
 def read_sweep_choice(sweep: str | Path, config_hash: str, protocol: Protocol) -> dict[str, Any]:
     """The choice of a ``peac sweep`` folder (or its sweep.json), checked against this training set."""
-    from peac.report.names import SWEEP_JSON
-    from peac.experiment.sweep import SWEEP_FORMAT
-
     path = Path(sweep)
     path = path / SWEEP_JSON if path.is_dir() else path
     info = read_json(path, "no sweep result here (run `peac sweep` first)", where=path)
@@ -184,9 +174,6 @@ def read_sweep_choice(sweep: str | Path, config_hash: str, protocol: Protocol) -
 
 def _keep_sweep(choice: dict[str, Any] | None, target: Path) -> None:
     """A copy of the sweep's files in the run (or no folder at all without one)."""
-    from peac.atomic import atomic_open
-    from peac.report.names import SWEEP_CSV, SWEEP_FOLDS_CSV, SWEEP_JSON
-
     if target.exists():
         shutil.rmtree(target)  # a sweep of an earlier run must not be reported as this one's
     if choice is None:
@@ -205,24 +192,3 @@ def _solver_log(method) -> dict[str, Any]:
     if model is not None and "objective" not in log and getattr(model, "objective_", None) is not None:
         log["objective"] = [float(v) for v in model.objective_]
     return log
-
-
-def read_run(run_dir: str | Path) -> dict[str, Any]:
-    """RUN/run.json; a folder that is not a finished run is a PeacError."""
-    path = Path(run_dir) / RUN_FILE
-    run = read_json(path, "not a trained run (run.json missing; run `peac train` first)", where=run_dir)
-    if not isinstance(run, dict) or run.get("format") != RUN_FORMAT:
-        raise PeacError(f"run format {run.get('format') if isinstance(run, dict) else None!r}, this peac reads {RUN_FORMAT}", path=path)
-    return run
-
-
-def read_run_config(run_dir: str | Path) -> dict[str, Any]:
-    import json
-
-    path = Path(run_dir) / CONFIG_FILE
-    try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise PeacError("run has no config.json (run `peac train` again)", path=run_dir) from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise PeacError(f"not valid JSON ({exc})", path=path) from None

@@ -16,7 +16,7 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 from peac.report.adaptation import AFTER_S, light_changes, method_slug
-from peac.report.figures import SENSOR_COLORS, _method_colors, _save, scenario_title
+from peac.report.drawing import SENSOR_COLORS, method_colors, save_figure, scenario_title
 from peac.report.names import ADAPTATION_CSV, FIGURES_DIR, TRANSITIONS_CSV, WEIGHTS_DIR, read_results
 
 _RUN_FILE = re.compile(r"scenario(?P<s>\d+)_instance(?P<i>\d+)\.csv")
@@ -58,7 +58,7 @@ def draw_method_weights(csv_paths: list[Path], png: Path, scenario: int, method:
     fig.legend(handles, labels, loc="upper center", ncol=3, fontsize=8, frameon=False,
                bbox_to_anchor=(0.5, 1.0 - 0.3 / height))
     fig.tight_layout(rect=(0, 0, 1, top))
-    return _save(fig, png)
+    return save_figure(fig, png)
 
 
 def draw_adaptation(csv_path: Path, png: Path, transitions_csv: Path | None = None) -> Path:
@@ -66,7 +66,7 @@ def draw_adaptation(csv_path: Path, png: Path, transitions_csv: Path | None = No
     t = pd.read_csv(csv_path)
     t = t[t["scope"] == "all"]
     methods = list(dict.fromkeys(t["method"]))
-    colors = _method_colors(methods)
+    colors = method_colors(methods)
     sensors = [c[: -len("_share")] for c in t.columns if c.endswith("_share")]
     has_changes = transitions_csv is not None and transitions_csv.is_file() and len(pd.read_csv(transitions_csv))
     fig = Figure(figsize=(12.5 if has_changes else 9.5, 6.4))
@@ -132,7 +132,7 @@ def draw_adaptation(csv_path: Path, png: Path, transitions_csv: Path | None = No
         seen = dict(zip(names, handles))
         axt.legend(seen.values(), seen.keys(), fontsize=8, frameon=False)
     fig.tight_layout()
-    return _save(fig, png)
+    return save_figure(fig, png)
 
 
 def redraw_adaptation(report_dir: str | Path) -> list[Path]:

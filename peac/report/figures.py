@@ -12,33 +12,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
+from matplotlib.patches import Patch
 
-from peac.atomic import atomic_path
-from peac.report.names import FIG6_CONTEXT_CSV, FIG6_CSV, FIGURES_DIR, LIGHT_CSV, SWEEP_CSV, WEIGHTS_DIR, weights_method
-from peac.report.tables import ROMAN
-
-SENSOR_COLORS = {"color": "#d95f02", "depth": "#1b6ac9"}
-
-
-def _save(fig: Figure, path: Path) -> Path:
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=120, metadata={"Software": None}, bbox_inches="tight")
-    return path
-
-
-def scenario_title(s: int, names: dict[int, str] | None = None) -> str:
-    names = names if names is not None else _scenario_names()
-    label = f"Scenario {ROMAN.get(int(s), s)}"
-    return f"{label} ({names[int(s)]})" if int(s) in names else label
-
-
-def _scenario_names() -> dict[int, str]:
-    try:
-        from peac.layout import Layout
-
-        return dict(Layout.load().scenario_names)
-    except Exception:  # a figure title must never stop a report
-        return {}
+from peac.report.adaptation_figures import redraw_adaptation
+from peac.report.drawing import SENSOR_COLORS, method_colors, save_figure
+from peac.report.names import FIG6_CONTEXT_CSV, FIG6_CSV, FIGURES_DIR, LIGHT_CSV, SWEEP_CSV, weights_method
 
 
 def draw_fig6(csv_path: Path, png: Path, method: str = "ROPA") -> Path:
@@ -58,13 +36,11 @@ def draw_fig6(csv_path: Path, png: Path, method: str = "ROPA") -> Path:
         top = float(np.nanmax(t[col])) if len(t) and np.isfinite(np.nanmax(t[col])) else 1.0
         ax.set_ylim(0, max(top * 1.15, 1e-9))
         ax.grid(axis="y", alpha=0.3)
-    from matplotlib.patches import Patch
-
     handles = [Patch(color=c, label=f"{s} sensor") for s, c in SENSOR_COLORS.items() if s in set(t["sensor"])]
     axes[1].legend(handles=handles, fontsize=8, frameon=False)
     fig.suptitle(f"Fig. 6: {method} feature modality analysis (trained on Scenario I)")
     fig.tight_layout()
-    return _save(fig, png)
+    return save_figure(fig, png)
 
 
 def draw_fig6_context(csv_path: Path, png: Path) -> Path:
@@ -89,7 +65,7 @@ def draw_fig6_context(csv_path: Path, png: Path) -> Path:
         fig.colorbar(im, ax=ax, label="share (all cells sum to 1)")
     fig.suptitle("Fig. 6 (context): which conditions move which modality's weights")
     fig.tight_layout()
-    return _save(fig, png)
+    return save_figure(fig, png)
 
 
 def draw_light(csv_path: Path, png: Path) -> Path:
@@ -98,7 +74,7 @@ def draw_light(csv_path: Path, png: Path) -> Path:
     fig = Figure(figsize=(9.5, 5.2))
     ax, axn = fig.subplots(2, 1, sharex=True, gridspec_kw={"height_ratios": [3, 1]})
     methods = list(dict.fromkeys(t["method"]))
-    cmap = _method_colors(methods)
+    cmap = method_colors(methods)
     first = t[t["method"] == methods[0]] if methods else t
     width = float((first["lux_high"] - first["lux_low"]).iloc[0]) if len(first) else 0.1
     for name in methods:
@@ -117,7 +93,7 @@ def draw_light(csv_path: Path, png: Path) -> Path:
     axn.set_xlim(0, 1)
     axn.grid(axis="y", alpha=0.3)
     fig.tight_layout()
-    return _save(fig, png)
+    return save_figure(fig, png)
 
 
 def draw_sweep(csv_path: Path, png: Path) -> Path:
@@ -159,7 +135,7 @@ def draw_sweep(csv_path: Path, png: Path) -> Path:
     if panels == 2:
         axk = axes[1]
         at_a = t[t["alpha"] == a_best]
-        colors = _method_colors([f"{b:g}" for b in sorted(at_a["beta"].unique())])
+        colors = method_colors([f"{b:g}" for b in sorted(at_a["beta"].unique())])
         for beta, g in at_a.groupby("beta", sort=True):
             g = g.sort_values("feature_scale")
             axk.plot(g["feature_scale"], 100 * g["frame_accuracy"], marker="o", ms=4, color=colors[f"{beta:g}"],
@@ -179,23 +155,13 @@ def draw_sweep(csv_path: Path, png: Path) -> Path:
     how = f"{folds}-fold cross-validation by instance" if folds else "cross-validation by instance"
     fig.suptitle(f"Fig. 7: {method} on Scenario I training instances ({how})", fontsize=10)
     fig.tight_layout()
-    return _save(fig, png)
-
-
-def _method_colors(methods: list[str]) -> dict[str, tuple]:
-    from matplotlib import colormaps
-
-    # ten distinct colors first, then the light shades of the same palette
-    palette = list(colormaps["tab10"].colors) + list(colormaps["tab20"].colors[1::2])
-    return {name: palette[k % len(palette)] for k, name in enumerate(methods)}
+    return save_figure(fig, png)
 
 
 def redraw(report_dir: str | Path) -> list[Path]:
     """Draw every figure whose CSV is in ``report_dir``; returns the PNGs written."""
     report_dir = Path(report_dir)
     out_dir = report_dir / FIGURES_DIR
-    from peac.report.adaptation_figures import redraw_adaptation
-
     method = weights_method(report_dir)
     written = redraw_adaptation(report_dir)  # sensor weights along the runs (Fig. 3-5) and adaptation.png
     if (report_dir / FIG6_CSV).is_file():

@@ -1,0 +1,41 @@
+"""A run folder (RUN/, written by ``peac train``): its file names and its readers.
+
+Kept apart from ``train`` so that evaluation, which reads runs, does not import the
+trainer (which imports the sweep, which imports evaluation's row columns).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from peac.atomic import read_json
+from peac.errors import PeacError
+
+RUN_FILE = "run.json"
+CONFIG_FILE = "config.json"
+LOG_FILE = "training_log.json"
+MODELS_DIR = "models"
+SWEEP_DIR = "sweep"
+RUN_FORMAT = 1
+YOLO_PARAM = "weights"  # the method parameter `--yolo-weights` sets
+
+
+def read_run(run_dir: str | Path) -> dict[str, Any]:
+    """RUN/run.json; a folder that is not a finished run is a PeacError."""
+    path = Path(run_dir) / RUN_FILE
+    run = read_json(path, "not a trained run (run.json missing; run `peac train` first)", where=run_dir)
+    if not isinstance(run, dict) or run.get("format") != RUN_FORMAT:
+        raise PeacError(f"run format {run.get('format') if isinstance(run, dict) else None!r}, this peac reads {RUN_FORMAT}", path=path)
+    return run
+
+
+def read_run_config(run_dir: str | Path) -> dict[str, Any]:
+    path = Path(run_dir) / CONFIG_FILE
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise PeacError("run has no config.json (run `peac train` again)", path=run_dir) from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise PeacError(f"not valid JSON ({exc})", path=path) from None
