@@ -9,7 +9,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from peac.experiment.evaluation import score, summarize, write_report
+from peac.experiment.evaluation import Scores, score, summarize, write_report
 from peac.report import metrics
 from tests.test_experiment import FRAMES, HASH, run_and_eval, toys  # noqa: F401  (toys: the fixture)
 
@@ -86,6 +86,11 @@ def test_score_summarize_write_are_evaluate(tmp_path, toys):  # noqa: F811
     assert list(scores.scores.columns) == ["Toy"] and len(scores.scores) == len(scores.rows) == 4 * FRAMES * 3
     write_report(summarize(scores), tmp_path / "steps")
     assert _snapshot(tmp_path / "steps") == _snapshot(tmp_path / "whole")
+    # saved, loaded and summarized again, without the models or the cache
+    saved = scores.save(tmp_path / "scores")
+    (tmp_path / "cache").rename(tmp_path / "cache-gone")
+    write_report(summarize(Scores.load(saved)), tmp_path / "again")
+    assert _snapshot(tmp_path / "again") == _snapshot(tmp_path / "whole")
 
     # the same scores summarized again under a stricter IoU: the person's proposal has IoU 0.8 in the
     # fake data, so no labelled frame is a hit any more; the unlabelled ones are decided as before

@@ -1,5 +1,11 @@
 """``peac eval``: score every trained method on the test instances and write the report.
 
+Three steps, each callable alone: ``score`` (the run's methods x the test proposal rows ->
+``Scores``, nothing written), ``summarize`` (frame decisions, the registered metrics, Table 1,
+accuracy against light, the adaptation section and results.json -> ``Summary``, under the
+run's protocol or another) and ``write_report`` (the files below, the figures, report.md).
+``evaluate`` is the three in a row.
+
 REPORT/ receives (all CSVs and JSON byte-identical for the same run and cache):
 - ``table1.md``, ``table1.csv``: frame accuracy per method and scenario, paper block beside;
 - ``per_instance.csv``: every per-instance figure of every method;
@@ -26,7 +32,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from peac.atomic import atomic_open, read_json, staged_folder, write_json, write_text
+from peac.atomic import atomic_open, atomic_path, read_json, staged_folder, write_json, write_text
 from peac.baselines.registry import load_method
 from peac.cache import load_features
 from peac.errors import PeacError
@@ -44,6 +50,8 @@ from peac.experiment.runs import MODELS_DIR, SWEEP_DIR, YOLO_PARAM, read_run, re
 
 ROW_COLUMNS = ["scenario", "instance", "frame", "proposal", "timestamp_s", "lux", "lux_norm", "has_person", "iou", "label"]
 DECISION_COLUMNS = ["scenario", "instance", "frame", "lux_norm", "correct"]
+SCORES_FORMAT = 1
+SCORE_PREFIX = "score:"  # the scores' columns in scores.parquet, beside the row columns
 
 
 @dataclass
@@ -81,6 +89,50 @@ class Scores:
     @property
     def weights_method(self) -> str:
         return _weights_method(self.cfg)
+
+    def save(self, folder: str | Path) -> Path:
+        """Write the scores into ``folder`` (``scores.json``, ``scores.parquet``, per adaptive
+        method ``sensor_rows_K.parquet``, ``fig6.parquet``, ``context_map.parquet``), so they
+        can be summarized again later (``Scores.load``) without the models or the cache."""
+        folder = Path(folder)
+        table = self.rows.copy()
+        for name in self.scores.columns:
+            table[SCORE_PREFIX + name] = self.scores[name].to_numpy()
+        _write_parquet(folder / "scores.parquet", table)
+        adaptive = list(self.sensor_rows)
+        for k, name in enumerate(adaptive):
+            _write_parquet(folder / f"sensor_rows_{k}.parquet", self.sensor_rows[name])
+        for name, frame in (("fig6", self.fig6), ("context_map", self.context_map)):
+            if frame is not None:
+                _write_parquet(folder / f"{name}.parquet", frame)
+            else:
+                (folder / f"{name}.parquet").unlink(missing_ok=True)
+        write_json(folder / "scores.json", _clean({
+            "format": SCORES_FORMAT, "run_dir": str(self.run_dir), "info": self.info, "cfg": self.cfg,
+            "methods": list(self.scores.columns), "adaptive": adaptive, "display_names": self.display_names,
+            "modality_weights": self.modality_weights,
+        }))
+        return folder
+
+    @classmethod
+    def load(cls, folder: str | Path) -> "Scores":
+        """Scores written by ``save``; a folder without them is a PeacError."""
+        folder = Path(folder)
+        meta = read_json(folder / "scores.json", "no saved scores here (Scores.save writes them)", where=folder)
+        if not isinstance(meta, dict) or meta.get("format") != SCORES_FORMAT:
+            raise PeacError(f"scores format {meta.get('format') if isinstance(meta, dict) else None!r}, "
+                            f"this peac reads {SCORES_FORMAT}", path=folder / "scores.json")
+        table = pd.read_parquet(folder / "scores.parquet")
+        optional = {name: pd.read_parquet(folder / f"{name}.parquet") if (folder / f"{name}.parquet").is_file() else None
+                    for name in ("fig6", "context_map")}
+        return cls(
+            run_dir=Path(meta["run_dir"]), info=meta["info"], cfg=meta["cfg"],
+            rows=table[ROW_COLUMNS],
+            scores=pd.DataFrame({name: table[SCORE_PREFIX + name].to_numpy() for name in meta["methods"]}),
+            sensor_rows={name: pd.read_parquet(folder / f"sensor_rows_{k}.parquet") for k, name in enumerate(meta["adaptive"])},
+            display_names=meta["display_names"], modality_weights=meta["modality_weights"],
+            fig6=optional["fig6"], context_map=optional["context_map"],
+        )
 
 
 @dataclass
@@ -276,6 +328,11 @@ def write_report(summary: Summary, out: str | Path) -> Path:
         redraw(stage)
         render_report(stage)
     return Path(out)
+
+
+def _write_parquet(path: Path, frame: pd.DataFrame) -> None:
+    with atomic_path(path) as tmp:
+        frame.to_parquet(tmp, index=False)
 
 
 def _weights_method(cfg: dict) -> str:

@@ -1,2 +1,3 @@
-"""Metrics (``metrics``), Table 1 (``tables``), figures drawn from CSVs (``figures``) and
-``report.md`` (``report``); ``names`` holds the file names of a report folder."""
+"""Metrics (``metrics``, a registry of per-instance figures), Table 1 (``tables``), figures drawn
+from CSVs (``figures``, ``drawing``), the adaptation section (``adaptation*``) and ``report.md``
+(``page``); ``names`` holds the file names of a report folder."""
