@@ -70,9 +70,9 @@ def test_a_registered_metric_appears_in_every_table_and_leaves_when_unregistered
 
 
 def test_registering_a_taken_name_or_unregistering_an_unknown_one_is_refused():
-    with pytest.raises(ValueError, match="already registered"):
+    with pytest.raises(ValueError, match="is taken"):
         metrics.register_metric("frame_accuracy", "again")(_median_chosen_iou)
-    with pytest.raises(ValueError, match="already registered"):
+    with pytest.raises(ValueError, match="is taken"):
         metrics.register_metric("n_frames", "a count")(_median_chosen_iou)
     with pytest.raises(ValueError, match="no metric named"):
         metrics.unregister_metric("not_a_metric")

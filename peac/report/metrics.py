@@ -75,7 +75,7 @@ def register_metric(name: str, label: str, **options) -> Callable:
 
     def decorate(compute: Callable) -> Callable:
         if name in _REGISTRY or name in INSTANCE_KEYS or name in INSTANCE_COUNTS:
-            raise ValueError(f"a metric named {name!r} is already registered")
+            raise ValueError(f"the name {name!r} is taken (by a registered metric or a per-instance column)")
         _REGISTRY[name] = Metric(name=name, compute=compute, label=label, **options)
         return compute
 
