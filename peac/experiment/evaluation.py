@@ -93,7 +93,8 @@ class Scores:
     def save(self, folder: str | Path) -> Path:
         """Write the scores into ``folder`` (``scores.json``, ``scores.parquet``, per adaptive
         method ``sensor_rows_K.parquet``, ``fig6.parquet``, ``context_map.parquet``), so they
-        can be summarized again later (``Scores.load``) without the models or the cache."""
+        can be summarized again later (``Scores.load``) without the models or the cache; the
+        run folder is still where the report's sweep (Fig. 7) is copied from."""
         folder = Path(folder)
         table = self.rows.copy()
         for name in self.scores.columns:
