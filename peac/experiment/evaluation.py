@@ -313,11 +313,11 @@ def write_report(summary: Summary, out: str | Path) -> Path:
     are replaced, anything else in ``out`` is kept."""
     with staged_folder(out, owned=eval_owns) as stage:
         stage = Path(stage)
+        write_adaptation(stage, summary.adaptation)  # first, as when eval wrote the weights while scoring
         write_csv(stage / PER_INSTANCE_CSV, summary.per_instance)
         write_csv(stage / TABLE1_CSV, summary.table)
         write_text(stage / TABLE1_MD, table1_markdown(summary.table, summary.scenarios) + "\n" + TABLE1_CAPTION + "\n")
         write_csv(stage / LIGHT_CSV, summary.light)
-        write_adaptation(stage, summary.adaptation)
         _copy_sweep(summary.sweep_dir, stage)
         if summary.fig6 is not None:
             write_csv(stage / FIG6_CSV, summary.fig6)
