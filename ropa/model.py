@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import inspect
 import time
 
 import numpy as np
@@ -10,6 +9,7 @@ import numpy as np
 from ropa import solver
 from ropa.groups import GroupLayout
 from ropa.kernels import row_dots
+from ropa.params import ParamsMixin
 from ropa.threads import single_thread_if
 
 SCORE_CHUNK_ROWS = 256     # rows per block when scoring: the block stays in L2 for every column
@@ -22,7 +22,7 @@ class NotFittedError(ValueError, AttributeError):
     """The model is used before ``fit`` (or ``load``)."""
 
 
-class ROPA:
+class ROPA(ParamsMixin):
     """Robot perceptual adaptation (Siva & Zhang): multisensory fusion with lux calibration.
 
     Parameters
@@ -55,26 +55,6 @@ class ROPA:
         self.solver = solver
         self.verbose = verbose
         self.feature_scale = feature_scale
-
-    # --- scikit-learn style parameters -------------------------------------------------
-    @classmethod
-    def _param_names(cls) -> list[str]:
-        return [p for p in inspect.signature(cls.__init__).parameters if p != "self"]
-
-    def get_params(self, deep: bool = True) -> dict:
-        return {name: getattr(self, name) for name in self._param_names()}
-
-    def set_params(self, **params) -> "ROPA":
-        valid = self._param_names()
-        for name, value in params.items():
-            if name not in valid:
-                raise ValueError(f"ROPA has no parameter {name!r}; valid: {', '.join(valid)}")
-            setattr(self, name, value)
-        return self
-
-    def __repr__(self) -> str:
-        args = ", ".join(f"{k}={v!r}" for k, v in self.get_params().items())
-        return f"ROPA({args})"
 
     # --- fit ------------------------------------------------------------------------------
     def fit(self, X, y, E=None, modalities=None) -> "ROPA":

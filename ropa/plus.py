@@ -32,25 +32,23 @@ a penalty (alpha / t) ||w|| on the unscaled coefficients, so one solver call ser
 
 from __future__ import annotations
 
-import inspect
 import time
 from dataclasses import dataclass
 
 import numpy as np
 
+from peac.errors import PeacError
 from ropa import solver
 from ropa.groups import GroupLayout
+from ropa.io import load_arrays, save_arrays
 from ropa.kernels import block_dots
-from ropa.model import _check_E, _check_X, _check_y, _normalize_rows, _row_sq_norms
+from ropa.model import NotFittedError, _check_E, _check_X, _check_y, _normalize_rows, _row_sq_norms
+from ropa.params import ParamsMixin
 from ropa.threads import single_thread_if
 
 FUSED_ROWS = 4096          # from this many rows, scoring reads X once in the compiled kernel
 SMALL_FIT_D = 1024
 MAX_HINGE_CORR = 0.95      # a hinge more correlated than this with its variable is left out
-
-
-class NotFittedError(ValueError, AttributeError):
-    """The model is used before ``fit`` (or ``load``)."""
 
 
 class ContextBasis:
@@ -109,7 +107,7 @@ class ContextBasis:
         return len(self.names)
 
 
-class ROPAPlus:
+class ROPAPlus(ParamsMixin):
     """Context-dependent fusion weights learned from labels (see the module docstring).
 
     Parameters
@@ -128,25 +126,6 @@ class ROPAPlus:
         self.max_iter = max_iter
         self.eps = eps
         self.verbose = verbose
-
-    # --- parameters ------------------------------------------------------------------------
-    @classmethod
-    def _param_names(cls) -> list[str]:
-        return [p for p in inspect.signature(cls.__init__).parameters if p != "self"]
-
-    def get_params(self, deep: bool = True) -> dict:
-        return {name: getattr(self, name) for name in self._param_names()}
-
-    def set_params(self, **params) -> "ROPAPlus":
-        valid = self._param_names()
-        for name, value in params.items():
-            if name not in valid:
-                raise ValueError(f"ROPAPlus has no parameter {name!r}; valid: {', '.join(valid)}")
-            setattr(self, name, value)
-        return self
-
-    def __repr__(self) -> str:
-        return f"ROPAPlus({', '.join(f'{k}={v!r}' for k, v in self.get_params().items())})"
 
     # --- fit --------------------------------------------------------------------------------
     def fit(self, X, y, E, modalities, context_names=None) -> "ROPAPlus":
@@ -335,8 +314,6 @@ class ROPAPlus:
     # --- persistence --------------------------------------------------------------------------
     def save(self, path, extra_meta: dict | None = None):
         """Write the model as one .npz (arrays and JSON metadata, no pickle); returns its path."""
-        from ropa.io import save_arrays
-
         self._require_fitted()
         meta = {
             "format": PLUS_FORMAT,
@@ -358,9 +335,6 @@ class ROPAPlus:
 
     @classmethod
     def load(cls, path) -> "ROPAPlus":
-        from peac.errors import PeacError
-        from ropa.io import load_arrays
-
         arrays, meta, target = load_arrays(path, PLUS_FORMAT, PLUS_ARRAYS)
         try:
             layout = GroupLayout.from_modalities([tuple(m) for m in meta["modalities"]], int(meta["n_features"]))

@@ -7,7 +7,7 @@ import pandas as pd
 import pytest
 
 from peac.errors import PeacError
-from ropa import ROPA, GroupLayout, ROPAPlus
+from ropa import ROPA, GroupLayout, NotFittedError, ROPAPlus
 from ropa.plus import ContextBasis, context_design, context_statistics, expanded_layout, fused_directions
 
 MODS = [("HOG", "color", 6), ("LBP", "color", 5), ("HOG-D", "depth", 5), ("LBP-D", "depth", 4)]
@@ -132,6 +132,17 @@ def test_refuses_bad_input():
     m = ROPAPlus().fit(X, y, E, MODS, NAMES)
     with pytest.raises(ValueError, match="context column"):
         m.decision_function(X, E[:, :1])
+
+
+def test_params_follow_the_constructor_and_not_fitted_is_the_package_error():
+    m = ROPAPlus(gamma=2.0)
+    assert m.get_params() == {"alpha": 0.1, "gamma": 2.0, "tol": 1e-8, "max_iter": 500, "eps": 1e-12, "verbose": False}
+    assert m.set_params(alpha=0.5) is m and m.alpha == 0.5
+    assert repr(m).startswith("ROPAPlus(alpha=0.5, gamma=2.0")
+    with pytest.raises(ValueError, match="ROPAPlus has no parameter 'beta'"):
+        m.set_params(beta=1)
+    with pytest.raises(NotFittedError):
+        m.sensor_importance(np.zeros((1, 2)))
 
 
 # --- the Table-1 method --------------------------------------------------------------------
