@@ -92,15 +92,18 @@ class ContextBasis:
         return basis
 
     def raw(self, E: np.ndarray) -> np.ndarray:
-        cols = E[:, self.variables] if self.variables else np.zeros((len(E), 0))
-        hinge = ~np.isnan(self.knots)
-        out = cols.copy()
-        out[:, hinge] = np.maximum(cols[:, hinge] - self.knots[hinge], 0.0)
+        # a new C-ordered array (the layout decides which BLAS kernel, so the last bits, of Phi @ ...)
+        out = np.ascontiguousarray(E[:, self.variables]) if self.variables else np.zeros((len(E), 0))
+        hinge = np.flatnonzero(~np.isnan(self.knots))
+        if hinge.size:
+            out[:, hinge] = np.maximum(out[:, hinge] - self.knots[hinge], 0.0)
         return out
 
     def __call__(self, E: np.ndarray) -> np.ndarray:
         """(n, P) basis values of the context rows E (n, s)."""
-        return self.raw(np.asarray(E, dtype=np.float64)) - self.means
+        out = self.raw(np.asarray(E, dtype=np.float64))
+        out -= self.means
+        return out
 
     @property
     def size(self) -> int:
@@ -208,26 +211,31 @@ class ROPAPlus(ParamsMixin):
             and np.array_equal(self.gains_[..., 0], -self.gains_[..., 1]) \
             and np.array_equal(self.context_bias_[:, 0], -self.context_bias_[:, 1])
         self._antisym = antisym
-        self._plans = {}
         cls = [1] if antisym else list(range(self.n_classes_))
-        starts = self.layout_.starts.astype(np.int64)
-        for dt in (np.dtype(np.float32), np.dtype(np.float64)):
-            self._plans[dt] = (np.ascontiguousarray(self.W0_[:, cls].astype(dt)), np.ascontiguousarray(self.U_.astype(dt)), starts)
         self._cls = cls
+        m, P = self.layout_.n_modalities, self.basis_.size
+        # [W_0 | u_j on block j]: the products of a small batch in one matrix product
+        dense = np.zeros((self.n_features_in_, len(cls) + m))
+        dense[:, : len(cls)] = self.W0_[:, cls]
+        for j, sl in enumerate(self.layout_.slices()):
+            dense[sl, len(cls) + j] = self.U_[sl]
+        starts = self.layout_.starts.astype(np.int64)
+        self._plans = {dt: (np.ascontiguousarray(self.W0_[:, cls[0]].astype(dt)), np.ascontiguousarray(self.U_.astype(dt)),
+                            starts, np.ascontiguousarray(dense.astype(dt)))
+                       for dt in (np.dtype(np.float32), np.dtype(np.float64))}
+        self._gain_plan = self.gains_[:, :, cls].reshape(P, -1)       # (P, m k)
+        self._bias_plan = self.context_bias_[:, cls]                  # (P, k)
 
     def _projections(self, X) -> tuple[np.ndarray, np.ndarray]:
         """x^T w_0 per class (n, k) and x_j^T u_j per modality (n, m)."""
-        W0, U, starts = self._plans[X.dtype]
-        m = self.layout_.n_modalities
-        if X.shape[0] >= FUSED_ROWS and W0.shape[1] == 1:
-            t0, S = block_dots(X, W0[:, 0], U, starts, m)
+        w0, U, starts, dense = self._plans[X.dtype]
+        k = len(self._cls)
+        if X.shape[0] >= FUSED_ROWS and k == 1:
+            t0, S = block_dots(X, w0, U, starts, self.layout_.n_modalities)
             return t0[:, None].astype(np.float64), S.astype(np.float64)
-        Ublk = np.zeros((X.shape[1], m), dtype=X.dtype)
-        for j, sl in enumerate(self.layout_.slices()):
-            Ublk[sl, j] = U[sl]
         with single_thread_if(X.size < (1 << 20)):
-            P = X @ np.concatenate([W0, Ublk], axis=1)
-        return P[:, : W0.shape[1]].astype(np.float64), P[:, W0.shape[1]:].astype(np.float64)
+            P = X @ dense
+        return P[:, :k].astype(np.float64), P[:, k:].astype(np.float64)
 
     def decision_function(self, X, E) -> np.ndarray:
         """(n, c) scores x^T w(e) + b(e)."""
@@ -242,15 +250,14 @@ class ROPAPlus(ParamsMixin):
             raise ValueError(f"E: expected {self.n_context_} context column(s), got {E.shape[1]}")
         Phi = self.basis_(E)                                            # (n, P)
         t0, S = self._projections(np.ascontiguousarray(X))
-        cls = self._cls
-        gain = Phi @ self.gains_[:, :, cls].reshape(Phi.shape[1], -1)  # (n, m k)
-        k = len(cls)
-        out = t0 + np.einsum("njk,nj->nk", gain.reshape(len(X), -1, k), S) + Phi @ self.context_bias_[:, cls]
+        k = len(self._cls)
+        gain = Phi @ self._gain_plan                                    # (n, m k)
+        out = t0 + np.einsum("njk,nj->nk", gain.reshape(len(X), -1, k), S) + Phi @ self._bias_plan
         if self._antisym:
-            full = np.empty((len(X), 2))
+            full = np.empty((len(X), 2), dtype=X.dtype)
             full[:, 1] = out[:, 0] + self.b_[1]
             full[:, 0] = self.b_[0] - out[:, 0]
-            return full.astype(X.dtype)
+            return full
         return (out + self.b_).astype(X.dtype)
 
     def predict(self, X, E) -> np.ndarray:
