@@ -21,6 +21,9 @@ import numpy as np
 from peac.baselines.base import Method, MethodData, SensorWeights, select_modalities
 from peac.baselines.linear import ALL_MODALITIES, MODEL_STEM, PERSON, named
 from peac.baselines.registry import register
+from peac.cache import CONTEXT_VARIABLES
+from peac.errors import PeacError
+from ropa import ROPAPlus
 
 
 @register
@@ -32,8 +35,6 @@ class ROPAPlusMethod(Method):
     defaults = {"alphas": [0.1], "gammas": [0.1, 1.0, 10.0], "folds": 3, "tol": 1e-8, "max_iter": 500}
 
     def _grid(self) -> tuple[list[float], list[float], int]:
-        from peac.errors import PeacError
-
         p = self.params
         try:
             alphas = [float(a) for a in np.atleast_1d(p["alphas"])]
@@ -48,7 +49,7 @@ class ROPAPlusMethod(Method):
         return alphas, gammas, folds
 
     def _fit(self, data: MethodData) -> None:
-        from peac.cache import CONTEXT_VARIABLES
+        # peac.experiment imports the methods, so its cross-validation is read on first use
         from peac.experiment.sweep_plus import cross_validate_plus, fit_plus
 
         fs = data.features
@@ -98,6 +99,4 @@ class ROPAPlusMethod(Method):
         self.model_.save(folder / MODEL_STEM, extra_meta={"method": self.name})
 
     def _set_state(self, arrays, state, folder: Path) -> None:
-        from ropa import ROPAPlus
-
         self.model_ = ROPAPlus.load(folder / MODEL_STEM)
