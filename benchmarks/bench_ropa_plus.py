@@ -33,15 +33,20 @@ def context(E: np.ndarray, seed: int = 0) -> np.ndarray:
 def bench_training(n_rows: int, repeats: int = 2) -> dict:
     X, y, E = features(n_rows)
     C = context(E)
-    ropa_s, plus_s = [], []
+    ropa_s, plus_s, parts = [], [], []
     for _ in range(repeats):
         t = time.perf_counter()
-        ROPA(alpha=0.1, beta=0.1).fit(X, y, E, modalities=WIDTHS)
+        ropa = ROPA(alpha=0.1, beta=0.1).fit(X, y, E, modalities=WIDTHS)
         ropa_s.append(time.perf_counter() - t)
         t = time.perf_counter()
         plus = ROPAPlus(alpha=0.1, gamma=0.1).fit(X, y, C, WIDTHS, CONTEXT)
         plus_s.append(time.perf_counter() - t)
+        parts.append((ropa.fit_time_, plus.fit_time_))
     r, p = statistics.median(ropa_s), statistics.median(plus_s)
+    for a, b in parts:
+        print(f"  ROPA: X^T X pass {a['statistics_s']:.1f} s of {a['total_s']:.1f} s; "
+              f"ROPA+: X^T X pass {b['statistics_s']:.1f} s, context-free fit {b['first_fit_s']:.1f} s, "
+              f"context pass {b['context_pass_s']:.1f} s, expanded solve {b['expanded_solve_s']:.1f} s", flush=True)
     print(f"  training problem: n = {n_rows:,}, d = {X.shape[1]:,}, float32 X, {len(CONTEXT)} context variables, "
           f"{plus.basis_.size} basis functions; ROPA+ {plus.n_iter_} iterations, "
           f"{plus.solver_info_.get('n_factorizations')} Cholesky; ROPA {', '.join(f'{v:.1f}' for v in ropa_s)} s, "

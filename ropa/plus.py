@@ -153,12 +153,19 @@ class ROPAPlus(ParamsMixin):
         Y, b = solver.label_residuals(y, c)
         R = Y - b
         ws, _ = solver.data_statistics(X, R, None, layout, "primal", False, progress=self.verbose)
-        t_stats = time.perf_counter() - start
+        t_stats = time.perf_counter()
         with single_thread_if(d < SMALL_FIT_D):
             first = solver.solve_w(ws, layout, float(self.alpha), float(self.tol), int(self.max_iter), float(self.eps)).value
+        t_first = time.perf_counter()
         problem = context_problem(X, E, R, ws, layout, names, first, progress=self.verbose)
+        t_context = time.perf_counter()
         self._solve(problem, b)
-        self.fit_time_ = {"statistics_s": t_stats, "total_s": time.perf_counter() - start}
+        end = time.perf_counter()
+        # where the time goes: the X^T X pass (as ROPA's), the context-free fit, the pass for
+        # the context terms, the solve of the expanded problem
+        self.fit_time_ = {"statistics_s": t_stats - start, "first_fit_s": t_first - t_stats,
+                          "context_pass_s": t_context - t_first, "expanded_solve_s": end - t_context,
+                          "total_s": end - start}
         return self
 
     def _solve(self, problem: "ContextProblem", b: np.ndarray) -> "ROPAPlus":
