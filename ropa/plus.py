@@ -32,25 +32,23 @@ a penalty (alpha / t) ||w|| on the unscaled coefficients, so one solver call ser
 
 from __future__ import annotations
 
-import inspect
 import time
 from dataclasses import dataclass
 
 import numpy as np
 
+from peac.errors import PeacError
 from ropa import solver
 from ropa.groups import GroupLayout
+from ropa.io import load_arrays, save_arrays
 from ropa.kernels import block_dots
-from ropa.model import _check_E, _check_X, _check_y, _normalize_rows, _row_sq_norms
+from ropa.model import NotFittedError, _check_E, _check_X, _check_y, _normalize_rows, _row_sq_norms
+from ropa.params import ParamsMixin
 from ropa.threads import single_thread_if
 
 FUSED_ROWS = 4096          # from this many rows, scoring reads X once in the compiled kernel
 SMALL_FIT_D = 1024
 MAX_HINGE_CORR = 0.95      # a hinge more correlated than this with its variable is left out
-
-
-class NotFittedError(ValueError, AttributeError):
-    """The model is used before ``fit`` (or ``load``)."""
 
 
 class ContextBasis:
@@ -94,22 +92,25 @@ class ContextBasis:
         return basis
 
     def raw(self, E: np.ndarray) -> np.ndarray:
-        cols = E[:, self.variables] if self.variables else np.zeros((len(E), 0))
-        hinge = ~np.isnan(self.knots)
-        out = cols.copy()
-        out[:, hinge] = np.maximum(cols[:, hinge] - self.knots[hinge], 0.0)
+        # a new C-ordered array (the layout decides which BLAS kernel, so the last bits, of Phi @ ...)
+        out = np.ascontiguousarray(E[:, self.variables]) if self.variables else np.zeros((len(E), 0))
+        hinge = np.flatnonzero(~np.isnan(self.knots))
+        if hinge.size:
+            out[:, hinge] = np.maximum(out[:, hinge] - self.knots[hinge], 0.0)
         return out
 
     def __call__(self, E: np.ndarray) -> np.ndarray:
         """(n, P) basis values of the context rows E (n, s)."""
-        return self.raw(np.asarray(E, dtype=np.float64)) - self.means
+        out = self.raw(np.asarray(E, dtype=np.float64))
+        out -= self.means
+        return out
 
     @property
     def size(self) -> int:
         return len(self.names)
 
 
-class ROPAPlus:
+class ROPAPlus(ParamsMixin):
     """Context-dependent fusion weights learned from labels (see the module docstring).
 
     Parameters
@@ -128,25 +129,6 @@ class ROPAPlus:
         self.max_iter = max_iter
         self.eps = eps
         self.verbose = verbose
-
-    # --- parameters ------------------------------------------------------------------------
-    @classmethod
-    def _param_names(cls) -> list[str]:
-        return [p for p in inspect.signature(cls.__init__).parameters if p != "self"]
-
-    def get_params(self, deep: bool = True) -> dict:
-        return {name: getattr(self, name) for name in self._param_names()}
-
-    def set_params(self, **params) -> "ROPAPlus":
-        valid = self._param_names()
-        for name, value in params.items():
-            if name not in valid:
-                raise ValueError(f"ROPAPlus has no parameter {name!r}; valid: {', '.join(valid)}")
-            setattr(self, name, value)
-        return self
-
-    def __repr__(self) -> str:
-        return f"ROPAPlus({', '.join(f'{k}={v!r}' for k, v in self.get_params().items())})"
 
     # --- fit --------------------------------------------------------------------------------
     def fit(self, X, y, E, modalities, context_names=None) -> "ROPAPlus":
@@ -171,12 +153,19 @@ class ROPAPlus:
         Y, b = solver.label_residuals(y, c)
         R = Y - b
         ws, _ = solver.data_statistics(X, R, None, layout, "primal", False, progress=self.verbose)
-        t_stats = time.perf_counter() - start
+        t_stats = time.perf_counter()
         with single_thread_if(d < SMALL_FIT_D):
             first = solver.solve_w(ws, layout, float(self.alpha), float(self.tol), int(self.max_iter), float(self.eps)).value
+        t_first = time.perf_counter()
         problem = context_problem(X, E, R, ws, layout, names, first, progress=self.verbose)
+        t_context = time.perf_counter()
         self._solve(problem, b)
-        self.fit_time_ = {"statistics_s": t_stats, "total_s": time.perf_counter() - start}
+        end = time.perf_counter()
+        # where the time goes: the X^T X pass (as ROPA's), the context-free fit, the pass for
+        # the context terms, the solve of the expanded problem
+        self.fit_time_ = {"statistics_s": t_stats - start, "first_fit_s": t_first - t_stats,
+                          "context_pass_s": t_context - t_first, "expanded_solve_s": end - t_context,
+                          "total_s": end - start}
         return self
 
     def _solve(self, problem: "ContextProblem", b: np.ndarray) -> "ROPAPlus":
@@ -229,26 +218,31 @@ class ROPAPlus:
             and np.array_equal(self.gains_[..., 0], -self.gains_[..., 1]) \
             and np.array_equal(self.context_bias_[:, 0], -self.context_bias_[:, 1])
         self._antisym = antisym
-        self._plans = {}
         cls = [1] if antisym else list(range(self.n_classes_))
-        starts = self.layout_.starts.astype(np.int64)
-        for dt in (np.dtype(np.float32), np.dtype(np.float64)):
-            self._plans[dt] = (np.ascontiguousarray(self.W0_[:, cls].astype(dt)), np.ascontiguousarray(self.U_.astype(dt)), starts)
         self._cls = cls
+        m, P = self.layout_.n_modalities, self.basis_.size
+        # [W_0 | u_j on block j]: the products of a small batch in one matrix product
+        dense = np.zeros((self.n_features_in_, len(cls) + m))
+        dense[:, : len(cls)] = self.W0_[:, cls]
+        for j, sl in enumerate(self.layout_.slices()):
+            dense[sl, len(cls) + j] = self.U_[sl]
+        starts = self.layout_.starts.astype(np.int64)
+        self._plans = {dt: (np.ascontiguousarray(self.W0_[:, cls[0]].astype(dt)), np.ascontiguousarray(self.U_.astype(dt)),
+                            starts, np.ascontiguousarray(dense.astype(dt)))
+                       for dt in (np.dtype(np.float32), np.dtype(np.float64))}
+        self._gain_plan = self.gains_[:, :, cls].reshape(P, -1)       # (P, m k)
+        self._bias_plan = self.context_bias_[:, cls]                  # (P, k)
 
     def _projections(self, X) -> tuple[np.ndarray, np.ndarray]:
         """x^T w_0 per class (n, k) and x_j^T u_j per modality (n, m)."""
-        W0, U, starts = self._plans[X.dtype]
-        m = self.layout_.n_modalities
-        if X.shape[0] >= FUSED_ROWS and W0.shape[1] == 1:
-            t0, S = block_dots(X, W0[:, 0], U, starts, m)
+        w0, U, starts, dense = self._plans[X.dtype]
+        k = len(self._cls)
+        if X.shape[0] >= FUSED_ROWS and k == 1:
+            t0, S = block_dots(X, w0, U, starts, self.layout_.n_modalities)
             return t0[:, None].astype(np.float64), S.astype(np.float64)
-        Ublk = np.zeros((X.shape[1], m), dtype=X.dtype)
-        for j, sl in enumerate(self.layout_.slices()):
-            Ublk[sl, j] = U[sl]
         with single_thread_if(X.size < (1 << 20)):
-            P = X @ np.concatenate([W0, Ublk], axis=1)
-        return P[:, : W0.shape[1]].astype(np.float64), P[:, W0.shape[1]:].astype(np.float64)
+            P = X @ dense
+        return P[:, :k].astype(np.float64), P[:, k:].astype(np.float64)
 
     def decision_function(self, X, E) -> np.ndarray:
         """(n, c) scores x^T w(e) + b(e)."""
@@ -263,15 +257,14 @@ class ROPAPlus:
             raise ValueError(f"E: expected {self.n_context_} context column(s), got {E.shape[1]}")
         Phi = self.basis_(E)                                            # (n, P)
         t0, S = self._projections(np.ascontiguousarray(X))
-        cls = self._cls
-        gain = Phi @ self.gains_[:, :, cls].reshape(Phi.shape[1], -1)  # (n, m k)
-        k = len(cls)
-        out = t0 + np.einsum("njk,nj->nk", gain.reshape(len(X), -1, k), S) + Phi @ self.context_bias_[:, cls]
+        k = len(self._cls)
+        gain = Phi @ self._gain_plan                                    # (n, m k)
+        out = t0 + np.einsum("njk,nj->nk", gain.reshape(len(X), -1, k), S) + Phi @ self._bias_plan
         if self._antisym:
-            full = np.empty((len(X), 2))
+            full = np.empty((len(X), 2), dtype=X.dtype)
             full[:, 1] = out[:, 0] + self.b_[1]
             full[:, 0] = self.b_[0] - out[:, 0]
-            return full.astype(X.dtype)
+            return full
         return (out + self.b_).astype(X.dtype)
 
     def predict(self, X, E) -> np.ndarray:
@@ -335,8 +328,6 @@ class ROPAPlus:
     # --- persistence --------------------------------------------------------------------------
     def save(self, path, extra_meta: dict | None = None):
         """Write the model as one .npz (arrays and JSON metadata, no pickle); returns its path."""
-        from ropa.io import save_arrays
-
         self._require_fitted()
         meta = {
             "format": PLUS_FORMAT,
@@ -358,9 +349,6 @@ class ROPAPlus:
 
     @classmethod
     def load(cls, path) -> "ROPAPlus":
-        from peac.errors import PeacError
-        from ropa.io import load_arrays
-
         arrays, meta, target = load_arrays(path, PLUS_FORMAT, PLUS_ARRAYS)
         try:
             layout = GroupLayout.from_modalities([tuple(m) for m in meta["modalities"]], int(meta["n_features"]))
