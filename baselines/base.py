@@ -19,9 +19,7 @@ in ``.npz`` files written without pickle, so loading a model file cannot run cod
 
 from __future__ import annotations
 
-import io
 import time
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar
@@ -29,9 +27,10 @@ from typing import TYPE_CHECKING, Any, ClassVar
 import numpy as np
 import pandas as pd
 
-from peac.atomic import atomic_path, read_json, write_json
+from peac.atomic import read_json, write_json
 from peac.errors import PeacError
-from peac.npz import check_arrays, read_npz  # noqa: F401  (read_npz: also for methods' own files)
+from peac.jsonable import jsonable
+from peac.npz import check_arrays, read_npz, write_npz  # noqa: F401  (also for methods' own files)
 
 if TYPE_CHECKING:  # the cache module is only needed for the type
     from peac.cache import FeatureSet
@@ -204,7 +203,7 @@ class Method:
         folder.mkdir(parents=True, exist_ok=True)
         arrays, state = self._state()
         if arrays:
-            write_npz(folder / ARRAYS_FILE, arrays)
+            write_npz(folder / ARRAYS_FILE, dict(sorted(arrays.items())))
         self._save_extra(folder)
         write_json(folder / METHOD_FILE, {
             "format": FORMAT_VERSION,
@@ -212,11 +211,11 @@ class Method:
             "class": f"{type(self).__module__}:{type(self).__qualname__}",
             "display_name": self.display_name,
             "consumes": self.consumes,
-            "params": _jsonable(self.params),
+            "params": jsonable(self.params),
             "config_hash": self.config_hash_,
             "modalities": [list(m) for m in self.modalities_],
-            "state": _jsonable(state),
-            "training_log": _jsonable(self.log_),
+            "state": jsonable(state),
+            "training_log": jsonable(self.log_),
         })
 
     @classmethod
@@ -283,18 +282,6 @@ def select_modalities(features: "FeatureSet", names: tuple[str, ...] | list[str]
 
 
 # --- files --------------------------------------------------------------------------------
-def write_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
-    """An ``.npz`` with fixed member timestamps, so equal arrays give equal bytes."""
-    with atomic_path(path) as tmp:
-        with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as zf:
-            for key in sorted(arrays):
-                buf = io.BytesIO()
-                np.lib.format.write_array(buf, np.ascontiguousarray(arrays[key]), allow_pickle=False)
-                info = zipfile.ZipInfo(f"{key}.npy", date_time=(1980, 1, 1, 0, 0, 0))
-                info.compress_type = zipfile.ZIP_DEFLATED
-                zf.writestr(info, buf.getvalue())
-
-
 def read_method_json(folder: Path) -> dict:
     path = Path(folder) / METHOD_FILE
     meta = read_json(path, "no saved method here (method.json missing)", where=folder)
@@ -303,17 +290,3 @@ def read_method_json(folder: Path) -> dict:
     if meta.get("format") != FORMAT_VERSION:
         raise PeacError(f"method file format {meta.get('format')!r}, this peac reads {FORMAT_VERSION}", path=path)
     return meta
-
-
-def _jsonable(obj):
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, Path):
-        return str(obj)
-    return obj

@@ -13,8 +13,11 @@ from typing import ClassVar
 
 import numpy as np
 
+from peac.atomic import atomic_open
 from peac.baselines.base import Method, MethodData, SensorWeights, select_modalities
 from peac.baselines.registry import register
+from peac.errors import PeacError
+from ropa import ROPA
 
 ALL_MODALITIES = ("HOG", "LBP", "GIST", "HOG-D", "LBP-D", "GIST-D")
 PERSON = 1
@@ -29,8 +32,6 @@ class RuleFiveMethod(Method):
     defaults = {"alpha": 0.1, "beta": 0.1, "tol": 1e-8, "max_iter": 500}
 
     def _model(self):
-        from ropa import ROPA
-
         p = self.params
         return ROPA(alpha=float(p["alpha"]), beta=float(p["beta"]), tol=float(p["tol"]),
                     max_iter=int(p["max_iter"]), calibrate=self.calibrate,
@@ -38,8 +39,6 @@ class RuleFiveMethod(Method):
 
     @classmethod
     def _param_problem(cls, params) -> str | None:
-        from ropa import ROPA
-
         p = params
         try:  # ROPA's own rule, so the two never disagree
             ROPA(alpha=float(p["alpha"]), beta=float(p["beta"]), tol=float(p["tol"]), max_iter=int(p["max_iter"]))._check_params()
@@ -70,12 +69,24 @@ class RuleFiveMethod(Method):
 
     # ROPA writes its own npz + JSON; the method folder holds it beside method.json
     def _save_extra(self, folder: Path) -> None:
-        self.model_.save(folder / MODEL_STEM, extra_meta={"method": self.name})
+        save_model_file(self.model_, folder, self.name)
 
     def _set_state(self, arrays, state, folder: Path) -> None:
-        from ropa import ROPA
+        self.model_ = load_model_file(ROPA, folder)
 
-        self.model_ = ROPA.load(folder / MODEL_STEM)
+
+def save_model_file(model, folder: Path, method: str) -> None:
+    """``model.save`` (ROPA's or ROPA+'s) into ``folder``, through a temporary file renamed into place."""
+    with atomic_open(Path(folder) / f"{MODEL_STEM}.npz", "wb") as fh:
+        model.save(fh, extra_meta={"method": method})
+
+
+def load_model_file(cls, folder: Path):
+    """``cls.load`` of the model ``save_model_file`` wrote; a bad file is the one-line PeacError."""
+    try:
+        return cls.load(Path(folder) / MODEL_STEM)
+    except (ValueError, OSError) as exc:  # ropa's errors name the file
+        raise PeacError(str(exc)) from None
 
 
 def named(values, names: tuple[str, ...]) -> dict[str, float]:

@@ -19,8 +19,9 @@ from pathlib import Path
 import numpy as np
 
 from peac.baselines.base import Method, MethodData, SensorWeights, select_modalities
-from peac.baselines.linear import ALL_MODALITIES, MODEL_STEM, PERSON, named
+from peac.baselines.linear import ALL_MODALITIES, PERSON, load_model_file, named, save_model_file
 from peac.baselines.registry import register
+from ropa import ROPAPlus
 
 
 @register
@@ -95,9 +96,7 @@ class ROPAPlusMethod(Method):
         return named(self.model_.modality_calibration(), self.modalities)
 
     def _save_extra(self, folder: Path) -> None:
-        self.model_.save(folder / MODEL_STEM, extra_meta={"method": self.name})
+        save_model_file(self.model_, folder, self.name)
 
     def _set_state(self, arrays, state, folder: Path) -> None:
-        from ropa import ROPAPlus
-
-        self.model_ = ROPAPlus.load(folder / MODEL_STEM)
+        self.model_ = load_model_file(ROPAPlus, folder)

@@ -49,6 +49,7 @@ from peac.check import check_instance
 from peac.dataset import Camera, read_dataset_info
 from peac.errors import PeacError
 from peac.index import instance_index, read_color, read_depth
+from peac.jsonable import jsonable
 from peac.layout import Layout
 from peac.lifeline import die_with_parent
 from peac.lock import exclusive
@@ -240,7 +241,7 @@ def _extract(root, cache_root, jobs, scheduler, force, layout, feature_config_pa
             continue
         inst_dir = layout.instance_dir(root, s, i)
         meta = dict(common, scenario=s, instance=i, frames=len(index), sources=source_fingerprints(root, inst_dir, index, layout))
-        meta = _json_roundtrip(meta)
+        meta = jsonable(meta)  # as it reads back from the file (tuples become lists), for comparison
         if not force and target.is_file() and _meta_or_none(target) == meta and _intact(target, s, i):
             results[(s, i)] = _skipped(s, i, target, len(index), thr)
             continue
@@ -275,13 +276,6 @@ def _validation_problem(root: Path, s: int, i: int, layout: Layout, camera: Came
         return ""
     more = f" (and {len(problems) - 1} more problem(s): `peac check` lists them)" if len(problems) > 1 else ""
     return f"{problems[0]}{more}"
-
-
-def _json_roundtrip(obj):
-    """The metadata as it reads back from the file (tuples become lists), for comparison."""
-    import json
-
-    return json.loads(json.dumps(obj, sort_keys=True, allow_nan=False))
 
 
 def _meta_or_none(path: Path):

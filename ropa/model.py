@@ -9,6 +9,7 @@ import numpy as np
 
 from ropa import solver
 from ropa.groups import GroupLayout
+from ropa.io import load_model, save_model
 from ropa.kernels import row_dots
 from ropa.threads import single_thread_if
 
@@ -278,17 +279,15 @@ class ROPA:
 
     # --- persistence --------------------------------------------------------------------
     def save(self, path, extra_meta: dict | None = None):
-        """Write the model as one .npz (numpy arrays and JSON metadata, no pickle); returns its path."""
-        from ropa.io import save_model
-
+        """Write the model as one .npz (numpy arrays and JSON metadata, no pickle) to a path
+        (``.npz`` added when missing; returns it) or an open binary file (returns None)."""
         self._require_fitted()
         return save_model(self, path, extra_meta)
 
     @classmethod
     def load(cls, path) -> "ROPA":
-        """Read a model written by ``save``; its ``extra_meta`` comes back as ``meta_``."""
-        from ropa.io import load_model
-
+        """Read a model written by ``save``; its ``extra_meta`` comes back as ``meta_``. A bad file
+        is a ValueError (a missing one FileNotFoundError) whose message starts with its path."""
         return load_model(cls, path)
 
     def _require_fitted(self) -> None:

@@ -40,6 +40,7 @@ import numpy as np
 
 from ropa import solver
 from ropa.groups import GroupLayout
+from ropa.io import BadFile, load_arrays, save_arrays
 from ropa.kernels import block_dots
 from ropa.model import _check_E, _check_X, _check_y, _normalize_rows, _row_sq_norms
 from ropa.threads import single_thread_if
@@ -335,8 +336,6 @@ class ROPAPlus:
     # --- persistence --------------------------------------------------------------------------
     def save(self, path, extra_meta: dict | None = None):
         """Write the model as one .npz (arrays and JSON metadata, no pickle); returns its path."""
-        from ropa.io import save_arrays
-
         self._require_fitted()
         meta = {
             "format": PLUS_FORMAT,
@@ -358,9 +357,6 @@ class ROPAPlus:
 
     @classmethod
     def load(cls, path) -> "ROPAPlus":
-        from peac.errors import PeacError
-        from ropa.io import load_arrays
-
         arrays, meta, target = load_arrays(path, PLUS_FORMAT, PLUS_ARRAYS)
         try:
             layout = GroupLayout.from_modalities([tuple(m) for m in meta["modalities"]], int(meta["n_features"]))
@@ -370,15 +366,15 @@ class ROPAPlus:
                                  [int(v) for v in meta["basis_variables"]], arrays["basis_spread"])
             c = int(meta["n_classes"])
         except (KeyError, TypeError, ValueError) as exc:
-            raise PeacError(f"inconsistent model metadata ({exc})", path=target) from None
+            raise BadFile(f"inconsistent model metadata ({exc})", path=target) from None
         d, m, P = layout.d, layout.n_modalities, basis.size
         expect = {"W0": (d, c), "U": (d,), "gains": (P, m, c), "context_bias": (P, c), "b": (c,),
                   "basis_knots": (P,), "basis_means": (P,), "basis_spread": (P,)}
         for name, shape in expect.items():
             if arrays[name].shape != shape:
-                raise PeacError(f"array {name} has shape {arrays[name].shape}, the metadata says {shape}", path=target)
+                raise BadFile(f"array {name} has shape {arrays[name].shape}, the metadata says {shape}", path=target)
         if any(not 0 <= v < len(names) for v in basis.variables):
-            raise PeacError("basis refers to a context variable the model does not have", path=target)
+            raise BadFile("basis refers to a context variable the model does not have", path=target)
         model.modalities_, model.sensors_, model.layout_ = layout.as_list(), list(layout.sensors), layout
         model.n_classes_, model.n_features_in_, model.n_context_ = c, d, len(names)
         model.context_names_, model.basis_ = names, basis

@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from peac.errors import PeacError
 from ropa import NotFittedError, ROPA
 
 MODS = [("HOG", "color", 8), ("LBP", "color", 6), ("HOG-D", "depth", 5), ("GIST-D", "depth", 7)]
@@ -184,14 +183,15 @@ def test_save_load_roundtrip(fitted, tmp_path):
 
 
 def test_load_refuses_bad_files(tmp_path):
-    with pytest.raises(PeacError, match="no saved ROPA model"):
+    # ropa stands alone: its errors are ValueError / FileNotFoundError whose message starts with the file
+    with pytest.raises(FileNotFoundError, match="missing.npz: no saved ROPA model"):
         ROPA.load(tmp_path / "missing")
     bad = tmp_path / "bad.npz"
     bad.write_bytes(b"not a zip")
-    with pytest.raises(PeacError, match="bad.npz"):
+    with pytest.raises(ValueError, match="bad.npz: not a readable array file"):
         ROPA.load(bad)
     np.savez(tmp_path / "other.npz", W=np.zeros(3))
-    with pytest.raises(PeacError, match="missing"):
+    with pytest.raises(ValueError, match=r"other.npz: not a ROPA model \(missing"):
         ROPA.load(tmp_path / "other.npz")
 
 

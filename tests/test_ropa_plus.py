@@ -6,7 +6,6 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from peac.errors import PeacError
 from ropa import ROPA, GroupLayout, ROPAPlus
 from ropa.plus import ContextBasis, context_design, context_statistics, expanded_layout, fused_directions
 
@@ -110,10 +109,10 @@ def test_save_load_round_trip_and_same_bytes(tmp_path):
     np.testing.assert_array_equal(c.decision_function(X, E), a.decision_function(X, E))
     np.testing.assert_array_equal(c.sensor_importance(E[:5]), a.sensor_importance(E[:5]))
     ROPA(calibrate=False).fit(X, y, None, MODS).save(tmp_path / "ropa")
-    with pytest.raises(PeacError, match="not a ropa-plus-model"):
+    with pytest.raises(ValueError, match="ropa.npz: not a ropa-plus-model"):
         ROPAPlus.load(tmp_path / "ropa")
     (tmp_path / "junk.npz").write_bytes(b"junk")
-    with pytest.raises(PeacError):
+    with pytest.raises(ValueError, match="junk.npz: not a readable model"):
         ROPAPlus.load(tmp_path / "junk.npz")
 
 

@@ -28,6 +28,7 @@ import pandas as pd
 
 from peac.atomic import staged_folder, write_json, write_text
 from peac.errors import PeacError
+from peac.jsonable import jsonable
 from peac.report import metrics
 from peac.report.adaptation import AdaptationSection
 from peac.report.figures import redraw
@@ -180,7 +181,7 @@ def _evaluate_into(
         "fig6": fig6.to_dict("records") if fig6 is not None else None,
         "paper_table1": paper,
     }
-    write_json(out / RESULTS_FILE, _clean(results))
+    write_json(out / RESULTS_FILE, jsonable(results, digits=10))
     redraw(out)
     render_report(out)
     return EvalResult(report_dir=out, table=table, source=results["source"])
@@ -258,19 +259,3 @@ def _values(values, layout) -> list[float]:
     if isinstance(values, dict):
         return [float(values[m[0]]) for m in layout]
     return [float(v) for v in np.asarray(values).reshape(-1)]
-
-
-def _clean(obj):
-    """JSON-safe and stable: NaN -> null, numpy scalars -> Python, floats rounded to 10 digits."""
-    if isinstance(obj, dict):
-        return {str(k): _clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
-    if isinstance(obj, (np.bool_, bool)):
-        return bool(obj)
-    if isinstance(obj, (np.integer, int)):
-        return int(obj)
-    if isinstance(obj, (np.floating, float)):
-        f = float(obj)
-        return None if not np.isfinite(f) else round(f, 10)
-    return obj
