@@ -10,7 +10,7 @@ from peac.baselines.base import MethodData
 from peac.baselines.linear import ROPAMethod
 from peac.cache import FeatureSet
 from peac.experiment.data import subset
-from peac.experiment.sweep_ropa import ropa_cv_margins
+from ropa.cv import cv_margins
 
 LAYOUT = [("HOG", "color", 5), ("LBP", "color", 4), ("GIST", "color", 3),
           ("HOG-D", "depth", 4), ("LBP-D", "depth", 3), ("GIST-D", "depth", 2)]
@@ -31,7 +31,7 @@ def test_cv_margins_match_separate_fits(n):
     fs = feature_set(n, 1)
     fold_of_row = np.arange(n) % 3
     alphas, betas = [0.01, 0.5], [0.1, 2.0]
-    grid = ropa_cv_margins(fs.X, fs.y, fs.E, fold_of_row, LAYOUT, alphas, betas, tol=1e-10, max_iter=300)
+    grid = cv_margins(fs.X, fs.y, fs.E, fold_of_row, LAYOUT, alphas, betas, tol=1e-10, max_iter=300)
     assert sorted(grid) == [0, 1, 2]
     for f in range(3):
         train, valid = subset(fs, fold_of_row != f), subset(fs, fold_of_row == f)
@@ -45,7 +45,7 @@ def test_cv_margins_over_feature_scales_match_separate_fits():
     fs = feature_set(600, 2)
     fold_of_row = np.arange(600) % 3
     alphas, betas, scales = [0.1], [0.1, 1.0], [1.0, 0.1, 0.001]
-    grid = ropa_cv_margins(fs.X, fs.y, fs.E, fold_of_row, LAYOUT, alphas, betas, tol=1e-10, max_iter=300, scales=scales)
+    grid = cv_margins(fs.X, fs.y, fs.E, fold_of_row, LAYOUT, alphas, betas, tol=1e-10, max_iter=300, scales=scales)
     for f in range(3):
         train, valid = subset(fs, fold_of_row != f), subset(fs, fold_of_row == f)
         for beta in betas:

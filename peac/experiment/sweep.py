@@ -23,6 +23,9 @@ import numpy as np
 import pandas as pd
 
 from peac.atomic import write_json
+from peac.baselines.base import select_modalities
+from peac.baselines.linear import RuleFiveMethod
+from peac.baselines.registry import get_method
 from peac.errors import PeacError
 from peac.report import metrics
 from peac.report.figures import draw_sweep
@@ -33,6 +36,7 @@ from peac.experiment.data import MethodInputs, cached_instances, load_training_s
 from peac.experiment.evaluation import ROW_COLUMNS
 from peac.experiment.progress import progress_bar
 from peac.experiment.protocol import Protocol, make_split, method_params
+from ropa.cv import cv_margins
 
 
 @dataclass
@@ -87,7 +91,6 @@ def sweep(
     feature_config_path: str | Path | None = None,
     progress: bool = True,
 ) -> SweepResult:
-    from peac.baselines.registry import get_method
     protocol = Protocol.from_config(cfg)
     settings = sweep_settings(cfg)
     name, alphas, betas, n_folds = settings.method, settings.alphas, settings.betas, settings.folds
@@ -108,27 +111,18 @@ def sweep(
     fold_of_row[:] = [lookup[(int(s), int(i))] for s, i in inst_of_row]
     inputs = MethodInputs(cache_root=Path(cache_dir).parent)
 
-    fast = _shares_statistics(cls)
     points = [(a, b, k) for a in alphas for b in betas for k in scales]
     records = []
     with progress_bar(progress, f"sweep {name}", total=len(points) * len(folds)) as bar:
-        if fast:
-            bar.describe(f"sweep: {len(folds)} folds x ({len(alphas)} W + {len(betas) * len(scales)} V solves)")
-            margins = _ropa_margins(cls, {**cls.defaults, **base}, features, fold_of_row, alphas, betas, scales)
-        for f in range(len(folds)):
-            valid_part = subset(features, fold_of_row == f)
+        if shares_statistics(cls):
+            scored = _shared_statistics_scores(cls, {**cls.defaults, **base}, features, fold_of_row, len(folds),
+                                               (alphas, betas, scales), bar)
+        else:
+            scored = _refit_scores(cls, base, features, fold_of_row, len(folds), points, inputs, bar)
+        for f, (valid_part, fold_scores) in enumerate(scored):
             rows = valid_part.keys[ROW_COLUMNS].copy()
-            if not fast:
-                train_part = subset(features, fold_of_row != f)
-            for alpha, beta, k in points:
-                if fast:
-                    rows["score"] = margins[f][(alpha, beta, k)]
-                else:
-                    bar.describe(f"sweep fold {f + 1} alpha={alpha:g} beta={beta:g} feature_scale={k:g}")
-                    extra = {"feature_scale": k} if "feature_scale" in cls.defaults else {}
-                    method = cls(**{**base, "alpha": alpha, "beta": beta, **extra})
-                    method.fit(inputs(train_part, cls.consumes))
-                    rows["score"] = method.score(inputs(valid_part, cls.consumes))
+            for (alpha, beta, k), score in fold_scores:
+                rows["score"] = score
                 frames = metrics.frame_decisions(rows, protocol.iou_threshold)
                 for (s, i), g in frames.groupby(["scenario", "instance"], sort=True):
                     records.append({"alpha": alpha, "beta": beta, "feature_scale": k, "fold": f + 1,
@@ -174,18 +168,36 @@ def choose(grid: pd.DataFrame) -> dict[str, float]:
             "frame_accuracy": float(top["frame_accuracy"])}
 
 
-def _shares_statistics(cls) -> bool:
+def shares_statistics(cls) -> bool:
     """Whether ``cls`` is ROPA itself (rule (5) with calibration on its modality blocks), whose
-    grid can share one data pass per fold (``sweep_ropa``)."""
-    from peac.baselines.linear import RuleFiveMethod
-
+    grid can share one data pass per fold (``ropa.cv``)."""
     return issubclass(cls, RuleFiveMethod) and cls.calibrate and bool(cls.modalities) and cls.consumes == "features"
 
 
-def _ropa_margins(cls, params, features, fold_of_row, alphas, betas, scales):
-    from peac.baselines.base import select_modalities
-    from peac.experiment.sweep_ropa import ropa_cv_margins
-
+# Both paths yield, per fold, its validation rows and an iterator of (grid point, their scores).
+def _shared_statistics_scores(cls, params, features, fold_of_row, n_folds, grid, bar):
+    """ROPA's grid from the statistics shared by every grid point of a fold (``ropa.cv.cv_margins``)."""
+    alphas, betas, scales = grid
+    points = [(a, b, k) for a in alphas for b in betas for k in scales]
+    bar.describe(f"sweep: {n_folds} folds x ({len(alphas)} W + {len(betas) * len(scales)} V solves)")
     X, layout = select_modalities(features, cls.modalities)
-    return ropa_cv_margins(X, features.y, features.E, fold_of_row, [tuple(m) for m in layout], alphas, betas,
-                           tol=float(params["tol"]), max_iter=int(params["max_iter"]), scales=scales)
+    margins = cv_margins(X, features.y, features.E, fold_of_row, [tuple(m) for m in layout], alphas, betas,
+                         tol=float(params["tol"]), max_iter=int(params["max_iter"]), scales=scales)
+    for f in range(n_folds):
+        yield subset(features, fold_of_row == f), ((point, margins[f][point]) for point in points)
+
+
+def _refit_scores(cls, base, features, fold_of_row, n_folds, points, inputs, bar):
+    """Any other method: one fit on the other folds per fold and grid point."""
+    for f in range(n_folds):
+        valid_part = subset(features, fold_of_row == f)
+        yield valid_part, _refit_fold(cls, base, subset(features, fold_of_row != f), valid_part, f, points, inputs, bar)
+
+
+def _refit_fold(cls, base, train_part, valid_part, f, points, inputs, bar):
+    for alpha, beta, k in points:
+        bar.describe(f"sweep fold {f + 1} alpha={alpha:g} beta={beta:g} feature_scale={k:g}")
+        extra = {"feature_scale": k} if "feature_scale" in cls.defaults else {}
+        method = cls(**{**base, "alpha": alpha, "beta": beta, **extra})
+        method.fit(inputs(train_part, cls.consumes))
+        yield (alpha, beta, k), method.score(inputs(valid_part, cls.consumes))

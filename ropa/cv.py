@@ -1,4 +1,6 @@
-"""The alpha x beta x feature_scale grid of ROPA over cross-validation folds, with the data work shared.
+"""ROPA's cross-validation path: rule (5) margins of held-out folds over an alpha x beta x
+feature_scale grid, with the data work shared (beside the estimator, as a path solver sits
+beside its model).
 
 Objective (4) splits into a W part that depends on alpha only and a V part that depends
 on beta and the feature scale k only, and both are solved from statistics of the data
@@ -6,10 +8,10 @@ on beta and the feature scale k only, and both are solved from statistics of the
 enters only through G = pinv(k x): E^T G scales as 1 / k and ||G||^2 as 1 / k^2, so every
 k comes from the statistics at k = 1 (``solver.scale_context``). So per fold W is solved
 once per alpha and V once per (beta, k) (s x s systems), and every grid point is scored
-from those: |alphas| + |betas| |scales| solves instead of |alphas| |betas| |scales| fits. In the primal form (training rows >= d) the
-statistics are sums over rows: each fold's block is formed once, and a fold's training
-statistics are the total minus its own block, so X^T X costs one pass over the data for
-the whole sweep. The margins are those ``ROPA(alpha, beta).fit`` gives (a parity test
+from those: |alphas| + |betas| |scales| solves instead of |alphas| |betas| |scales| fits.
+In the primal form (training rows >= d) the statistics are sums over rows: each fold's
+block is formed once, and a fold's training statistics are the total minus its own block,
+so X^T X costs one pass over the data for the whole sweep. The margins are those ``ROPA(alpha, beta).fit`` gives (a parity test
 pins it).
 """
 
@@ -17,11 +19,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from ropa import solver
+from ropa.groups import GroupLayout
+from ropa.model import ROPA
+
 
 def _block_statistics(X, y, E, layout):
     """Additive statistics of some rows: X^T X, X^T Y, X^T 1, Y^T 1, n, E^T E, E^T G, ||G||^2."""
-    from ropa import solver
-
     Y, _ = solver.label_residuals(y, 2)
     ws, vs = solver.data_statistics(X, Y, E, layout, "primal", True)  # Y uncentred: X^T Y, made exact below
     return {"A": ws.A, "XtY": ws.XtR, "Xt1": np.asarray(X, dtype=np.float64).sum(axis=0), "ysum": Y.sum(axis=0),
@@ -30,8 +34,6 @@ def _block_statistics(X, y, E, layout):
 
 def _training_statistics(blocks: list[dict], skip: int):
     """W and V statistics of every block but ``skip``, with the label means b of those rows."""
-    from ropa import solver
-
     keep = [b for k, b in enumerate(blocks) if k != skip]
     tot = {key: sum(b[key] for b in keep) for key in keep[0]}
     b = tot["ysum"] / tot["n"]
@@ -42,14 +44,12 @@ def _training_statistics(blocks: list[dict], skip: int):
     return ws, vs, b
 
 
-def ropa_cv_margins(X, y, E, fold_of_row, modalities, alphas, betas, tol: float, max_iter: int, progress=None,
-                    scales=None):
+def cv_margins(X, y, E, fold_of_row, modalities, alphas, betas, tol: float, max_iter: int, progress=None,
+               scales=None):
     """fold -> {(alpha, beta): rule (5) margins (score_person - score_other) of that fold's rows},
-    each from a model trained on the other folds; with ``scales``, the keys are
-    (alpha, beta, feature_scale)."""
-    from ropa import GroupLayout, ROPA
-    from ropa import solver
-
+    each equal to what ``ROPA(alpha=alpha, beta=beta).fit`` on the other folds gives; with
+    ``scales``, the keys are (alpha, beta, feature_scale). ``progress(fold)`` is called as each
+    fold starts."""
     eps = float(ROPA().eps)
     X = np.asarray(X)
     y = np.asarray(y, dtype=np.int64)
