@@ -2,10 +2,17 @@
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 import pytest
 
-from ropa import NotFittedError, ROPA
+import ropa.model as model_module
+import ropa.plus as plus_module
+from ropa import NotFittedError, ROPA, ROPAPlus, kernels
+from ropa.kernels import block_dots, row_dots
+
+needs_numba = pytest.mark.skipif(kernels.compiled_kernel() is None, reason="numba (the `fast` extra) is not installed")
 
 MODS = [("HOG", "color", 8), ("LBP", "color", 6), ("HOG-D", "depth", 5), ("GIST-D", "depth", 7)]
 D = 26
@@ -197,8 +204,6 @@ def test_load_refuses_bad_files(tmp_path):
 
 @pytest.mark.parametrize("c,s", [(2, 1), (3, 1), (2, 3), (3, 3)])
 def test_batched_scoring_in_the_compiled_kernel_is_rule_5(monkeypatch, c, s):
-    import ropa.model as model_module
-
     X, y, E = data(n=123, c=c, s=s, seed=4)               # 123 rows: the last block of four is short
     m = ROPA(alpha=0.1, beta=0.1).fit(X, y, E, MODS)
     frames = np.repeat(E[:41], 3, axis=0)                  # runs of 3 rows with one context each
@@ -211,9 +216,8 @@ def test_batched_scoring_in_the_compiled_kernel_is_rule_5(monkeypatch, c, s):
     np.testing.assert_allclose(plain.decision_function(X), X @ plain.W_ + plain.b_, rtol=1e-10, atol=1e-10)
 
 
+@needs_numba
 def test_kernel_scores_a_row_the_same_wherever_it_falls():
-    from ropa.kernels import row_dots
-
     rng = np.random.default_rng(0)
     X = rng.random((37, 301), dtype=np.float32)
     M = rng.standard_normal((301, 3)).astype(np.float32)
@@ -223,6 +227,47 @@ def test_kernel_scores_a_row_the_same_wherever_it_falls():
     for a, b in [(0, 1), (5, 14), (30, 37)]:
         assert np.array_equal(row_dots(X[a:b], M), full[a:b])
     assert row_dots(X[:0], M).shape == (0, 3)
+
+
+@pytest.fixture
+def without_numba(monkeypatch):
+    """numba as if not installed: importing it fails, and the kernel is looked for again."""
+    monkeypatch.setitem(sys.modules, "numba", None)
+    monkeypatch.setattr(kernels, "_kernel", None)
+
+
+def test_without_numba_batched_scoring_is_numpys_product(without_numba, monkeypatch):
+    assert kernels.compiled_kernel() is None
+    rng = np.random.default_rng(3)
+    X = rng.random((37, 29), dtype=np.float32)
+    M = rng.standard_normal((29, 3))
+    assert np.array_equal(row_dots(X, M), X @ M.astype(np.float32))
+    a, u = rng.standard_normal(29), rng.standard_normal(29)
+    t, S = block_dots(X, a, u, np.array([0, 10, 21]), 3)
+    np.testing.assert_allclose(t, X.astype(np.float64) @ a, rtol=1e-5, atol=1e-5)
+    for j, (lo, hi) in enumerate([(0, 10), (10, 21), (21, 29)]):
+        np.testing.assert_allclose(S[:, j], X[:, lo:hi].astype(np.float64) @ u[lo:hi], rtol=1e-5, atol=1e-5)
+    # the models take the fallback at the batch size that would use the kernel, and still score rule (5)
+    X, y, E = data(n=123, c=2, s=2, seed=4)
+    m = ROPA(alpha=0.1, beta=0.1).fit(X, y, E, MODS)
+    monkeypatch.setattr(model_module, "FUSED_ROWS", 1)
+    np.testing.assert_allclose(m.decision_function(X, E), rule5(m, X, E), rtol=1e-10, atol=1e-10)
+    names = ["lux", "other"]
+    plus = ROPAPlus(gamma=0.2).fit(X, y, E, MODS, names)
+    small = plus.decision_function(X, E)
+    monkeypatch.setattr(plus_module, "FUSED_ROWS", 1)
+    np.testing.assert_allclose(plus.decision_function(X, E), small, rtol=1e-10, atol=1e-10)
+
+
+@needs_numba
+def test_kernel_and_numpy_paths_agree_to_rounding():
+    rng = np.random.default_rng(5)
+    X = rng.random((4100, 300), dtype=np.float32)
+    M = rng.standard_normal((300, 4))
+    np.testing.assert_allclose(row_dots(X, M), row_dots(X, M, compiled=False), rtol=1e-5, atol=1e-4)
+    starts = np.array([0, 100, 250])
+    for got, numpy_path in zip(block_dots(X, M[:, 0], M[:, 1], starts, 3), block_dots(X, M[:, 0], M[:, 1], starts, 3, compiled=False)):
+        np.testing.assert_allclose(got, numpy_path, rtol=1e-5, atol=1e-4)
 
 
 def test_frames_sharing_a_context_are_rule_5_with_three_classes():
