@@ -8,7 +8,9 @@ Figures (each printed with the ratio it is held to):
   without calibration, and single-modality fits (1,952 x 1,386 and x 756, primal);
 - against CVXPY (n = 2,000, d = 300): >= 100x faster, same objective;
 - one frame's 32 proposals <= 0.2 ms on one core; batched scoring >= 1e6 proposals/s,
-  printed next to the memory floor (one matrix-vector pass over the same float32 rows).
+  printed next to the memory floor (one matrix-vector pass over the same float32 rows);
+- rule (5)'s batched product in the compiled kernel (numba, the ``fast`` extra) against
+  numpy's X @ M (the path without numba), rows/s each.
 Times are medians of repeats, wall clock with the CPU time beside it (on a shared machine
 the wall clock includes waiting for a core). Sizes can be reduced with
 PEAC_BENCH_ROPA_ROWS (rows of the training problem) for a quick look; the held ratios
@@ -23,76 +25,27 @@ import time
 
 import numpy as np
 
-from ropa import ROPA
+from benchmarks.ropa_common import PROPOSALS, WIDTHS, bench_scoring, features, line, median_time, median_times
+from ropa import ROPA, solver
+from ropa.kernels import compiled_kernel, row_dots
 from ropa.solver import gram
-
-WIDTHS = [("HOG", "color", 756), ("LBP", "color", 1386), ("GIST", "color", 512),
-          ("HOG-D", "depth", 756), ("LBP-D", "depth", 1386), ("GIST-D", "depth", 512)]
-PROPOSALS = 32
-
-
-def features(n_rows: int, modalities=WIDTHS, seed: int = 0):
-    """Nonnegative, per-modality L2-normalized random blocks with some label signal.
-
-    About 1 in 8 proposals is a person; the person class shifts a random subset of each
-    block's columns; lux (one value per frame of 32 proposals) scales the color blocks,
-    as darkness does. Built in float32 in place, in row chunks.
-    """
-    rng = np.random.default_rng(seed)
-    d = sum(w for _, _, w in modalities)
-    X = rng.random((n_rows, d), dtype=np.float32)
-    y = (rng.random(n_rows) < 0.125).astype(np.int64)
-    y[:2] = [0, 1]
-    lux = rng.random((n_rows + PROPOSALS - 1) // PROPOSALS)
-    E = np.repeat(lux, PROPOSALS)[:n_rows, None]
-    start = 0
-    for name, sensor, w in modalities:
-        block = X[:, start:start + w]
-        signal = (rng.random(w) < 0.2).astype(np.float32) * 0.6
-        for a in range(0, n_rows, 16384):
-            sub = block[a:a + 16384]
-            sub += y[a:a + 16384, None].astype(np.float32) * signal
-            if sensor == "color":
-                sub *= (0.3 + 0.7 * E[a:a + 16384]).astype(np.float32)
-            sub /= np.linalg.norm(sub, axis=1, keepdims=True)
-        start += w
-    return X, y, E
-
-
-def _median_time(fn, repeats: int) -> float:
-    return _median_times(fn, repeats)[0]
-
-
-def _median_times(fn, repeats: int) -> tuple[float, float]:
-    """Median wall-clock and median CPU seconds of ``repeats`` calls."""
-    wall, cpu = [], []
-    for _ in range(repeats):
-        t, c = time.perf_counter(), time.process_time()
-        fn()
-        wall.append(time.perf_counter() - t)
-        cpu.append(time.process_time() - c)
-    return statistics.median(wall), statistics.median(cpu)
-
-
-def _line(label: str, value: str, held: str, ok: bool) -> None:
-    print(f"  {label:<44} {value:>22}   {held:<26} {'ok' if ok else 'MISSED'}", flush=True)
 
 
 def bench_training(n_rows: int) -> dict:
     X, y, E = features(n_rows)
-    t_gram = [_median_time(lambda: gram(X), 1)]
+    t_gram = [median_time(lambda: gram(X), 1)]
     start, start_cpu = time.perf_counter(), time.process_time()
     model = ROPA(alpha=0.1, beta=0.1, tol=1e-8, max_iter=500).fit(X, y, E, modalities=WIDTHS)
     t_fit, t_fit_cpu = time.perf_counter() - start, time.process_time() - start_cpu
-    t_gram.append(_median_time(lambda: gram(X), 1))
+    t_gram.append(median_time(lambda: gram(X), 1))
     g = statistics.median(t_gram)
     info = model.solver_info_
     print(f"  training problem: n = {n_rows:,}, d = {X.shape[1]:,}, float32 X; {info['form']} form, "
           f"W {model.n_iter_W_} iterations ({info['n_factorizations']} Cholesky, {info['n_cg_iterations']} CG steps), "
           f"V {model.n_iter_V_} iterations; data pass {model.fit_time_['statistics_s']:.1f} s, "
           f"W iterations {model.fit_time_['W_s']:.1f} s; fit CPU time {t_fit_cpu:.1f} s", flush=True)
-    _line("X^T X once, float64 (median of 2)", f"{g:.1f} s", "reference", True)
-    _line("fit to tol=1e-8", f"{t_fit:.1f} s = {t_fit / g:.2f}x", "<= 3x X^T X", t_fit <= 3 * g)
+    line("X^T X once, float64 (median of 2)", f"{g:.1f} s", "reference", True)
+    line("fit to tol=1e-8", f"{t_fit:.1f} s = {t_fit / g:.2f}x", "<= 3x X^T X", t_fit <= 3 * g)
     return {"model": model, "X": X, "E": E}
 
 
@@ -110,19 +63,17 @@ def bench_everyday_fits(repeats: int = 7) -> None:
     print(f"  everyday fits (n = {len(X):,}, float32 X, tol=1e-8); median of {repeats}, CPU time beside", flush=True)
     for label, mods, Xm, kw in cases:
         model = ROPA(**kw)
-        g_wall, g_cpu = _median_times(lambda: gram(Xm), repeats)
-        f_wall, f_cpu = _median_times(lambda: model.fit(Xm, y, E, modalities=mods), repeats)
+        g_wall, g_cpu = median_times(lambda: gram(Xm), repeats)
+        f_wall, f_cpu = median_times(lambda: model.fit(Xm, y, E, modalities=mods), repeats)
         info = model.solver_info_
         print(f"    {label}: d = {Xm.shape[1]:,}, {info['form']} form, W {model.n_iter_W_} iterations "
               f"({info['n_factorizations']} Cholesky, {info['n_cg_iterations']} CG steps); fit {f_wall:.2f} s "
               f"(CPU {f_cpu:.2f} s), X^T X {g_wall:.2f} s (CPU {g_cpu:.2f} s)", flush=True)
-        _line(f"{label}", f"{f_wall:.2f} s = {f_wall / g_wall:.2f}x", "<= 3x X^T X", f_wall <= 3 * g_wall)
+        line(f"{label}", f"{f_wall:.2f} s = {f_wall / g_wall:.2f}x", "<= 3x X^T X", f_wall <= 3 * g_wall)
 
 
 def bench_cvxpy(repeats: int = 3) -> None:
     import cvxpy as cp
-
-    from ropa import solver
 
     mods = [("HOG", "color", 60), ("LBP", "color", 80), ("GIST", "color", 40),
             ("HOG-D", "depth", 50), ("LBP-D", "depth", 40), ("GIST-D", "depth", 30)]
@@ -130,7 +81,7 @@ def bench_cvxpy(repeats: int = 3) -> None:
     X = X.astype(np.float64)
     alpha = beta = 0.1
     model = ROPA(alpha=alpha, beta=beta)
-    t_ropa = _median_time(lambda: model.fit(X, y, E, modalities=mods), repeats)
+    t_ropa = median_time(lambda: model.fit(X, y, E, modalities=mods), repeats)
 
     layout = model.layout_
     Y, b = solver.label_residuals(y, 2)
@@ -155,39 +106,33 @@ def bench_cvxpy(repeats: int = 3) -> None:
     rel = abs(model.objective_[-1] - ref) / abs(ref)
     print(f"  n = 2,000, d = 300: ROPA {t_ropa * 1e3:.1f} ms (median of {repeats}), CVXPY (default solver) "
           f"{t_cvx:.1f} s; objective {model.objective_[-1]:.9g} vs {ref:.9g}", flush=True)
-    _line("speed-up over CVXPY", f"{t_cvx / t_ropa:.0f}x", ">= 100x", t_cvx / t_ropa >= 100)
-    _line("objective, relative difference", f"{rel:.1e}", "<= 1e-6", rel <= 1e-6)
+    line("speed-up over CVXPY", f"{t_cvx / t_ropa:.0f}x", ">= 100x", t_cvx / t_ropa >= 100)
+    line("objective, relative difference", f"{rel:.1e}", "<= 1e-6", rel <= 1e-6)
 
 
 def bench_inference(model, X, E, repeats: int = 9) -> None:
-    from threadpoolctl import threadpool_limits
+    bench_scoring(model, X, E, model.W_[:, 1], repeats, floor_ratio=1.5)
 
-    frame = np.ascontiguousarray(X[:PROPOSALS])
-    frame_e = E[:PROPOSALS]
-    model.decision_function(frame, frame_e)
 
-    def one_frame_batch(k=200):
-        for _ in range(k):
-            model.decision_function(frame, frame_e)
-
-    with threadpool_limits(1):
-        per_frame, per_frame_cpu = (t / 200 for t in _median_times(one_frame_batch, repeats))
-    _line("one frame, 32 proposals (1 thread)", f"{per_frame * 1e3:.3f} ms (CPU {per_frame_cpu * 1e3:.3f})",
-          "<= 0.2 ms", per_frame <= 2e-4)
+def bench_kernel(model, X, repeats: int = 9) -> None:
+    """Rule (5)'s product over a batch (X against [w, V_1 * w], the columns ROPA scores with):
+    the compiled kernel (numba, the ``fast`` extra) against numpy's X @ M, the path without it."""
     n = min(len(X), 65536)
-    batch, batch_e = X[:n], E[:n]
-    w = model.W_[:, 1].astype(batch.dtype)
-    out = np.empty(n, dtype=batch.dtype)
-    model.decision_function(batch, batch_e)
-    t, t_cpu = _median_times(lambda: model.decision_function(batch, batch_e), repeats)
-    # the memory floor: one matrix-vector pass over the same rows, nothing else
-    floor, _ = _median_times(lambda: np.matmul(batch, w, out=out), repeats)
-    rate = n / t
-    print(f"  batched: {n:,} proposals of {X.shape[1]:,} {batch.dtype} features ({batch.nbytes / 1e9:.2f} GB), "
-          f"context per frame of 32; median of {repeats}: {t * 1e3:.0f} ms (CPU {t_cpu * 1e3:.0f} ms); "
-          f"one pass X @ w alone: {n / floor / 1e6:.2f} M rows/s ({batch.nbytes / floor / 1e9:.1f} GB/s)", flush=True)
-    _line("batched scoring", f"{rate / 1e6:.2f} M proposals/s", ">= 1 M/s", rate >= 1e6)
-    _line("batched scoring / one pass X @ w alone", f"{t / floor:.2f}x", "<= 1.5x (memory floor)", t <= 1.5 * floor)
+    batch = np.ascontiguousarray(X[:n])
+    w = model.W_[:, 1] - model.W_[:, 0]
+    M = np.column_stack([w] + [model.V_[p] * w for p in range(model.V_.shape[0])])
+    t_numpy, _ = median_times(lambda: row_dots(batch, M, compiled=False), repeats)
+    if compiled_kernel() is None:
+        print(f"  rule (5) product, {n:,} x {M.shape[0]:,} against {M.shape[1]} columns: numpy X @ M "
+              f"{n / t_numpy / 1e6:.2f} M rows/s; numba is not installed (the `fast` extra), so no kernel", flush=True)
+        return
+    row_dots(batch, M)  # compiled before it is timed
+    t_kernel, _ = median_times(lambda: row_dots(batch, M), repeats)
+    gap = float(np.max(np.abs(row_dots(batch, M) - row_dots(batch, M, compiled=False))))
+    print(f"  rule (5) product, {n:,} x {M.shape[0]:,} against {M.shape[1]} columns, median of {repeats}: "
+          f"compiled kernel {n / t_kernel / 1e6:.2f} M rows/s, numpy X @ M {n / t_numpy / 1e6:.2f} M rows/s; "
+          f"largest difference {gap:.1e} (float32 rounding)", flush=True)
+    line("compiled kernel / numpy X @ M (rows/s)", f"{t_numpy / t_kernel:.2f}x", ">= 1x", t_kernel <= t_numpy)
 
 
 def run() -> None:
@@ -197,6 +142,7 @@ def run() -> None:
     bench_everyday_fits()
     bench_cvxpy()
     bench_inference(trained["model"], trained["X"], trained["E"])
+    bench_kernel(trained["model"], trained["X"])
 
 
 if __name__ == "__main__":

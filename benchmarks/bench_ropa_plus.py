@@ -18,7 +18,7 @@ import time
 
 import numpy as np
 
-from benchmarks.bench_ropa import PROPOSALS, WIDTHS, _line, _median_times, features
+from benchmarks.ropa_common import PROPOSALS, WIDTHS, bench_scoring, features, line
 from ropa import ROPA, ROPAPlus
 
 CONTEXT = ["lux_norm", "depth_valid", "grey_mean", "grey_std", "saturated"]
@@ -46,37 +46,13 @@ def bench_training(n_rows: int, repeats: int = 2) -> dict:
           f"{plus.basis_.size} basis functions; ROPA+ {plus.n_iter_} iterations, "
           f"{plus.solver_info_.get('n_factorizations')} Cholesky; ROPA {', '.join(f'{v:.1f}' for v in ropa_s)} s, "
           f"ROPA+ {', '.join(f'{v:.1f}' for v in plus_s)} s (alternating)", flush=True)
-    _line("ROPA fit (median)", f"{r:.1f} s", "reference", True)
-    _line("ROPA+ fit (median)", f"{p:.1f} s = {p / r:.2f}x", "<= 3x ROPA", p <= 3 * r)
+    line("ROPA fit (median)", f"{r:.1f} s", "reference", True)
+    line("ROPA+ fit (median)", f"{p:.1f} s = {p / r:.2f}x", "<= 3x ROPA", p <= 3 * r)
     return {"model": plus, "X": X, "E": C}
 
 
 def bench_inference(model, X, E, repeats: int = 9) -> None:
-    from threadpoolctl import threadpool_limits
-
-    frame, frame_e = np.ascontiguousarray(X[:PROPOSALS]), E[:PROPOSALS]
-    model.decision_function(frame, frame_e)
-
-    def one_frame_batch(k=200):
-        for _ in range(k):
-            model.decision_function(frame, frame_e)
-
-    with threadpool_limits(1):
-        per_frame, per_frame_cpu = (t / 200 for t in _median_times(one_frame_batch, repeats))
-    _line("one frame, 32 proposals (1 thread)", f"{per_frame * 1e3:.3f} ms (CPU {per_frame_cpu * 1e3:.3f})",
-          "<= 0.2 ms", per_frame <= 2e-4)
-    n = min(len(X), 65536)
-    batch, batch_e = X[:n], E[:n]
-    w = model.W0_[:, 1].astype(batch.dtype)
-    out = np.empty(n, dtype=batch.dtype)
-    model.decision_function(batch, batch_e)
-    t, t_cpu = _median_times(lambda: model.decision_function(batch, batch_e), repeats)
-    floor, _ = _median_times(lambda: np.matmul(batch, w, out=out), repeats)
-    print(f"  batched: {n:,} proposals of {X.shape[1]:,} {batch.dtype} features ({batch.nbytes / 1e9:.2f} GB); "
-          f"median of {repeats}: {t * 1e3:.0f} ms (CPU {t_cpu * 1e3:.0f} ms); one pass X @ w alone: "
-          f"{n / floor / 1e6:.2f} M rows/s", flush=True)
-    _line("batched scoring", f"{n / t / 1e6:.2f} M proposals/s", ">= 1 M/s", n / t >= 1e6)
-    _line("batched scoring / one pass X @ w alone", f"{t / floor:.2f}x", "(memory floor)", True)
+    bench_scoring(model, X, E, model.W0_[:, 1], repeats)
 
 
 def run() -> None:
