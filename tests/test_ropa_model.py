@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import sys
 
 import numpy as np
@@ -12,7 +13,7 @@ import ropa.plus as plus_module
 from ropa import NotFittedError, ROPA, ROPAPlus, kernels
 from ropa.kernels import block_dots, row_dots
 
-needs_numba = pytest.mark.skipif(kernels.compiled_kernel() is None, reason="numba (the `fast` extra) is not installed")
+needs_numba = pytest.mark.skipif(importlib.util.find_spec("numba") is None, reason="numba (the `fast` extra) is not installed")
 
 MODS = [("HOG", "color", 8), ("LBP", "color", 6), ("HOG-D", "depth", 5), ("GIST-D", "depth", 7)]
 D = 26

@@ -14,6 +14,11 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from peac.experiment.sweep import assign_folds
+from peac.report import metrics
+from ropa import GroupLayout, ROPAPlus, solver
+from ropa.plus import context_problem
+
 
 def _rows_of(instances) -> dict:
     """(scenario, instance) -> its rows, a slice when they are contiguous."""
@@ -27,8 +32,6 @@ def _rows_of(instances) -> dict:
 
 
 def _block(X, Y, rows, layout):
-    from ropa import solver
-
     Xb = X[rows]
     ws, _ = solver.data_statistics(Xb, Y[rows], None, layout, "primal", False)
     return {"A": ws.A, "XtY": ws.XtR, "Xt1": np.asarray(Xb, dtype=np.float64).sum(axis=0),
@@ -39,8 +42,6 @@ def frame_accuracy(keys: pd.DataFrame, margin: np.ndarray) -> pd.Series:
     """Per instance, the share of frames decided right from proposal margins, the labels being
     the truth (a frame is right when its best proposal is labelled a person and scores > 0,
     or, without a person, when no proposal scores > 0)."""
-    from peac.report import metrics
-
     rows = keys[["scenario", "instance", "frame", "proposal", "timestamp_s", "lux_norm", "has_person"]].copy()
     rows["iou"] = keys["label"].to_numpy(np.float64)
     rows["score"] = margin
@@ -51,10 +52,6 @@ def frame_accuracy(keys: pd.DataFrame, margin: np.ndarray) -> pd.Series:
 def cross_validate_plus(X, y, E, modalities, context_names, keys, instances, alphas, gammas, folds: int,
                         tol: float, max_iter: int) -> list[dict]:
     """One record per (alpha, gamma): mean, std and count of the per-instance frame accuracies."""
-    from peac.experiment.sweep import assign_folds
-    from ropa import GroupLayout, ROPAPlus, solver
-    from ropa.plus import context_problem
-
     y = np.asarray(y, dtype=np.int64)
     E = np.asarray(E, dtype=np.float64)
     layout = GroupLayout.from_modalities(modalities, X.shape[1])
@@ -92,6 +89,4 @@ def cross_validate_plus(X, y, E, modalities, context_names, keys, instances, alp
 
 
 def fit_plus(X, y, E, modalities, context_names, alpha: float, gamma: float, tol: float, max_iter: int):
-    from ropa import ROPAPlus
-
     return ROPAPlus(alpha=alpha, gamma=gamma, tol=tol, max_iter=max_iter).fit(X, y, E, modalities, context_names)
