@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import sys
 
 import numpy as np
@@ -13,7 +12,12 @@ import ropa.plus as plus_module
 from ropa import NotFittedError, ROPA, ROPAPlus, kernels
 from ropa.kernels import block_dots, row_dots
 
-needs_numba = pytest.mark.skipif(importlib.util.find_spec("numba") is None, reason="numba (the `fast` extra) is not installed")
+try:
+    import numba  # noqa: F401  (optional: the `fast` extra)
+    HAVE_NUMBA = True
+except ImportError:
+    HAVE_NUMBA = False
+needs_numba = pytest.mark.skipif(not HAVE_NUMBA, reason="numba (the `fast` extra) is not installed")
 
 MODS = [("HOG", "color", 8), ("LBP", "color", 6), ("HOG-D", "depth", 5), ("GIST-D", "depth", 7)]
 D = 26
