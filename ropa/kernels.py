@@ -12,8 +12,7 @@ modality block).
 numba is optional (``pip install "peac[fast]"``); it compiles the kernel on first use
 (cached on disk). Without it the same products are numpy's (``X @ M``): the same values
 up to rounding in the last bits of the float32 sums (the kernel adds in another order
-and, under ``fastmath``, reassociates), so scores differ in their last bits, not in any
-reported decision of the mini reference (docs/ropa.md). The numba pool is not safe to
+and, under ``fastmath``, reassociates; docs/ropa.md). The numba pool is not safe to
 enter from two Python threads at once under every threading layer, so calls are serialized.
 """
 
