@@ -36,6 +36,7 @@ from peac.atomic import atomic_open, atomic_path, read_json, staged_folder, writ
 from peac.baselines.registry import load_method
 from peac.cache import load_features
 from peac.errors import PeacError
+from peac.jsonable import jsonable
 from peac.report import metrics
 from peac.report.adaptation import REFERENCE, Adaptation, frame_weights, sensor_rows, summarize_adaptation, write_adaptation
 from peac.report.figures import redraw
@@ -108,11 +109,11 @@ class Scores:
                 _write_parquet(folder / f"{name}.parquet", frame)
             else:
                 (folder / f"{name}.parquet").unlink(missing_ok=True)
-        write_json(folder / "scores.json", _clean({
+        write_json(folder / "scores.json", jsonable({
             "format": SCORES_FORMAT, "run_dir": str(self.run_dir), "info": self.info, "cfg": self.cfg,
             "methods": list(self.scores.columns), "adaptive": adaptive, "display_names": self.display_names,
             "modality_weights": self.modality_weights,
-        }))
+        }, digits=10))
         return folder
 
     @classmethod
@@ -325,7 +326,7 @@ def write_report(summary: Summary, out: str | Path) -> Path:
             write_csv(stage / FIG6_CONTEXT_CSV, summary.context_map)
         else:
             (stage / FIG6_CONTEXT_CSV).unlink(missing_ok=True)
-        write_json(stage / RESULTS_FILE, _clean(summary.results))
+        write_json(stage / RESULTS_FILE, jsonable(summary.results, digits=10))
         redraw(stage)
         render_report(stage)
     return Path(out)
@@ -416,19 +417,3 @@ def _values(values, layout) -> list[float]:
     if isinstance(values, dict):
         return [float(values[m[0]]) for m in layout]
     return [float(v) for v in np.asarray(values).reshape(-1)]
-
-
-def _clean(obj):
-    """JSON-safe and stable: NaN -> null, numpy scalars -> Python, floats rounded to 10 digits."""
-    if isinstance(obj, dict):
-        return {str(k): _clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
-    if isinstance(obj, (np.bool_, bool)):
-        return bool(obj)
-    if isinstance(obj, (np.integer, int)):
-        return int(obj)
-    if isinstance(obj, (np.floating, float)):
-        f = float(obj)
-        return None if not np.isfinite(f) else round(f, 10)
-    return obj
