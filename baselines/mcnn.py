@@ -30,12 +30,12 @@ from contextlib import contextmanager
 
 import cv2
 import numpy as np
-from tqdm import tqdm
 
 from peac.baselines.base import ARRAYS_FILE, Method, MethodData, check_arrays
 from peac.errors import PeacError
 from peac.baselines.registry import register
 from peac.crops import read_crops
+from peac.progress import track
 
 SCORE_CHUNK = 4096  # rows whose crops are held in memory at once when scoring
 
@@ -215,7 +215,7 @@ class MCNNMethod(Method):
             def train(module, forward, inputs, epochs, stage):
                 opt = torch.optim.Adam(module.parameters(), lr=float(p["lr"]), weight_decay=float(p["weight_decay"]))
                 losses, val_losses, best = [], [], (float("inf"), -1, None)
-                for epoch in tqdm(range(int(epochs)), desc=f"mCNN {stage}", unit="epoch", leave=False):
+                for epoch in track(range(int(epochs)), f"mCNN {stage}", unit="epochs"):
                     module.train()
                     order = tr[torch.randperm(len(tr), generator=gen)]
                     total = 0.0
@@ -267,7 +267,7 @@ class MCNNMethod(Method):
         n = len(data.features.y)
         out = np.empty(n)
         with _deterministic(self._threads()) as torch, torch.no_grad():
-            for s in tqdm(range(0, n, SCORE_CHUNK), desc="mCNN scoring", unit="chunk", leave=False):
+            for s in track(range(0, n, SCORE_CHUNK), "mCNN scoring", unit="chunks"):
                 rows = np.arange(s, min(s + SCORE_CHUNK, n))
                 c_np, d_np = self._inputs(data, rows, progress=False)
                 logp = torch.log_softmax(self.net_(torch.from_numpy(c_np), torch.from_numpy(d_np)), dim=1)

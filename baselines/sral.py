@@ -23,10 +23,10 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.linalg
-from tqdm import tqdm
 
 from peac.baselines.base import ARRAYS_FILE, Method, MethodData, check_arrays, select_modalities
 from peac.baselines.registry import register
+from peac.progress import track
 
 EPS = 1e-10       # norm floor, so a group driven to zero does not divide by zero
 CHUNK = 8192      # rows per float64 chunk when forming X^T X
@@ -100,7 +100,7 @@ def solve_sral(X, y, blocks, lam_m=0.1, lam_21=0.1, max_iter=50, tol=1e-8, n_cla
     system.since_factor = REFRESH_AFTER + 1  # the ridge's factor preconditions the reweighted steps poorly
     W = full(U, dg)
     objective = [system.loss(W, T, tt) + penalty(W, blocks, lam_m, lam_21)]
-    for _ in tqdm(range(max_iter), desc="SRAL reweighting", unit="step", leave=False, disable=system.size <= DIRECT_MAX_SIZE):
+    for _ in track(range(max_iter), "SRAL reweighting", enabled=system.size > DIRECT_MAX_SIZE, unit="steps"):
         dg = reweight_diagonal(W, blocks, lam_m, lam_21)
         U = system.step(dg, rhs, U)
         W = full(U, dg)

@@ -15,6 +15,7 @@ from rich.console import Console
 
 from peac import __version__
 from peac.errors import INTERRUPTED, PeacError
+from peac.progress import set_quiet
 
 app = typer.Typer(
     name="peac",
@@ -24,6 +25,8 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
     rich_markup_mode=None,
 )
+
+
 def _width(stream) -> int | None:
     """The terminal's width, or a wide page for piped output (logs, files, tests)."""
     # Off a terminal rich assumes 80 columns and squeezes tables into ellipses.
@@ -78,5 +81,7 @@ def _version(value: bool):
 @app.callback()
 def _root(
     version: bool = typer.Option(False, "--version", callback=_version, is_eager=True, help="Print the version and exit."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="Draw no progress bars (they show only on a terminal anyway)."),
 ):
     """Benchmark toolkit for robot perceptual adaptation (ROPA) on the PEAC dataset."""
+    set_quiet(quiet)

@@ -19,11 +19,14 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from rich import box
+from rich.table import Table
 
 from peac.dataset import read_dataset_info
 from peac.errors import PeacError
 from peac.index import read_boxes_table, read_lux_table
 from peac.layout import Layout
+from peac.progress import track
 from peac.validate import (  # noqa: F401  (ImageInfo, png_info: part of this module's interface)
     ImageInfo,
     ImageProblem,
@@ -249,25 +252,14 @@ def check_dataset(
 def _run(root, jobs, layout, full, progress, workers, camera) -> list[InstanceCheck]:
     # Reading headers is I/O and zlib work, both of which release the GIL: threads suffice.
     workers = workers or min(8, (os.cpu_count() or 1) * 2)
-    from tqdm import tqdm
-
     with ThreadPoolExecutor(max_workers=workers) as pool:
         futures = [pool.submit(check_instance, root, s, i, layout, full, camera) for s, i in jobs]
-        # disable=None: a bar on a terminal, nothing in logs and pipes
-        bar = tqdm(total=len(futures), desc="checking instances", unit="instance", disable=None if progress else True, leave=False)
-        out = []
-        for fut in futures:  # in job order, so the report is the same on every run
-            out.append(fut.result())
-            bar.update()
-        bar.close()
-    return out
+        # in job order, so the report is the same on every run
+        return [fut.result() for fut in track(futures, "checking instances", enabled=progress, unit="instances")]
 
 
 def summary_table(report: CheckReport):
     """The per-scenario summary as a rich Table."""
-    from rich import box
-    from rich.table import Table
-
     mode = "full decode" if report.full else "quick: headers and file ends"
     table = Table(title=f"{report.root} ({mode})", title_justify="left", box=box.SIMPLE_HEAD, pad_edge=False, padding=(0, 1), collapse_padding=True)
     table.add_column("scen-\nario", justify="right", no_wrap=True)

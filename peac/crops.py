@@ -14,10 +14,10 @@ from typing import Iterator
 import cv2
 import numpy as np
 import pandas as pd
-from tqdm import tqdm
 
 from peac.errors import PeacError
 from peac.index import read_color, read_depth
+from peac.progress import track
 
 FRAME_KEYS = ["scenario", "instance", "frame"]
 
@@ -87,7 +87,7 @@ def read_crops(
     w, h = size
     col = np.zeros((n, h, w, 3), np.uint8) if color else None
     dep = np.zeros((n, h, w), np.uint16) if depth else None
-    for fr in tqdm(frames_of(sub, index, root), desc="reading crops", unit="frame", disable=not progress, leave=False):
+    for fr in track(frames_of(sub, index, root), "reading crops", enabled=progress, unit="frames"):
         if color:
             img = read_color(fr.color_path)
             for r, box in zip(fr.rows, fr.boxes):
@@ -101,5 +101,5 @@ def read_crops(
 
 def iter_frames(keys: pd.DataFrame, index: pd.DataFrame, progress: bool = True, desc: str = "frames", root=None) -> Iterator[tuple[FrameRows, np.ndarray]]:
     """Each frame's rows and its color image (BGR), one frame at a time."""
-    for fr in tqdm(frames_of(keys, index, root), desc=desc, unit="frame", disable=not progress, leave=False):
+    for fr in track(frames_of(keys, index, root), desc, enabled=progress, unit="frames"):
         yield fr, read_color(fr.color_path)

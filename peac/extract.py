@@ -14,6 +14,7 @@ from __future__ import annotations
 import concurrent.futures as cf
 import contextlib
 import hashlib
+import json
 import multiprocessing as mp
 import os
 import queue as queue_mod
@@ -21,13 +22,12 @@ import time
 import uuid
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Any, Callable
 
 import cv2
 import numpy as np
 import pandas as pd
 from threadpoolctl import threadpool_limits
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
 from peac import proposals
 from peac.atomic import atomic_path
@@ -48,6 +48,7 @@ from peac.cache import (
 from peac.check import check_instance
 from peac.dataset import Camera, read_dataset_info
 from peac.errors import PeacError
+from peac.features import FeatureExtractor
 from peac.index import instance_index, read_color, read_depth
 from peac.layout import Layout
 from peac.lifeline import die_with_parent
@@ -55,7 +56,8 @@ from peac.lock import exclusive
 from peac.boxes import box_iou
 from peac.context import proposal_context
 from peac.proposals import ProposalGenerator, proposal_recall
-from peac.scheduler import check_scheduler_address
+from peac.progress import progress_bar
+from peac.scheduler import check_scheduler_address, import_distributed
 
 ExtractorFactory = Callable[[dict], Any]
 
@@ -163,8 +165,6 @@ def source_fingerprints(root: Path, inst_dir: Path, index: pd.DataFrame, layout:
 
 
 def _default_factory(descriptors: dict):
-    from peac.features import FeatureExtractor
-
     return FeatureExtractor(descriptors)
 
 
@@ -193,6 +193,7 @@ def extract_dataset(
         raise PeacError(f"--jobs must be at least 1, not {jobs}", path=Path(root).resolve())
     if scheduler:  # before the lock, which creates the cache folder
         check_scheduler_address(scheduler)
+        import_distributed()
     with exclusive(cache_root):
         return _extract(root, cache_root, jobs, scheduler, force, layout, feature_config_path, progress, extractor_factory)
 
@@ -251,7 +252,8 @@ def _extract(root, cache_root, jobs, scheduler, force, layout, feature_config_pa
         todo.append(InstanceJob(s, i, str(target), index, info.camera, feature_config, meta, extractor_factory))
 
     total = sum(len(j.index) for j in todo)
-    with _progress_bar(total, enabled=progress and total > 0) as advance:
+    with progress_bar(progress and total > 0, "extract", total, unit="frames") as bar:
+        advance = bar.advance
         if not todo:
             done: list[InstanceResult] = []
         elif scheduler:
@@ -279,8 +281,6 @@ def _validation_problem(root: Path, s: int, i: int, layout: Layout, camera: Came
 
 def _json_roundtrip(obj):
     """The metadata as it reads back from the file (tuples become lists), for comparison."""
-    import json
-
     return json.loads(json.dumps(obj, sort_keys=True, allow_nan=False))
 
 
@@ -505,15 +505,14 @@ def _dask_task(job: InstanceJob, queue_name: str) -> InstanceResult:
 
 
 def _run_dask(todo: list[InstanceJob], scheduler: str, advance) -> list[InstanceResult]:
-    from distributed import Client, Queue
-
+    distributed = import_distributed()
     try:
-        client = Client(scheduler, timeout="10s", set_as_default=False)
+        client = distributed.Client(scheduler, timeout="10s", set_as_default=False)
     except (OSError, TimeoutError, ValueError) as exc:
         raise PeacError(f"cannot reach the Dask scheduler ({exc})", path=scheduler) from None
     try:
         name = f"peac-extract-{uuid.uuid4().hex}"
-        q = Queue(name, client=client)
+        q = distributed.Queue(name, client=client)
         order = sorted(todo, key=lambda j: -len(j.index))
         futures = [client.submit(_dask_task, j, name, pure=False, key=f"peac-extract-{j.scenario}-{j.instance}-{uuid.uuid4().hex[:8]}") for j in order]
         while not all(f.done() for f in futures):
@@ -525,15 +524,3 @@ def _run_dask(todo: list[InstanceJob], scheduler: str, advance) -> list[Instance
         return client.gather(futures)
     finally:
         client.close()
-
-
-# --- progress --------------------------------------------------------------------------------------
-@contextlib.contextmanager
-def _progress_bar(total: int, enabled: bool) -> Iterator[Callable[[int], None]]:
-    if not enabled:
-        yield lambda n: None
-        return
-    columns = [TextColumn("extract"), BarColumn(), MofNCompleteColumn(), TextColumn("frames"), TimeRemainingColumn()]
-    with Progress(*columns, transient=False) as bar:
-        task = bar.add_task("frames", total=total)
-        yield lambda n: bar.advance(task, n)

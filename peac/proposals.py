@@ -36,13 +36,13 @@ import cv2
 import numpy as np
 import pandas as pd
 import scipy.sparse
-from tqdm import tqdm
 
 from peac.boxes import box_iou, iou_matrix
 from peac.dataset import Camera, read_dataset_info
 from peac.errors import PeacError
 from peac.index import build_index, read_color, read_depth
 from peac.layout import Layout
+from peac.progress import track
 
 VERSION = "3"
 
@@ -599,7 +599,7 @@ def dataset_recall(
     if scenarios is not None:
         index = index[index["scenario"].isin(list(scenarios))]
     keys, spent = [], 0.0
-    for (s, i), rows in tqdm(index.groupby(["scenario", "instance"], sort=True), desc="instances", disable=not progress):
+    for (s, i), rows in track(index.groupby(["scenario", "instance"], sort=True), "instances", enabled=progress, transient=False):
         gen = ProposalGenerator(config, camera)
         for row in rows.itertuples(index=False):
             color, depth = read_color(row.color_path), read_depth(row.depth_path)

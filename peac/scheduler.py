@@ -32,3 +32,12 @@ def check_scheduler_address(address: str, where: str = "--scheduler") -> str:
     if not port.isdigit() or not 1 <= int(port) <= 65535:
         raise PeacError(f"{address!r}: port {port!r} is not a number from 1 to 65535; {hint}", path=where)
     return address
+
+
+def import_distributed(where: str = "--scheduler"):
+    """Dask's ``distributed``, the optional dependency ``--scheduler`` runs on; one line if absent."""
+    try:
+        import distributed
+    except ImportError:
+        raise PeacError("needs Dask's distributed, which is not installed: pip install 'peac[dask]'", path=where) from None
+    return distributed

@@ -40,7 +40,9 @@ class ROPA:
         smaller k makes the calibration (1 + V^T e) stronger.
     eps : group norms are floored at ``eps`` times the largest initial group norm.
     solver : "auto" (dual when n < d, else primal), "primal" or "dual".
-    verbose : show progress bars for the data pass and the iterations.
+    verbose : a progress wrapper ``verbose(items, label, total)`` the data pass and the
+        iterations go through (``ropa.solver.Progress``; peac's is ``peac.progress.track``);
+        False shows nothing.
     """
 
     def __init__(self, alpha: float = 0.1, beta: float = 0.1, tol: float = 1e-8, max_iter: int = 500,

@@ -117,7 +117,9 @@ class ROPAPlus:
     alpha : weight of the modality and sensor norms on w_0 (and of the first, context-free fit).
     gamma : weight of the (modality, basis) and (sensor, basis) norms of the context terms.
     tol, max_iter, eps : as ``ROPA``.
-    verbose : progress bars for the data passes and the iterations.
+    verbose : a progress wrapper ``verbose(items, label, total)`` the data passes and the
+        iterations go through (``ropa.solver.Progress``; peac's is ``peac.progress.track``);
+        False shows nothing.
     """
 
     def __init__(self, alpha: float = 0.1, gamma: float = 0.1, tol: float = 1e-8, max_iter: int = 500,
@@ -411,7 +413,7 @@ class ContextProblem:
     n: int                          # training rows
 
 
-def context_problem(X, E, R, ws, layout, names, first, rows=None, progress: bool = False) -> ContextProblem:
+def context_problem(X, E, R, ws, layout, names, first, rows=None, progress: solver.Progress | None = None) -> ContextProblem:
     """The gamma-free part of a ROPA+ fit on ``rows`` of X (all by default): the directions u_j
     of the context-free fit ``first``, the basis fitted on those rows' context, the second pass."""
     U = fused_directions(first, layout)
@@ -455,19 +457,14 @@ def context_design(Xc: np.ndarray, Phi: np.ndarray, U: np.ndarray, layout: Group
 
 
 def context_statistics(X, E, R, U, layout: GroupLayout, basis: ContextBasis, rows=None,
-                       chunk_rows: int = solver.CHUNK_ROWS, progress: bool = False):
+                       chunk_rows: int = solver.CHUNK_ROWS, progress: solver.Progress | None = None):
     """X^T Z (d, K), Z^T Z (K, K) and Z^T R (K, c) of the context design Z, one pass over X
     (over ``rows`` of it when given)."""
     d = X.shape[1]
     K = basis.size * (layout.n_modalities + 1)
     B, C, ZtR = np.zeros((d, K)), np.zeros((K, K)), np.zeros((K, R.shape[1]))
     index = np.arange(X.shape[0]) if rows is None else np.asarray(rows)
-    starts = range(0, len(index), chunk_rows)
-    if progress:
-        from tqdm import tqdm
-
-        starts = tqdm(starts, desc="context terms", unit="chunk", leave=False)
-    for a in starts:
+    for a in solver.with_progress(range(0, len(index), chunk_rows), progress, "context terms"):
         at = index[a:a + chunk_rows]
         contiguous = len(at) and at[-1] - at[0] == len(at) - 1
         Xc = np.asarray(X[at[0]:at[-1] + 1] if contiguous else X[at], dtype=np.float64)

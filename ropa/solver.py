@@ -36,6 +36,7 @@ How it stays fast (n = 128,000, d = 5,308 in Scenario I):
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Callable, Iterable
 
 import numpy as np
 import scipy.linalg as sla
@@ -49,6 +50,15 @@ CG_GAP = 1e-3              # ... or at surrogate gap r^T P^-1 r <= CG_GAP * tol 
 CG_MAXITER = 200
 REFACTOR_CG_ITERS = 30     # refactor the preconditioner when CG needs more steps than this
 REFACTOR_SPREAD = 16.0     # refactor up front when D / d_ref spans more than this ratio (CG ~ sqrt of it)
+
+# The caller's progress display: progress(items, label, total) yields the same items (peac
+# passes peac.progress.track). ropa draws nothing itself, so it needs no display library.
+Progress = Callable[[Iterable, str, int], Iterable]
+
+
+def with_progress(items: range, progress: Progress | None, label: str) -> Iterable:
+    """``items`` through the ``progress`` wrapper when one is given (anything not callable: none)."""
+    return progress(items, label, len(items)) if callable(progress) else items
 
 
 # --------------------------------------------------------------------------------------
@@ -96,7 +106,7 @@ class VStatistics:
     gsq: float                     # ||G||_F^2 = sum over nonzero rows of 1 / ||x_i||^2
 
 
-def gram(X: np.ndarray, chunk_rows: int = CHUNK_ROWS, progress: bool = False) -> np.ndarray:
+def gram(X: np.ndarray, chunk_rows: int = CHUNK_ROWS, progress: Progress | None = None) -> np.ndarray:
     """X^T X accumulated in float64 over row chunks: the floor any exact solver pays."""
     A = np.zeros((X.shape[1], X.shape[1]))
     for Xc in _chunks(X, chunk_rows, progress, "X^T X"):
@@ -105,7 +115,7 @@ def gram(X: np.ndarray, chunk_rows: int = CHUNK_ROWS, progress: bool = False) ->
 
 
 def data_statistics(X, R, E, layout: GroupLayout, form: str, calibrate: bool,
-                    chunk_rows: int = CHUNK_ROWS, progress: bool = False) -> tuple[WStatistics, VStatistics | None]:
+                    chunk_rows: int = CHUNK_ROWS, progress: Progress | None = None) -> tuple[WStatistics, VStatistics | None]:
     """One pass over X for everything both parts need (step 1 included)."""
     n, d = X.shape
     c = R.shape[1]
@@ -155,12 +165,7 @@ def _context_statistics(X: np.ndarray, E: np.ndarray) -> tuple[np.ndarray, float
 
 
 def _chunks(X, chunk_rows, progress, label):
-    starts = range(0, X.shape[0], chunk_rows)
-    if progress:
-        from tqdm import tqdm
-
-        starts = tqdm(starts, desc=label, unit="chunk", leave=False)
-    for a in starts:
+    for a in with_progress(range(0, X.shape[0], chunk_rows), progress, label):
         yield np.asarray(X[a:a + chunk_rows], dtype=np.float64)
 
 
@@ -350,14 +355,14 @@ class PartResult:
 
 
 def solve_w(st: WStatistics, layout: GroupLayout, alpha: float, tol: float, max_iter: int,
-            eps: float, progress: bool = False) -> PartResult:
+            eps: float, progress: Progress | None = None) -> PartResult:
     """Algorithm 1 on the W part: steps 2, 4, 5, 7 until the relative change of F < tol."""
     with single_thread_if(True):
         return _iterate_w(st, layout, alpha, tol, max_iter, eps, _start_w(st), progress)
 
 
 def solve_w_path(st: WStatistics, layout: GroupLayout, alphas, tol: float, max_iter: int,
-                 eps: float, progress: bool = False) -> dict:
+                 eps: float, progress: Progress | None = None) -> dict:
     """``solve_w`` for each alpha of a grid from one set of statistics: alpha -> PartResult.
 
     Step 2 does not depend on alpha, so its solution and factorization are computed once;
@@ -397,7 +402,7 @@ def _iterate_w(st, layout, alpha, tol, max_iter, eps, start, progress) -> PartRe
 
 
 def solve_v(st: VStatistics, beta: float, tol: float, max_iter: int, eps: float,
-            progress: bool = False) -> PartResult:
+            progress: Progress | None = None) -> PartResult:
     """Algorithm 1 on the V part: steps 1 (in the statistics), 2, 6, 8 until the relative change of J < tol."""
     with single_thread_if(True):
         V = initialize_v(st)
@@ -479,9 +484,4 @@ def _converged(obj: list[float], tol: float) -> bool:
 
 
 def _steps(max_iter, progress, label):
-    steps = range(max_iter)
-    if progress:
-        from tqdm import tqdm
-
-        steps = tqdm(steps, desc=label, unit="iter", leave=False)
-    return steps
+    return with_progress(range(max_iter), progress, label)

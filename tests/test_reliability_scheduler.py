@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 import time
 
 import pytest
@@ -44,4 +45,14 @@ def test_extract_refuses_at_once(tmp_path, address):
     assert result.exit_code == 2
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: --scheduler: ") and "Traceback" not in result.output
+    assert not (tmp_path / "cache").exists()
+
+
+def test_scheduler_without_dask_says_what_to_install(tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "distributed", None)  # as if the [dask] extra were not installed
+    root = write_fake_dataset(tmp_path / "data", instances={1: 1}, n_frames=2, size=(32, 24))
+    result = CliRunner().invoke(app, ["extract", str(root), "--cache", str(tmp_path / "cache"), "--scheduler", "tcp://127.0.0.1:8786"])
+    assert result.exit_code == 2
+    lines = result.stderr.strip().splitlines()
+    assert lines == ["error: --scheduler: needs Dask's distributed, which is not installed: pip install 'peac[dask]'"]
     assert not (tmp_path / "cache").exists()

@@ -49,7 +49,7 @@ def fetch(
     warn = lambda text: err_console.print(f"warning: {text}", markup=False, highlight=False, soft_wrap=True)
     result = fetch_release(
         registry, target, names or None, layout=Layout.load(layout_file), policy=policy,
-        progress=True, console=err_console, warn=warn, full_check=full,
+        progress=True, warn=warn, full_check=full,
     )
     for st in result.archives:
         how = "downloaded" if st.downloaded else "already there"

@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 from typing import List, Optional
 
 import typer
 
 from peac.cli.app import command, console
+from peac.errors import PeacError
 from peac.follow import follow
 
 
@@ -30,11 +30,9 @@ def follow_command(
         try:
             chosen = [int(s) for s in scenarios.split(",") if s.strip()]
         except ValueError:
-            from peac.errors import PeacError
-
             raise PeacError(f"--scenarios must be numbers like 1,2,3, not {scenarios!r}") from None
     result = follow(run, out, methods=methods, scenarios=chosen, runs=runs, seed=seed, jobs=jobs, record=record,
-                    progress=sys.stderr.isatty())
+                    progress=True)
     for name, reason in result.not_run.items():
         console.print(f"not run {name}: {reason}", markup=False, highlight=False)
     console.print((result.out / "follow.md").read_text(encoding="utf-8"), markup=False, highlight=False)

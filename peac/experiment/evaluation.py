@@ -35,7 +35,7 @@ from peac.report.names import FIG6_CONTEXT_CSV, FIG6_CSV, LIGHT_CSV, PER_INSTANC
 from peac.report.page import render_report
 from peac.report.tables import SCENARIOS, TABLE1_CAPTION, table1, table1_markdown, write_csv
 from peac.experiment.data import MethodInputs, cached_instances, resolve_cache_dir
-from peac.experiment.progress import progress_bar
+from peac.progress import progress_bar
 from peac.experiment.protocol import Protocol, Split
 from peac.experiment.train import MODELS_DIR, SWEEP_DIR, YOLO_PARAM, read_run, read_run_config
 

@@ -31,7 +31,7 @@ from peac.report.page import render_report
 from peac.report.tables import write_csv
 from peac.experiment.data import MethodInputs, cached_instances, load_training_set, resolve_cache_dir, subset
 from peac.experiment.evaluation import ROW_COLUMNS
-from peac.experiment.progress import progress_bar
+from peac.progress import progress_bar
 from peac.experiment.protocol import Protocol, make_split, method_params
 
 

@@ -23,7 +23,7 @@ from typing import Any, Iterable
 from peac.atomic import read_json, write_json
 from peac.errors import PeacError
 from peac.experiment.data import MethodInputs, cached_instances, data_source, dataset_root, load_training_set, resolve_cache_dir
-from peac.experiment.progress import progress_bar
+from peac.progress import progress_bar
 from peac.experiment.protocol import Protocol, make_split, method_params
 
 RUN_FILE = "run.json"

@@ -17,6 +17,7 @@ import urllib3
 from peac.atomic import fsync
 from peac.errors import PeacError
 from peac.fetch.registry import RetryPolicy
+from peac.progress import BYTES, progress_bar
 
 # Small enough that a connection dropped mid-file loses at most this much of what arrived.
 CHUNK = 1 << 16
@@ -61,14 +62,14 @@ def download(
     sha256: str = "",
     policy: RetryPolicy = RetryPolicy(),
     session: requests.Session | None = None,
-    progress=None,
+    progress: bool = False,
 ) -> Downloaded:
     """Fetch ``target`` from the first of ``urls`` that serves it; verify; rename into place.
 
     The bytes go to ``.<name>.part`` beside the target and are resumed from there by
     the next call (so unlike ``peac.atomic``, the temporary file outlives a failure on
     purpose); only a verified file is renamed to the final name. A hash mismatch moves the file to ``<name>.rejected`` and raises.
-    ``progress``: a rich ``Progress`` to show bytes, rate and time left on.
+    ``progress``: a bar of bytes, rate and time left (``peac.progress``: on a terminal only).
     """
     target = Path(target)
     target.parent.mkdir(parents=True, exist_ok=True)
@@ -146,7 +147,7 @@ def _get(url, part: Path, label, size, policy, session, progress) -> None:
                 start = have
             length = resp.headers.get("Content-Length")
             total = start + int(length) if length and length.isdigit() else (size or None)
-            task = progress.add_task(label, total=total, completed=start) if progress is not None else None
+            bar = progress_bar(progress, label, total, unit=BYTES, transient=True, completed=start)
             written = start
             try:
                 with open(part, "ab" if start else "wb") as fh:
@@ -157,11 +158,9 @@ def _get(url, part: Path, label, size, policy, session, progress) -> None:
                             raise _GiveUp("the server answered with an HTML page, not an archive")
                         fh.write(chunk)
                         written += len(chunk)
-                        if task is not None:
-                            progress.update(task, completed=written)
+                        bar.update(written)
             finally:
-                if task is not None:
-                    progress.remove_task(task)
+                bar.close()
             if total is not None and written < total:
                 raise _Retry(f"connection closed after {written} of {total} bytes")
     except _GiveUp:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import contextlib
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -12,9 +11,9 @@ import requests
 
 from peac.check import CheckReport, check_dataset
 from peac.errors import PeacError
-from peac.fetch.destination import downloads_dir
+from peac.fetch.destination import data_dir, downloads_dir
 from peac.fetch.download import download, rejected_path, sha256_of
-from peac.fetch.registry import Archive, Lock, Registry, RetryPolicy
+from peac.fetch.registry import Archive, Lock, Registry, RetryPolicy, load_registry
 from peac.fetch.unpack import unpack_into_place
 from peac.layout import Layout
 
@@ -45,17 +44,17 @@ def fetch_release(
     layout: Layout | None = None,
     policy: RetryPolicy | None = None,
     progress: bool = False,
-    console=None,
     warn: Callable[[str], None] | None = None,
     check: bool = True,
     full_check: bool = False,
 ) -> FetchResult:
     """Bring ``dest/<registry.root>`` up to date with the selected archives.
 
-    ``progress``: a bar per download (bytes, rate, time left) on ``console`` (default
-    stderr), and one while checking. ``warn`` receives each warning as one line. Raises PeacError (one line) when an
-    archive cannot be downloaded, verified or safely unpacked; a problem in the
-    unpacked data is reported in ``result.report`` instead.
+    ``progress``: a bar per download (bytes, rate, time left) on stderr, and one while
+    checking (``peac.progress``: on a terminal only). ``warn`` receives each warning as
+    one line. Raises PeacError (one line) when an archive cannot be downloaded, verified
+    or safely unpacked; a problem in the unpacked data is reported in ``result.report``
+    instead.
     """
     dest = Path(dest)
     layout = layout or Layout.load()
@@ -75,8 +74,7 @@ def fetch_release(
         raise PeacError(f"exists but was not unpacked by peac fetch (no record in {lock.path.name}); "
                         "move it away or fetch into another destination", path=root)
     session = requests.Session()
-    with _download_bars(progress, console) as bars:
-        statuses = [_obtain(a, dest, lock, policy, session, bars, say, registry.hash_source) for a in selected]
+    statuses = [_obtain(a, dest, lock, policy, session, progress, say, registry.hash_source) for a in selected]
 
     built_from = dict(lock.roots.get(registry.root, {}))
     wanted = _previous_still_valid(built_from, {s.archive.file for s in statuses}, dest, say)
@@ -92,22 +90,6 @@ def fetch_release(
         scenarios = scen if scen and all(st.archive.scenarios for st in statuses) and names else None
         report = check_dataset(root, layout, full=full_check, scenarios=scenarios, progress=progress)
     return FetchResult(root, statuses, unpacked, report, warnings)
-
-
-@contextlib.contextmanager
-def _download_bars(show: bool, console):
-    if not show:
-        yield None
-        return
-    from rich.console import Console
-    from rich.progress import BarColumn, DownloadColumn, Progress, TextColumn, TimeRemainingColumn, TransferSpeedColumn
-
-    bars = Progress(
-        TextColumn("{task.description}"), BarColumn(), DownloadColumn(), TransferSpeedColumn(), TimeRemainingColumn(),
-        console=console or Console(stderr=True), transient=True,
-    )
-    with bars:
-        yield bars
 
 
 def _obtain(archive: Archive, dest: Path, lock: Lock, policy, session, progress, say, hash_source) -> ArchiveStatus:
@@ -158,9 +140,6 @@ def _previous_still_valid(built_from: dict[str, str], fetching: set[str], dest: 
 
 def default_root(dest: Path | None = None, registry: Registry | None = None) -> Path:
     """Where ``peac fetch`` puts the release's dataset root (``DEST/PEAC`` with the shipped registry)."""
-    from peac.fetch.destination import data_dir
-    from peac.fetch.registry import load_registry
-
     return data_dir(dest) / (registry or load_registry()).root
 
 

@@ -40,6 +40,7 @@ from peac.follow.metrics import METRIC_COLUMNS, run_metrics
 from peac.follow.perception import Perception, RunInputs, open_run
 from peac.follow.tracker import Mount, Tracker, TrackerParams
 from peac.follow.world import World
+from peac.progress import progress_bar
 
 FOLLOW_VERSION = "2"
 TRAJ_DIR = "follow_trajectories"
@@ -323,8 +324,6 @@ def follow(
     controller: ControllerParams | None = None,
     progress: bool = True,
 ) -> FollowResult:
-    from peac.experiment.progress import progress_bar
-
     if jobs < 1:
         raise PeacError(f"--jobs must be at least 1, not {jobs}")
     tracker, controller = tracker or TrackerParams(), controller or ControllerParams()

@@ -31,12 +31,14 @@ from pathlib import Path
 import numpy as np
 
 from peac.atomic import fsync_tree
+from peac.check import check_dataset
 from peac.dataset import Camera, DatasetInfo, dataset_toml, read_dataset_info, write_dataset_info
 from peac.errors import PeacError
 from peac.importers import images
 from peac.importers.config import ImportConfig
 from peac.importers.sync import Pair, Pairer
 from peac.layout import Layout
+from peac.progress import progress_bar
 
 IMPORT_VERSION = "1"  # bump when the same bag would give other files
 PARTIAL = ".partial"
@@ -414,8 +416,6 @@ def import_bag(
 
 def _stream(paths, label, kind, cfg, layout, tmp, root_info, every, progress, result, AnyReader, Stores, get_typestore) -> dict:
     """Read the bag once; write the frames; return the import record (without identity)."""
-    from tqdm import tqdm
-
     errors = read_errors()
     typestore = get_typestore(Stores.ROS1_NOETIC if kind == "ros1" else Stores.ROS2_HUMBLE)
     try:
@@ -436,8 +436,8 @@ def _stream(paths, label, kind, cfg, layout, tmp, root_info, every, progress, re
         lux_v: list[float] = []
         info = None
         lux_field = LUX_FIELDS[types["lux"]]
-        bar = tqdm(total=total, unit="frame", desc=f"import {tmp.parent.name}/{tmp.name.split(PARTIAL)[0].lstrip('.')}",
-                   disable=None if progress else True, leave=False)
+        bar = progress_bar(progress, f"import {tmp.parent.name}/{tmp.name.split(PARTIAL)[0].lstrip('.')}", total,
+                           unit="frames", transient=True)
         try:
             for conn, recv, raw in reader.messages(connections=conns):
                 role = role_of[conn.topic]
@@ -445,7 +445,7 @@ def _stream(paths, label, kind, cfg, layout, tmp, root_info, every, progress, re
                 if role == "color":
                     pairs = pairer.add_color(_stamp_ns(msg, recv), recv, msg)
                     result.color_messages += 1
-                    bar.update()
+                    bar.advance()
                 elif role == "depth":
                     pairs = pairer.add_depth(_stamp_ns(msg, recv), recv, msg)
                     result.depth_messages += 1
@@ -547,7 +547,5 @@ def _fill_from_record(result: ImportResult, record: dict) -> None:
 
 
 def _check(root: Path, layout: Layout, progress: bool):
-    from peac.check import check_dataset
-
     named = Layout.load()  # the shipped layout: same patterns, plus the scenario names for the summary
     return check_dataset(root, named, scenarios=layout.scenarios(root), progress=progress)

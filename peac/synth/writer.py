@@ -20,12 +20,12 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from tqdm import tqdm
 
 from peac.atomic import fsync_tree, write_json
 from peac.dataset import DatasetInfo, dataset_toml, read_dataset_info, write_dataset_info
 from peac.errors import PeacError
 from peac.layout import Layout
+from peac.progress import progress_bar
 from peac.synth.camera import intrinsics
 from peac.synth.presets import Preset, get_preset
 from peac.synth.render import Renderer
@@ -180,10 +180,10 @@ def synthesize(out: Path, preset: str = "small", seed: int = 0, jobs: int = 1, p
             for stale in sdir.glob(f".*{PARTIAL}-*"):
                 shutil.rmtree(stale, ignore_errors=True)
     total = sum(j.n_frames for j in todo)
-    with tqdm(total=total, unit="frame", desc=f"synth {p.name}", disable=not progress or total == 0) as bar:
+    with progress_bar(progress and total > 0, f"synth {p.name}", total, unit="frames") as bar:
         if jobs == 1 or len(todo) <= 1:
             for job in todo:
-                render_instance(root, p, seed, job, on_frame=lambda: bar.update(1))
+                render_instance(root, p, seed, job, on_frame=lambda: bar.advance(1))
         else:
             _run_parallel(root, p, seed, todo, jobs, bar)
     info = DatasetInfo(
@@ -239,4 +239,4 @@ def _drain(q, bar) -> None:
     except queue.Empty:
         pass
     if n:
-        bar.update(n)
+        bar.advance(n)
