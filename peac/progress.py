@@ -12,7 +12,7 @@ when its work is done, a lasting one stays on the screen until the outermost bar
 
 from __future__ import annotations
 
-import os
+import multiprocessing
 import sys
 import threading
 from typing import Iterable, Iterator, TypeVar
@@ -38,7 +38,6 @@ BYTES = "bytes"  # the unit that shows sizes and a transfer rate instead of a co
 _quiet = False
 _lock = threading.RLock()
 _live: Progress | None = None  # the one display, while any bar is open
-_owner = 0  # the process that drew it: a forked child inherits the object, not the screen
 _open = 0
 
 
@@ -49,8 +48,9 @@ def set_quiet(quiet: bool = True) -> None:
 
 
 def showing(requested: bool = True) -> bool:
-    """Whether a bar asked for would be drawn: not quiet, and stderr is a terminal."""
-    if not requested or _quiet:
+    """Whether a bar asked for would be drawn: not quiet, stderr is a terminal, and this is
+    not a worker process (its parent's bar counts its work; two would fight for the lines)."""
+    if not requested or _quiet or multiprocessing.parent_process() is not None:
         return False
     try:
         return sys.stderr.isatty()
@@ -120,19 +120,17 @@ def progress_bar(enabled: bool, description: str, total: float | None = None, *,
     Use it as a context manager, or call ``close()``; ``unit`` follows the count
     (``"frames"``), or is :data:`BYTES` for sizes and a rate.
     """
-    global _live, _owner, _open
+    global _live, _open
     if not showing(enabled):
         return Bar()
     with _lock:
-        if _live is not None and _owner != os.getpid():
-            return Bar()  # a forked worker: its parent's bar already counts its work
         if _live is None:
             _live = Progress(
                 TextColumn("{task.description:<32}"), BarColumn(), _Amount(), TimeElapsedColumn(), TimeRemainingColumn(),
                 console=Console(stderr=True), transient=transient,
             )
             _live.start()
-            _owner, _open = os.getpid(), 0
+            _open = 0
         _open += 1
         return Bar(_live, _live.add_task(description, total=total, completed=completed, unit=unit), transient)
 

@@ -18,6 +18,7 @@ from tests import rosbagfakes as rf  # noqa: E402
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(1800)
 def test_extract_train_eval_on_an_imported_root(tmp_path):
     runner = CliRunner()
     root = tmp_path / "root"

@@ -28,6 +28,7 @@ TABLE1_COLUMNS = ["method", "display_name", "status", "reason"] + [
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(1800)
 def test_reproduce_mini_end_to_end(tmp_path, monkeypatch):
     monkeypatch.setenv("PEAC_DATA", str(tmp_path / "no-data-here"))  # never a real release on this machine
     runner = CliRunner()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+import multiprocessing
 import os
 import pty
 import select
@@ -132,3 +133,16 @@ def test_quiet_silences_the_terminal(small_root):
     code, out, seen = _run_on_pty(PEAC + ["--quiet", "check", str(small_root)], REPO)
     assert code == 0 and b"ok:" in out
     assert b"checking instances" not in seen and b"\r" not in seen
+
+
+def _draws_in_a_worker(_) -> bool:
+    sys.stderr = FakeTerminal()
+    return progress.showing()
+
+
+def test_worker_processes_draw_nothing(monkeypatch):
+    _terminal(monkeypatch)
+    assert progress.showing()
+    ctx = multiprocessing.get_context("spawn")
+    with ctx.Pool(1) as pool:
+        assert pool.map(_draws_in_a_worker, [0]) == [False]
