@@ -16,6 +16,9 @@ from peac.synth import PRESETS, Preset, synthesize
 from peac.synth.presets import get_preset
 from tests.test_yolo import constant_detector, v5_rows
 
+# end-to-end: synthesized data through the real stages
+pytestmark = pytest.mark.slow
+
 MINI = PRESETS["mini"]
 FAST = {"mCNN": {"stream_epochs": 1, "fusion_epochs": 1, "threads": 1}, "SRAL": {"max_iter": 5},
         "ROPA": {"max_iter": 5}, "Fusion": {"max_iter": 5},  # the solvers are checked elsewhere

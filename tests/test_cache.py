@@ -146,6 +146,7 @@ def _flip(path, pos: int) -> None:
     path.write_bytes(bytes(data))
 
 
+@pytest.mark.slow
 def test_damaged_file_is_refused_on_load_naming_it_and_rebuilt_on_resume(tmp_path):
     from tests.test_extract import file_bytes
 

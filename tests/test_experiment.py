@@ -246,6 +246,7 @@ def run_and_eval(tmp_path, name="report"):
     return evaluate(tmp_path / "run", cache_dir, tmp_path / name, progress=False)
 
 
+@pytest.mark.slow
 def test_eval_writes_every_report_file(tmp_path, toys):
     result = run_and_eval(tmp_path)
     rep = tmp_path / "report"
@@ -296,6 +297,7 @@ def test_eval_writes_every_report_file(tmp_path, toys):
     assert result.table["method"].tolist() == ["Toy", "NeedsFile"]
 
 
+@pytest.mark.slow
 def test_eval_bytes_are_deterministic(tmp_path, toys):
     run_and_eval(tmp_path, "a")
     run_and_eval(tmp_path, "b")
@@ -308,6 +310,7 @@ def test_eval_bytes_are_deterministic(tmp_path, toys):
     assert "seconds" not in text and "time" not in json.loads(text)
 
 
+@pytest.mark.slow
 def test_eval_refuses_a_cache_of_another_feature_config(tmp_path, toys):
     run_and_eval(tmp_path)
     other = write_cache(tmp_path / "other", config_hash="ba9876543210")
@@ -317,6 +320,7 @@ def test_eval_refuses_a_cache_of_another_feature_config(tmp_path, toys):
         evaluate(tmp_path / "run", tmp_path / "other", tmp_path / "r2", progress=False)
 
 
+@pytest.mark.slow
 def test_eval_refuses_a_cache_with_other_modalities(tmp_path, toys):
     run_and_eval(tmp_path)
     other = write_cache(tmp_path / "other", layout=[("HOG", "color", 4), ("HOG-D", "depth", 2)])
@@ -371,6 +375,7 @@ def ropa_config(*extra):
                                          "sweep.feature_scales=[1.0, 0.01, 0.001]", "sweep.folds=2", *extra])
 
 
+@pytest.mark.slow
 def test_sweep_chooses_feature_scale_and_trains_the_cv_row(tmp_path):
     cache_dir = write_cache(tmp_path / "cache", instances={1: 6, 2: 1, 3: 1}, layout=SIX)
     cfg = ropa_config()
@@ -413,6 +418,7 @@ def test_sweep_chooses_feature_scale_and_trains_the_cv_row(tmp_path):
         assert (rep / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
 
 
+@pytest.mark.slow
 def test_train_refuses_a_sweep_of_other_features(tmp_path):
     cache_dir = write_cache(tmp_path / "cache", instances={1: 6, 2: 1, 3: 1}, layout=SIX)
     cfg = ropa_config()

@@ -93,6 +93,7 @@ def test_one_file_per_instance_with_32_rows_per_frame(setup):
     assert [r.rows for r in summary.instances] == [128, 128, 128]
 
 
+@pytest.mark.slow
 def test_rerun_skips_and_rebuilds_only_what_changed(setup):
     root, cache, cfg = setup
     first = run(root, cache, cfg)
@@ -115,6 +116,7 @@ def test_rerun_skips_and_rebuilds_only_what_changed(setup):
     assert file_bytes(first.cache_dir).keys() == before.keys()
 
 
+@pytest.mark.slow
 def test_rebuild_gives_identical_bytes(setup):
     root, cache, cfg = setup
     first = file_bytes(run(root, cache, cfg).cache_dir)
@@ -145,6 +147,7 @@ def test_bad_input_fails_its_instance_only_and_keeps_the_cache(setup):
     assert not list(summary.cache_dir.rglob("*.tmp"))
 
 
+@pytest.mark.slow
 def test_broken_table_fails_one_instance_and_the_rest_finish(setup):
     root, cache, cfg = setup
     (root / "scenario1" / "instance_02" / "lux.csv").write_text("frame,timestamp_s,lux\n0,0.0,abc\n")
@@ -153,6 +156,7 @@ def test_broken_table_fails_one_instance_and_the_rest_finish(setup):
     assert "lux.csv" in summary.failed[0].reason and "line 2" in summary.failed[0].reason
 
 
+@pytest.mark.slow
 def test_processes_write_the_same_bytes(setup):
     root, cache, cfg = setup
     serial = file_bytes(run(root, cache / "a", cfg).cache_dir)
@@ -160,6 +164,7 @@ def test_processes_write_the_same_bytes(setup):
     assert serial == parallel and len(serial) == 3
 
 
+@pytest.mark.slow
 def test_dask_cluster_writes_the_same_bytes(setup):
     distributed = pytest.importorskip("distributed")
     root, cache, cfg = setup
@@ -179,6 +184,7 @@ extract_dataset(sys.argv[1], sys.argv[2], feature_config_path=sys.argv[3], extra
 """
 
 
+@pytest.mark.slow
 def test_killed_run_resumes_to_the_same_bytes(tmp_path):
     root = write_fake_dataset(tmp_path / "data", instances={1: 3}, n_frames=6, size=(64, 48))
     cfg = write_config(tmp_path / "features.toml", variant=0)
@@ -236,6 +242,7 @@ def _affinity_after_pinning(slots, out) -> None:
 
 
 @pytest.mark.skipif(not hasattr(os, "sched_setaffinity"), reason="no CPU affinity on this platform")
+@pytest.mark.slow
 def test_workers_are_pinned_to_successive_cpus():
     import multiprocessing as mp
 

@@ -733,6 +733,7 @@ def test_tar_bomb_refused(tmp_path):
         unpack_into_place([archive], tmp_path / "dest" / "data")
 
 
+@pytest.mark.slow
 def test_too_many_members_refused(tmp_path):
     import zipfile
 

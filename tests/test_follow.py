@@ -20,6 +20,9 @@ from peac.synth import PRESETS, Preset, synthesize
 from peac.synth import geometry as g
 from peac.synth.trajectory import RobotPose
 
+# end-to-end: synthesized data through the real stages
+pytestmark = pytest.mark.slow
+
 # small frames, runs of a few seconds: the loop, not the pictures, is under test
 TINY = Preset("tinyfollow", 96, 72, 4.0, {1: 2, 2: 1, 3: 1}, (12, 14))
 

@@ -184,6 +184,7 @@ def _no_traceback(result, what: str) -> None:
     assert all("\n" not in e for e in errors)
 
 
+@pytest.mark.slow
 def test_random_damage_is_refused_cleanly_and_spares_the_other_instances(pristine, tmp_path, monkeypatch):
     import peac.extract
     from peac.cli.main import app

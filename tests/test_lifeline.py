@@ -32,6 +32,7 @@ def _gone_within(procs: list[psutil.Process], seconds: float) -> list[psutil.Pro
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="parent-death signal is Linux's")
+@pytest.mark.slow
 def test_killed_parent_takes_its_workers_with_it(tmp_path):
     root = write_fake_dataset(tmp_path / "data", instances={1: 2}, n_frames=40, size=(64, 48))
     cfg = write_config(tmp_path / "features.toml", variant=0)

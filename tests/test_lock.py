@@ -26,6 +26,7 @@ def _dead_pid() -> int:
     return proc.pid
 
 
+@pytest.mark.slow
 def test_second_extract_on_the_same_cache_is_refused_and_the_first_finishes(tmp_path, monkeypatch):
     import peac.extract
     from peac.cli.main import app

@@ -64,6 +64,7 @@ def test_read_crops_in_row_order(tiny):
     np.testing.assert_array_equal(d2, depth[rows])
 
 
+@pytest.mark.slow
 def test_fit_score_deterministic_and_round_trip(tiny, tmp_path):
     train, test = tiny
     method = get_method("mCNN")(**TINY).fit(train)
@@ -91,6 +92,7 @@ def test_fit_score_deterministic_and_round_trip(tiny, tmp_path):
 
 
 
+@pytest.mark.slow
 def test_tampered_weights_are_one_line(tiny, tmp_path):
     import io
 

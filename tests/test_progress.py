@@ -119,6 +119,7 @@ def small_root(tmp_path_factory):
     return write_fake_dataset(tmp_path_factory.mktemp("progress") / "data", instances={1: 2, 2: 1, 3: 1}, n_frames=3, size=(32, 24))
 
 
+@pytest.mark.slow
 def test_check_draws_on_a_terminal_only_and_never_on_stdout(small_root, tmp_path):
     code, out, seen = _run_on_pty(PEAC + ["check", str(small_root)], REPO)
     assert code == 0 and b"checking instances" in seen
@@ -129,6 +130,7 @@ def test_check_draws_on_a_terminal_only_and_never_on_stdout(small_root, tmp_path
     assert piped.stderr == b""  # a log gets no carriage-return updates
 
 
+@pytest.mark.slow
 def test_quiet_silences_the_terminal(small_root):
     code, out, seen = _run_on_pty(PEAC + ["--quiet", "check", str(small_root)], REPO)
     assert code == 0 and b"ok:" in out

@@ -79,6 +79,7 @@ def frames():
     return list(scenes(96, seed=3))
 
 
+@pytest.mark.slow
 def test_both_sensors_and_either_sensor_alone_find_the_person(frames):
     gen = ProposalGenerator({}, CAM)
     assert recall(gen, frames) >= 0.95
@@ -214,6 +215,7 @@ def test_bad_config_is_refused():
         ProposalConfig.from_dict({"stride": "wide"})
 
 
+@pytest.mark.slow
 def test_dataset_recall_per_scenario_matches_a_frame_by_frame_count(tmp_path):
     root = write_fake_dataset(tmp_path / "root", n_frames=6)
     table, seconds = dataset_recall(root, {"per_frame": 8}, progress=False)

@@ -56,6 +56,7 @@ def test_ctrl_c_while_python_imports_the_toolkit(tmp_path):
     assert (proc.returncode, err.decode()) == (130, INTERRUPTED + "\n")
 
 
+@pytest.mark.slow
 def test_ctrl_c_while_eval_runs(tmp_path):
     # eval waits on its run.json: a FIFO nobody writes
     run = tmp_path / "run"

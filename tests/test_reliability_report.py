@@ -13,6 +13,9 @@ from peac.experiment.evaluation import evaluate
 from tests.test_experiment import HASH, small_config, toys, write_cache  # noqa: F401  (toys: a fixture)
 from peac.experiment.train import train
 
+# every test here trains and evaluates a run
+pytestmark = pytest.mark.slow
+
 
 def _snapshot(folder):
     return {p.relative_to(folder).as_posix(): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}

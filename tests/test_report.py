@@ -108,6 +108,7 @@ def hand_made_report(tmp_path, source="recorded"):
     return rep
 
 
+@pytest.mark.slow
 def test_report_says_what_data_it_was_computed_on(tmp_path):
     rep = hand_made_report(tmp_path, "recorded")
     redraw(rep)
@@ -128,6 +129,7 @@ def test_report_says_what_data_it_was_computed_on(tmp_path):
     assert "Computed on **synthetic** data" in synthetic and "not measurements of the recorded" in synthetic
 
 
+@pytest.mark.slow
 def test_sweep_results_join_the_report(tmp_path):
     rep = hand_made_report(tmp_path)
     write_csv(rep / "fig7_sweep.csv", pd.DataFrame({
@@ -139,6 +141,7 @@ def test_sweep_results_join_the_report(tmp_path):
     assert "Best cross-validated frame accuracy 90.00% at alpha = 0.1, beta = 0.1" in text
 
 
+@pytest.mark.slow
 def test_redraw_needs_only_the_csvs(tmp_path):
     rep = hand_made_report(tmp_path)
     (rep / "results.json").unlink()  # figures do not need the results, only their CSVs
@@ -162,6 +165,7 @@ def test_results_json_round_trip_is_stable(tmp_path):
     assert (rep / "results.json").read_bytes() == first
 
 
+@pytest.mark.slow
 def test_context_map_of_fig6_joins_the_report(tmp_path):
     rep = hand_made_report(tmp_path)
     rows = [{"method": "ROPA+", "modality": m, "sensor": s, "context": c, "calibration": v}

@@ -196,6 +196,7 @@ def test_load_refuses_bad_files(tmp_path):
 
 
 @pytest.mark.parametrize("c,s", [(2, 1), (3, 1), (2, 3), (3, 3)])
+@pytest.mark.slow
 def test_batched_scoring_in_the_compiled_kernel_is_rule_5(monkeypatch, c, s):
     import ropa.model as model_module
 
@@ -211,6 +212,7 @@ def test_batched_scoring_in_the_compiled_kernel_is_rule_5(monkeypatch, c, s):
     np.testing.assert_allclose(plain.decision_function(X), X @ plain.W_ + plain.b_, rtol=1e-10, atol=1e-10)
 
 
+@pytest.mark.slow
 def test_kernel_scores_a_row_the_same_wherever_it_falls():
     from ropa.kernels import row_dots
 

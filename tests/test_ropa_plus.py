@@ -87,6 +87,7 @@ def test_basis_is_centred_and_documents_its_knots():
     np.testing.assert_allclose(b(np.array([[0.75, 0.0]]))[0] + b.means, [0.75, 0.25, 0.0])
 
 
+@pytest.mark.slow
 def test_batched_kernel_scoring_equals_small_batches_and_keeps_float32():
     X, y, E = toy()
     m = ROPAPlus().fit(X, y, E, MODS, NAMES)
@@ -144,6 +145,7 @@ def split(tmp_path_factory):
     return method_data(root, seed=0, scenarios=[1]), method_data(root, seed=1, scenarios=[2, 3])
 
 
+@pytest.mark.slow
 def test_method_cross_validates_on_training_instances_then_refits(split, tmp_path):
     from peac.baselines.registry import TABLE1_ORDER, get_method, load_method
 

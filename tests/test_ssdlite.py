@@ -113,6 +113,7 @@ def test_table1_order_and_no_weights_flag():
 
 
 @needs_graph
+@pytest.mark.slow
 def test_text_graph_is_deterministic_and_pads_one_pixel_maps():
     cfg = SSDConfig.read(ssdlite.config_path())
     text = text_graph(GRAPH, cfg, 0.01)
@@ -157,6 +158,7 @@ def _astronaut_dataset(root):
 
 
 @needs_graph
+@pytest.mark.slow
 def test_scores_proposals_deterministically(tmp_path, monkeypatch):
     data = method_data(_astronaut_dataset(tmp_path / "peac"))
     method = get_method("SSDLite")().fit(data)

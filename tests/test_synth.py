@@ -40,6 +40,7 @@ def _files(root: Path) -> dict[str, bytes]:
     return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
 
 
+@pytest.mark.slow
 def test_mini_is_a_valid_dataset_root(mini_root):
     df = build_index(mini_root)
     per = df.groupby(["scenario", "instance"]).size()
@@ -59,6 +60,7 @@ def test_mini_is_a_valid_dataset_root(mini_root):
     assert valid.size and valid.min() >= 450 and valid.max() <= 8800  # the sensor's range, plus noise
 
 
+@pytest.mark.slow
 def test_boxes_are_the_visible_person_inside_the_image(mini_root):
     df = build_index(mini_root)
     b = df[df.has_box]
@@ -74,6 +76,7 @@ def test_boxes_are_the_visible_person_inside_the_image(mini_root):
         assert along.between(1.4, 6.1).all()
 
 
+@pytest.mark.slow
 def test_the_person_leaves_the_view_in_every_scenario(mini_root):
     df = build_index(mini_root)
     for s, rows in df.groupby("scenario"):
@@ -120,6 +123,7 @@ def test_render_from_a_pose_is_the_frame_of_that_pose():
     assert by_pose.box is not None and near.box is not None and near.box[3] > by_pose.box[3]
 
 
+@pytest.mark.slow
 def test_same_seed_same_bytes_whatever_jobs(tmp_path, tiny):
     a = synthesize(tmp_path / "a", preset=tiny, seed=5, jobs=1, progress=False)
     b = synthesize(tmp_path / "b", preset=tiny, seed=5, jobs=2, progress=False)
@@ -131,6 +135,7 @@ def test_same_seed_same_bytes_whatever_jobs(tmp_path, tiny):
     assert all(fa[k] != fc[k] for k in common if k.endswith(".png"))
 
 
+@pytest.mark.slow
 def test_mini_instance_rerendered_alone_is_identical(mini_root, tmp_path):
     job = next(j for j in writer.plan(PRESETS["mini"], 0) if (j.scenario, j.instance) == (2, 1))
     again = writer.render_instance(tmp_path, PRESETS["mini"], 0, job)
@@ -138,6 +143,7 @@ def test_mini_instance_rerendered_alone_is_identical(mini_root, tmp_path):
     assert _files(again) == _files(orig)
 
 
+@pytest.mark.slow
 def test_interrupted_run_resumes_and_complete_run_does_nothing(tmp_path, tiny, monkeypatch):
     root = tmp_path / "r"
     real = writer.render_instance
@@ -203,6 +209,7 @@ def test_sunlight_erases_depth_and_brightens_color():
     assert brightness[0] < brightness[1] < brightness[2]
 
 
+@pytest.mark.slow
 def test_color_mean_follows_lux_and_dark_frames_are_black(mini_root):
     df = build_index(mini_root).iloc[::3]
     means = np.array([cv2.imread(p).mean() for p in df.color_path])
@@ -212,6 +219,7 @@ def test_color_mean_follows_lux_and_dark_frames_are_black(mini_root):
     assert dark.size and dark.max() < 30
 
 
+@pytest.mark.slow
 def test_scenario_three_runs_from_dawn_to_night(mini_root):
     metas = [json.loads((mini_root / "scenario3" / f"instance_{i:02d}" / "meta.json").read_text()) for i in (1, 2)]
     assert metas[0]["time_of_day"] < metas[0]["sunrise"]
@@ -221,12 +229,14 @@ def test_scenario_three_runs_from_dawn_to_night(mini_root):
     assert lux[1] < 50
 
 
+@pytest.mark.slow
 def test_mine_portals_make_fast_lux_changes(mini_root):
     for i in (1, 2, 3, 4):
         lux = pd.read_csv(mini_root / "scenario1" / f"instance_{i:02d}" / "lux.csv").lux.to_numpy()
         assert lux.max() / max(lux.min(), 0.1) > 10  # a decade within a few seconds' walk
 
 
+@pytest.mark.slow
 def test_hog_people_detector_finds_the_synthetic_person(mini_root):
     r = realism(mini_root, every=2)
     assert r.well_lit_frames >= 20 and r.dark_frames >= 5
@@ -234,6 +244,7 @@ def test_hog_people_detector_finds_the_synthetic_person(mini_root):
     assert r.dark_rate < 0.2
 
 
+@pytest.mark.slow
 def test_cli_synth(tmp_path, tiny):
     import peac.cli.main  # noqa: F401  (registers the commands)
     from peac.cli.app import app

@@ -132,6 +132,7 @@ app(sys.argv[1:], prog_name="peac")
 """
 
 
+@pytest.mark.slow
 def test_corrupt_png_gives_one_line_on_stderr_and_no_libpng_line(setup):
     root, cache, cfg = setup
     bad = root / INST / "color/000002.png"
