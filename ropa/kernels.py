@@ -9,7 +9,7 @@ at a time (each weight value is loaded once for four rows), rows spread over the
 One kernel serves ROPA (two weight vectors per pass) and ROPA+ (one vector, and one per
 modality block).
 
-numba is optional (``pip install "peac[fast]"``); it compiles the kernel on first use
+numba is optional (``pip install "peac[numba]"``); it compiles the kernel on first use
 (cached on disk). Without it the same products are numpy's (``X @ M``): the same values
 up to rounding in the last bits of the float32 sums (the kernel adds in another order
 and, under ``fastmath``, reassociates; docs/ropa.md). The numba pool is not safe to

@@ -208,6 +208,7 @@ def test_load_refuses_bad_files(tmp_path):
 
 
 @pytest.mark.parametrize("c,s", [(2, 1), (3, 1), (2, 3), (3, 3)])
+@pytest.mark.slow
 def test_batched_scoring_in_the_compiled_kernel_is_rule_5(monkeypatch, c, s):
     X, y, E = data(n=123, c=c, s=s, seed=4)               # 123 rows: the last block of four is short
     m = ROPA(alpha=0.1, beta=0.1).fit(X, y, E, MODS)
@@ -222,6 +223,7 @@ def test_batched_scoring_in_the_compiled_kernel_is_rule_5(monkeypatch, c, s):
 
 
 @needs_numba
+@pytest.mark.slow
 def test_kernel_scores_a_row_the_same_wherever_it_falls():
     rng = np.random.default_rng(0)
     X = rng.random((37, 301), dtype=np.float32)

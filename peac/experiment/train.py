@@ -25,7 +25,7 @@ from peac.baselines.registry import get_method, load_methods
 from peac.errors import PeacError
 from peac.report.names import SWEEP_CSV, SWEEP_FOLDS_CSV, SWEEP_JSON
 from peac.experiment.data import MethodInputs, cached_instances, data_source, dataset_root, load_training_set, resolve_cache_dir
-from peac.experiment.progress import progress_bar
+from peac.progress import progress_bar
 from peac.experiment.protocol import Protocol, make_split, method_params
 from peac.experiment.runs import (  # noqa: F401  (read_run, read_run_config: readers of what train writes)
     CONFIG_FILE, LOG_FILE, MODELS_DIR, RUN_FILE, RUN_FORMAT, SWEEP_DIR, YOLO_PARAM, read_run, read_run_config)
