@@ -15,7 +15,7 @@ import numpy as np
 
 from peac.baselines.base import Method, MethodData
 from peac.boxes import iou_matrix as _iou_matrix
-from peac.crops import iter_frames
+from peac.frames import iter_frames
 
 IOU_MIN = 0.5
 

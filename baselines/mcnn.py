@@ -7,7 +7,10 @@ a fully connected fusion layer and a softmax are trained on the two streams' fea
 weights, which cannot be downloaded here: this one trains from scratch, and its
 display name says so.
 
-Sized for a CPU: 32 x 64 crops (width x height), three conv blocks (conv, batch norm,
+The crops are cut by the descriptors' crop rule (``peac.features.crops``): the color
+stream sees the color frame's pixels as HOG does, the depth stream the depth image every
+depth descriptor reads (the feature config's fixed metric range, holes filled), each crop
+then stretched to the jet colormap. Sized for a CPU: 32 x 64 crops (width x height), three conv blocks (conv, batch norm,
 ReLU, max-pool) of 8, 16 and 32 channels per stream; each stream standardizes its input
 with per-channel means and deviations of the training crops (kept with the weights).
 The proposal rows are heavily unbalanced (one person among ~10-30 proposals): training
@@ -33,17 +36,20 @@ import numpy as np
 from tqdm import tqdm
 
 from peac.baselines.base import ARRAYS_FILE, Method, MethodData, check_arrays
-from peac.errors import PeacError
 from peac.baselines.registry import register
-from peac.crops import read_crops
+from peac.dataset import read_dataset_info
+from peac.errors import PeacError
+from peac.features.crops import read_crops
+from peac.features.depth_image import DepthParams
+from peac.keys import FRAME_KEYS
 
 SCORE_CHUNK = 4096  # rows whose crops are held in memory at once when scoring
 
 
 def render_depth_jet(depth: np.ndarray) -> np.ndarray:
-    """(n, h, w) uint16 depth crops -> (n, h, w, 3) uint8 BGR jet images.
+    """(n, h, w) depth crops (any unsigned integers, 0 = no reading) -> (n, h, w, 3) uint8 BGR jet images.
 
-    Each crop's valid readings are stretched to 0..255 (the paper normalizes each depth
+    Each crop's valid readings are stretched to 1..255 (the paper normalizes each depth
     image before the colormap); missing readings (0) map to the colormap's lowest colour.
     """
     d = depth.astype(np.float32)
@@ -129,6 +135,17 @@ def _deterministic(threads: int):
         torch.set_num_threads(was_threads)
 
 
+def depth_image_setting(data: MethodData) -> tuple[float, DepthParams]:
+    """The camera's depth unit (the root's dataset.toml) and the depth-image parameters the
+    cache's descriptors used (their defaults where the features record no table)."""
+    if data.root is None:
+        raise PeacError("this method reads images: it needs the dataset root and its frame index")
+    camera = read_dataset_info(data.root).camera
+    meta = data.features.meta if isinstance(data.features.meta, dict) else {}
+    table = meta.get("feature_config", {}).get("descriptors", {}).get("depth", {})
+    return camera.depth_unit_m, DepthParams(**table)
+
+
 @register
 class MCNNMethod(Method):
     name = "mCNN"
@@ -170,14 +187,16 @@ class MCNNMethod(Method):
         return np.sort(np.concatenate([pos, neg]))
 
     def _inputs(self, data: MethodData, rows: np.ndarray | None, progress: bool = True):
-        color, depth = read_crops(data.features.keys, data.index, self._size, rows=rows, progress=progress, root=data.root)
+        unit, params = depth_image_setting(data)
+        color, depth = read_crops(data.features.keys, data.index, self._size, unit, params, rows=rows,
+                                  progress=progress, root=data.root)
         return to_tensor_input(color), to_tensor_input(render_depth_jet(depth))
 
     def validation_mask(self, keys, rows: np.ndarray) -> np.ndarray:
         """Which of ``rows`` are held out: a seeded ``val_fraction`` of their frames (all
         proposals of a frame on the same side, so a frame never teaches its own check)."""
         frac = float(self.params["val_fraction"])
-        frame = keys.iloc[rows][["scenario", "instance", "frame"]].to_numpy()
+        frame = keys.iloc[rows][FRAME_KEYS].to_numpy()
         uniq, inv = np.unique(frame, axis=0, return_inverse=True)
         n_val = int(round(frac * len(uniq)))
         if n_val == 0 or n_val == len(uniq):

@@ -11,7 +11,7 @@ color crop dim and flat (low mean and contrast), glare saturates the color frame
 - ``saturated``: the fraction of the *frame's* color pixels with a channel at or above
   ``SATURATED`` (of 255), the same for every proposal of a frame.
 
-A box is read as ``peac.crops.cut`` does: its pixel bounds are rounded outwards and
+A box is measured on whole pixels (``box_bounds``): its bounds are rounded outwards and
 clipped to the image, so a box that reaches outside the frame is measured on the part
 inside, and a box wholly outside on the nearest edge pixel. Sums over boxes come from
 integral images of exact integers (float64), so the values do not depend on how many

@@ -16,7 +16,7 @@ def frame(seed=0, h=48, w=64):
 
 
 def direct(color, depth, box):
-    """The same figures by slicing the box out (bounds as peac.crops.cut rounds them)."""
+    """The same figures by slicing the box out (bounds rounded outwards and clipped, as box_bounds does)."""
     h, w = depth.shape
     x0 = int(np.clip(np.floor(box[0]), 0, w - 1)); y0 = int(np.clip(np.floor(box[1]), 0, h - 1))
     x1 = int(np.clip(np.ceil(box[0] + box[2]), x0 + 1, w)); y1 = int(np.clip(np.ceil(box[1] + box[3]), y0 + 1, h))

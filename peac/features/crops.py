@@ -10,6 +10,10 @@ per-crop reference alike, so the two differ only in how they compute the descrip
 - Patch pixel centres are mapped onto the box (sub-pixel, no rounding of the box) and
   sampled bilinearly; pixels outside the frame take the nearest border pixel
   (border replication), so boxes may reach outside the image, or lie wholly outside it.
+
+``read_crops`` cuts the proposal rows of a ``FeatureSet`` out of their frames by this same
+rule, for methods that learn from pixels (mCNN): they see the pixels the descriptors see,
+the color frame and the descriptors' depth image (``peac.features.depth_image``).
 """
 
 from __future__ import annotations
@@ -18,6 +22,12 @@ import math
 
 import cv2
 import numpy as np
+import pandas as pd
+from tqdm import tqdm
+
+from peac.features.depth_image import DepthParams, depth_to_image
+from peac.frames import frames_of
+from peac.index import read_color, read_depth
 
 # Pyramid levels stop once the smaller side would drop below this many pixels.
 _MIN_LEVEL_SIDE = 8
@@ -100,3 +110,31 @@ def sample_patches(pyramid: Pyramid, boxes: np.ndarray, patch: tuple[int, int]) 
 def sample_patch(pyramid: Pyramid, box, patch: tuple[int, int]) -> np.ndarray:
     """One box ``(x, y, w, h)`` in level-0 pixels -> a ``patch = (w, h)`` image."""
     return sample_patches(pyramid, np.asarray(box, np.float64)[None], patch)[0]
+
+
+def read_crops(
+    keys: pd.DataFrame,
+    index: pd.DataFrame,
+    size: tuple[int, int],
+    depth_unit_m: float,
+    depth_params: DepthParams,
+    rows: np.ndarray | None = None,
+    progress: bool = True,
+    root=None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Crops of the proposal rows (all, or the positions ``rows``), in row order, ``size = (w, h)``.
+
+    Returns ``color`` (n, h, w, 3) uint8 BGR, sampled from the color frame as HOG samples
+    it, and ``depth`` (n, h, w) uint8, sampled from the depth image every depth descriptor
+    reads (``depth_to_image`` with the camera's ``depth_unit_m`` and the feature config's
+    ``depth_params``: near is bright, 0 is no reading left after the hole fill).
+    """
+    sub = keys if rows is None else keys.iloc[np.asarray(rows)]
+    w, h = size
+    color = np.zeros((len(sub), h, w, 3), np.uint8)
+    depth = np.zeros((len(sub), h, w), np.uint8)
+    for fr in tqdm(frames_of(sub, index, root), desc="reading crops", unit="frame", disable=not progress, leave=False):
+        color[fr.rows] = sample_patches(Pyramid(read_color(fr.color_path)), fr.boxes, size)
+        image = depth_to_image(read_depth(fr.depth_path), depth_unit_m, depth_params)
+        depth[fr.rows] = sample_patches(Pyramid(image), fr.boxes, size)
+    return color, depth
