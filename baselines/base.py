@@ -24,17 +24,16 @@ import time
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 import pandas as pd
 
 from peac.atomic import atomic_path, read_json, write_json
+from peac.cache import FeatureSet, check_feature_config
+from peac.config import value_type_problem
 from peac.errors import PeacError
 from peac.npz import check_arrays, read_npz  # noqa: F401  (read_npz: also for methods' own files)
-
-if TYPE_CHECKING:  # the cache module is only needed for the type
-    from peac.cache import FeatureSet
 
 CONSUMES = ("features", "crops", "frames")
 METHOD_FILE = "method.json"
@@ -69,21 +68,6 @@ class SensorWeights:
     sensors: list[str]
     weights: np.ndarray
     calibration: np.ndarray | None = None
-
-
-def value_type_problem(value: Any, default: Any) -> str | None:
-    """Why ``value`` cannot stand where ``default`` does (a TOML value, so no quiet casts), or None."""
-    if isinstance(default, bool):
-        return None if isinstance(value, bool) else f"must be true or false, not {value!r}"
-    if isinstance(default, int):
-        return None if isinstance(value, int) and not isinstance(value, bool) else f"must be an integer, not {value!r}"
-    if isinstance(default, float):
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            return f"must be a number, not {value!r}"
-        return None if np.isfinite(value) else f"must be a finite number, not {value!r}"
-    if isinstance(default, str):
-        return None if isinstance(value, str) else f"must be a string, not {value!r}"
-    return None
 
 
 class Method:
@@ -254,12 +238,8 @@ class Method:
             raise PeacError(f"method {self.name} is not fitted yet; call fit() or load a saved model")
 
     def _check_hash(self, data: MethodData) -> None:
-        got = data.features.config_hash
-        if self.config_hash_ is not None and got != self.config_hash_:
-            raise PeacError(
-                f"method {self.name} was trained on feature config {self.config_hash_}, "
-                f"these features are {got}; retrain it on this cache"
-            )
+        check_feature_config(self.config_hash_, data.features.config_hash, f"method {self.name}",
+                             "retrain it on this cache", against="these features are")
 
 
 # --- feature blocks ---------------------------------------------------------------------

@@ -15,8 +15,8 @@ import numpy as np
 
 from peac.baselines.base import Method, MethodData, SensorWeights, select_modalities
 from peac.baselines.registry import register
+from peac.features import MODALITY_NAMES as ALL_MODALITIES
 
-ALL_MODALITIES = ("HOG", "LBP", "GIST", "HOG-D", "LBP-D", "GIST-D")
 PERSON = 1
 MODEL_STEM = "ropa"
 

@@ -27,6 +27,7 @@ from tqdm import tqdm
 
 from peac.baselines.base import ARRAYS_FILE, Method, MethodData, check_arrays, select_modalities
 from peac.baselines.registry import register
+from peac.features import MODALITY_NAMES
 
 EPS = 1e-10       # norm floor, so a group driven to zero does not divide by zero
 CHUNK = 8192      # rows per float64 chunk when forming X^T X
@@ -273,7 +274,7 @@ class SRALMethod(Method):
 
     name = "SRAL"
     consumes = "features"
-    modalities = ("HOG", "LBP", "GIST", "HOG-D", "LBP-D", "GIST-D")
+    modalities = MODALITY_NAMES
     defaults = {"lambda_m": 0.1, "lambda_21": 0.1, "max_iter": 50, "tol": 1e-8}
     summary = "modality (Frobenius) and row (l2,1) sparsity, reweighted least squares"
 

@@ -32,6 +32,7 @@ from peac.atomic import write_json, write_text
 from peac.config import config_hash, load_config
 from peac.context import CONTEXT_COLUMNS
 from peac.errors import PeacError
+from peac.features import FeatureExtractor
 
 # 2: a sha256 file beside each parquet; no dataset path inside it.
 # 3: the context columns (depth_valid, grey_mean, grey_std, saturated) beside the keys.
@@ -147,12 +148,29 @@ def cache_hash(feature_config: dict[str, Any], extractor_version: str) -> str:
     )
 
 
+def check_feature_config(
+    recorded: str | None,
+    current: str | None,
+    what: str,
+    fix: str,
+    verb: str = "was trained on",
+    against: str = "the cache is",
+    path: str | Path | None = None,
+) -> None:
+    """Refuse ``what``, made on feature config ``recorded``, for features of config ``current``.
+
+    The one rule every stage applies to a model, run or sweep and the cache it meets; a
+    hash not recorded (a pretrained model) or not asked for (None) is not compared.
+    """
+    if recorded is not None and current is not None and str(recorded) != str(current):
+        raise PeacError(f"{what} {verb} feature config {recorded}, {against} {current}; {fix}", path=path)
+
+
 def feature_cache_dir(cache_root: str | Path, feature_config: dict[str, Any] | str | Path | None = None) -> Path:
     """``CACHE/<hash>`` for a feature config (a dict, a features.toml path, or None for the shipped one)."""
     if feature_config is None or isinstance(feature_config, (str, Path)):
         feature_config = load_feature_config(feature_config)
-    from peac.features import FeatureExtractor  # the descriptors' code version names the cache too
-
+    # the descriptors' code version names the cache too
     fx = FeatureExtractor(feature_config["descriptors"])
     return Path(cache_root) / cache_hash(resolve_feature_config(feature_config, fx), fx.version)
 

@@ -7,35 +7,44 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from peac.config import load_config
+from peac.config import from_table, load_config
 from peac.errors import PeacError
 
 BOX_FORMATS = ("xywh", "xyxy")
 LUX_MAPPINGS = ("log", "linear")
 
 
+def _at(key: str | None, read=None) -> dict:
+    return {"key": key} if read is None else {"key": key, "read": read}
+
+
+def _scenario_names(table: dict) -> dict[int, str]:
+    """``scenarios.names``: TOML keys are strings; scenarios are numbered."""
+    return {int(k): str(v) for k, v in table.items()}
+
+
 @dataclass(frozen=True)
 class Layout:
     """Folder and file patterns of a dataset root (``configs/layout.toml``)."""
 
-    scenario_pattern: str = "scenario{scenario}"
-    instance_pattern: str = "instance_{instance:02d}"
-    color_pattern: str = "color/{frame:06d}.png"
-    depth_pattern: str = "depth/{frame:06d}.png"
-    lux_file: str = "lux.csv"
-    lux_frame_column: str = "frame"
-    lux_time_column: str = "timestamp_s"
-    lux_column: str = "lux"
-    boxes_file: str = "boxes.csv"
-    boxes_frame_column: str = "frame"
-    box_format: str = "xywh"
-    box_columns: tuple[str, str, str, str] = ("x", "y", "w", "h")
-    meta_file: str = "meta.json"
-    lux_mapping: str = "log"
-    min_lux: float = 0.1
-    max_lux: float = 40000.0
-    scenario_names: dict[int, str] = field(default_factory=dict)
-    source: str = "<defaults>"
+    scenario_pattern: str = field(default="scenario{scenario}", metadata=_at("scenarios.pattern"))
+    instance_pattern: str = field(default="instance_{instance:02d}", metadata=_at("instances.pattern"))
+    color_pattern: str = field(default="color/{frame:06d}.png", metadata=_at("frames.color"))
+    depth_pattern: str = field(default="depth/{frame:06d}.png", metadata=_at("frames.depth"))
+    lux_file: str = field(default="lux.csv", metadata=_at("lux.file"))
+    lux_frame_column: str = field(default="frame", metadata=_at("lux.frame_column"))
+    lux_time_column: str = field(default="timestamp_s", metadata=_at("lux.time_column"))
+    lux_column: str = field(default="lux", metadata=_at("lux.lux_column"))
+    boxes_file: str = field(default="boxes.csv", metadata=_at("boxes.file"))
+    boxes_frame_column: str = field(default="frame", metadata=_at("boxes.frame_column"))
+    box_format: str = field(default="xywh", metadata=_at("boxes.format"))
+    box_columns: tuple[str, ...] = field(default=("x", "y", "w", "h"), metadata=_at("boxes.columns"))
+    meta_file: str = field(default="meta.json", metadata=_at("meta.file"))
+    lux_mapping: str = field(default="log", metadata=_at("lux_normalization.mapping"))
+    min_lux: float = field(default=0.1, metadata=_at("lux_normalization.min_lux"))
+    max_lux: float = field(default=40000.0, metadata=_at("lux_normalization.max_lux"))
+    scenario_names: dict[int, str] = field(default_factory=dict, metadata=_at("scenarios.names", _scenario_names))
+    source: str = field(default="<defaults>", metadata=_at(None))
 
     @classmethod
     def load(cls, path: str | Path | None = None) -> "Layout":
@@ -46,45 +55,18 @@ class Layout:
 
     @classmethod
     def from_dict(cls, cfg: dict[str, Any], source: str = "<dict>") -> "Layout":
-        def get(table: str, key: str, default):
-            return cfg.get(table, {}).get(key, default)
+        return from_table(cls, cfg, source, source=source)
 
-        d = cls()
-        try:
-            layout = cls(
-                scenario_pattern=get("scenarios", "pattern", d.scenario_pattern),
-                instance_pattern=get("instances", "pattern", d.instance_pattern),
-                color_pattern=get("frames", "color", d.color_pattern),
-                depth_pattern=get("frames", "depth", d.depth_pattern),
-                lux_file=get("lux", "file", d.lux_file),
-                lux_frame_column=get("lux", "frame_column", d.lux_frame_column),
-                lux_time_column=get("lux", "time_column", d.lux_time_column),
-                lux_column=get("lux", "lux_column", d.lux_column),
-                boxes_file=get("boxes", "file", d.boxes_file),
-                boxes_frame_column=get("boxes", "frame_column", d.boxes_frame_column),
-                box_format=get("boxes", "format", d.box_format),
-                box_columns=tuple(get("boxes", "columns", d.box_columns)),
-                meta_file=get("meta", "file", d.meta_file),
-                lux_mapping=get("lux_normalization", "mapping", d.lux_mapping),
-                min_lux=float(get("lux_normalization", "min_lux", d.min_lux)),
-                max_lux=float(get("lux_normalization", "max_lux", d.max_lux)),
-                scenario_names={int(k): str(v) for k, v in get("scenarios", "names", {}).items()},
-                source=source,
-            )
-        except (TypeError, ValueError) as exc:
-            raise PeacError(f"bad value in layout config ({exc})", path=source) from None
-        layout._validate()
-        return layout
-
-    def _validate(self) -> None:
+    def problems(self) -> list[str]:
+        out = []
         if self.box_format not in BOX_FORMATS:
-            raise PeacError(f"boxes.format must be one of {BOX_FORMATS}, not {self.box_format!r}", path=self.source)
+            out.append(f"boxes.format must be one of {BOX_FORMATS}, not {self.box_format!r}")
         if len(self.box_columns) != 4:
-            raise PeacError("boxes.columns must name exactly four columns", path=self.source)
+            out.append("boxes.columns must name exactly four columns")
         if self.lux_mapping not in LUX_MAPPINGS:
-            raise PeacError(f"lux_normalization.mapping must be one of {LUX_MAPPINGS}", path=self.source)
+            out.append(f"lux_normalization.mapping must be one of {LUX_MAPPINGS}")
         if not 0 < self.min_lux < self.max_lux:
-            raise PeacError("lux_normalization needs 0 < min_lux < max_lux", path=self.source)
+            out.append("lux_normalization needs 0 < min_lux < max_lux")
         for name, pattern, keys in (
             ("scenarios.pattern", self.scenario_pattern, ("scenario",)),
             ("instances.pattern", self.instance_pattern, ("instance",)),
@@ -94,7 +76,8 @@ class Layout:
             try:
                 pattern.format(**{k: 1 for k in keys})
             except (KeyError, IndexError, ValueError) as exc:
-                raise PeacError(f"{name} = {pattern!r} is not a valid pattern ({exc})", path=self.source) from None
+                out.append(f"{name} = {pattern!r} is not a valid pattern ({exc})")
+        return out
 
     # --- paths --------------------------------------------------------------------
     def scenario_dir(self, root: Path, scenario: int) -> Path:

@@ -29,7 +29,7 @@ milliseconds per 640x480 frame on one core, deterministic for a given frame orde
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Any
 
 import cv2
@@ -39,6 +39,7 @@ import scipy.sparse
 from tqdm import tqdm
 
 from peac.boxes import box_iou, iou_matrix
+from peac.config import from_table
 from peac.dataset import Camera, read_dataset_info
 from peac.errors import PeacError
 from peac.index import build_index, read_color, read_depth
@@ -81,38 +82,22 @@ class ProposalConfig:
 
     @classmethod
     def from_dict(cls, cfg: dict[str, Any] | None, source: str = "[proposals]") -> "ProposalConfig":
-        cfg = dict(cfg or {})
-        unknown = sorted(set(cfg) - {f.name for f in fields(cls)})
-        if unknown:
-            raise PeacError(f"[proposals] has unknown key(s) {', '.join(unknown)}", path=source)
-        try:
-            values = {}
-            for key, value in cfg.items():
-                if key == "aspects":
-                    values[key] = tuple(float(a) for a in value)
-                elif isinstance(value, (list, dict, bool)):
-                    raise TypeError(f"{key} must be a number")
-                else:
-                    values[key] = type(getattr(cls, key))(value)
-            out = cls(**values)
-        except (TypeError, ValueError) as exc:
-            raise PeacError(f"[proposals] has a bad value ({exc})", path=source) from None
+        return from_table(cls, cfg, source, "proposals")
+
+    def problems(self) -> list[str]:
         checks = [
-            (out.per_frame >= 1, "per_frame must be at least 1"),
-            (32 <= out.work_width <= 1280, "work_width must be in 32..1280"),
-            (0 < out.min_distance_m < out.max_distance_m, "need 0 < min_distance_m < max_distance_m"),
-            (out.distances >= 2, "distances must be at least 2"),
-            (out.person_height_m > 0 and out.camera_height_m > 0, "heights must be positive"),
-            (len(out.aspects) >= 1 and all(0 < a < 2 for a in out.aspects), "aspects must be in (0, 2)"),
-            (0 < out.stride <= 1, "stride must be in (0, 1]"),
-            (0 < out.depth_tolerance < 1, "depth_tolerance must be in (0, 1)"),
-            (0 <= out.min_depth_share <= 0.5, "min_depth_share must be in [0, 0.5]"),
-            (0 < out.nms_iou <= 1, "nms_iou must be in (0, 1]"),
+            (self.per_frame >= 1, "per_frame must be at least 1"),
+            (32 <= self.work_width <= 1280, "work_width must be in 32..1280"),
+            (0 < self.min_distance_m < self.max_distance_m, "need 0 < min_distance_m < max_distance_m"),
+            (self.distances >= 2, "distances must be at least 2"),
+            (self.person_height_m > 0 and self.camera_height_m > 0, "heights must be positive"),
+            (len(self.aspects) >= 1 and all(0 < a < 2 for a in self.aspects), "aspects must be in (0, 2)"),
+            (0 < self.stride <= 1, "stride must be in (0, 1]"),
+            (0 < self.depth_tolerance < 1, "depth_tolerance must be in (0, 1)"),
+            (0 <= self.min_depth_share <= 0.5, "min_depth_share must be in [0, 0.5]"),
+            (0 < self.nms_iou <= 1, "nms_iou must be in (0, 1]"),
         ]
-        for ok, message in checks:
-            if not ok:
-                raise PeacError(f"[proposals] {message}", path=source)
-        return out
+        return [f"[proposals] {message}" for ok, message in checks if not ok]
 
 
 class _Regions:

@@ -125,7 +125,7 @@ def test_hash_ignores_spelled_out_defaults_but_not_changes(tmp_path):
     changed = dict(shipped, labels={"iou_threshold": 0.6})
     assert cache_hash(resolve_feature_config(changed, fx), fx.version) != base
     assert cache_hash(resolve_feature_config(shipped, fx), "other-version") != base
-    with pytest.raises(PeacError, match=r"\[proposals\] has unknown key\(s\) per_frames"):
+    with pytest.raises(PeacError, match=r"unknown key per_frames in \[proposals\] \(known: aspects, "):
         resolve_feature_config(dict(shipped, proposals={"per_frames": 3}), fx)
 
 

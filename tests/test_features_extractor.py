@@ -139,11 +139,11 @@ def test_shipped_config_is_read_and_recorded_in_full():
 def test_config_file_errors_name_the_file(tmp_path):
     path = tmp_path / "features.toml"
     path.write_text("[descriptors.hog]\nwindow = [32, 64]\nbinz = 9\n")
-    with pytest.raises(PeacError, match=r"features\.toml: unknown key\(s\) in \[descriptors\.hog\]: binz"):
+    with pytest.raises(PeacError, match=r"features\.toml: unknown key binz in \[descriptors\.hog\] \(known: bins, block, "):
         FeatureExtractor.from_config_file(path)
     for bad in ("'four'", "'4'", "4.5", "true"):
         path.write_text(f"[descriptors.gist]\nscales = {bad}\n")
-        with pytest.raises(PeacError, match="descriptors.gist.scales must be like 4"):
+        with pytest.raises(PeacError, match=r"descriptors\.gist\.scales must be an integer, not "):
             FeatureExtractor.from_config_file(path)
     # a whole number spelled as a float is the same setting, so the same cache
     assert FeatureExtractor({"gist": {"scales": 4.0, "prefilter_fc": 4}}).config == FeatureExtractor().config

@@ -210,7 +210,7 @@ def test_bad_config_is_refused():
         ProposalConfig.from_dict({"per_frame": 0}, source="f.toml")
     with pytest.raises(PeacError, match="unknown key"):
         ProposalConfig.from_dict({"boxes": 3})
-    with pytest.raises(PeacError, match="bad value"):
+    with pytest.raises(PeacError, match=r"proposals\.stride must be a number, not 'wide'"):
         ProposalConfig.from_dict({"stride": "wide"})
 
 

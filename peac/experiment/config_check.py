@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from peac.baselines.registry import load_methods
 from peac.errors import PeacError
 
 FREE_TABLES = ("paper",)  # reference figures: any method name may appear
@@ -31,8 +32,6 @@ def check_layer(layer: dict[str, Any], shipped: dict[str, Any], source: str) -> 
 
 def check_methods(layer: dict[str, Any], cfg: dict[str, Any], source: str) -> None:
     """Every [methods.NAME] the layer touches names a registered method, with parameters it takes."""
-    from peac.baselines.registry import load_methods
-
     touched = layer.get("methods", {})
     if not touched:
         return

@@ -10,15 +10,16 @@ evenly in time within each.
 from __future__ import annotations
 
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable
 
 import numpy as np
 import pandas as pd
 
-from peac.config import default_config_path, load_config, merge
+from peac.config import default_config_path, from_table, load_config, merge
 from peac.errors import PeacError
+from peac.experiment.config_check import check_layer, check_methods, check_report
 
 Instance = tuple[int, int]  # (scenario, instance)
 
@@ -47,8 +48,6 @@ def load_experiment_config(path: str | Path | None = None, overrides: Iterable[s
     The file and each ``--set`` item are checked as they are merged in (unknown tables and
     keys, types, ranges), so an error names the one that caused it.
     """
-    from peac.experiment.config_check import check_layer, check_methods, check_report
-
     shipped = load_config("experiment")
     layers = [(load_config("experiment", path), str(path))] if path is not None else []
     layers += [(parse_override(item), f"--set {item}") for item in overrides]
@@ -64,71 +63,42 @@ def load_experiment_config(path: str | Path | None = None, overrides: Iterable[s
     return cfg
 
 
-def _integer(table: dict, key: str, default: int, where: str) -> int:
-    value = table.get(key, default)
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise ValueError(f"{where}.{key} must be an integer, not {value!r}")
-    return value
-
-
-def _number(table: dict, key: str, default: float, where: str) -> float:
-    value = table.get(key, default)
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValueError(f"{where}.{key} must be a number, not {value!r}")
-    if not np.isfinite(value):
-        raise ValueError(f"{where}.{key} must be a finite number, not {value!r}")
-    return float(value)
+def _at(key: str) -> dict[str, str]:
+    return {"key": key}
 
 
 @dataclass(frozen=True)
 class Protocol:
-    train_scenario: int = 1
-    train_frames: int = 4000
-    held_out: int = 5
-    test_scenarios: tuple[int, ...] = (2, 3)
-    iou_threshold: float = 0.5
-    bootstrap_samples: int = 1000
-    confidence: float = 0.95
-    seed: int = 0
-    max_gap_s: float = 1.0
-    light_bins: int = 10
+    """The ``[protocol]`` and ``[metrics]`` tables of the experiment config."""
+
+    train_scenario: int = field(default=1, metadata=_at("protocol.train_scenario"))
+    train_frames: int = field(default=4000, metadata=_at("protocol.train_frames"))
+    held_out: int = field(default=5, metadata=_at("protocol.held_out"))
+    test_scenarios: tuple[int, ...] = field(default=(2, 3), metadata=_at("protocol.test_scenarios"))
+    iou_threshold: float = field(default=0.5, metadata=_at("metrics.iou_threshold"))
+    bootstrap_samples: int = field(default=1000, metadata=_at("metrics.bootstrap_samples"))
+    confidence: float = field(default=0.95, metadata=_at("metrics.confidence"))
+    seed: int = field(default=0, metadata=_at("metrics.seed"))
+    max_gap_s: float = field(default=1.0, metadata=_at("metrics.max_gap_s"))
+    light_bins: int = field(default=10, metadata=_at("metrics.light_bins"))
 
     @classmethod
     def from_config(cls, cfg: dict[str, Any], source: str = "experiment config") -> "Protocol":
-        p, m = cfg.get("protocol", {}), cfg.get("metrics", {})
-        d = cls()
-        if not isinstance(p.get("test_scenarios", []), list):
-            raise PeacError(f"protocol.test_scenarios must be a list of integers, not {p['test_scenarios']!r}", path=source)
-        try:
-            out = cls(
-                train_scenario=_integer(p, "train_scenario", d.train_scenario, "protocol"),
-                train_frames=_integer(p, "train_frames", d.train_frames, "protocol"),
-                held_out=_integer(p, "held_out", d.held_out, "protocol"),
-                test_scenarios=tuple(_integer({"test_scenarios": s}, "test_scenarios", 0, "protocol")
-                                     for s in p.get("test_scenarios", d.test_scenarios)),
-                iou_threshold=_number(m, "iou_threshold", d.iou_threshold, "metrics"),
-                bootstrap_samples=_integer(m, "bootstrap_samples", d.bootstrap_samples, "metrics"),
-                confidence=_number(m, "confidence", d.confidence, "metrics"),
-                seed=_integer(m, "seed", d.seed, "metrics"),
-                max_gap_s=_number(m, "max_gap_s", d.max_gap_s, "metrics"),
-                light_bins=_integer(m, "light_bins", d.light_bins, "metrics"),
-            )
-        except ValueError as exc:
-            raise PeacError(str(exc), path=source) from None
+        """From a whole experiment config (its other tables are checked by ``config_check``)."""
+        return from_table(cls, {t: cfg.get(t, {}) for t in ("protocol", "metrics")}, source)
+
+    def problems(self) -> list[str]:
         checks = [
-            (out.train_frames >= 1, "protocol.train_frames must be at least 1"),
-            (out.held_out >= 1, "protocol.held_out must be at least 1"),
-            (0 < out.iou_threshold <= 1, "metrics.iou_threshold must be in (0, 1]"),
-            (0 < out.confidence < 1, "metrics.confidence must be in (0, 1)"),
-            (out.bootstrap_samples >= 0, "metrics.bootstrap_samples must be >= 0"),
-            (out.max_gap_s >= 0, "metrics.max_gap_s must be >= 0"),
-            (out.light_bins >= 1, "metrics.light_bins must be at least 1"),
-            (out.train_scenario not in out.test_scenarios, "protocol.test_scenarios must not hold the training scenario"),
+            (self.train_frames >= 1, "protocol.train_frames must be at least 1"),
+            (self.held_out >= 1, "protocol.held_out must be at least 1"),
+            (0 < self.iou_threshold <= 1, "metrics.iou_threshold must be in (0, 1]"),
+            (0 < self.confidence < 1, "metrics.confidence must be in (0, 1)"),
+            (self.bootstrap_samples >= 0, "metrics.bootstrap_samples must be >= 0"),
+            (self.max_gap_s >= 0, "metrics.max_gap_s must be >= 0"),
+            (self.light_bins >= 1, "metrics.light_bins must be at least 1"),
+            (self.train_scenario not in self.test_scenarios, "protocol.test_scenarios must not hold the training scenario"),
         ]
-        for ok, message in checks:
-            if not ok:
-                raise PeacError(message, path=source)
-        return out
+        return [message for ok, message in checks if not ok]
 
 
 def method_params(cfg: dict[str, Any], name: str) -> dict[str, Any]:

@@ -8,6 +8,6 @@ rows = describe("GIST", patches)                  # one descriptor on patches cu
 """
 
 from peac.features.describe import describe
-from peac.features.extractor import EXTRACTOR_VERSION, MODALITIES, FeatureExtractor, normalize_rows
+from peac.features.extractor import EXTRACTOR_VERSION, MODALITIES, MODALITY_NAMES, SENSORS, FeatureExtractor, normalize_rows
 
-__all__ = ["EXTRACTOR_VERSION", "MODALITIES", "FeatureExtractor", "describe", "normalize_rows"]
+__all__ = ["EXTRACTOR_VERSION", "MODALITIES", "MODALITY_NAMES", "SENSORS", "FeatureExtractor", "describe", "normalize_rows"]

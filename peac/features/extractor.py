@@ -9,7 +9,6 @@ training-set statistics.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, fields
 from functools import lru_cache
 from pathlib import Path
@@ -19,7 +18,7 @@ import cv2
 import numpy as np
 from threadpoolctl import ThreadpoolController
 
-from peac.config import default_config_path, load_config
+from peac.config import default_config_path, from_table, load_config
 from peac.dataset import Camera
 from peac.errors import PeacError
 from peac.features.crops import Pyramid, sample_patches
@@ -37,6 +36,9 @@ MODALITIES: list[tuple[str, str]] = [
     ("HOG", "color"), ("LBP", "color"), ("GIST", "color"),
     ("HOG-D", "depth"), ("LBP-D", "depth"), ("GIST-D", "depth"),
 ]
+#: the modality names in column order, and the sensors in the order their blocks come
+MODALITY_NAMES: tuple[str, ...] = tuple(name for name, _ in MODALITIES)
+SENSORS: tuple[str, ...] = tuple(dict.fromkeys(sensor for _, sensor in MODALITIES))
 
 _SECTIONS: dict[str, type] = {"hog": HogParams, "ldb": LdbParams, "gist": GistParams, "depth": DepthParams}
 # Rows whose norm is below this are treated as the zero vector (and stay zero).
@@ -57,15 +59,11 @@ class DescriptorParams:
             raise PeacError("[descriptors] must be a table", path=source)
         unknown = sorted(set(config) - set(_SECTIONS))
         if unknown:
-            raise PeacError(f"unknown [descriptors] table(s): {', '.join(unknown)}", path=source)
-        parsed = {}
-        for name, kind in _SECTIONS.items():
-            parsed[name] = _parse_section(kind, name, config.get(name, {}), source)
-        params = cls(**parsed)
-        problems = [p for section in parsed.values() for p in section.problems()]
-        if problems:
-            raise PeacError(f"bad [descriptors]: {'; '.join(problems)}", path=source)
-        return params
+            raise PeacError(f"unknown table(s) {', '.join(unknown)} in [descriptors] (known: {', '.join(sorted(_SECTIONS))})",
+                            path=source)
+        parsed = {name: from_table(kind, config.get(name, {}), source, f"descriptors.{name}", whole_floats=True)
+                  for name, kind in _SECTIONS.items()}
+        return cls(**parsed)
 
     def to_config(self) -> dict[str, Any]:
         """The complete table, defaults filled in: what the cache records and hashes."""
@@ -74,43 +72,6 @@ class DescriptorParams:
             section = getattr(self, name)
             out[name] = {f.name: _plain(getattr(section, f.name)) for f in fields(section)}
         return out
-
-
-def _parse_section(kind: type, name: str, table: Any, source: object | None):
-    if not isinstance(table, dict):
-        raise PeacError(f"[descriptors.{name}] must be a table", path=source)
-    known = {f.name: f for f in fields(kind)}
-    unknown = sorted(set(table) - set(known))
-    if unknown:
-        raise PeacError(f"unknown key(s) in [descriptors.{name}]: {', '.join(unknown)}", path=source)
-    defaults = kind()
-    values = {}
-    for key, value in table.items():
-        default = getattr(defaults, key)
-        try:
-            values[key] = _coerce(value, default)
-        except (TypeError, ValueError):
-            raise PeacError(f"descriptors.{name}.{key} must be like {_plain(default)!r}, not {value!r}", path=source) from None
-    return kind(**values)
-
-
-def _coerce(value: Any, default: Any) -> Any:
-    if isinstance(default, tuple):
-        if not isinstance(value, (list, tuple)):
-            raise TypeError
-        return tuple(_coerce(v, default[0]) for v in value)
-    if isinstance(default, bool) or not isinstance(value, (int, float)) or isinstance(value, bool):
-        raise TypeError
-    if isinstance(default, int):
-        if isinstance(value, float) and not value.is_integer():
-            raise ValueError
-        return int(value)
-    if isinstance(default, float):
-        number = float(value)
-        if not math.isfinite(number):
-            raise ValueError
-        return number
-    raise TypeError
 
 
 def _plain(value: Any) -> Any:

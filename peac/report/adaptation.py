@@ -25,6 +25,7 @@ import numpy as np
 import pandas as pd
 
 from peac.errors import PeacError
+from peac.features import SENSORS
 
 REFERENCE = "Fusion"          # the same W without calibration: what adaptation is measured against
 CHANGE_RATIO = 10.0           # a large change of light: lux changing by this factor ...
@@ -111,7 +112,7 @@ def by_light(tables: dict[str, pd.DataFrame], reference: pd.DataFrame | None, bi
     of normalized lux: frames, mean sensor shares and representativeness, median calibration
     factor, frame accuracy, Fusion's on the same frames and the gain over it."""
     edges = np.linspace(0.0, 1.0, bins + 1)
-    sensors = sorted({s for t in tables.values() for s in sensors_of(t)}, key=lambda s: (s != "color", s != "depth", s))
+    sensors = sorted({s for t in tables.values() for s in sensors_of(t)}, key=lambda s: (SENSORS.index(s) if s in SENSORS else len(SENSORS), s))
     records = []
     for name, table in tables.items():
         t = _with_reference(table, reference)

@@ -12,8 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-FRAME_KEYS = ["scenario", "instance", "frame"]
-INSTANCE_KEYS = ["scenario", "instance"]
+from peac.keys import FRAME_KEYS, INSTANCE_KEYS
 
 # Per-instance figures that ``summarize`` averages over instances.
 INSTANCE_METRICS = (
