@@ -136,14 +136,16 @@ def _deterministic(threads: int):
 
 
 def depth_image_setting(data: MethodData) -> tuple[float, DepthParams]:
-    """The camera's depth unit (the root's dataset.toml) and the depth-image parameters the
-    cache's descriptors used (their defaults where the features record no table)."""
-    if data.root is None:
-        raise PeacError("this method reads images: it needs the dataset root and its frame index")
-    camera = read_dataset_info(data.root).camera
+    """The camera's depth unit (the features' ``depth_unit_m``, else the root's dataset.toml)
+    and the depth-image parameters the cache's descriptors used (their defaults where the
+    features record no table)."""
     meta = data.features.meta if isinstance(data.features.meta, dict) else {}
     table = meta.get("feature_config", {}).get("descriptors", {}).get("depth", {})
-    return camera.depth_unit_m, DepthParams(**table)
+    if "depth_unit_m" in meta:
+        return float(meta["depth_unit_m"]), DepthParams(**table)
+    if data.root is None:
+        raise PeacError("this method reads images: it needs the dataset root and its frame index")
+    return read_dataset_info(data.root).camera.depth_unit_m, DepthParams(**table)
 
 
 @register

@@ -147,7 +147,7 @@ class Perception:
             X = np.zeros((n, 0), np.float32)
         fs = FeatureSet(X=X, y=np.zeros(n, np.int64), E=np.full((n, 1), lux_norm), keys=keys,
                         modalities=self.modalities if self.needs == "features" else [],
-                        config_hash=self.inputs.info["feature_config_hash"], meta={})
+                        config_hash=self.inputs.info["feature_config_hash"], meta={"feature_config": self.inputs.feature_config, "depth_unit_m": self.camera.depth_unit_m})
         if self.needs == "features":
             data = MethodData(fs)
         else:
