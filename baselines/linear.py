@@ -18,8 +18,8 @@ from peac.baselines.base import Method, MethodData, SensorWeights, select_modali
 from peac.baselines.registry import register
 from peac.errors import PeacError
 from ropa import ROPA
+from peac.features import MODALITY_NAMES as ALL_MODALITIES
 
-ALL_MODALITIES = ("HOG", "LBP", "GIST", "HOG-D", "LBP-D", "GIST-D")
 PERSON = 1
 MODEL_STEM = "ropa"
 

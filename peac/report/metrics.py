@@ -19,8 +19,7 @@ from typing import Any, Callable
 import numpy as np
 import pandas as pd
 
-FRAME_KEYS = ["scenario", "instance", "frame"]
-INSTANCE_KEYS = ["scenario", "instance"]
+from peac.keys import FRAME_KEYS, INSTANCE_KEYS
 HEADLINE = "frame_accuracy"  # Table 1's metric
 # Counts of every instance, before its metrics in per_instance.csv.
 INSTANCE_COUNTS = ["n_frames", "n_person_frames", "n_proposals"]
