@@ -14,7 +14,7 @@ color crop dim and flat (low mean and contrast), glare saturates the color frame
 A box is read as ``peac.crops.cut`` does: its pixel bounds are rounded outwards and
 clipped to the image, so a box that reaches outside the frame is measured on the part
 inside, and a box wholly outside on the nearest edge pixel. Sums over boxes come from
-integral images of exact integers (float64), so the values do not depend on how many
+integral images of exact integers, so the values do not depend on how many
 boxes a frame has or in which order they come.
 """
 
@@ -27,6 +27,8 @@ import numpy as np
 CONTEXT_COLUMNS = ("depth_valid", "grey_mean", "grey_std", "saturated")
 #: a color pixel is saturated when one of its channels reaches this value
 SATURATED = 250
+# up to this many pixels a frame's grey sum fits an int32 integral image
+_INT32_PIXELS = (2**31 - 1) // 255
 
 
 def box_bounds(boxes: np.ndarray, width: int, height: int) -> tuple[np.ndarray, ...]:
@@ -40,7 +42,10 @@ def box_bounds(boxes: np.ndarray, width: int, height: int) -> tuple[np.ndarray, 
 
 
 def _box_sums(integral: np.ndarray, x0, y0, x1, y1) -> np.ndarray:
-    return integral[y1, x1] - integral[y0, x1] - integral[y1, x0] + integral[y0, x0]
+    # exact integers either way: int32 sums (< 2**31 for any frame up to 8 megapixels of
+    # 255s) or float64 ones (< 2**53), so the float64 result is the exact box sum
+    s = integral[y1, x1] - integral[y0, x1] - integral[y1, x0] + integral[y0, x0]
+    return s.astype(np.float64)
 
 
 def proposal_context(color: np.ndarray, depth: np.ndarray, boxes: np.ndarray) -> dict[str, np.ndarray]:
@@ -55,12 +60,17 @@ def proposal_context(color: np.ndarray, depth: np.ndarray, boxes: np.ndarray) ->
         return {name: np.zeros(0, np.float32) for name in CONTEXT_COLUMNS}
     x0, y0, x1, y1 = box_bounds(boxes, w, h)
     area = ((x1 - x0) * (y1 - y0)).astype(np.float64)
-    valid = cv2.integral((depth > 0).astype(np.uint8), sdepth=cv2.CV_64F)
+    # OpenCV's integral images in the narrowest exact type: a float64 plain sum takes
+    # ten times as long as an int32 one, and numpy's max over the channel axis forty
+    # times as long as inRange
+    valid = cv2.integral((depth > 0).view(np.uint8), sdepth=cv2.CV_32S)
     grey = cv2.cvtColor(color, cv2.COLOR_BGR2GRAY)
-    s1, s2 = cv2.integral2(grey, sdepth=cv2.CV_64F, sqdepth=cv2.CV_64F)
+    s1, s2 = cv2.integral2(grey, sdepth=cv2.CV_32S if h * w <= _INT32_PIXELS else cv2.CV_64F, sqdepth=cv2.CV_64F)
     mean = _box_sums(s1, x0, y0, x1, y1) / area
     var = np.maximum(_box_sums(s2, x0, y0, x1, y1) / area - mean ** 2, 0.0)
-    saturated = float(np.count_nonzero(color.max(axis=2) >= SATURATED)) / (h * w)
+    # a pixel is saturated unless every channel is below SATURATED
+    below = cv2.countNonZero(cv2.inRange(color, (0, 0, 0), (SATURATED - 1,) * 3))
+    saturated = float(h * w - below) / (h * w)
     return {
         "depth_valid": (_box_sums(valid, x0, y0, x1, y1) / area).astype(np.float32),
         "grey_mean": (mean / 255.0).astype(np.float32),
