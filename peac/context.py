@@ -20,6 +20,8 @@ boxes a frame has or in which order they come.
 
 from __future__ import annotations
 
+import threading
+
 import cv2
 import numpy as np
 
@@ -29,6 +31,9 @@ CONTEXT_COLUMNS = ("depth_valid", "grey_mean", "grey_std", "saturated")
 SATURATED = 250
 # up to this many pixels a frame's grey sum fits an int32 integral image
 _INT32_PIXELS = (2**31 - 1) // 255
+# integral images reused from frame to frame, one set per thread: allocating three
+# frame-sized arrays anew costs more (page faults) than filling them
+_SCRATCH = threading.local()
 
 
 def box_bounds(boxes: np.ndarray, width: int, height: int) -> tuple[np.ndarray, ...]:
@@ -48,6 +53,19 @@ def _box_sums(integral: np.ndarray, x0, y0, x1, y1) -> np.ndarray:
     return s.astype(np.float64)
 
 
+_CV_DEPTH = {np.int32: cv2.CV_32S, np.float64: cv2.CV_64F}
+
+
+def _integral_buffers(h: int, w: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """This thread's (valid count, grey sum, grey square sum) integral images of an h x w frame."""
+    bufs = getattr(_SCRATCH, "buffers", None)
+    if bufs is None or bufs[0].shape != (h + 1, w + 1):
+        plain = np.int32 if h * w <= _INT32_PIXELS else np.float64
+        bufs = (np.empty((h + 1, w + 1), np.int32), np.empty((h + 1, w + 1), plain), np.empty((h + 1, w + 1), np.float64))
+        _SCRATCH.buffers = bufs
+    return bufs
+
+
 def proposal_context(color: np.ndarray, depth: np.ndarray, boxes: np.ndarray) -> dict[str, np.ndarray]:
     """The four context columns of one frame's ``boxes`` (k, 4) x, y, w, h: ``{name: (k,) float32}``.
 
@@ -63,9 +81,10 @@ def proposal_context(color: np.ndarray, depth: np.ndarray, boxes: np.ndarray) ->
     # OpenCV's integral images in the narrowest exact type: a float64 plain sum takes
     # ten times as long as an int32 one, and numpy's max over the channel axis forty
     # times as long as inRange
-    valid = cv2.integral((depth > 0).view(np.uint8), sdepth=cv2.CV_32S)
+    valid_buf, s1_buf, s2_buf = _integral_buffers(h, w)
+    valid = cv2.integral((depth > 0).view(np.uint8), valid_buf, sdepth=cv2.CV_32S)
     grey = cv2.cvtColor(color, cv2.COLOR_BGR2GRAY)
-    s1, s2 = cv2.integral2(grey, sdepth=cv2.CV_32S if h * w <= _INT32_PIXELS else cv2.CV_64F, sqdepth=cv2.CV_64F)
+    s1, s2 = cv2.integral2(grey, s1_buf, s2_buf, sdepth=_CV_DEPTH[s1_buf.dtype.type], sqdepth=cv2.CV_64F)
     mean = _box_sums(s1, x0, y0, x1, y1) / area
     var = np.maximum(_box_sums(s2, x0, y0, x1, y1) / area - mean ** 2, 0.0)
     # a pixel is saturated unless every channel is below SATURATED

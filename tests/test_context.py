@@ -58,3 +58,18 @@ def test_does_not_depend_on_the_other_boxes_of_the_frame():
         for name in CONTEXT_COLUMNS:
             assert together[name][k].tobytes() == alone[name][0].tobytes()
     assert all(v.shape == (0,) for v in proposal_context(color, depth, np.zeros((0, 4))).values())
+
+
+def test_frames_of_other_sizes_in_turn_give_the_values_each_gives_alone():
+    """The integral images are reused from frame to frame: a frame of another size between
+    two calls must not leave anything behind."""
+    boxes = np.array([[3.2, 4.7, 20.1, 30.0], [0, 0, 64, 48], [-10, -5, 15, 12]])
+    small, large = frame(4), frame(5, h=96, w=80)
+    first = proposal_context(*small, boxes)
+    proposal_context(*large, boxes)
+    again = proposal_context(*small, boxes)
+    for k, box in enumerate(boxes):
+        want = direct(*small, box)
+        for name in CONTEXT_COLUMNS:
+            assert first[name][k].tobytes() == again[name][k].tobytes()
+            np.testing.assert_allclose(again[name][k], want[name], rtol=1e-5, atol=1e-6)
