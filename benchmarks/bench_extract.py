@@ -6,13 +6,15 @@ generator (two instances, scenarios II and III), copied cyclically into instance
 synthetic content while the set-up stays short. Figures, each measured in a fresh process:
 
 - per stage on one core (every thread pinned to one CPU, one BLAS thread, process CPU
-  time): PNG decode, proposals, the shared per-frame work of the descriptors, each of the
-  six descriptors, parquet write;
+  time): PNG decode (with the structure and camera-size checks the extractor makes),
+  proposals, the shared per-frame work of the descriptors, each of the six descriptors,
+  the labels and context columns, parquet write;
 - the whole pipeline (``peac.extract.extract``: read, propose, describe, label, write) on
   four instances, on one core and with ``jobs=2`` (the ratio is held to >= 1.8), the two
   alternating ``PEAC_BENCH_REPEATS`` (3) times, the best run of each reported; the clock
   starts after the modules are imported, as in a long extraction (worker processes import
-  theirs inside it);
+  theirs inside it). Its CPU time per frame beside the stage sum shows what the driver adds
+  (planning, validation, fingerprints, checks of the descriptor output);
 - the naive per-crop pipeline (``tests/reference_descriptors.py``) through the same driver
   on one core, on a few frames, and the ratio to the fast one;
 - peak resident memory of a one-core run on a dataset 1x and 4x the frames per instance:
@@ -117,6 +119,7 @@ def _pin_one_core() -> None:
 def _child_stages(root: str) -> dict:
     """Per-stage time per frame, on one core."""
     from peac.cache import InstanceWriter, load_feature_config
+    from peac.context import proposal_context
     from peac.dataset import read_dataset_info
     from peac.extract import InstanceJob, frame_rows
     from peac.features import FeatureExtractor
@@ -131,14 +134,14 @@ def _child_stages(root: str) -> dict:
     index = build_index(root)
     index = index[index.instance == 1]
     gen = ProposalGenerator(cfg["proposals"], cam)
-    t = {k: 0.0 for k in ["decode", "proposals", "prepare", *[m for m, _, _ in fx.modalities], "write"]}
+    t = {k: 0.0 for k in ["decode", "proposals", "prepare", *[m for m, _, _ in fx.modalities], "context", "write"]}
     job = InstanceJob(1, 1, "", index, cam, cfg, {})
     clock = time.process_time  # CPU time of this process: the machine may be shared
     tmp = Path(tempfile.mkdtemp()) / "bench.parquet"
     writer = InstanceWriter(tmp, fx.modalities, {"bench": True})
     for row in index.itertuples(index=False):
         t0 = clock()
-        color, depth = read_color(row.color_path), read_depth(row.depth_path)
+        color, depth = read_color(row.color_path, cam), read_depth(row.depth_path, cam)
         t1 = clock()
         boxes = gen(color, depth)
         t2 = clock()
@@ -152,7 +155,11 @@ def _child_stages(root: str) -> dict:
             feats[name] = normalize_rows(fx.modality(name, frame, boxes))
             t[name] += clock() - s
         s = clock()
-        writer.write(frame_rows(job, row, boxes, 0.5), feats)
+        keys = frame_rows(job, row, boxes, 0.5)  # labels
+        keys |= proposal_context(color, depth, boxes)
+        t["context"] += clock() - s
+        s = clock()
+        writer.write(keys, feats)
         t["write"] += clock() - s
     s = clock()
     writer.close()
@@ -236,19 +243,24 @@ def run() -> None:
         fps1, fps2, fps_ref = (r["frames"] / r["seconds"] for r in (one, two, ref))
         cpu1, cpu_ref = (r["frames"] / r["cpu_seconds"] for r in (one, ref))
         runs1, runs2 = (", ".join(f"{x['frames'] / x['seconds']:.1f}" for x in runs) for runs in (ones, twos))
-        print("\nwhole pipeline (peac.extract: PNG decode, proposals, six descriptors, labels, parquet write)")
+        print("\nwhole pipeline (peac.extract: planning and validation, PNG decode, proposals, six descriptors, labels, context columns, parquet write)")
         print(f"  {one['frames']} frames in four instances; best of {repeats} runs each (frames/s of every run: "
               f"one core {runs1}; jobs=2 {runs2})")
         print(f"  one core:        {fps1:7.1f} frames/s wall, {cpu1:.1f} per CPU second   (target >= 30, aim 60)")
         print(f"  jobs=2:          {fps2:7.1f} frames/s   ({fps2 / fps1:.2f}x one core; target >= 1.8x)")
         print(f"  naive per-crop:  {fps_ref:7.2f} frames/s wall, {cpu_ref:.2f} per CPU second   "
               f"(fast pipeline is {fps1 / fps_ref:.0f}x faster wall, {cpu1 / cpu_ref:.0f}x per CPU second)")
+        print(f"  one core, CPU per frame: {1000 / cpu1:.2f} ms whole pipeline vs {total_ms:.2f} ms stage sum "
+              f"({1000 / cpu1 - total_ms:+.2f} ms: planning, validation, fingerprints, output checks)")
 
         m1 = _spawn("extract", small, work / "m1", 1, 1, 0)
         m4 = _spawn("extract", large, work / "m4", 1, 1, 0)
         print("\npeak resident memory, one core")
         print(f"  {m1['frames']:5d} frames: {m1['peak_rss_mib']:7.1f} MiB")
         print(f"  {m4['frames']:5d} frames: {m4['peak_rss_mib']:7.1f} MiB   ({m4['peak_rss_mib'] - m1['peak_rss_mib']:+.1f} MiB for 4x the data)")
+        verdict = "meets" if fps1 >= 30 else "BELOW"
+        print(f"\nwhole pipeline on one core: {fps1:.1f} frames/s ({verdict} the target of >= 30); "
+              f"jobs=2 {fps2 / fps1:.2f}x one core ({'meets' if fps2 / fps1 >= 1.8 else 'BELOW'} >= 1.8x)")
         print("(shared machine: figures are noisy)")
     finally:
         shutil.rmtree(work, ignore_errors=True)
