@@ -6,6 +6,8 @@ one anywhere else (one line, exit code 130), so they are guarded here.
 
 from __future__ import annotations
 
+import importlib
+import pkgutil
 import sys
 
 from peac.errors import INTERRUPTED
@@ -13,11 +15,6 @@ from peac.errors import INTERRUPTED
 
 def load_commands() -> None:
     """Import every module in ``cli/commands`` so each registers its command."""
-    import importlib
-    import pkgutil
-
-    import peac.cli.commands
-
     for mod in sorted(pkgutil.iter_modules(peac.cli.commands.__path__), key=lambda m: m.name):
         importlib.import_module(f"peac.cli.commands.{mod.name}")
 
@@ -44,7 +41,8 @@ def _interrupted() -> None:
 _interrupts = _Interrupts()
 sys.unraisablehook = _interrupts.hook
 try:
-    from peac.cli.app import app  # noqa: F401  (``from peac.cli.main import app``: every command registered)
+    import peac.cli.commands
+    from peac.cli.app import app, interrupt_reported  # ``from peac.cli.main import app``: every command registered
 
     load_commands()
 except KeyboardInterrupt:
@@ -55,8 +53,6 @@ def main() -> None:
     interrupts = _interrupts
     try:
         load_commands()
-        from peac.cli.app import app, interrupt_reported
-
         app(prog_name="peac")
     except KeyboardInterrupt:
         _interrupted()

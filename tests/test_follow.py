@@ -219,7 +219,7 @@ def test_losses_and_reacquisitions_follow_the_two_second_rule():
 def test_report_section_puts_the_closed_loop_beside_open_loop_accuracy(run_dir, tmp_path, tiny_preset):
     import json
 
-    from peac.follow.report import follow_section
+    from peac.report.following import follow_section
 
     assert follow_section(tmp_path) == []  # no follow stage yet: no section
     follow(run_dir, tmp_path / "follow", methods=["Oracle"], scenarios=[3], progress=False)

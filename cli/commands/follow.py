@@ -9,6 +9,7 @@ from typing import List, Optional
 import typer
 
 from peac.cli.app import command, console
+from peac.errors import PeacError
 from peac.follow import follow
 
 
@@ -30,8 +31,6 @@ def follow_command(
         try:
             chosen = [int(s) for s in scenarios.split(",") if s.strip()]
         except ValueError:
-            from peac.errors import PeacError
-
             raise PeacError(f"--scenarios must be numbers like 1,2,3, not {scenarios!r}") from None
     result = follow(run, out, methods=methods, scenarios=chosen, runs=runs, seed=seed, jobs=jobs, record=record,
                     progress=sys.stderr.isatty())

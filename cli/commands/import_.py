@@ -7,8 +7,11 @@ from typing import List, Optional
 
 import typer
 
-from peac.cli.app import app, command, console, fail
 from peac.check import summary_table
+from peac.cli.app import app, command, console, fail
+from peac.importers.bag import import_bag
+from peac.importers.config import ImportConfig
+from peac.importers.labels import import_labels
 
 import_app = typer.Typer(help="Bring real recordings in: ROS bags to instances, annotation files to boxes.csv.",
                          no_args_is_help=True, rich_markup_mode=None)
@@ -35,9 +38,6 @@ def import_bag_command(
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar (on a terminal)."),
 ):
     """Import one ROS recording as ROOT/scenarioK/instance_NN, then run `peac check` on the root."""
-    from peac.importers.bag import import_bag
-    from peac.importers.config import ImportConfig
-
     cfg = ImportConfig.load(topics).override(color=color_topic, depth=depth_topic, lux=lux_topic, tolerance_s=tolerance)
     r = import_bag(bags, out, scenario, instance, cfg, every=every, force=force, progress=progress)
     if r.skipped:
@@ -81,8 +81,6 @@ def import_labels_command(
     label: str = typer.Option("person", "--label", help="Category, label or class name of people in the file."),
 ):
     """Write the instance's boxes.csv from an annotation file (one person per frame)."""
-    from peac.importers.labels import import_labels
-
     r = import_labels(file, root, scenario, instance, fmt.lower(), track=track, label=label)
     which = f" (track {track})" if track else ""
     _say(f"{r.boxes_path}: {r.labelled} of {r.frames} frames have a box{which}")

@@ -13,6 +13,8 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+import platformdirs
+
 ENV_VAR = "PEAC_DATA"
 LOCK_NAME = "peac-fetch.lock.json"
 
@@ -24,8 +26,6 @@ def data_dir(dest: str | os.PathLike | None = None) -> Path:
     env = os.environ.get(ENV_VAR)
     if env:
         return Path(env).expanduser()
-    import platformdirs
-
     return Path(platformdirs.user_data_dir("peac", appauthor=False))
 
 

@@ -12,9 +12,9 @@ import requests
 
 from peac.check import CheckReport, check_dataset
 from peac.errors import PeacError
-from peac.fetch.destination import downloads_dir
+from peac.fetch.destination import data_dir, downloads_dir
 from peac.fetch.download import download, rejected_path, sha256_of
-from peac.fetch.registry import Archive, Lock, Registry, RetryPolicy
+from peac.fetch.registry import Archive, Lock, Registry, RetryPolicy, load_registry
 from peac.fetch.unpack import unpack_into_place
 from peac.layout import Layout
 
@@ -158,9 +158,6 @@ def _previous_still_valid(built_from: dict[str, str], fetching: set[str], dest: 
 
 def default_root(dest: Path | None = None, registry: Registry | None = None) -> Path:
     """Where ``peac fetch`` puts the release's dataset root (``DEST/PEAC`` with the shipped registry)."""
-    from peac.fetch.destination import data_dir
-    from peac.fetch.registry import load_registry
-
     return data_dir(dest) / (registry or load_registry()).root
 
 

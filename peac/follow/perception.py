@@ -19,10 +19,18 @@ import cv2
 import numpy as np
 import pandas as pd
 
+from peac.baselines.base import MethodData
+from peac.boxes import box_iou
+from peac.cache import FeatureSet, cache_hash, iou_threshold, load_feature_config, read_meta, resolve_feature_config
 from peac.dataset import Camera, read_dataset_info
 from peac.errors import PeacError
+from peac.experiment.data import dataset_layout
+from peac.experiment.train import read_run
+from peac.features import FeatureExtractor
 from peac.layout import Layout
 from peac.lux import normalize_lux
+from peac.proposals import ProposalGenerator
+from peac.synth.presets import get_preset
 
 
 @dataclass
@@ -48,11 +56,6 @@ class RunInputs:
 
 def open_run(run_dir: str | Path) -> RunInputs:
     """What ``peac follow`` reads from RUN/: a PeacError names what is missing or mismatched."""
-    from peac.cache import cache_hash, iou_threshold, load_feature_config, resolve_feature_config
-    from peac.experiment.train import read_run
-    from peac.features import FeatureExtractor
-    from peac.synth.presets import get_preset
-
     run_dir = Path(run_dir)
     info = read_run(run_dir)
     want = info["feature_config_hash"]
@@ -61,8 +64,6 @@ def open_run(run_dir: str | Path) -> RunInputs:
     candidates = []
     files = sorted(cache_dir.glob("scenario*/instance_*.parquet")) if info.get("cache_dir") and cache_dir.is_dir() else []
     if files:
-        from peac.cache import read_meta
-
         meta = read_meta(files[0])
         candidates.append(meta.get("feature_config"))
         layout = _layout(meta.get("layout"))
@@ -91,7 +92,6 @@ def open_run(run_dir: str | Path) -> RunInputs:
 def _layout(recorded) -> Layout | None:
     if not isinstance(recorded, dict):
         return None
-    from peac.experiment.data import dataset_layout
 
     class _Meta:  # dataset_layout reads only .meta["layout"]
         meta = {"layout": recorded}
@@ -103,9 +103,6 @@ class Perception:
     """Proposals -> features -> scores for one method, frame after frame of one run."""
 
     def __init__(self, inputs: RunInputs, method, scratch: Path, scenario: int, instance: int):
-        from peac.features import FeatureExtractor
-        from peac.proposals import ProposalGenerator
-
         self.inputs, self.method = inputs, method
         self.camera = inputs.camera
         self.proposals = ProposalGenerator(inputs.feature_config["proposals"], self.camera)  # keeps its ground fit
@@ -118,9 +115,6 @@ class Perception:
 
     def __call__(self, k: int, t: float, color: np.ndarray, depth: np.ndarray, lux: float) -> tuple[np.ndarray, np.ndarray]:
         """The frame's proposal boxes (k, 4) and the method's score of each."""
-        from peac.baselines.base import MethodData
-        from peac.cache import FeatureSet
-
         boxes = np.asarray(self.proposals(color, depth), np.float64).reshape(-1, 4)
         n = len(boxes)
         if n == 0:
@@ -128,8 +122,6 @@ class Perception:
         if self.needs == "truth":
             if self.truth_box is None:
                 return boxes, np.full(n, -1.0)
-            from peac.boxes import box_iou
-
             return boxes, box_iou(boxes, self.truth_box) - self.method.threshold
         lux_norm = float(normalize_lux(lux, self.inputs.layout))
         keys = pd.DataFrame({

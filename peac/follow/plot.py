@@ -13,7 +13,10 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Rectangle
 
 from peac.atomic import atomic_path
-from peac.follow.metrics import loss_events
+from peac.follow.metrics import loss_events, run_metrics
+from peac.follow.world import FloorPlan
+from peac.report.tables import scenario_label
+from peac.synth.writer import instance_scene
 
 PERSON_COLOR, ROBOT_COLOR, PLAN_COLOR = "#1b6ac9", "#d95f02", "#9a9a9a"
 
@@ -67,11 +70,6 @@ def draw_trajectory(traj: pd.DataFrame, plan, png: Path, title: str, near_m: flo
 
 
 def draw_episode(inputs, ep, traj: pd.DataFrame, png: Path) -> Path:
-    from peac.report.tables import scenario_label
-    from peac.follow.metrics import run_metrics
-    from peac.follow.world import FloorPlan
-    from peac.synth.writer import instance_scene
-
     scene, _ = instance_scene(inputs.preset, inputs.dataset_seed, ep.scenario, ep.instance)
     m = run_metrics(traj, 1.5, 3.0)
     title = (f"{ep.method}: {scenario_label(ep.scenario)} instance {ep.instance} ({scene.variant}); "

@@ -23,27 +23,40 @@ With ``record``, RECORD/<method>/ becomes a dataset root of the closed-loop fram
 from __future__ import annotations
 
 import concurrent.futures as cf
+import json
 import multiprocessing as mp
 import os
 import shutil
+import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pandas as pd
+from threadpoolctl import threadpool_limits
 
 from peac.atomic import atomic_open, read_json, write_json, write_text
+from peac.baselines.registry import load_method
 from peac.boxes import box_iou
+from peac.dataset import DatasetInfo, write_dataset_info
 from peac.errors import PeacError
+from peac.experiment.progress import progress_bar
+from peac.experiment.stamps import content_fingerprint, files_under
+from peac.extract import pin_threads
 from peac.follow.controller import Controller, ControllerParams
 from peac.follow.metrics import METRIC_COLUMNS, run_metrics
 from peac.follow.perception import Perception, RunInputs, open_run
+from peac.follow.plot import draw_episode
 from peac.follow.tracker import Mount, Tracker, TrackerParams
 from peac.follow.world import World
+from peac.report.following import FOLLOW_CSV, TRAJ_DIR, scenario_means
+from peac.report.tables import scenario_label
+from peac.synth.camera import intrinsics
+from peac.synth.render import Renderer
+from peac.synth.writer import SYNTH_VERSION, InstanceFiles, instance_scene
 
 FOLLOW_VERSION = "2"
-TRAJ_DIR = "follow_trajectories"
-FOLLOW_CSV = "follow.csv"
 FOLLOW_MD = "follow.md"
 ORACLE = "Oracle"  # the true box as the score: what the loop does with a perfect detector
 TRAJECTORY_COLUMNS = [
@@ -82,10 +95,6 @@ def run_episode(inputs: RunInputs, ep: Episode, method, seed: int, scratch: Path
                 timings: dict[str, float] | None = None) -> pd.DataFrame:
     """One closed-loop run; returns its trajectory table (and writes the recording, if asked).
     ``steps`` cuts the run short; ``timings`` collects CPU seconds per part (render, perception, control)."""
-    from peac.synth.camera import intrinsics
-    from peac.synth.render import Renderer
-    from peac.synth.writer import InstanceFiles, instance_scene
-
     preset = inputs.preset
     scene, _ = instance_scene(preset, inputs.dataset_seed, ep.scenario, ep.instance)
     renderer = Renderer(scene, intrinsics(preset.width, preset.height))
@@ -135,8 +144,6 @@ class _Clock:
     """CPU seconds since the last call, added to ``timings[part]`` (nothing when timings is None)."""
 
     def __init__(self, timings: dict[str, float] | None):
-        import time
-
         self.timings, self._now = timings, time.process_time
         self.last = self._now()
 
@@ -162,8 +169,6 @@ class OracleMethod:
 def settings(inputs: RunInputs, method: str, seed: int, tracker_p: TrackerParams, controller_p: ControllerParams,
              record: bool) -> dict:
     """What an episode's result depends on; an episode recorded with other settings is rerun."""
-    from peac.experiment.stamps import content_fingerprint, files_under
-
     run_dir = inputs.run_dir
     model = [] if method == ORACLE else files_under(run_dir / "models" / method)
     return json_roundtrip({
@@ -176,8 +181,6 @@ def settings(inputs: RunInputs, method: str, seed: int, tracker_p: TrackerParams
 
 
 def json_roundtrip(obj):
-    import json
-
     return json.loads(json.dumps(obj, sort_keys=True, allow_nan=False))
 
 
@@ -202,8 +205,6 @@ def _method(inputs: RunInputs, name: str):
         return OracleMethod(inputs.iou_threshold)
     key = (str(inputs.run_dir), name)
     if key not in _METHODS:
-        from peac.baselines.registry import load_method
-
         _METHODS[key] = load_method(inputs.run_dir / "models" / name, expected_hash=inputs.info["feature_config_hash"])
     return _METHODS[key]
 
@@ -222,8 +223,6 @@ class Task:
 
 def run_task(task: Task) -> Episode:
     """Run one episode and write its files (trajectory, settings, plot, recording)."""
-    from peac.follow.plot import draw_episode
-
     inputs = open_run(task.run_dir)
     ep = task.episode
     folder = Path(task.out) / TRAJ_DIR / ep.method
@@ -264,14 +263,9 @@ def _done(out: Path, ep: Episode, want: dict, record: Path | None) -> bool:
 
 
 def _init_worker(slots) -> None:
-    import cv2
-    from threadpoolctl import threadpool_limits
-
     cv2.setNumThreads(1)
     threadpool_limits(1)
     if slots is not None and hasattr(os, "sched_setaffinity"):
-        from peac.extract import pin_threads
-
         cpus = sorted(os.sched_getaffinity(0))
         with slots.get_lock():
             k = slots.value
@@ -323,8 +317,6 @@ def follow(
     controller: ControllerParams | None = None,
     progress: bool = True,
 ) -> FollowResult:
-    from peac.experiment.progress import progress_bar
-
     if jobs < 1:
         raise PeacError(f"--jobs must be at least 1, not {jobs}")
     tracker, controller = tracker or TrackerParams(), controller or ControllerParams()
@@ -387,23 +379,7 @@ def follow_table(out: Path, episodes: list[Episode], controller: ControllerParam
     return pd.DataFrame(rows, columns=["method", "scenario", "instance", *METRIC_COLUMNS])
 
 
-def scenario_means(table: pd.DataFrame) -> pd.DataFrame:
-    """Mean of every figure per method and scenario (booleans as shares), in the table's method order."""
-    order = list(dict.fromkeys(table["method"]))
-    num = table.copy()
-    for col in ("ever_lost", "completes"):
-        num[col] = num[col].astype(float)
-    g = num.groupby(["method", "scenario"], sort=False)
-    means = g[[c for c in METRIC_COLUMNS if c != "steps"]].mean()
-    means.insert(0, "runs", g.size())
-    means = means.reset_index()
-    means["_o"] = means["method"].map({m: i for i, m in enumerate(order)})
-    return means.sort_values(["_o", "scenario"], kind="stable").drop(columns="_o").reset_index(drop=True)
-
-
 def follow_markdown(means: pd.DataFrame, not_run: dict[str, str] | None = None) -> str:
-    from peac.report.tables import scenario_label
-
     head = ("| method | scenario | runs | time to first loss (s) | in band (%) | distance error (m) | correct detections (%) "
             "| losses | re-acquisitions | collisions | path ratio | completes (%) |")
     lines = [head, "|" + " --- |" * 12]
@@ -433,10 +409,6 @@ def _write_outputs(out: Path, table: pd.DataFrame, chosen, not_run, inputs: RunI
 
 
 def _write_record_roots(inputs: RunInputs, record: Path, methods: list[str], seed: int) -> None:
-    from peac.dataset import DatasetInfo, write_dataset_info
-    from peac.synth.camera import intrinsics
-    from peac.synth.writer import SYNTH_VERSION
-
     p = inputs.preset
     for m in methods:
         root = record / m

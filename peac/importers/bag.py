@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from peac.atomic import fsync_tree
+from peac.check import check_dataset
 from peac.dataset import Camera, DatasetInfo, dataset_toml, read_dataset_info, write_dataset_info
 from peac.errors import PeacError
 from peac.importers import images
@@ -547,7 +548,5 @@ def _fill_from_record(result: ImportResult, record: dict) -> None:
 
 
 def _check(root: Path, layout: Layout, progress: bool):
-    from peac.check import check_dataset
-
     named = Layout.load()  # the shipped layout: same patterns, plus the scenario names for the summary
     return check_dataset(root, named, scenarios=layout.scenarios(root), progress=progress)
