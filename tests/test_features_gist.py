@@ -1,13 +1,16 @@
 """GIST: the batched path matches the line-by-line LMgist.m reference, and responds to contrast, place, orientation and scale as LMgist does."""
 
+from pathlib import Path
+
 import cv2
 import numpy as np
 import pytest
 
 from peac.features.extractor import normalize_rows
-from peac.features.gist import GistBank, GistParams, gist_batch, prefilter_circulant, prefilter_factor
+from peac.features.gist import CHUNK, GistBank, GistParams, gist_batch, prefilter_circulant, prefilter_factor
 from tests.reference_descriptors import reference_gist, reference_normalize
 
+GOLDEN = Path(__file__).parent / "data" / "golden"
 TOLERANCE = 1e-4  # on L2-normalized vectors (float32 and the dropped filter tails)
 
 
@@ -39,8 +42,12 @@ def test_batched_matches_reference(params):
     np.testing.assert_allclose(normalize_rows(fast), np.stack([reference_normalize(r) for r in ref]), atol=TOLERANCE)
 
 
-def test_default_width_is_512():
-    assert GistParams().width == 4 * 8 * 16 == 512
+def test_default_width_is_that_of_lmgist():
+    # LMgist.m's output for the paper's settings (tests/data/golden: 20 crops x 512 values)
+    golden = np.load(GOLDEN / "reference.npz")["gist_b4"]
+    params = GistParams()
+    patches = np.load(GOLDEN / "crops.npz")["gist"][:2]
+    assert params.width == golden.shape[1] == gist_batch(GistBank.build(params), patches).shape[1]
 
 
 def energy_by_orientation(values, params):
@@ -104,8 +111,6 @@ def test_each_filter_lists_its_block_means_column_by_column():
 
 
 def test_many_crops_are_processed_in_bounded_chunks():
-    from peac.features.gist import CHUNK
-
     params = GistParams()
     bank = GistBank.build(params)
     rng = np.random.default_rng(9)
@@ -118,12 +123,15 @@ def test_many_crops_are_processed_in_bounded_chunks():
 
 
 def test_the_prefilter_circulant_is_prefilts_frequency_domain_lowpass():
+    # prefilt.m's fc is the half-amplitude frequency of a Gaussian in the radius: gain 1 at DC,
+    # 1/2 at fc cycles along one axis, 1/4 at (fc, fc) and 1/16 at 2 fc; FFT order (0, 1, ..., -1)
     n, fc = 34, 4.0
     x = np.random.default_rng(1).random((n, n))
     g = prefilter_factor(n, fc)
-    s1 = fc / np.sqrt(np.log(2))
-    f = np.fft.fftfreq(n) * n
-    np.testing.assert_allclose(np.outer(g, g), np.exp(-(f[:, None] ** 2 + f[None, :] ** 2) / s1**2), rtol=1e-12)
+    gain = np.outer(g, g)
+    np.testing.assert_allclose([gain[0, 0], gain[4, 0], gain[0, -4], gain[4, 4], gain[8, 0]],
+                               [1.0, 0.5, 0.5, 0.25, 1 / 16], rtol=1e-12)
+    np.testing.assert_array_equal(g[1:], g[1:][::-1])  # f and -f alike
     by_fft = np.real(np.fft.ifft2(np.fft.fft2(x) * np.outer(g, g)))
     c = prefilter_circulant(n, fc)
     np.testing.assert_allclose(c @ x @ c, by_fft, rtol=0, atol=1e-12)

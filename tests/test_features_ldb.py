@@ -16,7 +16,9 @@ def smooth_patches(k, p, seed=0):
 
 
 def test_width_is_1386_bits_for_the_paper_grids():
-    assert LdbParams().width == 3 * (6 + 36 + 120 + 300) == 1386
+    # what OpenABLE's Ldb.cpp writes for the 2x2 ... 5x5 grids (tests/data/golden/README.md: 1,386 bits)
+    bits = ldb_batch(LdbLayout.build(LdbParams()), smooth_patches(1, 64))
+    assert LdbParams().width == bits.shape[1] == 1386
     assert LdbParams(selected_bits=1384).width == 1384  # OpenABLE's shipped TRAINING build
 
 
