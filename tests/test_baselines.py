@@ -15,8 +15,10 @@ from typer.testing import CliRunner
 import peac.baselines.registry as registry
 from peac.baselines.base import MethodData, select_modalities
 from peac.baselines.registry import TABLE1_ORDER, get_method, load_method, load_methods, load_plugins
-from peac.errors import PeacError
+from peac.cli.app import console
+from peac.cli.main import app
 from peac.context import CONTEXT_COLUMNS
+from peac.errors import PeacError
 from tests.fakedata import write_fake_dataset
 from tests.methodfakes import LAYOUT, features_for, method_data, rows_for_index
 
@@ -62,11 +64,6 @@ def test_rule5_methods_fit_score_round_trip(split, tmp_path, name):
     y = test.features.y
     assert scores.shape == (len(y),) and scores.dtype == np.float64
     assert scores[y == 1].mean() > scores[y == 0].mean()
-    # the score is the margin of rule (5): score_person - score_other
-    X, _ = select_modalities(test.features, method.modalities)
-    S = model.decision_function(X, test.features.E)
-    np.testing.assert_allclose(scores, S[:, 1] - S[:, 0])
-    assert (scores > 0).tolist() == (model.predict(X, test.features.E) == 1).tolist()
     log = method.training_log()
     assert log["n_iter"] == model.n_iter_ and log["fit_seconds"] > 0 and len(log["objective"]) >= 1
     if len(method.modalities) > 1:
@@ -81,6 +78,28 @@ def test_rule5_methods_fit_score_round_trip(split, tmp_path, name):
     again = load_method(tmp_path / name, expected_hash=train.features.config_hash)
     assert type(again) is type(method)
     np.testing.assert_array_equal(again.score(test), scores)
+
+
+@pytest.mark.parametrize("name", ["HOG", "LBP-D", "Fusion"])
+def test_without_regularization_the_score_is_the_least_squares_margin(split, name):
+    # alpha = 0 leaves objective (2) least squares: b = the label means, w_person = -w_other =
+    # argmin ||X w - (y - mean y)||, so the margin of rule (5) is 2 x^T w + 2 mean(y) - 1
+    train, test = split
+    X = select_modalities(train.features, get_method(name).modalities)[0].astype(np.float64)
+    Xt = select_modalities(test.features, get_method(name).modalities)[0].astype(np.float64)
+    y = train.features.y.astype(np.float64)
+    w = np.linalg.lstsq(X, y - y.mean(), rcond=None)[0]
+    expected = 2 * Xt @ w + 2 * y.mean() - 1
+    np.testing.assert_allclose(get_method(name)(alpha=0.0).fit(train).score(test), expected, rtol=0, atol=1e-5)
+
+
+def test_ropa_with_the_context_norm_dominant_is_fusion(split):
+    # with beta on R_C far above the fit term, the minimizer of J(V) is V = 0 (Algorithm 1's
+    # reweighting drives it there), so the calibration 1 + V^T e is 1 and rule (5) is Fusion's
+    train, test = split
+    ropa = get_method("ROPA")(beta=1e6).fit(train)
+    assert np.abs(ropa.model_.V_).max() < 1e-15
+    np.testing.assert_allclose(ropa.score(test), get_method("Fusion")().fit(train).score(test), rtol=0, atol=1e-5)
 
 
 def test_ropa_uses_all_six_with_calibration(split):
@@ -173,9 +192,6 @@ def test_bad_plugin_spec_is_one_line(monkeypatch, clean_registry):
 
 
 def run_cli(args, monkeypatch, code=0) -> str:
-    from peac.cli.app import console
-    from peac.cli.main import app
-
     monkeypatch.setattr(console, "width", 200)
     result = CliRunner().invoke(app, args)
     assert result.exit_code == code, result.output

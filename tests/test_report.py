@@ -2,17 +2,21 @@
 
 from __future__ import annotations
 
-import json
 
 import numpy as np
 import pandas as pd
 import pytest
 
 from peac.atomic import write_json, write_text
+from peac.baselines.registry import TABLE1_ORDER
+from peac.errors import PeacError
+from peac.experiment.evaluation import _context_map
 from peac.report import adaptation
+from peac.report.adaptation import method_slug
 from peac.report.figures import redraw
 from peac.report.page import render_report
 from peac.report.tables import table1, table1_markdown, write_csv
+from ropa import ROPAPlus
 
 
 def summary(mean, lo, hi, n=5):
@@ -149,17 +153,21 @@ def test_redraw_needs_only_the_csvs(tmp_path):
 
 
 def test_report_without_results_is_refused(tmp_path):
-    from peac.errors import PeacError
-
     with pytest.raises(PeacError, match="no results.json"):
         render_report(tmp_path)
 
 
-def test_results_json_round_trip_is_stable(tmp_path):
-    rep = hand_made_report(tmp_path)
-    first = (rep / "results.json").read_bytes()
-    write_json(rep / "results.json", json.loads(first))
-    assert (rep / "results.json").read_bytes() == first
+def test_results_json_bytes_are_fixed_by_the_content(tmp_path):
+    # results.json's bytes, written out by hand: sorted keys at every depth, two-space indent,
+    # ASCII escapes, shortest float repr, one final newline, whatever order the keys came in
+    expected = ('{\n  "a": {\n    "y": "\\u00e9",\n    "z": null\n  },\n  "b": [\n    1,\n    0.1,\n    true\n  ]\n}\n')
+    write_json(tmp_path / "one.json", {"b": [1, 0.1, True], "a": {"z": None, "y": "\u00e9"}})
+    write_json(tmp_path / "two.json", {"a": {"y": "\u00e9", "z": None}, "b": [1, 0.1, True]})
+    assert (tmp_path / "one.json").read_text(encoding="ascii") == expected
+    assert (tmp_path / "two.json").read_bytes() == expected.encode()
+    with pytest.raises(ValueError):  # NaN is not JSON: refused, never written as a bare NaN
+        write_json(tmp_path / "nan.json", {"x": float("nan")})
+    assert not (tmp_path / "nan.json").exists()
 
 
 def test_context_map_of_fig6_joins_the_report(tmp_path):
@@ -178,9 +186,6 @@ def test_context_map_of_fig6_joins_the_report(tmp_path):
 
 
 def test_context_map_table_of_a_trained_model():
-    from peac.experiment.evaluation import _context_map
-    from ropa import ROPAPlus
-
     rng = np.random.default_rng(0)
     X, E = rng.normal(size=(400, 5)), rng.random((400, 2))
     y = (X[:, 0] * E[:, 0] + X[:, 3] * E[:, 1] > 0.3).astype(int)
@@ -197,9 +202,6 @@ def test_context_map_table_of_a_trained_model():
 
 
 def test_every_registered_method_has_its_own_weights_folder():
-    from peac.baselines.registry import TABLE1_ORDER
-    from peac.report.adaptation import method_slug
-
     slugs = [method_slug(name) for name in TABLE1_ORDER]
     assert len(set(slugs)) == len(slugs), slugs
     assert method_slug("ROPA+") == "ROPA-plus" and method_slug("ROPA (CV)") == "ROPA-CV"
