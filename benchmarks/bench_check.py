@@ -26,6 +26,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from peac.check import check_dataset
+from peac.dataset import DatasetInfo, write_dataset_info
+
 
 def _frames(seed: int = 0):
     """A color and a depth frame with smooth structure plus sensor-like noise."""
@@ -38,8 +41,6 @@ def _frames(seed: int = 0):
 
 
 def _write_root(root: Path, instances: int, frames: int, color_png: bytes, depth_png: bytes) -> None:
-    from peac.dataset import DatasetInfo, write_dataset_info
-
     write_dataset_info(root, DatasetInfo(source="synthetic"))
     lux = "".join(f"{f},{f / 30:.6f},{100.0 + f:.1f}\n" for f in range(frames))
     boxes = "".join(f"{f},200,100,120,300\n" for f in range(frames))
@@ -55,8 +56,6 @@ def _write_root(root: Path, instances: int, frames: int, color_png: bytes, depth
 
 
 def run() -> None:
-    from peac.check import check_dataset
-
     instances = int(os.environ.get("PEAC_BENCH_INSTANCES", 60))
     frames = int(os.environ.get("PEAC_BENCH_FRAMES", 1000))
     full_frames = int(os.environ.get("PEAC_BENCH_FULL_FRAMES", 200))

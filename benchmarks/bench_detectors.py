@@ -20,22 +20,23 @@ import tempfile
 import time
 from pathlib import Path
 
+import cv2
 import numpy as np
+
+from benchmarks.bench_extract import _pin_one_core
+from peac.baselines.matching import match_scores
+from peac.baselines.registry import load_methods
+from peac.index import build_index, read_color
+from peac.synth import synthesize
 
 TARGET_FPS = {"SSDLite": 25.0}
 PROPOSALS = 30
 
 
 def _frames(n: int, tmp: Path) -> tuple[list[np.ndarray], str]:
-    import cv2
-
-    from peac.index import build_index, read_color
-
     root = os.environ.get("PEAC_BENCH_ROOT")
     name = root
     if not root:
-        from peac.synth import synthesize
-
         root, name = str(tmp / "mini"), "the synthetic preset mini"
         synthesize(root, preset="mini", seed=0, progress=False)
     index = build_index(root)
@@ -46,10 +47,6 @@ def _frames(n: int, tmp: Path) -> tuple[list[np.ndarray], str]:
 
 
 def run() -> None:
-    from peac.baselines.matching import match_scores
-    from peac.baselines.registry import load_methods
-    from benchmarks.bench_extract import _pin_one_core
-
     _pin_one_core()
     n = int(os.environ.get("PEAC_BENCH_DETECT_FRAMES", "60"))
     rng = np.random.default_rng(0)

@@ -31,6 +31,9 @@ from pathlib import Path
 
 import numpy as np
 
+from peac.extract import pin_threads
+from peac.importers.bag import import_bag
+
 W, H, FPS = 640, 480, 30.0
 T0 = 1_700_000_000 * 1_000_000_000
 BYTES_PER_FRAME = W * H * 3 + W * H * 2
@@ -109,9 +112,6 @@ def _schedstat() -> tuple[float, float]:
 
 
 def _child(bag: str, root: str, cpu: int, q) -> None:
-    from peac.extract import pin_threads
-    from peac.importers.bag import import_bag
-
     pin_threads(cpu)
     samples, done = [], threading.Event()
 

@@ -25,16 +25,21 @@ from pathlib import Path
 
 import numpy as np
 
+from peac.baselines.base import MethodData
+from peac.baselines.registry import get_method, load_methods
+from peac.cache import FeatureSet, load_features
+from peac.experiment.data import MethodInputs, cached_instances, resolve_cache_dir, subset
+from peac.experiment.protocol import Protocol, load_experiment_config, make_split, select_training_frames
+from peac.index import build_index
+from tests.fakedata import write_fake_dataset
+from tests.methodfakes import rows_for_index
+
 WIDTHS = [("HOG", "color", 756), ("LBP", "color", 1386), ("GIST", "color", 512),
           ("HOG-D", "depth", 756), ("LBP-D", "depth", 1386), ("GIST-D", "depth", 512)]
 PROPOSALS = 30
 
 
 def _from_cache(cache: str):
-    from peac.cache import load_features
-    from peac.experiment.data import MethodInputs, cached_instances, resolve_cache_dir, subset
-    from peac.experiment.protocol import Protocol, load_experiment_config, make_split, select_training_frames
-
     protocol = Protocol.from_config(load_experiment_config())
     cache_dir = resolve_cache_dir(cache)
     split = make_split(cached_instances(cache_dir), protocol, where=cache_dir)
@@ -45,12 +50,6 @@ def _from_cache(cache: str):
 
 
 def _stand_in(folder: Path):
-    from peac.baselines.base import MethodData
-    from peac.cache import FeatureSet
-    from peac.index import build_index
-    from tests.fakedata import write_fake_dataset
-    from tests.methodfakes import rows_for_index
-
     frames = int(os.environ.get("PEAC_BENCH_FRAMES", "1000"))
     root = write_fake_dataset(folder / "peac", instances={1: 4}, n_frames=frames // 4, size=(320, 240))
     index = build_index(root)
@@ -71,16 +70,12 @@ def _stand_in(folder: Path):
 
 
 def _first_frames(fs, n_frames: int):
-    from peac.experiment.data import subset
-
     frames = fs.keys[["scenario", "instance", "frame"]].drop_duplicates().head(n_frames)
     mask = fs.keys.merge(frames.assign(_keep=True), how="left", on=["scenario", "instance", "frame"])["_keep"].notna().to_numpy()
     return subset(fs, mask)
 
 
 def run() -> None:
-    from peac.baselines.registry import get_method, load_methods
-
     chosen = [m for m in os.environ.get("PEAC_BENCH_METHODS", "").split(",") if m] or list(load_methods())
     with tempfile.TemporaryDirectory() as tmp:
         cache = os.environ.get("PEAC_BENCH_CACHE")

@@ -13,7 +13,8 @@ import pandas as pd
 from peac.baselines.base import MethodData
 from peac.baselines.matching import iou_matrix
 from peac.cache import FeatureSet
-from peac.index import build_index
+from peac.context import proposal_context
+from peac.index import build_index, read_color, read_depth
 
 LAYOUT = [("HOG", "color", 6), ("LBP", "color", 5), ("GIST", "color", 4),
           ("HOG-D", "depth", 5), ("LBP-D", "depth", 4), ("GIST-D", "depth", 3)]
@@ -22,9 +23,6 @@ PROPOSALS = 4
 
 def rows_for_index(index: pd.DataFrame, seed: int = 0, proposals: int = PROPOSALS) -> pd.DataFrame:
     """``proposals`` boxes per frame: the first on the labelled person (jittered), the rest random."""
-    from peac.context import proposal_context
-    from peac.index import read_color, read_depth
-
     rng = np.random.default_rng(seed)
     recs = []
     for _, fr in index.iterrows():

@@ -8,6 +8,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
+from typer.testing import CliRunner
 
 import peac.cache as cache_mod
 from peac.cache import (
@@ -24,8 +25,10 @@ from peac.cache import (
 )
 from peac.context import CONTEXT_COLUMNS
 from peac.errors import PeacError
-from tests.test_extract import TinyExtractor, run, write_config
+from tests.test_extract import TinyExtractor, file_bytes, run, write_config
 from tests.fakedata import write_fake_dataset
+from peac.features import FeatureExtractor
+from peac.cli.main import app
 
 MODS = [("HOG", "color", 3), ("LBP-D", "depth", 2)]
 
@@ -131,7 +134,6 @@ def test_hash_ignores_spelled_out_defaults_but_not_changes(tmp_path):
 
 def test_feature_cache_dir_names_the_folder_extract_writes(tmp_path):
     pytest.importorskip("peac.features")
-    from peac.features import FeatureExtractor
 
     cfg = load_feature_config()
     fx = FeatureExtractor(cfg["descriptors"])
@@ -147,8 +149,6 @@ def _flip(path, pos: int) -> None:
 
 
 def test_damaged_file_is_refused_on_load_naming_it_and_rebuilt_on_resume(tmp_path):
-    from tests.test_extract import file_bytes
-
     root = write_fake_dataset(tmp_path / "data", instances={1: 2}, n_frames=3, size=(64, 48))
     cfg = write_config(tmp_path / "f.toml", variant=0)
     first = run(root, tmp_path / "cache", cfg)
@@ -170,8 +170,6 @@ def test_damaged_file_is_refused_on_load_naming_it_and_rebuilt_on_resume(tmp_pat
 
 
 def test_file_copied_from_another_instance_is_refused_and_rebuilt(tmp_path):
-    from tests.test_extract import file_bytes
-
     root = write_fake_dataset(tmp_path / "data", instances={1: 2}, n_frames=3, size=(64, 48))
     cfg = write_config(tmp_path / "f.toml", variant=0)
     first = run(root, tmp_path / "cache", cfg)
@@ -188,10 +186,6 @@ def test_file_copied_from_another_instance_is_refused_and_rebuilt(tmp_path):
 
 
 def test_train_on_a_damaged_file_is_one_line_naming_it(tmp_path):
-    from typer.testing import CliRunner
-
-    from peac.cli.main import app
-
     root = write_fake_dataset(tmp_path / "data", instances={1: 3}, n_frames=3, size=(64, 48))
     summary = run(root, tmp_path / "cache", write_config(tmp_path / "f.toml", variant=0))
     target = summary.cache_dir / "scenario1" / "instance_01.parquet"  # a training instance

@@ -1,15 +1,19 @@
 from __future__ import annotations
 
 import shutil
+import struct
+import zlib
 
 import cv2
 import numpy as np
 import pandas as pd
 import pytest
+from rich.console import Console
 from typer.testing import CliRunner
 
-from peac.cli.main import app
 from peac.check import Problem, check_dataset, png_info, summary_table
+from peac.cli.main import app
+from peac.dataset import Camera, DatasetInfo, write_dataset_info
 from peac.index import build_index
 from peac.layout import Layout
 from tests.fakedata import write_fake_dataset, write_fake_instance
@@ -181,8 +185,6 @@ def test_full_mode_catches_short_image_data(tmp_path):
     # A well-formed PNG whose zlib stream holds fewer rows than the header promises.
     ok, buf = cv2.imencode(".png", np.zeros((8, 8), np.uint8))
     good = bytes(buf)
-    import struct
-    import zlib
 
     ihdr_end = 8 + 25
     raw = zlib.compress(b"\x00" + b"\x00" * 8)  # one row of eight
@@ -209,9 +211,6 @@ def test_full_and_quick_agree_on_real_encodings(tmp_path):
         assert (quick.height, quick.width) == img.shape[:2]
         assert quick.bit_depth == img.dtype.itemsize * 8
     # interlaced PNG (Adam7), written by hand: 3x2 grayscale 8-bit
-    import struct
-    import zlib
-
     w, h = 3, 2
     ihdr = struct.pack(">IIBBBBB", w, h, 8, 0, 0, 0, 1)
     passes = [(1, 1), (0, 0), (0, 0), (1, 1), (0, 0), (1, 1), (3, 1)]  # Adam7 sub-image sizes of 3x2
@@ -231,7 +230,6 @@ def test_custom_layout_and_xyxy_boxes(tmp_path):
         "frames": {"color": "rgb_{frame:04d}.png", "depth": "d/{frame}.png"},
         "boxes": {"format": "xyxy", "columns": ["x1", "y1", "x2", "y2"]},
     })
-    from peac.dataset import Camera, DatasetInfo, write_dataset_info
 
     write_dataset_info(tmp_path, DatasetInfo(camera=Camera(width=64, height=48)))
     inst = write_fake_instance(tmp_path, 2, 7, n_frames=3, layout=layout)
@@ -261,7 +259,6 @@ def test_report_is_deterministic_and_table_renders(fake_root):
     b = check_dataset(fake_root, workers=4)
     assert a.problems == b.problems
     pd.testing.assert_frame_equal(a.summary, b.summary)
-    from rich.console import Console
 
     console = Console(width=160, record=True)
     console.print(summary_table(a))

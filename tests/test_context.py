@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
 from peac.context import CONTEXT_COLUMNS, SATURATED, proposal_context
@@ -21,7 +22,6 @@ def direct(color, depth, box):
     x0 = int(np.clip(np.floor(box[0]), 0, w - 1)); y0 = int(np.clip(np.floor(box[1]), 0, h - 1))
     x1 = int(np.clip(np.ceil(box[0] + box[2]), x0 + 1, w)); y1 = int(np.clip(np.ceil(box[1] + box[3]), y0 + 1, h))
     b, g, r = (color[y0:y1, x0:x1, c].astype(np.float64) for c in range(3))
-    import cv2
     grey = cv2.cvtColor(color, cv2.COLOR_BGR2GRAY)[y0:y1, x0:x1].astype(np.float64)
     return {"depth_valid": np.mean(depth[y0:y1, x0:x1] > 0), "grey_mean": grey.mean() / 255, "grey_std": grey.std() / 255,
             "saturated": np.mean(color.max(axis=2) >= SATURATED)}

@@ -23,8 +23,11 @@ from peac.experiment.protocol import (
     parse_override,
     select_training_frames,
 )
+from peac.experiment.reproduce import find_data
+from peac.experiment.stamps import Stage, content_fingerprint, run_stage
 from peac.experiment.sweep import assign_folds, sweep
 from peac.experiment.train import train
+from tests.fakedata import write_fake_dataset
 
 HASH = "0123456789ab"
 LAYOUT = [("HOG", "color", 3), ("HOG-D", "depth", 2)]
@@ -427,8 +430,6 @@ def test_train_refuses_a_sweep_of_other_features(tmp_path):
 
 # --- stage stamps (peac reproduce) ----------------------------------------------------------
 def test_stage_skips_reruns_on_changed_input_and_resumes_after_interruption(tmp_path):
-    from peac.experiment.stamps import Stage, content_fingerprint, run_stage
-
     out, stamps = tmp_path / "out.txt", tmp_path / "stamps"
     state = {"input": "a", "runs": 0, "fail": False}
 
@@ -456,9 +457,6 @@ def test_stage_skips_reruns_on_changed_input_and_resumes_after_interruption(tmp_
 
 
 def test_reproduce_finds_a_release_where_peac_fetch_puts_it(tmp_path, monkeypatch):
-    from peac.experiment.reproduce import find_data
-    from tests.fakedata import write_fake_dataset
-
     monkeypatch.setenv("PEAC_DATA", str(tmp_path / "dest"))
     out = tmp_path / "out"
     assert find_data(out, None, "small") == (out / "data" / "synthetic-small", True)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import multiprocessing as mp
 import os
 import subprocess
 import sys
@@ -12,9 +13,12 @@ import cv2
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
+from typer.testing import CliRunner
 
-from peac.cache import read_meta
-from peac.extract import extract_dataset
+import peac.extract
+from peac.cache import load_features, read_meta
+from peac.cli.main import app
+from peac.extract import _pin_to_own_cpu, extract_dataset
 from tests.fakedata import write_fake_dataset
 
 WIDTHS = {"HOG": 12, "LBP": 6, "GIST": 4}
@@ -205,11 +209,6 @@ def test_killed_run_resumes_to_the_same_bytes(tmp_path):
 
 
 def test_cli_reports_recall_and_fails_with_one_line(setup, monkeypatch):
-    from typer.testing import CliRunner
-
-    import peac.extract
-    from peac.cli.main import app
-
     root, cache, cfg = setup
     monkeypatch.setattr(peac.extract, "_default_factory", TinyExtractor)
     runner = CliRunner()
@@ -229,16 +228,12 @@ def test_cli_reports_recall_and_fails_with_one_line(setup, monkeypatch):
 
 
 def _affinity_after_pinning(slots, out) -> None:
-    from peac.extract import _pin_to_own_cpu
-
     _pin_to_own_cpu(slots)
     out.put(sorted(os.sched_getaffinity(0)))
 
 
 @pytest.mark.skipif(not hasattr(os, "sched_setaffinity"), reason="no CPU affinity on this platform")
 def test_workers_are_pinned_to_successive_cpus():
-    import multiprocessing as mp
-
     ctx = mp.get_context("spawn")
     cpus = sorted(os.sched_getaffinity(0))
     slots, out = ctx.Value("i", 0), ctx.Queue()
@@ -252,8 +247,6 @@ def test_workers_are_pinned_to_successive_cpus():
 
 
 def test_moving_the_dataset_changes_no_byte_and_rebuilds_nothing(setup):
-    from peac.cache import load_features
-
     root, cache, cfg = setup
     first = run(root, cache, cfg)
     before = file_bytes(first.cache_dir)

@@ -7,20 +7,25 @@ import hashlib
 import io
 import json
 import os
+import shutil
+import stat
 import tarfile
 import threading
+import zipfile
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 
+import platformdirs
 import pytest
 from typer.testing import CliRunner
 
 from peac.cli.main import app
 from peac.errors import PeacError
-from peac.fetch import RetryPolicy, data_dir, fetch_release, load_registry, single_archive_registry
+from peac.fetch import RetryPolicy, data_dir, default_root, fetch_release, load_registry, single_archive_registry, unpack
 from peac.fetch import download as download_module
-from peac.fetch.download import download
 from peac.fetch.destination import LOCK_NAME
+from peac.fetch.download import download
+from peac.fetch.unpack import MAX_RATIO, unpack_into_place
 from tests.fakedata import write_fake_dataset
 
 FAST = RetryPolicy(retries=3, backoff_s=0.01, max_backoff_s=0.02, timeout_s=5.0)
@@ -129,8 +134,6 @@ def server(http_server, monkeypatch):
 @pytest.fixture(scope="module")
 def dataset_archives(tmp_path_factory):
     """A fake dataset packed as tar.gz, tar.bz2, tar.xz and zip, wrapped in one top folder."""
-    import zipfile
-
     base = tmp_path_factory.mktemp("archives")
     root = write_fake_dataset(base / "peac-fake", instances={1: 1, 2: 1, 3: 1}, n_frames=3, size=(32, 24))
     out = {}
@@ -330,16 +333,13 @@ def test_hash_mismatch_kept_aside_never_unpacked_good_root_intact(server, tmp_pa
 
 
 def test_registry_with_mirrors_writes_dataset_toml(server, tmp_path, dataset_archives):
-    import shutil
-    import tarfile as tf_mod
-
     # an archive without dataset.toml, like a lab release; the registry supplies it
     src = tmp_path / "src"
     # frames of the size of the camera dataset.toml gets by default (the real PEAC's)
     write_fake_dataset(src, instances={1: 1, 2: 1, 3: 1}, n_frames=1, size=(640, 480))
     (src / "dataset.toml").unlink()
     buf = io.BytesIO()
-    with tf_mod.open(fileobj=buf, mode="w:gz") as tf:
+    with tarfile.open(fileobj=buf, mode="w:gz") as tf:
         for child in sorted(src.iterdir()):
             tf.add(child, arcname=child.name)
     data = buf.getvalue()
@@ -412,10 +412,8 @@ def test_destination_order(tmp_path, monkeypatch):
     assert data_dir(tmp_path / "flag") == tmp_path / "flag"
     assert data_dir() == tmp_path / "env"
     monkeypatch.delenv("PEAC_DATA")
-    import platformdirs
 
     assert data_dir() == Path(platformdirs.user_data_dir("peac", appauthor=False))
-    from peac.fetch import default_root
 
     assert default_root(tmp_path) == tmp_path / "PEAC"
 
@@ -498,9 +496,6 @@ def test_symlink_inside_the_tree_is_allowed(server, tmp_path, dataset_archives):
 
 
 def test_malicious_zip_members(server, tmp_path):
-    import stat
-    import zipfile
-
     for i, (member, mode, content, message) in enumerate([
         ("../evil.txt", 0o644, b"x", "member '../evil.txt' would land outside the destination"),
         ("/abs.txt", 0o644, b"x", "member '/abs.txt' has an absolute path"),
@@ -522,11 +517,8 @@ def test_malicious_zip_members(server, tmp_path):
 def test_full_disk_at_unpack_keeps_good_root(server, tmp_path, dataset_archives, monkeypatch):
     good = dataset_archives["tar.gz"]
     fetch_release(one(server, "/good.tar.gz", good, root="data"), tmp_path, check=False)
-    import shutil as shutil_mod
 
-    from peac.fetch import unpack
-
-    monkeypatch.setattr(unpack.shutil, "disk_usage", lambda p: shutil_mod._ntuple_diskusage(10**9, 10**9 - 100, 100))
+    monkeypatch.setattr(unpack.shutil, "disk_usage", lambda p: shutil._ntuple_diskusage(10**9, 10**9 - 100, 100))
     other = dataset_archives["tar.xz"]
     with pytest.raises(PeacError, match=r"not enough free space to unpack: needs \d+ bytes, 100 free"):
         fetch_release(one(server, "/new.tar.xz", other, root="data"), tmp_path, check=False)
@@ -538,7 +530,6 @@ def test_interrupted_unpack_leaves_no_trace(server, tmp_path, dataset_archives, 
     url = server.add("/good.tar.gz", good)
     assert run_cli("--url", url, "--sha256", sha(good), "--name", "data", "--dest", tmp_path).exit_code == 0
     before = sorted(p.relative_to(tmp_path) for p in (tmp_path / "data").rglob("*"))
-    from peac.fetch import unpack
 
     real = unpack.unpack_archive
 
@@ -608,9 +599,6 @@ def test_cli_option_misuse(tmp_path):
 # --- links that chain through each other: checked where they land, not by their names ----
 def _zip_of(entries) -> bytes:
     """entries: (name, link target or None, data) in archive order."""
-    import stat
-    import zipfile
-
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w") as zf:
         for name, target, data in entries:
@@ -648,8 +636,6 @@ LINK_CHAINS = {
 @pytest.mark.parametrize("kind", ["zip", "tar.gz"])
 @pytest.mark.parametrize("chain", list(LINK_CHAINS), ids=list(LINK_CHAINS))
 def test_link_chains_never_write_outside(tmp_path, kind, chain):
-    from peac.fetch.unpack import unpack_into_place
-
     dest = tmp_path / "a" / "b" / "dest"
     dest.mkdir(parents=True)
     archive = tmp_path / f"evil.{kind}"
@@ -663,8 +649,6 @@ def test_link_chains_never_write_outside(tmp_path, kind, chain):
 
 
 def test_second_archive_cannot_write_through_the_first_ones_link(tmp_path):
-    from peac.fetch.unpack import unpack_into_place
-
     first = tmp_path / "first.zip"
     first.write_bytes(_zip_of([("data/dataset.toml", None, b'name = "x"\n'), ("data/l1", ".", b""), ("data/l2", "l1/..", b"")]))
     second = tmp_path / "second.tar.gz"
@@ -676,8 +660,6 @@ def test_second_archive_cannot_write_through_the_first_ones_link(tmp_path):
 
 def test_link_to_the_wrapping_folder_is_refused(tmp_path):
     """peac-fake/up -> .. is inside the unpacked tree, but points out of the dataset root it becomes."""
-    from peac.fetch.unpack import unpack_into_place
-
     archive = tmp_path / "wrap.zip"
     archive.write_bytes(_zip_of([("peac-fake/dataset.toml", None, b'name = "x"\n'), ("peac-fake/up", "..", b"")]))
     with pytest.raises(PeacError, match=r"unsafe archive: link 'up' points outside the dataset root"):
@@ -687,8 +669,6 @@ def test_link_to_the_wrapping_folder_is_refused(tmp_path):
 
 @pytest.mark.parametrize("kind", ["zip", "tar.gz"])
 def test_links_inside_the_tree_still_unpack(tmp_path, kind):
-    from peac.fetch.unpack import unpack_into_place
-
     archive = tmp_path / f"ok.{kind}"
     archive.write_bytes((_zip_of if kind == "zip" else _tar_of)([
         ("data/dataset.toml", None, b'name = "x"\n'), ("data/s1/a.txt", None, b"a"),
@@ -700,8 +680,6 @@ def test_links_inside_the_tree_still_unpack(tmp_path, kind):
 
 # --- archive bombs: unpacked size and member count bounded by the archive's own size -----
 def _zip_bomb(n_bytes: int) -> bytes:
-    import zipfile
-
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as zf:
         zf.writestr("data/dataset.toml", 'name = "x"\n')
@@ -710,8 +688,6 @@ def _zip_bomb(n_bytes: int) -> bytes:
 
 
 def test_zip_bomb_refused_before_anything_is_written(tmp_path):
-    from peac.fetch.unpack import MAX_RATIO, unpack_into_place
-
     archive = tmp_path / "bomb.zip"
     archive.write_bytes(_zip_bomb(200 * 2**20))  # 200 MiB of zeros in about 200 KB
     size = archive.stat().st_size
@@ -725,8 +701,6 @@ def test_zip_bomb_refused_before_anything_is_written(tmp_path):
 
 
 def test_tar_bomb_refused(tmp_path):
-    from peac.fetch.unpack import unpack_into_place
-
     archive = tmp_path / "bomb.tar.gz"
     archive.write_bytes(_tar_of([("data/zeros.bin", None, bytes(100 * 2**20))]))
     with pytest.raises(PeacError, match=r"bomb.tar.gz: refused: would unpack to 104857600 bytes, more than 100 times"):
@@ -734,10 +708,6 @@ def test_tar_bomb_refused(tmp_path):
 
 
 def test_too_many_members_refused(tmp_path):
-    import zipfile
-
-    from peac.fetch.unpack import unpack_into_place
-
     archive = tmp_path / "many.zip"
     with zipfile.ZipFile(archive, "w") as zf:
         for k in range(20_000):
@@ -750,8 +720,6 @@ def test_too_many_members_refused(tmp_path):
 
 
 def test_a_dataset_archive_is_well_within_the_caps(tmp_path, dataset_archives):
-    from peac.fetch.unpack import unpack_into_place
-
     for kind in ("zip", "tar.xz"):
         archive = tmp_path / f"good.{kind}"
         archive.write_bytes(dataset_archives[kind])

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -9,13 +10,20 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
+from peac.check import check_dataset
+from peac.cli.main import app
 from peac.errors import PeacError
+from peac.experiment.protocol import load_experiment_config
+from peac.experiment.train import train
+from peac.extract import extract_dataset
 from peac.follow import follow
 from peac.follow.controller import Controller, ControllerParams
 from peac.follow.metrics import loss_events, run_metrics
 from peac.follow.runner import FOLLOW_CSV, TRAJ_DIR
-from peac.follow.tracker import HELD, LOST, TRACKING, Mount, Tracker
+from peac.follow.tracker import HELD, LOST, TRACKING, Estimate, Mount, Tracker
 from peac.follow.world import FloorPlan, World
+from peac.index import build_index
+from peac.report.following import follow_section
 from peac.synth import PRESETS, Preset, synthesize
 from peac.synth import geometry as g
 from peac.synth.trajectory import RobotPose
@@ -26,10 +34,6 @@ TINY = Preset("tinyfollow", 96, 72, 4.0, {1: 2, 2: 1, 3: 1}, (12, 14))
 
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory) -> Path:
-    from peac.experiment.protocol import load_experiment_config
-    from peac.experiment.train import train
-    from peac.extract import extract_dataset
-
     mp = pytest.MonkeyPatch()
     mp.setitem(PRESETS, TINY.name, TINY)
     base = tmp_path_factory.mktemp("follow")
@@ -82,9 +86,6 @@ def test_an_interrupted_follow_reruns_only_what_is_missing(run_dir, tmp_path, ti
 
 
 def test_record_writes_a_dataset_root_that_passes_check(run_dir, tmp_path, tiny_preset):
-    from peac.check import check_dataset
-    from peac.index import build_index
-
     follow(run_dir, tmp_path / "f", methods=["Oracle"], record=tmp_path / "rec", progress=False)
     root = tmp_path / "rec" / "Oracle"
     report = check_dataset(root, full=True, progress=False)
@@ -106,8 +107,6 @@ def test_choices_are_checked(run_dir, tmp_path, tiny_preset):
 
 
 def test_cli_follow_and_its_one_line_errors(run_dir, tmp_path, tiny_preset):
-    from peac.cli.main import app
-
     runner = CliRunner()
     ok = runner.invoke(app, ["follow", "--run", str(run_dir), "--out", str(tmp_path / "c"), "--methods", "Oracle", "--scenarios", "3"])
     assert ok.exit_code == 0, ok.output
@@ -184,8 +183,6 @@ def test_range_from_the_ground_plane_when_depth_is_missing():
 
 
 def test_controller_keeps_its_limits_faces_the_person_and_searches_when_lost():
-    from peac.follow.tracker import Estimate
-
     p = ControllerParams()
     c = Controller(0.2, p)
     robot = RobotPose(0.0, 0.0, 0.0)
@@ -217,10 +214,6 @@ def test_losses_and_reacquisitions_follow_the_two_second_rule():
 
 
 def test_report_section_puts_the_closed_loop_beside_open_loop_accuracy(run_dir, tmp_path, tiny_preset):
-    import json
-
-    from peac.report.following import follow_section
-
     assert follow_section(tmp_path) == []  # no follow stage yet: no section
     follow(run_dir, tmp_path / "follow", methods=["Oracle"], scenarios=[3], progress=False)
     results = {"methods": {"Oracle": {"display_name": "Oracle", "scenarios": {"3": {"frame_accuracy": {"mean": 0.5}}}}}}

@@ -17,6 +17,8 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+import peac.extract
+from peac.cli.main import app
 from tests.fakedata import write_fake_dataset
 from tests.test_extract import TinyExtractor, file_bytes, run, write_config
 
@@ -185,9 +187,6 @@ def _no_traceback(result, what: str) -> None:
 
 
 def test_random_damage_is_refused_cleanly_and_spares_the_other_instances(pristine, tmp_path, monkeypatch):
-    import peac.extract
-    from peac.cli.main import app
-
     monkeypatch.setattr(peac.extract, "_default_factory", TinyExtractor)
     root0, cache0, chash, cfg = pristine
     reference = file_bytes(cache0 / chash)

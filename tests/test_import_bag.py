@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import sys
 
 import cv2
 import numpy as np
@@ -14,7 +15,7 @@ pytest.importorskip("rosbags")
 
 import peac.cli.main  # noqa: E402,F401  (registers every command)
 from peac.cli.app import app  # noqa: E402
-from peac.check import check_dataset  # noqa: E402
+from peac.check import check_dataset, png_info  # noqa: E402
 from peac.dataset import read_dataset_info  # noqa: E402
 from peac.errors import PeacError  # noqa: E402
 from peac.importers import images  # noqa: E402
@@ -247,8 +248,6 @@ def test_image_decoding_edge_cases():
 
 
 def test_png_writer_round_trips_and_passes_the_full_check(tmp_path):
-    from peac.check import png_info
-
     rng = np.random.default_rng(3)
     cases = {
         "rgb": rng.integers(0, 256, (37, 53, 3), dtype=np.uint8),
@@ -287,8 +286,6 @@ def test_topics_file_for_another_robot(tmp_path):
 
 
 def test_a_root_has_one_camera_and_rosbags_missing_names_the_extra(tmp_path, monkeypatch):
-    import sys
-
     root = tmp_path / "root"
     import_bag([rf.write_recording(tmp_path / "a.bag", frames=6).path], root, 1, 1)
     small = rf.write_recording(tmp_path / "small.bag", frames=6, size=(80, 60))

@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pandas as pd
 import pytest
@@ -8,7 +9,7 @@ from peac.errors import PeacError
 from peac.index import INDEX_COLUMNS, build_index, load_index, read_color, read_depth
 from peac.layout import Layout
 from peac.lux import normalize_lux
-from tests.fakedata import write_fake_dataset
+from tests.fakedata import write_fake_dataset, write_fake_instance
 
 
 def test_index_has_one_row_per_frame(fake_root):
@@ -32,7 +33,6 @@ def test_frames_read_lazily_with_types(fake_root):
 
 def test_depth_that_is_not_16_bit_is_refused(fake_root):
     row = build_index(fake_root).iloc[0]
-    import cv2
 
     cv2.imwrite(row.depth_path, np.zeros((48, 64), np.uint8))
     with pytest.raises(PeacError, match="16-bit") as err:
@@ -72,7 +72,6 @@ def test_custom_layout_patterns(tmp_path):
             "frames": {"color": "rgb_{frame:04d}.png", "depth": "d/{frame}.png"},
         }
     )
-    from tests.fakedata import write_fake_instance
 
     write_fake_instance(tmp_path, 2, 7, n_frames=3, layout=layout)
     df = build_index(tmp_path, layout)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import errno
+import fcntl
 import json
 import os
 import socket
@@ -14,6 +15,8 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
+import peac.extract
+from peac.cli.main import app
 from peac.errors import PeacError
 from peac.lock import exclusive
 from tests.fakedata import write_fake_dataset
@@ -27,9 +30,6 @@ def _dead_pid() -> int:
 
 
 def test_second_extract_on_the_same_cache_is_refused_and_the_first_finishes(tmp_path, monkeypatch):
-    import peac.extract
-    from peac.cli.main import app
-
     root = write_fake_dataset(tmp_path / "data", instances={1: 2}, n_frames=6, size=(64, 48))
     cfg = write_config(tmp_path / "features.toml", variant=0)
     reference = file_bytes(run(root, tmp_path / "ref", cfg).cache_dir)
@@ -64,8 +64,6 @@ def test_lock_of_a_dead_run_is_taken_over(tmp_path):
 
 
 def test_without_flock_the_recorded_owner_decides(tmp_path, monkeypatch):
-    import fcntl
-
     def unsupported(fd, op):
         raise OSError(errno.ENOLCK, "No locks available")
 

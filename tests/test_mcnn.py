@@ -3,14 +3,17 @@
 from __future__ import annotations
 
 import importlib.util
+import io
 
 import cv2
 import numpy as np
+import pandas as pd
 import pytest
 
 from peac.baselines.mcnn import render_depth_jet
 from peac.baselines.registry import get_method, load_method
 from peac.crops import read_crops
+from peac.errors import PeacError
 from peac.index import build_index
 from tests.fakedata import write_fake_dataset
 from tests.methodfakes import method_data
@@ -92,10 +95,6 @@ def test_fit_score_deterministic_and_round_trip(tiny, tmp_path):
 
 
 def test_tampered_weights_are_one_line(tiny, tmp_path):
-    import io
-
-    from peac.errors import PeacError
-
     train, _ = tiny
     get_method("mCNN")(**TINY).fit(train).save(tmp_path / "m")
     path = tmp_path / "m" / "arrays.npz"
@@ -125,8 +124,6 @@ def test_negatives_are_subsampled():
 
 
 def test_validation_holds_out_whole_frames():
-    import pandas as pd
-
     method = get_method("mCNN")(val_fraction=0.2, seed=3)
     keys = pd.DataFrame({"scenario": 1, "instance": np.repeat([1, 2], 50), "frame": np.tile(np.repeat(np.arange(10), 5), 2)})
     rows = np.arange(0, 100, 2)

@@ -11,13 +11,13 @@ from pathlib import Path
 
 import pytest
 
+import peac.cli.main
+
 INTERRUPTED = "error: interrupted; rerun the same command to resume"
 REPO = Path(__file__).resolve().parents[1]
 
 
 def test_ctrl_c_while_the_commands_load_is_one_line(monkeypatch, capsys):
-    import peac.cli.main
-
     def interrupted():
         raise KeyboardInterrupt
 

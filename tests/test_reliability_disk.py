@@ -12,6 +12,7 @@ from peac.cli.main import app
 from peac import atomic
 from peac.errors import PeacError
 from tests.test_experiment import small_config, toys, write_cache  # noqa: F401  (toys: a fixture)
+from peac.experiment.train import train
 
 
 class _FullDisk(io.BytesIO):
@@ -48,7 +49,6 @@ def test_fsync_on_a_full_disk_names_the_file(tmp_path, monkeypatch):
 
 
 def test_eval_on_a_full_disk_is_one_line_naming_the_file(tmp_path, toys, monkeypatch):  # noqa: F811
-    from peac.experiment.train import train
 
     cache_dir = write_cache(tmp_path / "cache")
     train(cache_dir, tmp_path / "run", small_config(), methods=["Toy"], progress=False)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import shutil
 import zipfile
@@ -14,8 +15,10 @@ from peac.baselines.base import ARRAYS_FILE, write_npz
 from peac.baselines.registry import get_method, load_method
 from peac.cli.main import app
 from peac.errors import PeacError
+from peac.experiment.train import train
 from tests.fakedata import write_fake_dataset
 from tests.methodfakes import method_data
+from tests.test_experiment import small_config, write_cache
 
 SIX = [("HOG", "color", 6), ("LBP", "color", 4), ("GIST", "color", 5), ("HOG-D", "depth", 3), ("LBP-D", "depth", 2),
        ("GIST-D", "depth", 3)]
@@ -125,7 +128,6 @@ def test_an_untampered_model_still_loads_and_scores_the_same(saved, tmp_path):
 
 def test_a_degenerate_training_set_is_a_peac_error(saved, tmp_path):
     root = write_fake_dataset(tmp_path / "peac", n_frames=4)
-    import dataclasses
 
     data = method_data(root, seed=0, scenarios=[1])
     nobody = dataclasses.replace(data.features, y=np.zeros_like(data.features.y))  # nobody is ever a person
@@ -135,9 +137,6 @@ def test_a_degenerate_training_set_is_a_peac_error(saved, tmp_path):
 
 
 def test_eval_of_a_run_with_an_empty_model_file_is_one_line(tmp_path, monkeypatch):
-    from tests.test_experiment import small_config, write_cache
-    from peac.experiment.train import train
-
     cache_dir = write_cache(tmp_path / "cache", layout=SIX)
     train(cache_dir, tmp_path / "run", small_config("report.weights_method='ROPA'"), methods=["ROPA"], progress=False)
     model = tmp_path / "run" / "models" / "ROPA" / "ropa.npz"

@@ -5,8 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+import ropa.model as model_module
 from peac.errors import PeacError
 from ropa import NotFittedError, ROPA
+from ropa.kernels import row_dots
 
 MODS = [("HOG", "color", 8), ("LBP", "color", 6), ("HOG-D", "depth", 5), ("GIST-D", "depth", 7)]
 D = 26
@@ -197,8 +199,6 @@ def test_load_refuses_bad_files(tmp_path):
 
 @pytest.mark.parametrize("c,s", [(2, 1), (3, 1), (2, 3), (3, 3)])
 def test_batched_scoring_in_the_compiled_kernel_is_rule_5(monkeypatch, c, s):
-    import ropa.model as model_module
-
     X, y, E = data(n=123, c=c, s=s, seed=4)               # 123 rows: the last block of four is short
     m = ROPA(alpha=0.1, beta=0.1).fit(X, y, E, MODS)
     frames = np.repeat(E[:41], 3, axis=0)                  # runs of 3 rows with one context each
@@ -212,8 +212,6 @@ def test_batched_scoring_in_the_compiled_kernel_is_rule_5(monkeypatch, c, s):
 
 
 def test_kernel_scores_a_row_the_same_wherever_it_falls():
-    from ropa.kernels import row_dots
-
     rng = np.random.default_rng(0)
     X = rng.random((37, 301), dtype=np.float32)
     M = rng.standard_normal((301, 3)).astype(np.float32)

@@ -6,9 +6,15 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from peac.baselines.base import select_modalities
+from peac.baselines.registry import TABLE1_ORDER, get_method, load_method
+from peac.cache import CONTEXT_VARIABLES
 from peac.errors import PeacError
+from peac.experiment.sweep_plus import cross_validate_plus, frame_accuracy
 from ropa import ROPA, GroupLayout, ROPAPlus
 from ropa.plus import ContextBasis, context_design, context_statistics, expanded_layout, fused_directions
+from tests.fakedata import write_fake_dataset
+from tests.methodfakes import method_data
 
 MODS = [("HOG", "color", 6), ("LBP", "color", 5), ("HOG-D", "depth", 5), ("LBP-D", "depth", 4)]
 NAMES = ["lux", "depth_valid"]
@@ -137,16 +143,11 @@ def test_refuses_bad_input():
 # --- the Table-1 method --------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def split(tmp_path_factory):
-    from tests.fakedata import write_fake_dataset
-    from tests.methodfakes import method_data
-
     root = write_fake_dataset(tmp_path_factory.mktemp("plus") / "peac", instances={1: 3, 2: 1, 3: 1}, n_frames=10)
     return method_data(root, seed=0, scenarios=[1]), method_data(root, seed=1, scenarios=[2, 3])
 
 
 def test_method_cross_validates_on_training_instances_then_refits(split, tmp_path):
-    from peac.baselines.registry import TABLE1_ORDER, get_method, load_method
-
     assert TABLE1_ORDER.index("ROPA+") == TABLE1_ORDER.index("ROPA") + 2      # after ROPA and ROPA (CV)
     train, test = split
     method = get_method("ROPA+")(alphas=[0.1, 1.0], gammas=[0.1, 1.0], folds=3).fit(train)
@@ -166,10 +167,6 @@ def test_method_cross_validates_on_training_instances_then_refits(split, tmp_pat
 
 
 def test_cross_validation_equals_fitting_on_the_other_folds(split):
-    from peac.baselines.base import select_modalities
-    from peac.cache import CONTEXT_VARIABLES
-    from peac.experiment.sweep_plus import cross_validate_plus, frame_accuracy
-
     fs = split[0].features
     X, layout = select_modalities(fs, ("HOG", "LBP", "GIST", "HOG-D", "LBP-D", "GIST-D"))
     E = fs.context()

@@ -6,6 +6,7 @@ import cvxpy as cp
 import numpy as np
 import pytest
 
+import peac.baselines.sral as sral
 from peac.baselines.registry import get_method, load_method
 from peac.baselines.sral import one_hot_centred, solve_sral, sral_objective
 from tests.fakedata import write_fake_dataset
@@ -54,8 +55,6 @@ def test_matches_cvxpy(n, d, c, lam):
 def test_preconditioned_cg_steps_match_cvxpy(monkeypatch, n, d, c):
     """Large systems reuse an earlier step's factor as CG preconditioner: same optimum as
     factorizing every step, in the primal (n >= d) and the dual (n < d) form."""
-    import peac.baselines.sral as sral
-
     rng = np.random.default_rng(n + d)
     X, y = rng.normal(size=(n, d)), rng.integers(0, c, n)
     y[:c] = np.arange(c)

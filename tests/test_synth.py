@@ -12,7 +12,9 @@ import pytest
 from scipy.stats import spearmanr
 from typer.testing import CliRunner
 
+import peac.cli.main
 import peac.synth.writer as writer
+from peac.cli.app import app
 from peac.dataset import read_dataset_info
 from peac.errors import PeacError
 from peac.index import build_index, read_depth
@@ -235,9 +237,6 @@ def test_hog_people_detector_finds_the_synthetic_person(mini_root):
 
 
 def test_cli_synth(tmp_path, tiny):
-    import peac.cli.main  # noqa: F401  (registers the commands)
-    from peac.cli.app import app
-
     runner = CliRunner()
     out = tmp_path / "cli"
     res = runner.invoke(app, ["synth", str(out), "--preset", tiny, "--seed", "3", "--no-progress"])

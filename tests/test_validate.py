@@ -13,6 +13,10 @@ import numpy as np
 import pytest
 
 from peac.check import Problem, check_dataset
+from peac.dataset import read_dataset_info
+from peac.errors import PeacError
+from peac.extract import run_job
+from peac.index import read_color
 from tests.fakedata import write_fake_dataset
 from tests.test_extract import TinyExtractor, file_bytes, run, write_config
 
@@ -113,10 +117,6 @@ def test_a_frame_refused_at_decoding_names_its_file(setup):
     assert [r.status for r in summary.instances] == ["written", "failed"]
     assert summary.failed[0].reason.startswith(f"{bad}: damaged PNG (IDAT chunk CRC mismatch")
     huge_header(bad, 64, 48000)  # a header of the wrong size on a frame that passed planning
-    from peac.extract import run_job  # noqa: F401  (the same reader serves every frame)
-    from peac.errors import PeacError
-    from peac.index import read_color
-    from peac.dataset import read_dataset_info
 
     with pytest.raises(PeacError, match="image is 64x48000 but dataset.toml's camera is 64x48"):
         read_color(bad, read_dataset_info(root).camera)
