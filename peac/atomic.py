@@ -17,6 +17,8 @@ import tempfile
 from pathlib import Path
 from typing import IO, Callable, Iterator
 
+from peac.errors import PeacError
+
 
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
@@ -34,8 +36,6 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
         os.replace(tmp_path, target)
     except OSError as exc:
         if exc.errno in _FULL:  # raised by write() or fsync(), which name no file
-            from peac.errors import PeacError
-
             raise PeacError(f"cannot write it: {_FULL[exc.errno]}", path=target) from None
         raise
     finally:
@@ -77,8 +77,6 @@ def read_json(path: str | os.PathLike, missing: str, where: str | os.PathLike | 
     ``missing`` says what the absence means; it is reported against ``where`` (the
     folder a user named, say), or the file itself.
     """
-    from peac.errors import PeacError
-
     p = Path(path)
     try:
         return json.loads(p.read_text(encoding="utf-8"))
@@ -98,8 +96,6 @@ def staged_folder(target: str | os.PathLike, owned: Callable[[str], bool]) -> It
     before are left out, so stale ones disappear with the swap. On any exception, Ctrl-C
     included, the new folder is removed and ``target`` is as it was.
     """
-    from peac.errors import PeacError
-
     target = Path(target)
     if target.is_symlink():  # swap the folder it points to, and keep the link
         target = Path(os.path.realpath(target))

@@ -12,8 +12,14 @@ import dataclasses
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
+from peac.baselines.base import MethodData
+from peac.cache import cache_instances, feature_cache_dir, load_features
 from peac.errors import PeacError
+from peac.experiment.protocol import select_training_frames
+from peac.index import load_index
+from peac.layout import Layout
 
 
 def is_feature_dir(path: Path) -> bool:
@@ -31,8 +37,6 @@ def resolve_cache_dir(cache: str | Path, feature_config_path: str | Path | None 
             raise PeacError(f"holds features of config {cache.name}, but the run was trained on {want_hash}", path=cache)
         return cache
     if want_hash is None:
-        from peac.cache import feature_cache_dir
-
         target = Path(feature_cache_dir(cache, feature_config_path))
     else:
         target = cache / want_hash
@@ -61,11 +65,6 @@ def load_training_set(cache_dir: Path, instances, max_frames: int):
     The frames are chosen from the key columns alone, then each instance's features are
     read and cut down in turn, so memory holds the selection, not every training row.
     """
-    import pandas as pd
-
-    from peac.cache import load_features
-    from peac.experiment.protocol import select_training_frames
-
     keys = load_features(cache_dir, instances=instances, modalities=[]).keys
     mask = select_training_frames(keys, max_frames)
     scen, inst_no = keys["scenario"].to_numpy(), keys["instance"].to_numpy()
@@ -92,8 +91,6 @@ def load_training_set(cache_dir: Path, instances, max_frames: int):
 
 def cached_instances(cache_dir: Path) -> list[tuple[int, int]]:
     """(scenario, instance) of every cached instance, sorted."""
-    from peac.cache import cache_instances
-
     table = cache_instances(cache_dir)
     return sorted(zip(table["scenario"].astype(int).tolist(), table["instance"].astype(int).tolist()))
 
@@ -111,8 +108,6 @@ def data_source(features) -> str:
 
 def dataset_layout(features):
     """The layout the cache was extracted with (from its metadata), else the shipped one."""
-    from peac.layout import Layout
-
     recorded = features.meta.get("layout")
     if not isinstance(recorded, dict):
         return Layout.load()
@@ -134,15 +129,11 @@ class MethodInputs:
         self._index = {}
 
     def __call__(self, features, consumes: str):
-        from peac.baselines.base import MethodData
-
         if consumes == "features":
             return MethodData(features)
         root = dataset_root(features)
         if root is None or not root.is_dir():
             raise PeacError(f"the cache does not name a dataset root that exists here (needed for {consumes})", path=root)
         if root not in self._index:
-            from peac.index import load_index
-
             self._index[root] = load_index(root, dataset_layout(features), cache_dir=self.cache_root)
         return MethodData(features, root=root, index=self._index[root])
