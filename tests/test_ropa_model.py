@@ -13,11 +13,11 @@ from ropa import NotFittedError, ROPA, ROPAPlus, kernels
 from ropa.kernels import block_dots, row_dots
 
 try:
-    import numba  # noqa: F401  (optional: the `fast` extra)
+    import numba  # noqa: F401  (optional: the `numba` extra)
     HAVE_NUMBA = True
 except ImportError:
     HAVE_NUMBA = False
-needs_numba = pytest.mark.skipif(not HAVE_NUMBA, reason="numba (the `fast` extra) is not installed")
+needs_numba = pytest.mark.skipif(not HAVE_NUMBA, reason="numba (the `numba` extra) is not installed")
 
 MODS = [("HOG", "color", 8), ("LBP", "color", 6), ("HOG-D", "depth", 5), ("GIST-D", "depth", 7)]
 D = 26
