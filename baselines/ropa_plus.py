@@ -21,6 +21,7 @@ import numpy as np
 from peac.baselines.base import Method, MethodData, SensorWeights, select_modalities
 from peac.baselines.linear import ALL_MODALITIES, PERSON, load_model_file, named, save_model_file
 from peac.baselines.registry import register
+from peac.baselines.ropa_plus_cv import cross_validate_plus, fit_plus
 from peac.cache import CONTEXT_VARIABLES
 from peac.errors import PeacError
 from ropa import ROPAPlus
@@ -49,9 +50,6 @@ class ROPAPlusMethod(Method):
         return alphas, gammas, folds
 
     def _fit(self, data: MethodData) -> None:
-        # peac.experiment imports the methods, so its cross-validation is read on first use
-        from peac.experiment.sweep_plus import cross_validate_plus, fit_plus
-
         fs = data.features
         X, layout = select_modalities(fs, self.modalities)
         E = fs.context()

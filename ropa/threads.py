@@ -3,12 +3,18 @@
 For small matrices (a 300 x 300 Cholesky, one frame's 32 proposals) starting and
 synchronizing BLAS threads costs more than the work, and on a busy machine a waiting
 thread can stall a call for much longer; such calls run on one thread. The BLAS
-libraries are looked up once, so entering the limit costs a few C calls.
+libraries are looked up once, so entering the limit costs a few C calls. threadpoolctl is
+optional for ropa (peac installs it): without it the limit is a no-op.
 """
 
 from __future__ import annotations
 
 import contextlib
+
+try:
+    from threadpoolctl import ThreadpoolController
+except ImportError:  # optional: without it small products keep BLAS's own threads
+    ThreadpoolController = None
 
 _libs = None
 
@@ -16,9 +22,8 @@ _libs = None
 def _blas_libs():
     global _libs
     if _libs is None:
-        from threadpoolctl import ThreadpoolController
-
-        _libs = [lc for lc in ThreadpoolController().lib_controllers if lc.user_api == "blas"]
+        controllers = ThreadpoolController().lib_controllers if ThreadpoolController is not None else []
+        _libs = [lc for lc in controllers if lc.user_api == "blas"]
     return _libs
 
 

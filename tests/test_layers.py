@@ -5,7 +5,8 @@ The order, left to right (a module may import its own layer and those to its lef
     ropa -> peac core -> peac.baselines -> peac.report -> peac.experiment
          -> peac.follow -> peac.experiment.reproduce -> peac.cli
 
-- ``ropa``: the estimator; numpy, scipy and the standard library only (numba optional).
+- ``ropa``: the estimator; numpy, scipy and the standard library only (numba and threadpoolctl
+  optional).
 - peac core: every other ``peac`` module and subpackage (data, layout, index, features,
   cache, check, fetch, importers, synth, ...).
 - ``peac.baselines`` (folder ``baselines/``): the method interface, registry and methods.
@@ -45,8 +46,9 @@ LAYERS = [
     ("peac.experiment.reproduce", ("peac.experiment.reproduce",)),
     ("peac.cli", ("peac.cli",)),
 ]
-#: what ropa may import besides itself (numba: the optional scoring kernel)
-ROPA_ALLOWED = {"numpy", "scipy", "numba"}
+#: what ropa may import besides itself (numba: the optional scoring kernel; threadpoolctl: the
+#: optional one-thread limit on small BLAS products, a no-op without it)
+ROPA_ALLOWED = {"numpy", "scipy", "numba", "threadpoolctl"}
 #: third-party packages that may be imported inside a function, because they are optional
 #: (an extra, or only a test or figure needs them)
 OPTIONAL = {"torch", "rosbags", "isal", "numba", "dask", "distributed", "onnx", "onnxruntime",
@@ -265,7 +267,7 @@ def test_ropa_imports_only_numpy_scipy_and_the_standard_library():
         if top == "ropa" or top in ROPA_ALLOWED or top in sys.stdlib_module_names or top == "__future__":
             continue
         problems.append(imp.where())
-    _report(problems, "imports of ropa outside numpy, scipy (numba optional) and the standard library")
+    _report(problems, "imports of ropa outside numpy, scipy (numba, threadpoolctl optional) and the standard library")
 
 
 def test_no_project_import_inside_a_function():

@@ -8,7 +8,7 @@ import pytest
 from peac.baselines.base import select_modalities
 from peac.baselines.registry import TABLE1_ORDER, get_method, load_method
 from peac.cache import CONTEXT_VARIABLES
-from peac.experiment.sweep_plus import cross_validate_plus, frame_accuracy
+from peac.baselines.ropa_plus_cv import cross_validate_plus, frame_accuracy
 from ropa import ROPA, GroupLayout, NotFittedError, ROPAPlus
 from ropa.plus import ContextBasis, context_design, context_statistics, expanded_layout, fused_directions
 from tests.fakedata import write_fake_dataset

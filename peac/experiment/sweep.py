@@ -26,6 +26,7 @@ from peac.atomic import write_json
 from peac.baselines.base import select_modalities
 from peac.baselines.linear import RuleFiveMethod
 from peac.baselines.registry import get_method
+from peac.decisions import assign_folds  # noqa: F401  (also peac.experiment.sweep.assign_folds)
 from peac.errors import PeacError
 from peac.report import metrics
 from peac.report.figures import draw_sweep
@@ -75,13 +76,6 @@ def sweep_settings(cfg: dict[str, Any], where: str = "experiment config") -> Swe
     if folds < 2:
         raise PeacError("[sweep] folds must be at least 2", path=where)
     return SweepSettings(method, sorted(set(alphas)), sorted(set(betas)), sorted(set(scales)), folds)
-
-
-def assign_folds(instances: list[tuple[int, int]], folds: int) -> list[list[tuple[int, int]]]:
-    """Round-robin over the sorted instances; at most one fold per instance."""
-    instances = sorted(instances)
-    k = min(folds, len(instances))
-    return [instances[f::k] for f in range(k)]
 
 
 def sweep(

@@ -1,4 +1,5 @@
-"""Cross-validation of ROPA+ (``ropa.ROPAPlus``) over alpha x gamma, the data work shared.
+"""Cross-validation of ROPA+ (``ropa.ROPAPlus``) over alpha x gamma, the data work shared: the
+method chooses its own hyper-parameters when trained (``peac.baselines.ropa_plus``).
 
 Folds are whole training instances, as in ``peac sweep`` (``assign_folds``). X^T X, X^T Y
 and the row sums are formed once per instance (contiguous rows are read in place); a
@@ -14,8 +15,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from peac.experiment.sweep import assign_folds
-from peac.report import metrics
+from peac.decisions import assign_folds, frame_decisions
 from ropa import GroupLayout, ROPAPlus, solver
 from ropa.plus import context_problem
 
@@ -45,7 +45,7 @@ def frame_accuracy(keys: pd.DataFrame, margin: np.ndarray) -> pd.Series:
     rows = keys[["scenario", "instance", "frame", "proposal", "timestamp_s", "lux_norm", "has_person"]].copy()
     rows["iou"] = keys["label"].to_numpy(np.float64)
     rows["score"] = margin
-    frames = metrics.frame_decisions(rows, 0.5)
+    frames = frame_decisions(rows, 0.5)
     return frames.groupby(["scenario", "instance"], sort=True)["correct"].mean()
 
 
