@@ -19,6 +19,7 @@ from importlib import metadata
 from pathlib import Path
 
 from peac.baselines.base import CONSUMES, METHOD_FILE, Method, read_method_json
+from peac.cache import check_feature_config
 from peac.errors import PeacError
 
 #: The order of the rows of Table 1 (and of ``peac methods``).
@@ -117,12 +118,7 @@ def load_method(folder: str | Path, expected_hash: str | None = None) -> Method:
     methods = load_methods()
     if name not in methods:
         raise PeacError(f"method {name!r} is not registered (a plug-in? set {ENV_VAR}=module:Class)", path=folder / METHOD_FILE)
-    recorded = meta.get("config_hash")
-    if expected_hash is not None and recorded is not None and recorded != expected_hash:
-        raise PeacError(
-            f"{name} was trained on feature config {recorded}, the cache is {expected_hash}; retrain with `peac train`",
-            path=folder / METHOD_FILE,
-        )
+    check_feature_config(meta.get("config_hash"), expected_hash, name, "retrain with `peac train`", path=folder / METHOD_FILE)
     return methods[name].load(folder)
 
 

@@ -34,7 +34,7 @@ import pandas as pd
 
 from peac.atomic import atomic_open, atomic_path, read_json, staged_folder, write_json, write_text
 from peac.baselines.registry import load_method
-from peac.cache import load_features
+from peac.cache import check_feature_config, load_features
 from peac.errors import PeacError
 from peac.jsonable import jsonable
 from peac.report import metrics
@@ -349,9 +349,8 @@ def _check_layout(fs, info: dict, cache_dir: Path) -> None:
         names = lambda ms: ", ".join(f"{m[0]}({m[2]})" for m in ms)  # noqa: E731
         raise PeacError(f"holds modalities {names(have)}, the run was trained on {names(trained)}; retrain on this cache",
                         path=cache_dir)
-    if fs.config_hash != info["feature_config_hash"]:
-        raise PeacError(f"holds feature config {fs.config_hash}, the run was trained on {info['feature_config_hash']}",
-                        path=cache_dir)
+    check_feature_config(info["feature_config_hash"], fs.config_hash, "the run", "retrain on this cache",
+                         against="the cache holds", path=cache_dir)
 
 
 def _copy_sweep(src: Path, out: Path) -> None:

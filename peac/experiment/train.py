@@ -22,6 +22,7 @@ from typing import Any, Iterable
 
 from peac.atomic import atomic_open, read_json, write_json
 from peac.baselines.registry import get_method, load_methods
+from peac.cache import check_feature_config
 from peac.errors import PeacError
 from peac.report.names import SWEEP_CSV, SWEEP_FOLDS_CSV, SWEEP_JSON
 from peac.experiment.data import MethodInputs, cached_instances, data_source, dataset_root, load_training_set, resolve_cache_dir
@@ -161,9 +162,9 @@ def read_sweep_choice(sweep: str | Path, config_hash: str, protocol: Protocol) -
         raise PeacError(f"incomplete sweep result ({exc})", path=path) from None
     if method != "ROPA":
         raise PeacError(f"the sweep searched {method}; {CV_METHOD} needs a sweep of ROPA (sweep.method = 'ROPA')", path=path)
-    if info.get("feature_config_hash") != config_hash:
-        raise PeacError(f"the sweep ran on feature config {info.get('feature_config_hash')}, this cache is {config_hash}; "
-                        "rerun `peac sweep`", path=path)
+    # a sweep that recorded no feature config is refused too: its choice cannot be trusted here
+    check_feature_config(info.get("feature_config_hash", "(none recorded)"), config_hash, "the sweep", "rerun `peac sweep`",
+                         verb="ran on", against="this cache is", path=path)
     if int(info.get("train_frames", -1)) != protocol.train_frames:
         raise PeacError(f"the sweep used protocol.train_frames = {info.get('train_frames')}, this training uses "
                         f"{protocol.train_frames}; rerun `peac sweep` with the same protocol", path=path)
