@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
@@ -21,7 +22,8 @@ from peac.index import build_index, read_depth
 from peac.synth import PRESETS, Preset, synthesize
 from peac.synth.camera import intrinsics
 from peac.synth.realism import realism
-from peac.synth.render import Renderer
+from peac.synth.geometry import cast
+from peac.synth.render import Renderer, _unclipped_rect
 from peac.synth.scenes import build_scene
 
 TINY = Preset("tiny", 96, 72, 4.0, {1: 2, 2: 1, 3: 1}, (4, 6))
@@ -270,11 +272,6 @@ def test_cli_synth(tmp_path, tiny):
 
 def _silhouette_on_one_virtual_image(body, cam, t_body):
     """The reference count: the whole body cast on one virtual image around the frame."""
-    from dataclasses import replace
-
-    from peac.synth.geometry import cast
-    from peac.synth.render import _unclipped_rect
-
     full = int(np.isfinite(t_body).sum())
     rect = _unclipped_rect(body, cam)
     if rect is None:
