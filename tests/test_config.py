@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 
 import pytest
 
 from peac.config import from_table
 from peac.errors import PeacError
+from peac.importers.config import ImportConfig
 
 
 @dataclass(frozen=True)
@@ -66,3 +68,21 @@ def test_unknown_top_level_tables_and_whole_floats():
     assert from_table(Box, {"side": 4.0, "sizes": [2.0]}, "f.toml", whole_floats=True) == Box(side=4, sizes=(2,))
     with pytest.raises(PeacError, match="side must be an integer, not 4.5"):
         from_table(Box, {"side": 4.5}, "f.toml", whole_floats=True)
+
+
+def test_import_config_reads_topics_and_timing_through_the_helper(tmp_path):
+    good = tmp_path / "robot.toml"
+    good.write_text('[topics]\ncolor = "/front/color"\nlux = ["/a", "/b"]\n[timing]\nwindow_s = 2\n')
+    cfg = ImportConfig.load(good)
+    assert cfg.color == ("/front/color",) and cfg.lux == ("/a", "/b") and cfg.window_s == 2.0
+    assert cfg.source == str(good)
+    for text, message in [
+        ('[timing]\ntolerance_s = "fast"\n', "timing.tolerance_s must be a number, not 'fast'"),
+        ("[timing]\ntolerance_s = 0\n", "timing.tolerance_s must be positive, not 0.0"),
+        ('[topics]\ndepth = [""]\n', "topics.depth has a bad value (must be a list of topic names)"),
+        ('topics = "x"\n', "[topics] must be a table"),
+    ]:
+        bad = tmp_path / "bad.toml"
+        bad.write_text(text)
+        with pytest.raises(PeacError, match=re.escape(message)):
+            ImportConfig.load(bad)

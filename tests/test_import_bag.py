@@ -282,7 +282,7 @@ def test_topics_file_for_another_robot(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text('[topics]\ncolour = ["/x"]\n')
     wrong = CliRunner().invoke(app, _args(tmp_path, rec.path, extra=["--topics", str(bad)]))
-    assert wrong.exit_code == 2 and f"error: {bad}: unknown role(s) colour" in wrong.output
+    assert wrong.exit_code == 2 and f"error: {bad}: unknown key colour in [topics] (known: camera_info, color, depth, lux)" in wrong.output
 
 
 def test_a_root_has_one_camera_and_rosbags_missing_names_the_extra(tmp_path, monkeypatch):

@@ -2,59 +2,52 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from peac.config import load_config
+from peac.config import from_table, load_config
 from peac.errors import PeacError
 
-ROLES = ("color", "depth", "camera_info", "lux")
+
+
+def _topics(value) -> tuple[str, ...]:
+    """A role's candidate topics: one name or a list of names."""
+    names = [value] if isinstance(value, str) else value
+    if not isinstance(names, list) or not all(isinstance(t, str) and t for t in names):
+        raise ValueError("must be a list of topic names")
+    return tuple(names)
 
 
 @dataclass(frozen=True)
 class ImportConfig:
     """Candidate topics per role (first one present wins) and the pairing times."""
 
-    color: tuple[str, ...]
-    depth: tuple[str, ...]
-    camera_info: tuple[str, ...]
-    lux: tuple[str, ...]
-    tolerance_s: float = 1 / 60
-    window_s: float = 1.0
-    lux_hold_s: float = 1.0
-    source: str = "configs/import.toml"
+    color: tuple[str, ...] = field(default=(), metadata={"key": "topics.color", "read": _topics})
+    depth: tuple[str, ...] = field(default=(), metadata={"key": "topics.depth", "read": _topics})
+    camera_info: tuple[str, ...] = field(default=(), metadata={"key": "topics.camera_info", "read": _topics})
+    lux: tuple[str, ...] = field(default=(), metadata={"key": "topics.lux", "read": _topics})
+    tolerance_s: float = field(default=1 / 60, metadata={"key": "timing.tolerance_s"})
+    window_s: float = field(default=1.0, metadata={"key": "timing.window_s"})
+    lux_hold_s: float = field(default=1.0, metadata={"key": "timing.lux_hold_s"})
+    source: str = field(default="configs/import.toml", metadata={"key": None})
 
     @classmethod
     def load(cls, path: str | Path | None = None) -> "ImportConfig":
-        cfg = load_config("import", path)
         source = str(path) if path is not None else "configs/import.toml"
-        topics, timing = cfg.get("topics", {}), cfg.get("timing", {})
-        if not isinstance(topics, dict) or not isinstance(timing, dict):
-            raise PeacError("[topics] and [timing] must be tables", path=source)
-        unknown = sorted(set(topics) - set(ROLES))
-        if unknown:
-            raise PeacError(f"unknown role(s) {', '.join(unknown)} in [topics] (known: {', '.join(ROLES)})", path=source)
-        lists = {}
-        for role in ROLES:
-            value = topics.get(role, [])
-            if isinstance(value, str):
-                value = [value]
-            if not isinstance(value, list) or not all(isinstance(t, str) and t for t in value):
-                raise PeacError(f"topics.{role} must be a list of topic names", path=source)
-            lists[role] = tuple(value)
-        try:
-            times = {k: float(timing.get(k, getattr(cls, k))) for k in ("tolerance_s", "window_s", "lux_hold_s")}
-        except (TypeError, ValueError) as exc:
-            raise PeacError(f"bad value in [timing] ({exc})", path=source) from None
-        out = cls(**lists, **times, source=source)
-        out.validate()
+        return from_table(cls, load_config("import", path), source, source=source)
+
+    def problems(self) -> list[str]:
+        out = []
+        if not self.tolerance_s > 0:
+            out.append(f"the pairing tolerance timing.tolerance_s must be positive, not {self.tolerance_s}")
+        if not self.window_s > 0 or self.lux_hold_s < 0:
+            out.append("timing.window_s must be positive and timing.lux_hold_s not negative")
         return out
 
     def validate(self) -> None:
-        if not self.tolerance_s > 0:
-            raise PeacError(f"the pairing tolerance must be positive, not {self.tolerance_s}", path=self.source)
-        if not self.window_s > 0 or self.lux_hold_s < 0:
-            raise PeacError("timing.window_s must be positive and timing.lux_hold_s not negative", path=self.source)
+        problems = self.problems()
+        if problems:
+            raise PeacError("; ".join(problems), path=self.source)
 
     def override(self, *, color: str | None = None, depth: str | None = None, lux: str | None = None,
                  tolerance_s: float | None = None) -> "ImportConfig":
