@@ -43,11 +43,18 @@ peac.cli.main.main()
 """
 
 
+def _deliverable_sigint() -> None:
+    """In the child before exec: Ctrl-C as a terminal delivers it (default action, unblocked),
+    whatever the test runner's own process had set, since dispositions and masks are inherited."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+
+
 def _peac(args, tmp_path, code=None):
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     head = ["-c", code] if code else ["-m", "peac.cli.main"]
     return subprocess.Popen([sys.executable, *head, *map(str, args)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            env=env, cwd=tmp_path)
+                            env=env, cwd=tmp_path, preexec_fn=_deliverable_sigint)
 
 
 def test_ctrl_c_while_python_imports_the_toolkit(tmp_path):
