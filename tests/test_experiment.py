@@ -25,7 +25,8 @@ from peac.experiment.protocol import (
 )
 from peac.experiment.reproduce import find_data
 from peac.experiment.stamps import Stage, content_fingerprint, run_stage
-from peac.experiment.sweep import assign_folds, sweep
+from peac.decisions import assign_folds
+from peac.experiment.sweep import sweep
 from peac.experiment.train import train
 from tests.fakedata import write_fake_dataset
 

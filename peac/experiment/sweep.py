@@ -26,7 +26,7 @@ from peac.atomic import write_json
 from peac.baselines.base import select_modalities
 from peac.baselines.linear import RuleFiveMethod
 from peac.baselines.registry import get_method
-from peac.decisions import assign_folds  # noqa: F401  (also peac.experiment.sweep.assign_folds)
+from peac.decisions import assign_folds
 from peac.errors import PeacError
 from peac.report import metrics
 from peac.report.figures import draw_sweep
