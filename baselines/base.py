@@ -80,6 +80,9 @@ class Method:
     defaults: ClassVar[dict[str, Any]] = {}
     #: one line for ``peac methods``
     summary: ClassVar[str] = ""
+    #: rough training time relative to a linear baseline on Scenario I; ``peac train --jobs``
+    #: starts the costliest fits first, so the longest does not run alone at the end
+    train_cost: ClassVar[float] = 1.0
     #: pretrained methods learn nothing from the cache, so their files carry no feature hash
     pretrained: ClassVar[bool] = False
 

@@ -118,6 +118,10 @@ def stream_features(stream, x, flip: bool, batch: int = 512):
     return torch.cat([stream.features(x[s : s + batch].flip(3) if flip else x[s : s + batch]) for s in range(0, len(x), batch)])
 
 
+def _cpus() -> int:
+    return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
+
+
 @contextmanager
 def _deterministic(threads: int):
     import torch
@@ -151,11 +155,12 @@ def depth_image_setting(data: MethodData) -> tuple[float, DepthParams]:
 @register
 class MCNNMethod(Method):
     name = "mCNN"
+    train_cost = 3.0  # about 40 s on small, a linear fit about 13 s
     consumes = "crops"
     defaults = {
         "crop_width": 32, "crop_height": 64, "width": 8,
         "stream_epochs": 12, "fusion_epochs": 30, "batch_size": 64, "lr": 2e-3, "weight_decay": 1e-4,
-        "neg_per_pos": 3, "max_train_rows": 4000, "val_fraction": 0.2, "seed": 0, "threads": 0,
+        "neg_per_pos": 3, "max_train_rows": 4000, "val_fraction": 0.2, "seed": 0, "threads": 1,
     }
     summary = "two-stream CNN (color, jet depth) + fusion layer, PyTorch, from scratch"
 
@@ -174,7 +179,10 @@ class MCNNMethod(Method):
         return int(self.params["crop_width"]), int(self.params["crop_height"])
 
     def _threads(self) -> int:
-        return int(self.params["threads"]) or max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
+        """Training threads. The weights depend on them in the last bits (the gradients' sums
+        are split between threads), so the default, 1, trains the same model on every
+        machine and under ``peac train --jobs``; 0 takes every CPU of the process."""
+        return int(self.params["threads"]) or _cpus()
 
     def training_rows(self, y: np.ndarray) -> np.ndarray:
         """Every person row and a seeded sample of the others (see the module docstring)."""
@@ -287,7 +295,8 @@ class MCNNMethod(Method):
     def _score(self, data: MethodData) -> np.ndarray:
         n = len(data.features.y)
         out = np.empty(n)
-        with _deterministic(self._threads()) as torch, torch.no_grad():
+        # scores do not depend on the thread count (measured: one and two threads give the same bytes)
+        with _deterministic(_cpus()) as torch, torch.no_grad():
             for s in track(range(0, n, SCORE_CHUNK), "mCNN scoring", unit="chunks"):
                 rows = np.arange(s, min(s + SCORE_CHUNK, n))
                 c_np, d_np = self._inputs(data, rows, progress=False)

@@ -30,10 +30,11 @@ from ropa import ROPAPlus
 @register
 class ROPAPlusMethod(Method):
     name = "ROPA+"
+    train_cost = 10.0  # its own cross-validation: about 140 s on small, a linear fit about 13 s
     consumes = "features"
     modalities = ALL_MODALITIES
     summary = "all six blocks, weights that move with the sensors' context, learned from labels (cross-validated)"
-    defaults = {"alphas": [0.1], "gammas": [0.1, 1.0, 10.0], "folds": 3, "tol": 1e-8, "max_iter": 500}
+    defaults = {"alphas": [0.1], "gammas": [10.0, 100.0, 1000.0], "folds": 3, "tol": 1e-8, "max_iter": 500}
 
     def _grid(self) -> tuple[list[float], list[float], int]:
         p = self.params

@@ -14,7 +14,6 @@ from __future__ import annotations
 import concurrent.futures as cf
 import contextlib
 import hashlib
-import json
 import multiprocessing as mp
 import os
 import queue as queue_mod
@@ -24,10 +23,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-import cv2
 import numpy as np
 import pandas as pd
-from threadpoolctl import threadpool_limits
 
 from peac import proposals
 from peac.atomic import atomic_path
@@ -52,12 +49,12 @@ from peac.features import FeatureExtractor
 from peac.index import instance_index, read_color, read_depth
 from peac.jsonable import jsonable
 from peac.layout import Layout
-from peac.lifeline import die_with_parent
 from peac.lock import exclusive
 from peac.boxes import box_iou
 from peac.context import proposal_context
 from peac.proposals import ProposalGenerator, proposal_recall
 from peac.progress import progress_bar
+from peac.workers import core_slots, one_core_worker
 from peac.scheduler import check_scheduler_address, import_distributed
 
 ExtractorFactory = Callable[[dict], Any]
@@ -403,35 +400,8 @@ _QUEUE = None
 
 def _init_worker(q, slots=None, parent_pid=None) -> None:
     global _QUEUE
-    if parent_pid is not None:
-        die_with_parent(parent_pid)
+    one_core_worker(slots, parent_pid)
     _QUEUE = q
-    # one process per core: threads inside a worker (OpenCV's, BLAS's) only oversubscribe
-    cv2.setNumThreads(1)
-    threadpool_limits(1)
-    if slots is not None:
-        _pin_to_own_cpu(slots)
-
-
-def _pin_to_own_cpu(slots) -> None:
-    """Worker k runs on the k-th CPU it may use (every thread of it).
-
-    With no more workers than CPUs, a worker that stays on one core keeps its caches and
-    never queues behind its sibling: about 6 % more frames/s with two workers on two cores.
-    """
-    cpus = sorted(os.sched_getaffinity(0))
-    with slots.get_lock():
-        k = slots.value
-        slots.value += 1
-    pin_threads(cpus[k % len(cpus)])
-
-
-def pin_threads(cpu: int) -> None:
-    """Every thread of this process onto ``cpu``: ``sched_setaffinity(0)`` moves only the
-    calling thread, and pools started at import (BLAS's) would stay free."""
-    for tid in os.listdir("/proc/self/task"):
-        with contextlib.suppress(OSError):  # a thread may end meanwhile
-            os.sched_setaffinity(int(tid), {cpu})
 
 
 class _Throttled:
@@ -468,9 +438,8 @@ def _run_processes(todo: list[InstanceJob], jobs: int, advance) -> list[Instance
     order = sorted(todo, key=lambda j: -len(j.index))  # longest first: shorter makespan
     results = []
     workers = min(jobs, len(todo))
-    pin = hasattr(os, "sched_setaffinity") and workers <= len(os.sched_getaffinity(0))
-    slots = ctx.Value("i", 0) if pin else None
-    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker, initargs=(q, slots, os.getpid())) as pool:
+    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker,
+                                initargs=(q, core_slots(ctx, workers), os.getpid())) as pool:
         pending = {pool.submit(_process_task, j) for j in order}
         while pending:
             finished, pending = cf.wait(pending, timeout=0.1)

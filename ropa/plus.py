@@ -259,8 +259,11 @@ class ROPAPlus(ParamsMixin):
         Phi = self.basis_(E)                                            # (n, P)
         t0, S = self._projections(np.ascontiguousarray(X))
         k = len(self._cls)
-        gain = Phi @ self._gain_plan                                    # (n, m k)
-        out = t0 + np.einsum("njk,nj->nk", gain.reshape(len(X), -1, k), S) + Phi @ self._bias_plan
+        # these thin products on one BLAS thread: BLAS's own threads would still be spinning
+        # when the next batch's kernel starts on the same cores, costing it about half again
+        with single_thread_if(True):
+            gain = Phi @ self._gain_plan                                # (n, m k)
+            out = t0 + np.einsum("njk,nj->nk", gain.reshape(len(X), -1, k), S) + Phi @ self._bias_plan
         if self._antisym:
             full = np.empty((len(X), 2), dtype=X.dtype)
             full[:, 1] = out[:, 0] + self.b_[1]

@@ -435,6 +435,42 @@ def test_train_refuses_a_sweep_of_other_features(tmp_path):
         train(cache_dir, tmp_path / "run", cfg, methods=["ROPA (CV)"], sweep=tmp_path / "nothing", progress=False)
 
 
+@pytest.mark.slow
+def test_training_and_scoring_in_parallel_give_the_same_files(tmp_path):
+    """--jobs 2 fits each method alone in a worker (the costliest first) and scores the test
+    instances two at a time, joined in split order: the same model files and report bytes."""
+    cache_dir = write_cache(tmp_path / "cache", instances={1: 6, 2: 2, 3: 2}, layout=SIX)
+    cfg = ropa_config()
+    methods = ["HOG", "Fusion", "ROPA"]
+    one = train(cache_dir, tmp_path / "one", cfg, methods=methods, progress=False)
+    two = train(cache_dir, tmp_path / "two", cfg, methods=methods, progress=False, jobs=2)
+    assert one.trained == two.trained and sorted(one.trained) == sorted(methods)
+    for name in methods:
+        files = sorted(p.relative_to(tmp_path / "one") for p in (tmp_path / "one" / "models" / name).rglob("*") if p.is_file())
+        assert files
+        for rel in files:
+            a, b = ((tmp_path / r / rel) for r in ("one", "two"))
+            if rel.suffix == ".json":  # the training log inside it holds the wall time of the fit
+                a, b = (json.loads(p.read_text()) for p in (a, b))
+                assert a["training_log"].pop("fit_seconds") >= 0 and b["training_log"].pop("fit_seconds") >= 0
+                assert a == b, rel
+            else:
+                assert a.read_bytes() == b.read_bytes(), rel
+    run_one, run_two = (json.loads((tmp_path / r / "run.json").read_text()) for r in ("one", "two"))
+    assert run_one == run_two
+    assert set(json.loads((tmp_path / "two" / "training_log.json").read_text())["methods"]) == set(methods)
+
+    evaluate(tmp_path / "one", cache_dir, tmp_path / "rep1", progress=False)
+    evaluate(tmp_path / "one", cache_dir, tmp_path / "rep2", progress=False, jobs=2)
+    written = sorted(p.relative_to(tmp_path / "rep1") for p in (tmp_path / "rep1").rglob("*")
+                     if p.is_file() and p.suffix in (".csv", ".json", ".md"))
+    assert any(str(rel).startswith("weights/ROPA/") for rel in written)
+    for rel in written:
+        assert (tmp_path / "rep1" / rel).read_bytes() == (tmp_path / "rep2" / rel).read_bytes(), rel
+    with pytest.raises(PeacError, match="--jobs must be at least 1"):
+        evaluate(tmp_path / "one", cache_dir, tmp_path / "rep3", progress=False, jobs=0)
+
+
 # --- stage stamps (peac reproduce) ----------------------------------------------------------
 def test_stage_skips_reruns_on_changed_input_and_resumes_after_interruption(tmp_path):
     out, stamps = tmp_path / "out.txt", tmp_path / "stamps"

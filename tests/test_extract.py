@@ -18,7 +18,8 @@ from typer.testing import CliRunner
 import peac.extract
 from peac.cache import load_features, read_meta
 from peac.cli.main import app
-from peac.extract import _pin_to_own_cpu, extract_dataset
+from peac.extract import extract_dataset
+from peac.workers import pin_to_own_cpu
 from tests.fakedata import write_fake_dataset
 
 WIDTHS = {"HOG": 12, "LBP": 6, "GIST": 4}
@@ -234,7 +235,7 @@ def test_cli_reports_recall_and_fails_with_one_line(setup, monkeypatch):
 
 
 def _affinity_after_pinning(slots, out) -> None:
-    _pin_to_own_cpu(slots)
+    pin_to_own_cpu(slots)
     out.put(sorted(os.sched_getaffinity(0)))
 
 

@@ -18,8 +18,9 @@ def eval_command(
     cache: Path = typer.Option(..., "--cache", help="Feature cache the run was trained on (CACHE/ or CACHE/<hash>/)."),
     out: Path = typer.Option(..., "--out", help="Report folder: table1.md/.csv, results.json, figures, report.md."),
     yolo_weights: Optional[Path] = typer.Option(None, "--yolo-weights", help="YOLO ONNX file, if it moved since training."),
+    jobs: int = typer.Option(1, "--jobs", "-j", help="Test instances scored at once (processes); the same scores as one."),
 ):
     """Table 1, per-instance figures, sensor and modality weights, accuracy against light, report.md."""
-    result = evaluate(run, cache, out, yolo_weights=yolo_weights)
+    result = evaluate(run, cache, out, yolo_weights=yolo_weights, jobs=jobs)
     console.print(table1_rich(result.table, title=f"Table 1: frame accuracy (%), {result.source} data"))
     console.print(f"report -> {result.report_dir / 'report.md'}", markup=False, highlight=False)

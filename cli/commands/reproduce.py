@@ -18,7 +18,7 @@ def reproduce_command(
     data: Optional[Path] = typer.Option(None, "--data", help="Dataset root (default: OUT/data, then $PEAC_DATA, else synthesize)."),
     out: Path = typer.Option(Path("."), "--out", help="Base folder for data/, cache/, runs/, reports/ (default: here)."),
     preset: str = typer.Option("small", "--preset", help="Synthetic preset made when no data is found: mini, small or paper."),
-    jobs: int = typer.Option(2, "--jobs", "-j", help="Worker processes for synthesis and extraction."),
+    jobs: int = typer.Option(2, "--jobs", "-j", help="Worker processes for synthesis, extraction, training, scoring and following."),
     methods: Optional[List[str]] = typer.Option(None, "--methods", "-m", help="Methods to train (default: all registered)."),
     config: Optional[Path] = typer.Option(None, "--config", help="Experiment config (default: configs/experiment.toml)."),
     set_: Optional[List[str]] = typer.Option(None, "--set", help="Override one config value: TABLE.KEY=VALUE (repeatable)."),

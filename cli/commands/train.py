@@ -22,11 +22,12 @@ def train_command(
     features: Optional[Path] = typer.Option(None, "--features", help="Feature config naming the cache (default: configs/features.toml)."),
     yolo_weights: Optional[Path] = typer.Option(None, "--yolo-weights", help="YOLOv5/YOLOv8 ONNX file for the YOLO baseline."),
     sweep: Optional[Path] = typer.Option(None, "--sweep", help="Folder written by `peac sweep`: ROPA (CV) is trained with its chosen alpha, beta, feature_scale."),
+    jobs: int = typer.Option(1, "--jobs", "-j", help="Methods trained at once (processes), the costliest first."),
 ):
     """Train every selected method on about 4,000 frames of Scenario I; write the models into RUN/."""
     cfg = load_experiment_config(config, set_ or [])
     result = train(cache, out, cfg, methods=methods, feature_config_path=features, yolo_weights=yolo_weights,
-                   sweep=sweep)
+                   sweep=sweep, jobs=jobs)
     for name in result.trained:
         console.print(f"trained {name} in {result.seconds[name]:.1f} s", markup=False, highlight=False)
     for name, reason in result.not_run.items():

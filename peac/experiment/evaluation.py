@@ -25,6 +25,9 @@ REPORT/ receives (all CSVs and JSON byte-identical for the same run and cache):
 
 from __future__ import annotations
 
+import concurrent.futures as cf
+import multiprocessing as mp
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -46,6 +49,7 @@ from peac.report.page import render_report
 from peac.report.tables import SCENARIOS, TABLE1_CAPTION, table1, table1_markdown, write_csv
 from peac.experiment.data import MethodInputs, cached_instances, resolve_cache_dir
 from peac.progress import progress_bar
+from peac.workers import core_slots, one_core_worker
 from peac.experiment.protocol import Protocol, Split
 from peac.experiment.runs import MODELS_DIR, SWEEP_DIR, YOLO_PARAM, read_run, read_run_config
 
@@ -158,9 +162,10 @@ def evaluate(
     out: str | Path,
     yolo_weights: str | Path | None = None,
     progress: bool = True,
+    jobs: int = 1,
 ) -> EvalResult:
-    """Score ``run`` on its test instances, summarize and write the report into ``out``."""
-    summary = summarize(score(run, cache, yolo_weights=yolo_weights, progress=progress))
+    """Score ``run`` on its test instances (``jobs`` at once), summarize and write the report into ``out``."""
+    summary = summarize(score(run, cache, yolo_weights=yolo_weights, progress=progress, jobs=jobs))
     write_report(summary, out)
     return EvalResult(report_dir=Path(out), table=summary.table, source=summary.results["source"])
 
@@ -170,8 +175,14 @@ def score(
     cache: str | Path,
     yolo_weights: str | Path | None = None,
     progress: bool = True,
+    jobs: int = 1,
 ) -> Scores:
-    """Every trained method of ``run`` on every test proposal row of ``cache``."""
+    """Every trained method of ``run`` on every test proposal row of ``cache``; ``jobs`` > 1
+    scores that many test instances at once (processes on one core each, ``peac.workers``),
+    joined in split order: the same values as one process (no method's scores depend on
+    its thread count)."""
+    if jobs < 1:
+        raise PeacError(f"--jobs must be at least 1, not {jobs}")
     run_dir = Path(run)
     info = read_run(run_dir)
     cfg = read_run_config(run_dir)
@@ -186,32 +197,41 @@ def score(
         raise PeacError(f"lacks test instance scenario {s} instance {i} of the run's split ({len(lacking)} missing); "
                         "extract the whole dataset", path=cache_dir)
 
-    order = info.get("method_order") or list(info["methods"])
-    methods: dict[str, Any] = {}
-    for name in order:
-        if info["methods"][name]["status"] == "trained":
-            methods[name] = load_method(run_dir / MODELS_DIR / name, expected_hash=want_hash)
-            if yolo_weights is not None and YOLO_PARAM in methods[name].params:
-                methods[name].params[YOLO_PARAM] = str(Path(yolo_weights).resolve())
+    methods = load_trained(run_dir, info, yolo_weights)
     inputs = MethodInputs(cache_root=Path(cache_dir).parent)
-
     row_parts: list[pd.DataFrame] = []
     score_parts: dict[str, list[np.ndarray]] = {name: [] for name in methods}
     weight_parts: dict[str, list[pd.DataFrame]] = {}
+
+    def keep(part: tuple) -> None:
+        rows, scored, weights = part
+        row_parts.append(rows)
+        for name, values in scored.items():
+            score_parts[name].append(values)
+        for name, table in weights.items():
+            weight_parts.setdefault(name, []).append(table)
+
     with progress_bar(progress, "evaluating", total=len(split.test)) as bar:
-        for s, i in split.test:
-            bar.describe(f"evaluating scenario {s} instance {i}")
-            fs = load_features(cache_dir, instances=[(s, i)])
-            _check_layout(fs, info, cache_dir)
-            rows = fs.keys[ROW_COLUMNS].reset_index(drop=True)
-            row_parts.append(rows)
-            for name, method in methods.items():
-                data = inputs(fs, method.consumes)
-                score_parts[name].append(np.asarray(method.score(data)))
-                per_row = sensor_rows(name, method, data, rows, others=weight_parts)
-                if per_row is not None:
-                    weight_parts.setdefault(name, []).append(per_row)
-            bar.advance()
+        if jobs == 1 or len(split.test) <= 1:
+            for s, i in split.test:
+                bar.describe(f"evaluating scenario {s} instance {i}")
+                keep(score_instance(s, i, methods, cache_dir, info, inputs))
+                bar.advance()
+        else:
+            ctx = mp.get_context("spawn")  # a clean interpreter per worker: no inherited threads or locks
+            workers = min(jobs, len(split.test))
+            with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_scorer,
+                                        initargs=(core_slots(ctx, workers), os.getpid(), str(run_dir), str(cache_dir),
+                                                  yolo_weights and str(yolo_weights))) as pool:
+                futures = [pool.submit(score_instance, s, i) for s, i in split.test]
+                bar.describe(f"evaluating {len(futures)} test instances, {min(jobs, len(futures))} at a time")
+                try:
+                    for fut in futures:  # in split order, so the rows are concatenated as one process would
+                        keep(fut.result())
+                        bar.advance()
+                except BaseException:
+                    pool.shutdown(wait=False, cancel_futures=True)
+                    raise
 
     return Scores(
         run_dir=run_dir,
@@ -225,6 +245,51 @@ def score(
         fig6=_fig6_table(methods.get(_weights_method(cfg))),
         context_map=_context_map(methods),
     )
+
+
+def load_trained(run_dir: Path, info: dict[str, Any], yolo_weights: str | Path | None) -> dict[str, Any]:
+    """The run's trained methods, in Table-1 order."""
+    order = info.get("method_order") or list(info["methods"])
+    methods: dict[str, Any] = {}
+    for name in order:
+        if info["methods"][name]["status"] == "trained":
+            methods[name] = load_method(run_dir / MODELS_DIR / name, expected_hash=info["feature_config_hash"])
+            if yolo_weights is not None and YOLO_PARAM in methods[name].params:
+                methods[name].params[YOLO_PARAM] = str(Path(yolo_weights).resolve())
+    return methods
+
+
+_WORKER: dict[str, Any] = {}  # a scoring worker's methods and cache, loaded once by _init_scorer
+
+
+def _init_scorer(slots, parent_pid: int, run_dir: str, cache_dir: str, yolo_weights: str | None) -> None:
+    one_core_worker(slots, parent_pid)
+    info = read_run(Path(run_dir))
+    _WORKER.update(methods=load_trained(Path(run_dir), info, yolo_weights), cache_dir=Path(cache_dir), info=info,
+                   inputs=MethodInputs(cache_root=Path(cache_dir).parent))
+
+
+def score_instance(s: int, i: int, methods: dict[str, Any] | None = None, cache_dir: Path | None = None,
+                   info: dict[str, Any] | None = None, inputs: MethodInputs | None = None,
+                   ) -> tuple[pd.DataFrame, dict[str, np.ndarray], dict[str, pd.DataFrame]]:
+    """One test instance: its ROW_COLUMNS, each method's scores and each adaptive method's
+    ``sensor_rows`` (with a scoring worker's methods, cache, run and inputs when not given)."""
+    methods = methods if methods is not None else _WORKER["methods"]
+    cache_dir = cache_dir if cache_dir is not None else _WORKER["cache_dir"]
+    info = info if info is not None else _WORKER["info"]
+    inputs = inputs if inputs is not None else _WORKER["inputs"]
+    fs = load_features(cache_dir, instances=[(s, i)])
+    _check_layout(fs, info, cache_dir)
+    rows = fs.keys[ROW_COLUMNS].reset_index(drop=True)
+    scored: dict[str, np.ndarray] = {}
+    weights: dict[str, pd.DataFrame] = {}
+    for name, method in methods.items():
+        data = inputs(fs, method.consumes)
+        scored[name] = np.asarray(method.score(data))
+        per_row = sensor_rows(name, method, data, rows, others=weights)
+        if per_row is not None:
+            weights[name] = per_row
+    return rows, scored, weights
 
 
 def summarize(scores: Scores, protocol: Protocol | None = None) -> Summary:

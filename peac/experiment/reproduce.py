@@ -200,12 +200,12 @@ def run_sweep(c: Context) -> None:
 
 def run_train(c: Context) -> None:
     train(c.cache_dir(), c.run_dir, c.cfg, methods=c.methods, yolo_weights=c.yolo_weights, progress=c.progress,
-          sweep=c.sweep_dir)
+          sweep=c.sweep_dir, jobs=c.jobs)
 
 
 def run_eval(c: Context) -> None:
     c.result.table = evaluate(c.run_dir, c.cache_dir(), c.report_dir, yolo_weights=c.yolo_weights,
-                              progress=c.progress).table
+                              progress=c.progress, jobs=c.jobs).table
 
 
 # What each stage's stamp records: a stage is skipped while these and its output are unchanged.

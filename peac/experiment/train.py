@@ -14,6 +14,9 @@ RUN/ receives
 
 from __future__ import annotations
 
+import concurrent.futures as cf
+import multiprocessing as mp
+import os
 import shutil
 import time
 from dataclasses import dataclass, field
@@ -27,6 +30,7 @@ from peac.errors import PeacError
 from peac.report.names import SWEEP_CSV, SWEEP_FOLDS_CSV, SWEEP_JSON
 from peac.experiment.data import MethodInputs, cached_instances, data_source, dataset_root, load_training_set, resolve_cache_dir
 from peac.progress import progress_bar
+from peac.workers import core_slots, one_core_worker
 from peac.experiment.protocol import Protocol, make_split, method_params
 from peac.experiment.runs import (  # noqa: F401  (read_run, read_run_config: readers of what train writes)
     CONFIG_FILE, LOG_FILE, MODELS_DIR, RUN_FILE, RUN_FORMAT, SWEEP_DIR, YOLO_PARAM, read_run, read_run_config)
@@ -76,12 +80,19 @@ def train(
     yolo_weights: str | Path | None = None,
     progress: bool = True,
     sweep: str | Path | None = None,
+    jobs: int = 1,
 ) -> TrainResult:
     """Train ``methods`` (default: every registered one) and write RUN/ as described above.
 
     ``sweep`` is a folder written by ``peac sweep`` (or its ``sweep.json``): ``ROPA (CV)`` is
-    trained with the values it chose; without it that row is not run.
+    trained with the values it chose; without it that row is not run. ``jobs`` > 1 trains
+    that many methods at once, each in a process on one core (``peac.workers``), the
+    costliest first (``Method.train_cost``); every method is fitted alone on the same rows
+    either way, and no method's model depends on its thread count, so the models are the
+    same files.
     """
+    if jobs < 1:
+        raise PeacError(f"--jobs must be at least 1, not {jobs}")
     protocol = Protocol.from_config(cfg)
     cache_dir = resolve_cache_dir(cache, feature_config_path)
     split = make_split(cached_instances(cache_dir), protocol, where=cache_dir)
@@ -100,32 +111,51 @@ def train(
     result = TrainResult(run_dir=run_dir, train_frames=n_frames, train_rows=int(len(features.y)))
     status: dict[str, dict[str, Any]] = {}
     logs: dict[str, Any] = {}
-    with progress_bar(progress, "training", total=len(names)) as bar:
-        for name in names:
-            bar.describe(f"training {name}")
-            cls = get_method(name)
-            params = params_for(cfg, name, yolo_weights)
-            if name == CV_METHOD and choice is not None:
-                params.update(choice["params"])
-            method = cls(**params)
-            reason = cls.availability({**cls.defaults, **params})
-            target = models / name
-            if target.exists():
-                shutil.rmtree(target)  # a model left by an earlier run must not outlive this one
-            if reason:
-                result.not_run[name] = reason
-                status[name] = {"status": "not run", "reason": reason, "display_name": method.display_name}
-                bar.advance()
-                continue
-            start = time.perf_counter()
-            method.fit(inputs(features, cls.consumes))
-            seconds = time.perf_counter() - start
-            method.save(target)
-            result.trained.append(name)
-            result.seconds[name] = seconds
+    todo: dict[str, dict[str, Any]] = {}
+    for name in names:
+        cls = get_method(name)
+        params = params_for(cfg, name, yolo_weights)
+        if name == CV_METHOD and choice is not None:
+            params.update(choice["params"])
+        method = cls(**params)
+        reason = cls.availability({**cls.defaults, **params})
+        target = models / name
+        if target.exists():
+            shutil.rmtree(target)  # a model left by an earlier run must not outlive this one
+        if reason:
+            result.not_run[name] = reason
+            status[name] = {"status": "not run", "reason": reason, "display_name": method.display_name}
+        else:
+            todo[name] = params
             status[name] = {"status": "trained", "reason": "", "display_name": method.display_name}
-            logs[name] = {"seconds": seconds, **_solver_log(method)}
-            bar.advance()
+    with progress_bar(progress, "training", total=len(todo)) as bar:
+        if jobs == 1 or len(todo) <= 1:
+            for name, params in todo.items():
+                bar.describe(f"training {name}")
+                logs[name] = fit_and_save(name, params, str(models / name), features, inputs)
+                bar.advance()
+        else:
+            # the costliest first, so the longest fit does not start last (stable: Table-1 order otherwise)
+            order = sorted(todo, key=lambda n: -float(get_method(n).train_cost))
+            ctx = mp.get_context("spawn")  # a clean interpreter per worker: no inherited threads or locks
+            workers = min(jobs, len(todo))
+            loader = (core_slots(ctx, workers), os.getpid(), str(cache_dir), [tuple(x) for x in split.train],
+                      protocol.train_frames)
+            with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_trainer,
+                                        initargs=loader) as pool:
+                futures = {pool.submit(fit_and_save, name, todo[name], str(models / name)): name for name in order}
+                bar.describe(f"training {len(todo)} methods, {min(jobs, len(todo))} at a time")
+                try:
+                    for fut in cf.as_completed(futures):
+                        logs[futures[fut]] = fut.result()
+                        bar.advance()
+                except BaseException:
+                    pool.shutdown(wait=False, cancel_futures=True)  # a failed fit stops the rest from starting
+                    raise
+    for name in todo:
+        result.trained.append(name)
+        result.seconds[name] = logs[name]["seconds"]
+    logs = {name: logs[name] for name in todo}
 
     write_json(run_dir / CONFIG_FILE, cfg)
     write_json(run_dir / LOG_FILE, {"methods": logs})
@@ -145,6 +175,29 @@ def train(
         "sweep": None if choice is None else {k: choice[k] for k in ("method", "chosen", "frame_accuracy", "folds")},
     })
     return result
+
+
+_WORKER: dict[str, Any] = {}  # a training worker's rows, loaded once by _init_trainer
+
+
+def _init_trainer(slots, parent_pid: int, cache_dir: str, instances: list, train_frames: int) -> None:
+    one_core_worker(slots, parent_pid)
+    features = load_training_set(Path(cache_dir), instances, train_frames)
+    _WORKER.update(features=features, inputs=MethodInputs(cache_root=Path(cache_dir).parent))
+
+
+def fit_and_save(name: str, params: dict[str, Any], target: str, features=None, inputs=None) -> dict[str, Any]:
+    """Fit method ``name`` with ``params`` on the training rows (a worker's own when not
+    given), save it into ``target``; its training log (with the wall time of the fit)."""
+    features = features if features is not None else _WORKER["features"]
+    inputs = inputs if inputs is not None else _WORKER["inputs"]
+    cls = get_method(name)
+    method = cls(**params)
+    start = time.perf_counter()
+    method.fit(inputs(features, cls.consumes))
+    seconds = time.perf_counter() - start
+    method.save(Path(target))
+    return {"seconds": seconds, **_solver_log(method)}
 
 
 def read_sweep_choice(sweep: str | Path, config_hash: str, protocol: Protocol) -> dict[str, Any]:

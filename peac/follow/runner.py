@@ -31,10 +31,8 @@ import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-import cv2
 import numpy as np
 import pandas as pd
-from threadpoolctl import threadpool_limits
 
 from peac.atomic import atomic_open, read_json, write_json, write_text
 from peac.baselines.registry import load_method
@@ -42,7 +40,6 @@ from peac.boxes import box_iou
 from peac.dataset import DatasetInfo, write_dataset_info
 from peac.errors import PeacError
 from peac.experiment.stamps import content_fingerprint, files_under
-from peac.extract import pin_threads
 from peac.follow.controller import Controller, ControllerParams
 from peac.follow.metrics import METRIC_COLUMNS, run_metrics
 from peac.follow.perception import Perception, RunInputs, open_run
@@ -50,6 +47,7 @@ from peac.follow.plot import draw_episode
 from peac.follow.tracker import Mount, Tracker, TrackerParams
 from peac.follow.world import World
 from peac.progress import progress_bar
+from peac.workers import core_slots, one_core_worker
 from peac.report.following import FOLLOW_CSV, TRAJ_DIR, scenario_means
 from peac.report.tables import scenario_label
 from peac.synth.camera import intrinsics
@@ -262,17 +260,6 @@ def _done(out: Path, ep: Episode, want: dict, record: Path | None) -> bool:
     return record is None or (record / ep.method / f"scenario{ep.scenario}" / f"instance_{ep.instance:02d}").is_dir()
 
 
-def _init_worker(slots) -> None:
-    cv2.setNumThreads(1)
-    threadpool_limits(1)
-    if slots is not None and hasattr(os, "sched_setaffinity"):
-        cpus = sorted(os.sched_getaffinity(0))
-        with slots.get_lock():
-            k = slots.value
-            slots.value += 1
-        pin_threads(cpus[k % len(cpus)])
-
-
 # --- the whole command --------------------------------------------------------------------------
 def choose(inputs: RunInputs, methods: list[str] | None, scenarios: list[int] | None, runs: int | None):
     """The methods (trained ones, in the run's order; ``Oracle`` allowed) and the episodes."""
@@ -346,9 +333,8 @@ def follow(
         else:
             ctx = mp.get_context("spawn")
             workers = min(jobs, len(tasks))
-            pin = hasattr(os, "sched_setaffinity") and workers <= len(os.sched_getaffinity(0))
-            slots = ctx.Value("i", 0) if pin else None
-            with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker, initargs=(slots,)) as pool:
+            with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=one_core_worker,
+                                        initargs=(core_slots(ctx, workers),)) as pool:
                 futures = [pool.submit(run_task, t) for t in tasks]
                 for fut in cf.as_completed(futures):
                     fut.result()
