@@ -7,7 +7,8 @@ training instances (the folds of ``peac sweep``: instance k of the sorted traini
 instances in fold k mod ``folds``), scored by frame accuracy averaged per instance, then
 over instances; the model is then refitted on every training row. ``fit`` only ever sees
 the training rows ``peac train`` gives it (Scenario I), so nothing of Scenarios II and III
-enters the choice. The per-fold data work is shared across the grid: X^T X once per
+enters the choice. The grid's solves stop at ``cv_tol`` (looser than ``tol``: only their
+ranking matters). The per-fold data work is shared across the grid: X^T X once per
 instance, one context-free fit and one pass for the context terms per fold and alpha, one
 solve per (fold, alpha, gamma).
 """
@@ -34,7 +35,8 @@ class ROPAPlusMethod(Method):
     consumes = "features"
     modalities = ALL_MODALITIES
     summary = "all six blocks, weights that move with the sensors' context, learned from labels (cross-validated)"
-    defaults = {"alphas": [0.1], "gammas": [10.0, 100.0, 1000.0], "folds": 3, "tol": 1e-8, "max_iter": 500}
+    defaults = {"alphas": [0.1], "gammas": [10.0, 100.0, 1000.0], "folds": 3, "tol": 1e-8, "cv_tol": 1e-6,
+                "max_iter": 500}
 
     def _grid(self) -> tuple[list[float], list[float], int]:
         p = self.params
@@ -48,6 +50,8 @@ class ROPAPlusMethod(Method):
             raise PeacError("[methods.ROPA+]: alphas and gammas must be non-empty lists of positive numbers")
         if folds < 2:
             raise PeacError("[methods.ROPA+]: folds must be at least 2")
+        if not 0 < float(p["cv_tol"]) < 1:
+            raise PeacError("[methods.ROPA+]: cv_tol must be between 0 and 1")
         return alphas, gammas, folds
 
     def _fit(self, data: MethodData) -> None:
@@ -58,8 +62,10 @@ class ROPAPlusMethod(Method):
         tol, max_iter = float(self.params["tol"]), int(self.params["max_iter"])
         instances = list(zip(fs.keys["scenario"].to_numpy(), fs.keys["instance"].to_numpy()))
         if len(alphas) * len(gammas) > 1:
+            # the grid's solves stop at cv_tol: on small's folds 1e-6 ranks the grid as 1e-8 does
+            # (the same held-out accuracies to 1e-4) in 60 % of the time; the chosen pair is refitted at tol
             grid = cross_validate_plus(X, fs.y, E, [tuple(m) for m in layout], list(CONTEXT_VARIABLES), fs.keys,
-                                       instances, alphas, gammas, folds, tol, max_iter)
+                                       instances, alphas, gammas, folds, float(self.params["cv_tol"]), max_iter)
             best = max(grid, key=lambda r: (r["frame_accuracy"], -r["alpha"], -r["gamma"]))
             self.log_["cv"] = grid
             alpha, gamma = best["alpha"], best["gamma"]

@@ -186,7 +186,9 @@ class ROPAPlus(ParamsMixin):
             A[dead, :] = 0.0
             A[:, dead] = 0.0
             A[dead, dead] = 1.0
-        full = solver.WStatistics("primal", np.vstack([pr.ws.XtR, pr.ZtR * t[:, None]]), pr.ws.rtr, A=A)
+        # split at d: the context groups' weights swing as gains shrink, X's barely move, so only
+        # the thin context block is refactored at every iteration (solver.SchurPreconditioner)
+        full = solver.WStatistics("primal", np.vstack([pr.ws.XtR, pr.ZtR * t[:, None]]), pr.ws.rtr, A=A, split=d)
         layout, basis = pr.layout, pr.basis
         with single_thread_if(d < SMALL_FIT_D):
             res = solver.solve_w(full, expanded_layout(layout, basis), float(self.alpha), float(self.tol),

@@ -95,6 +95,10 @@ class WStatistics:
     K: np.ndarray | None = None    # (m, n, n) X_j X_j^T stacked, dual
     X: np.ndarray | None = None    # (n, d) float64 X, dual (for X^T beta and residuals)
     R: np.ndarray | None = None    # (n, c) Y - 1 b^T, dual
+    # primal: the columns from ``split`` on are a thin block whose group weights move by large
+    # factors between iterations (ROPA+'s context terms); the preconditioner then factors the
+    # columns before it alone and the thin block through its Schur complement (SchurPreconditioner)
+    split: int | None = None
 
 
 @dataclass
@@ -309,20 +313,87 @@ def _refactor(st: WStatistics, dg: np.ndarray):
 
 
 def _update_w_primal(w0, lam_i, st, layout, i, state: WSolveState, gap: float) -> np.ndarray:
+    if st.split is not None:
+        return _update_w_split(w0, lam_i, st, layout, i, state, gap)
     dg = layout.expand(lam_i)
     factor, lam_ref = state.factors.get(i, (None, None))
     if factor is None or _spread(lam_i, lam_ref) > REFACTOR_SPREAD:
         factor = _refactor(st, dg)
         state.factors[i] = (factor, lam_i.copy())
         state.n_factorizations += 1
-    w, it, done = _pcg(st.A, dg, st.XtR[:, i], w0, factor, gap=gap, maxiter=REFACTOR_CG_ITERS)
+    w, it, done = _pcg(st.A, dg, st.XtR[:, i], w0, _cho(factor), gap=gap, maxiter=REFACTOR_CG_ITERS)
     state.n_cg += it
     if not done:
         # CG is slow at this D after all: refactor here and go on from w
         factor = _refactor(st, dg)
         state.factors[i] = (factor, lam_i.copy())
         state.n_factorizations += 1
-        w, it, _ = _pcg(st.A, dg, st.XtR[:, i], w, factor, gap=gap)
+        w, it, _ = _pcg(st.A, dg, st.XtR[:, i], w, _cho(factor), gap=gap)
+        state.n_cg += it
+    return w
+
+
+def _cho(factor):
+    return lambda r: sla.cho_solve(factor, r, check_finite=False)
+
+
+class SchurPreconditioner:
+    """(A + diag(dg))^-1 applied by blocks, A = [[A_11, A_12], [A_21, A_22]] split at ``split``.
+
+    The wide first block is factored at a reference diagonal (its group weights move
+    little, so the factor lasts, as in the unsplit solver); the thin second block's
+    diagonal is taken as it is at every iteration through the Schur complement
+    S = A_22 + diag(dg_2) - A_21 (A_11 + diag(dg_1,ref))^-1 A_12, whose (q, q) factor costs
+    next to nothing. P differs from the matrix only on the first block's diagonal, so the
+    bound of REFACTOR_SPREAD on the preconditioned condition number holds as before.
+    """
+
+    def __init__(self, A: np.ndarray, dg: np.ndarray, split: int, parts=None):
+        k = int(split)
+        if parts is None:
+            M = A[:k, :k].copy()
+            M[np.diag_indices_from(M)] += dg[:k]
+            L1 = sla.cho_factor(M.T, lower=True, overwrite_a=True, check_finite=False)
+            K = sla.cho_solve(L1, A[:k, k:], check_finite=False)     # (k, q) A_11^-1 A_12
+            S0 = A[k:, k:] - A[:k, k:].T @ K
+            parts = (L1, K, 0.5 * (S0 + S0.T))
+        self.split, self.parts = k, parts
+        S = parts[2].copy()
+        S[np.diag_indices_from(S)] += dg[k:]
+        self.LS = _cholesky_with_ridge(S)
+
+    def with_tail(self, dg: np.ndarray) -> "SchurPreconditioner":
+        """The same first-block factor, the second block at ``dg`` (a new object: factors are shared, never changed)."""
+        return SchurPreconditioner(None, dg, self.split, self.parts)
+
+    def __call__(self, r: np.ndarray) -> np.ndarray:
+        L1, K, _ = self.parts
+        k = self.split
+        y1 = sla.cho_solve(L1, r[:k], check_finite=False)
+        x2 = sla.cho_solve(self.LS, r[k:] - K.T @ r[:k], check_finite=False)
+        return np.concatenate([y1 - K @ x2, x2])
+
+
+def _update_w_split(w0, lam_i, st, layout, i, state: WSolveState, gap: float) -> np.ndarray:
+    """Step 7 with a ``SchurPreconditioner``: the wide block is refactored only when its own
+    weights drift past REFACTOR_SPREAD (or CG slows), the thin block every iteration."""
+    dg = layout.expand(lam_i)
+    head = np.asarray(layout.starts) < st.split               # the groups of the wide block
+    pre, lam_ref = state.factors.get(i, (None, None))
+    if not isinstance(pre, SchurPreconditioner) or _spread(lam_i[head], lam_ref) > REFACTOR_SPREAD:
+        pre = SchurPreconditioner(st.A, dg, st.split)
+        lam_ref = lam_i[head].copy()
+        state.n_factorizations += 1
+    else:
+        pre = pre.with_tail(dg)
+    state.factors[i] = (pre, lam_ref)
+    w, it, done = _pcg(st.A, dg, st.XtR[:, i], w0, pre, gap=gap, maxiter=REFACTOR_CG_ITERS)
+    state.n_cg += it
+    if not done:
+        pre = SchurPreconditioner(st.A, dg, st.split)
+        state.factors[i] = (pre, lam_i[head].copy())
+        state.n_factorizations += 1
+        w, it, _ = _pcg(st.A, dg, st.XtR[:, i], w, pre, gap=gap)
         state.n_cg += it
     return w
 
@@ -430,8 +501,9 @@ def _full_w(cols: np.ndarray, classes: list[int], c: int) -> np.ndarray:
     return np.ascontiguousarray(cols)
 
 
-def _pcg(A, dg, rhs, x0, factor, rtol=CG_RTOL, gap=0.0, maxiter=CG_MAXITER) -> tuple[np.ndarray, int, bool]:
-    """Preconditioned conjugate gradients on (A + diag(dg)) x = rhs, warm-started at x0.
+def _pcg(A, dg, rhs, x0, precondition, rtol=CG_RTOL, gap=0.0, maxiter=CG_MAXITER) -> tuple[np.ndarray, int, bool]:
+    """Preconditioned conjugate gradients on (A + diag(dg)) x = rhs, warm-started at x0;
+    ``precondition(r)`` applies P^-1.
 
     Stops at ||r|| <= rtol ||rhs|| or at r^T P^-1 r <= gap: r^T M^-1 r is how far the
     surrogate of step 7 (in units of F) is above its minimum, and P approximates M.
@@ -441,7 +513,7 @@ def _pcg(A, dg, rhs, x0, factor, rtol=CG_RTOL, gap=0.0, maxiter=CG_MAXITER) -> t
     x = x0.copy()
     r = rhs - (A @ x + dg * x)
     stop = rtol * np.linalg.norm(rhs)
-    z = sla.cho_solve(factor, r, check_finite=False)
+    z = precondition(r)
     rz = r @ z
     if np.linalg.norm(r) <= stop or rz <= gap:
         return x, 0, True
@@ -451,7 +523,7 @@ def _pcg(A, dg, rhs, x0, factor, rtol=CG_RTOL, gap=0.0, maxiter=CG_MAXITER) -> t
         a = rz / (p @ q)
         x += a * p
         r -= a * q
-        z = sla.cho_solve(factor, r, check_finite=False)
+        z = precondition(r)
         rz_new = r @ z
         if np.linalg.norm(r) <= stop or rz_new <= gap:
             return x, k, True

@@ -172,6 +172,41 @@ def test_preconditioner_is_renewed_rarely_and_cg_stays_short():
     assert m.objective_W_[-1] == pytest.approx(exact.objective_W_[-1], rel=1e-8)
 
 
+def test_split_preconditioner_reaches_the_same_optimum_with_fewer_wide_factorizations():
+    # ROPA+'s shape: a wide block of modality groups, then thin single-column groups whose
+    # weights swing; the Schur-complement preconditioner refactors the wide block only rarely
+    rng = np.random.default_rng(11)
+    n, wide, thin = 600, D, 8
+    X, y, _ = problem(n, 2, 1, seed=11)
+    Z = rng.normal(size=(n, thin)) * (rng.random(thin) < 0.5)      # half the thin columns carry nothing
+    Z[:, 0] += 0.5 * X[:, 0]
+    full = np.hstack([X, Z])
+    mods = MODS + [(f"z{k}", "context", 1) for k in range(thin)]
+    layout = GroupLayout.from_modalities(mods, wide + thin)
+    Y, b = solver.label_residuals(y, 2)
+    ws, _ = solver.data_statistics(full, Y - b, None, layout, "primal", calibrate=False)
+    split = solver.WStatistics("primal", ws.XtR, ws.rtr, A=ws.A, split=wide)
+    plain = solver.solve_w(ws, layout, 3.0, 1e-12, 2000, 1e-12)
+    blocks = solver.solve_w(split, layout, 3.0, 1e-12, 2000, 1e-12)
+    np.testing.assert_allclose(blocks.value, plain.value, rtol=1e-5, atol=1e-7 * np.abs(plain.value).max())
+    assert blocks.objective[-1] == pytest.approx(plain.objective[-1], rel=1e-9)
+    assert np.all(np.diff(blocks.objective) <= 1e-9 * abs(blocks.objective[0]))   # Theorem 1: never rises
+    assert blocks.info["n_factorizations"] <= plain.info["n_factorizations"]
+
+
+def test_schur_preconditioner_inverts_the_matrix_at_its_reference():
+    rng = np.random.default_rng(3)
+    M = rng.normal(size=(30, 30))
+    A = M @ M.T + np.eye(30)
+    dg = rng.random(30) * 5
+    pre = solver.SchurPreconditioner(A, dg, 24)
+    r = rng.normal(size=30)
+    np.testing.assert_allclose(pre(r), np.linalg.solve(A + np.diag(dg), r), rtol=1e-10)
+    moved = dg.copy()
+    moved[24:] *= 100                       # the thin block moves; the wide factor is kept
+    np.testing.assert_allclose(pre.with_tail(moved)(r), np.linalg.solve(A + np.diag(moved), r), rtol=1e-9)
+
+
 def test_context_statistics_without_forming_g():
     X, _, E = problem(30, 2, 2, seed=2)
     X[4] = 0.0
