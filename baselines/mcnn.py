@@ -155,7 +155,7 @@ def depth_image_setting(data: MethodData) -> tuple[float, DepthParams]:
 @register
 class MCNNMethod(Method):
     name = "mCNN"
-    train_cost = 3.0  # about 40 s on small, a linear fit about 13 s
+    train_cost = 3.0  # about 55-60 s on small on one core, a linear fit about 18 s
     consumes = "crops"
     defaults = {
         "crop_width": 32, "crop_height": 64, "width": 8,

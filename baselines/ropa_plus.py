@@ -31,7 +31,7 @@ from ropa import ROPAPlus
 @register
 class ROPAPlusMethod(Method):
     name = "ROPA+"
-    train_cost = 10.0  # its own cross-validation: about 140 s on small, a linear fit about 13 s
+    train_cost = 6.0  # its own cross-validation: about 110 s on small on one core, a linear fit about 18 s
     consumes = "features"
     modalities = ALL_MODALITIES
     summary = "all six blocks, weights that move with the sensors' context, learned from labels (cross-validated)"

@@ -273,7 +273,7 @@ class SRALMethod(Method):
     """Both groupings over all six modality blocks; lambda = 0.1 for each, at most 50 iterations."""
 
     name = "SRAL"
-    train_cost = 3.0  # about 40 s on small, a linear fit about 13 s
+    train_cost = 3.0  # about 55-60 s on small on one core, a linear fit about 18 s
     consumes = "features"
     modalities = MODALITY_NAMES
     defaults = {"lambda_m": 0.1, "lambda_21": 0.1, "max_iter": 50, "tol": 1e-8}
