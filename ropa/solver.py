@@ -313,27 +313,34 @@ def _refactor(st: WStatistics, dg: np.ndarray):
 
 
 def _update_w_primal(w0, lam_i, st, layout, i, state: WSolveState, gap: float) -> np.ndarray:
-    if st.split is not None:
-        return _update_w_split(w0, lam_i, st, layout, i, state, gap)
     dg = layout.expand(lam_i)
-    factor, lam_ref = state.factors.get(i, (None, None))
-    if factor is None or _spread(lam_i, lam_ref) > REFACTOR_SPREAD:
-        factor = _refactor(st, dg)
-        state.factors[i] = (factor, lam_i.copy())
+    # the groups whose weights a factor holds at its reference: all of them, or, split, the wide block's
+    held = slice(None) if st.split is None else np.asarray(layout.starts) < st.split
+    pre, lam_ref = state.factors.get(i, (None, None))
+    if not callable(pre) or _spread(lam_i[held], lam_ref) > REFACTOR_SPREAD:
+        pre, lam_ref = _preconditioner(st, dg), lam_i[held].copy()
         state.n_factorizations += 1
-    w, it, done = _pcg(st.A, dg, st.XtR[:, i], w0, _cho(factor), gap=gap, maxiter=REFACTOR_CG_ITERS)
+    elif st.split is not None:
+        pre = pre.with_tail(dg)                   # the thin block at this iteration's weights
+    state.factors[i] = (pre, lam_ref)
+    w, it, done = _pcg(st.A, dg, st.XtR[:, i], w0, pre, gap=gap, maxiter=REFACTOR_CG_ITERS)
     state.n_cg += it
     if not done:
         # CG is slow at this D after all: refactor here and go on from w
-        factor = _refactor(st, dg)
-        state.factors[i] = (factor, lam_i.copy())
+        pre = _preconditioner(st, dg)
+        state.factors[i] = (pre, lam_i[held].copy())
         state.n_factorizations += 1
-        w, it, _ = _pcg(st.A, dg, st.XtR[:, i], w, _cho(factor), gap=gap)
+        w, it, _ = _pcg(st.A, dg, st.XtR[:, i], w, pre, gap=gap)
         state.n_cg += it
     return w
 
 
-def _cho(factor):
+def _preconditioner(st: WStatistics, dg: np.ndarray):
+    """P^-1 at the diagonal ``dg``: the Cholesky factor of A + diag(dg), or, when the
+    statistics are split, its ``SchurPreconditioner``."""
+    if st.split is not None:
+        return SchurPreconditioner(st.A, dg, st.split)
+    factor = _refactor(st, dg)
     return lambda r: sla.cho_solve(factor, r, check_finite=False)
 
 
@@ -372,30 +379,6 @@ class SchurPreconditioner:
         y1 = sla.cho_solve(L1, r[:k], check_finite=False)
         x2 = sla.cho_solve(self.LS, r[k:] - K.T @ r[:k], check_finite=False)
         return np.concatenate([y1 - K @ x2, x2])
-
-
-def _update_w_split(w0, lam_i, st, layout, i, state: WSolveState, gap: float) -> np.ndarray:
-    """Step 7 with a ``SchurPreconditioner``: the wide block is refactored only when its own
-    weights drift past REFACTOR_SPREAD (or CG slows), the thin block every iteration."""
-    dg = layout.expand(lam_i)
-    head = np.asarray(layout.starts) < st.split               # the groups of the wide block
-    pre, lam_ref = state.factors.get(i, (None, None))
-    if not isinstance(pre, SchurPreconditioner) or _spread(lam_i[head], lam_ref) > REFACTOR_SPREAD:
-        pre = SchurPreconditioner(st.A, dg, st.split)
-        lam_ref = lam_i[head].copy()
-        state.n_factorizations += 1
-    else:
-        pre = pre.with_tail(dg)
-    state.factors[i] = (pre, lam_ref)
-    w, it, done = _pcg(st.A, dg, st.XtR[:, i], w0, pre, gap=gap, maxiter=REFACTOR_CG_ITERS)
-    state.n_cg += it
-    if not done:
-        pre = SchurPreconditioner(st.A, dg, st.split)
-        state.factors[i] = (pre, lam_i[head].copy())
-        state.n_factorizations += 1
-        w, it, _ = _pcg(st.A, dg, st.XtR[:, i], w, pre, gap=gap)
-        state.n_cg += it
-    return w
 
 
 def _update_w_dual(lam_i, st, layout, i) -> np.ndarray:

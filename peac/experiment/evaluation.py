@@ -224,7 +224,7 @@ def score(
                                         initargs=(core_slots(ctx, workers), os.getpid(), str(run_dir), str(cache_dir),
                                                   yolo_weights and str(yolo_weights))) as pool:
                 futures = [pool.submit(score_instance, s, i) for s, i in split.test]
-                bar.describe(f"evaluating {len(futures)} test instances, {min(jobs, len(futures))} at a time")
+                bar.describe(f"evaluating {len(futures)} test instances, {workers} at a time")
                 try:
                     for fut in futures:  # in split order, so the rows are concatenated as one process would
                         keep(fut.result())

@@ -144,7 +144,7 @@ def train(
             with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_trainer,
                                         initargs=loader) as pool:
                 futures = {pool.submit(fit_and_save, name, todo[name], str(models / name)): name for name in order}
-                bar.describe(f"training {len(todo)} methods, {min(jobs, len(todo))} at a time")
+                bar.describe(f"training {len(todo)} methods, {workers} at a time")
                 try:
                     for fut in cf.as_completed(futures):
                         logs[futures[fut]] = fut.result()
