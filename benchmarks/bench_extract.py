@@ -104,16 +104,10 @@ class ReferenceExtractor:
 
 
 def _pin_one_core() -> None:
-    """Every thread of this process on one CPU, one BLAS and one OpenCV thread (BLAS
-    limited to one so no thread spins on a core the figure does not pay for)."""
-    import cv2
-    from threadpoolctl import threadpool_limits
+    """Every thread of this process on one CPU, one BLAS and one OpenCV thread."""
+    from peac.workers import one_thread
 
-    from peac.extract import pin_threads
-
-    pin_threads(sorted(os.sched_getaffinity(0))[0])
-    cv2.setNumThreads(1)
-    threadpool_limits(1)
+    one_thread(sorted(os.sched_getaffinity(0))[0])
 
 
 def _child_stages(root: str) -> dict:

@@ -39,10 +39,27 @@ def _run(folder: Path) -> Path:
 
 
 def run() -> None:
+    """The measurement on one pinned core; afterwards this process's CPUs and OpenCV threads
+    are as they were (``python -m benchmarks`` runs the next benchmark in the same process)."""
+    import cv2
+
+    from peac.workers import pin_threads
+
+    saved = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
+    threads = cv2.getNumThreads()
+    try:
+        _measure()
+    finally:
+        cv2.setNumThreads(threads)
+        if saved is not None:
+            pin_threads(saved)
+
+
+def _measure() -> None:
     import cv2
     from threadpoolctl import threadpool_limits
 
-    from peac.extract import pin_threads
+    from peac.workers import pin_threads
     from peac.follow.controller import ControllerParams
     from peac.follow.perception import open_run
     from peac.follow.runner import Episode, _method, run_episode

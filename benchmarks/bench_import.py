@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from peac.extract import pin_threads
+from peac.workers import pin_threads
 from peac.importers.bag import import_bag
 
 W, H, FPS = 640, 480, 30.0

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+from typing import Iterable
 
 import cv2
 from threadpoolctl import threadpool_limits
@@ -30,10 +31,18 @@ def one_core_worker(slots=None, parent_pid: int | None = None) -> None:
     if parent_pid is not None:
         die_with_parent(parent_pid)
     os.environ["NUMBA_NUM_THREADS"] = "1"  # read when numba is first imported, later in the worker
-    cv2.setNumThreads(1)
-    threadpool_limits(1)
+    one_thread()
     if slots is not None:
         pin_to_own_cpu(slots)
+
+
+def one_thread(cpu: int | None = None) -> None:
+    """One OpenCV and one BLAS thread in this process (BLAS limited so no thread spins on a
+    core the work does not pay for), every thread on ``cpu`` when given."""
+    if cpu is not None:
+        pin_threads(cpu)
+    cv2.setNumThreads(1)
+    threadpool_limits(1)
 
 
 def pin_to_own_cpu(slots) -> None:
@@ -49,9 +58,11 @@ def pin_to_own_cpu(slots) -> None:
     pin_threads(cpus[k % len(cpus)])
 
 
-def pin_threads(cpu: int) -> None:
-    """Every thread of this process onto ``cpu``: ``sched_setaffinity(0)`` moves only the
-    calling thread, and pools started at import (BLAS's) would stay free."""
+def pin_threads(cpu: int | Iterable[int]) -> None:
+    """Every thread of this process onto ``cpu`` (or onto a set of CPUs, e.g. to undo a pin):
+    ``sched_setaffinity(0)`` moves only the calling thread, and pools started at import
+    (BLAS's) would stay free."""
+    cpus = {cpu} if isinstance(cpu, int) else set(cpu)
     for tid in os.listdir("/proc/self/task"):
         with contextlib.suppress(OSError):  # a thread may end meanwhile
-            os.sched_setaffinity(int(tid), {cpu})
+            os.sched_setaffinity(int(tid), cpus)
