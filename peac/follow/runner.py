@@ -334,7 +334,7 @@ def follow(
             ctx = mp.get_context("spawn")
             workers = min(jobs, len(tasks))
             with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=one_core_worker,
-                                        initargs=(core_slots(ctx, workers),)) as pool:
+                                        initargs=(core_slots(ctx, workers), os.getpid())) as pool:
                 futures = [pool.submit(run_task, t) for t in tasks]
                 for fut in cf.as_completed(futures):
                     fut.result()
