@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+import math
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -57,11 +58,11 @@ def read_dataset_info(root: str | Path) -> DatasetInfo:
     if source not in SOURCES:
         raise PeacError(f"source must be one of {SOURCES}, not {source!r}", path=path)
     cam_cfg = cfg.get("camera", {})
-    try:
-        camera = Camera(**{k: type(getattr(Camera, k))(v) for k, v in cam_cfg.items() if hasattr(Camera, k)})
-        fps = float(cfg.get("fps", 30.0))
-    except (TypeError, ValueError) as exc:
-        raise PeacError(f"bad camera or fps value ({exc})", path=path) from None
+    if not isinstance(cam_cfg, dict):
+        raise PeacError("camera must be a [camera] table", path=path)
+    camera = Camera(**{f.name: _camera_value(f.name, cam_cfg[f.name], f.type, path)
+                       for f in fields(Camera) if f.name in cam_cfg})
+    fps = _positive("fps", cfg.get("fps", 30.0), path)
     known = {"name", "version", "source", "fps", "camera"}
     return DatasetInfo(
         name=str(cfg.get("name", "PEAC")),
@@ -73,21 +74,48 @@ def read_dataset_info(root: str | Path) -> DatasetInfo:
     )
 
 
+def _positive(key: str, value, path: Path) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+        raise PeacError(f"{key} must be a positive finite number, not {value!r}", path=path)
+    return float(value)
+
+
+def _camera_value(key: str, value, kind, path: Path):
+    """One ``[camera]`` value, checked: sizes are positive whole numbers, focal lengths and the
+    depth unit positive and finite, the principal point finite. A zero or negative focal length
+    would put every 3-D point behind the camera (no box ever matches), so it is refused here."""
+    name = f"camera.{key}"
+    if kind in (int, "int"):
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or value != int(value) or value < 1 \
+                or (isinstance(value, float) and not math.isfinite(value)):
+            raise PeacError(f"{name} must be a positive whole number of pixels, not {value!r}", path=path)
+        return int(value)
+    if key in ("cx", "cy"):
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise PeacError(f"{name} must be a finite number of pixels, not {value!r}", path=path)
+        return float(value)
+    return _positive(name, value, path)
+
+
 def write_dataset_info(root: str | Path, info: DatasetInfo) -> None:
     """Write ``ROOT/dataset.toml`` (atomically)."""
     cam = asdict(info.camera)
     lines = [
-        f'name = "{info.name}"',
-        f'version = "{info.version}"',
-        f'source = "{info.source}"',
+        f"name = {_toml_value(info.name)}",
+        f"version = {_toml_value(info.version)}",
+        f"source = {_toml_value(info.source)}",
         f"fps = {float(info.fps)!r}",
     ]
+    tables = {k: v for k, v in info.extra.items() if isinstance(v, dict)}
     for key, value in sorted(info.extra.items()):
-        lines.append(f"{key} = {_toml_value(value)}")
+        if key not in tables:
+            lines.append(f"{key} = {_toml_value(value)}")
     lines.append("")
     lines.append("[camera]")
     for key, value in cam.items():
         lines.append(f"{key} = {_toml_value(value)}")
+    for name, table in sorted(tables.items()):  # e.g. the depth camera's own camera_info
+        lines += ["", f"[{name}]"] + [f"{k} = {_toml_value(v)}" for k, v in table.items()]
     write_text(dataset_toml(root), "\n".join(lines) + "\n")
 
 

@@ -181,8 +181,9 @@ def test_bad_bags_are_one_line_errors_naming_the_file(tmp_path):
     rec = rf.write_recording(tmp_path / "r.bag", frames=6)
     text = _fails(tmp_path, _args(tmp_path, rec.path, extra=["--depth-topic", "/camera/depth/points"]), str(rec.path),
                   "no depth topic", "/camera/depth/points")
-    for topic in (rf.COLOR_TOPIC, rf.DEPTH_TOPIC, rf.LUX_TOPIC, "/battery"):
-        assert topic in text  # the message lists what the bag has
+    for topic in (rf.COLOR_TOPIC, rf.DEPTH_TOPIC):
+        assert topic in text  # the message lists the bag's image topics, then counts the others
+    assert "and 3 other topic(s)" in text and "/battery" not in text
 
     yuv = rf.write_recording(tmp_path / "yuv.bag", frames=6, color="raw:yuv422")
     _fails(tmp_path, _args(tmp_path, yuv.path), str(yuv.path), "unsupported color encoding 'yuv422'")
@@ -275,10 +276,12 @@ def test_topics_file_for_another_robot(tmp_path):
     out = CliRunner().invoke(app, _args(tmp_path, rec.path, extra=["--topics", str(cfg)]))
     assert out.exit_code == 0, out.output
     assert "8 frames" in out.output and "from camera_info (/front/color/info)" in out.output
-    # the default topics do not match this robot: the error lists what the bag has
+    # the default topics do not match this robot: each role's one candidate is found by type and name
     other = CliRunner().invoke(app, ["import", "bag", str(rec.path), "--out", str(tmp_path / "r2"), "--scenario", "1",
                                      "--instance", "1"])
-    assert other.exit_code == 2 and "no color topic" in other.output and "/front/color/image" in other.output
+    assert other.exit_code == 0, other.output
+    for role, topic in (("color", "/front/color/image"), ("depth", "/front/depth/image"), ("lux", "/light")):
+        assert f"note: {role} topic {topic}: found by type and name" in other.output
     bad = tmp_path / "bad.toml"
     bad.write_text('[topics]\ncolour = ["/x"]\n')
     wrong = CliRunner().invoke(app, _args(tmp_path, rec.path, extra=["--topics", str(bad)]))

@@ -126,11 +126,11 @@ def test_labels_for_missing_frames_and_boxes_outside_the_image_are_errors(tmp_pa
     with pytest.raises(PeacError, match="labels for frames that do not exist in instance_01: 12-13 .it has frames 0-11"):
         import_labels(_mot(tmp_path / "gt.txt", {1: beyond}), root, 1, 1, "mot")
     wide = {**MATE, 7: (150.0, 20.0, 30.0, 80.0)}
-    with pytest.raises(PeacError, match=r"boxes outside the 160x120 image or of no size in frames 7 \(frame 7: x=150"):
-        import_labels(_cvat(tmp_path / "a.xml", {1: wide}), root, 1, 1, "cvat")
+    with pytest.raises(PeacError, match=r"boxes outside the 160x120 image \(--no-clip\) or of no size in frames 7 \(frame 7: x=150"):
+        import_labels(_cvat(tmp_path / "a.xml", {1: wide}), root, 1, 1, "cvat", clip=False)
     # a box past the border by less than a pixel (tool rounding) is clipped to it
     edge = {**MATE, 7: (130.0, 20.0, 30.4, 80.0)}
-    import_labels(_cvat(tmp_path / "b.xml", {1: edge}), root, 1, 1, "cvat")
+    import_labels(_cvat(tmp_path / "b.xml", {1: edge}), root, 1, 1, "cvat", clip=False)
     assert _as_dict(_boxes(root))[7] == (130.0, 20.0, 30.0, 80.0)
     with pytest.raises(PeacError, match="labelled at 320x240 but frame 0 is 160x120"):
         import_labels(_coco(tmp_path / "big.json", {1: MATE}, size=(320, 240)), root, 1, 1, "coco")

@@ -18,6 +18,7 @@ instance at a time.
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import json
 import math
 import os
@@ -98,7 +99,24 @@ def _rosbags():
         from rosbags.typesys import Stores, get_typestore
     except ImportError:
         raise PeacError(ROS_MISSING) from None
-    return AnyReader, Stores, get_typestore
+
+    class RoleReader(AnyReader):
+        """``AnyReader`` that does not parse the bag's message definitions.
+
+        AnyReader registers the definition of every connection when it opens a bag, and
+        refuses the whole bag if one does not parse (a ROS 2 service event type from
+        ``ros2 bag record --all-services``, say). The import deserializes only
+        sensor_msgs and std_msgs types, whose layouts the stock typestore of the bag's
+        ROS generation holds, so it uses that typestore and leaves the others unread.
+        """
+
+        def _open(self) -> None:
+            for reader in self.readers:
+                self.stack.enter_context(reader)
+            self.connections = [c for reader in self.readers for c in reader.connections]
+            self.typestore = self.default_typestore
+
+    return RoleReader, Stores, get_typestore
 
 
 def read_errors() -> tuple[type[BaseException], ...]:
@@ -112,16 +130,25 @@ def read_errors() -> tuple[type[BaseException], ...]:
     return (AnyReaderError, Reader1Error, Reader2Error, SerdeError, TypesysError, EOFError, struct.error, zlib.error)
 
 
+LFS_POINTER = b"version https://git-lfs"
+
+
 def bag_kind(path: Path) -> str:
     """``"ros1"`` or ``"ros2"`` from the file's first bytes; anything else is a one-line error."""
     if path.is_dir():
         if (path / "metadata.yaml").is_file():
             return "ros2"
+        stores = sorted(p.name for p in path.iterdir() if p.suffix in (".db3", ".mcap"))
+        if stores:
+            raise PeacError(f"a ROS 2 bag folder without metadata.yaml (it holds {', '.join(stores[:3])}): "
+                            "rebuild it with `ros2 bag reindex FOLDER`, or give the .mcap/.db3 file itself", path=path)
         raise PeacError("not a ROS bag: a folder without metadata.yaml (a ROS 2 bag folder has one)", path=path)
     if not path.exists():
         raise PeacError("no such file", path=path)
     with open(path, "rb") as fh:
-        head = fh.read(16)
+        head = fh.read(32)
+    if head.startswith(LFS_POINTER):
+        raise PeacError("a Git LFS pointer, not the bag itself: fetch the file with `git lfs pull`", path=path)
     want = {ROS1_MAGIC: ("ros1", ".bag"), MCAP_MAGIC: ("ros2", ".mcap"), SQLITE_MAGIC: ("ros2", ".db3")}
     for magic, (kind, suffix) in want.items():
         if head[: len(magic)] == magic:
@@ -137,31 +164,160 @@ def _label(paths: list[Path]) -> str:
     return str(paths[0]) if len(paths) == 1 else f"{paths[0]} (+{len(paths) - 1} split file(s))"
 
 
-def _topic_list(reader) -> str:
-    return ", ".join(f"{name} ({info.msgtype})" for name, info in sorted(reader.topics.items())) or "no topics"
+MAX_LISTED = 12  # topics named in an error; the rest are counted
+
+
+def _types_of(info) -> list[str]:
+    """The message types of a topic (a topic recorded with two types has both)."""
+    if info.msgtype is not None:
+        return [info.msgtype]
+    return sorted({c.msgtype for c in info.connections})
+
+
+def _describe_type(info) -> str:
+    types = _types_of(info)
+    return types[0] if len(types) == 1 else f"{len(types)} types: {', '.join(types)}"
+
+
+def _topic_list(topics: dict, first: tuple[str, ...] = ()) -> str:
+    """The bag's topics for an error: image, depth and lux candidates first, then a count."""
+    wanted = set(first) or {t for types in ROLE_TYPES.values() for t in types}
+    likely = sorted(n for n, info in topics.items() if wanted & set(_types_of(info)))
+    shown = likely[:MAX_LISTED]
+    text = ", ".join(f"{n} ({_describe_type(topics[n])})" for n in shown) or "no image, depth or lux topic"
+    rest = len(topics) - len(shown)
+    return text + (f", and {rest} other topic(s)" if rest else "")
+
+
+_NOT_COLOR = {"depth", "disparity", "ir", "infra", "infra1", "infra2", "confidence", "mask", "thermal", "compresseddepth"}
+_REGISTERED = ("registered", "aligned", "depth_to_rgb", "depth_to_color", "_rect")
+_LUX_WORDS = ("lux", "illum", "light")
+
+
+def _words(topic: str) -> set[str]:
+    return {w for part in topic.lower().split("/") for w in part.split("_") if w}
+
+
+def _candidates(topics: dict, role: str) -> list[str]:
+    """Topics that could fill ``role`` by their type and name (for auto-detection and --list)."""
+    out = []
+    for name, info in topics.items():
+        types = set(_types_of(info))
+        if len(types) != 1 or not types & set(ROLE_TYPES[role]):
+            continue
+        words = _words(name)
+        if role == "color" and not words & _NOT_COLOR:
+            out.append(name)
+        elif role == "depth" and ("depth" in name.lower() or "compresseddepth" in words):
+            out.append(name)
+        elif role == "lux" and ("sensor_msgs/msg/Illuminance" in types or any(w in name.lower() for w in _LUX_WORDS)):
+            out.append(name)
+        elif role == "camera_info":
+            out.append(name)
+    return sorted(out)
+
+
+def _narrow(role: str, names: list[str]) -> tuple[list[str], str]:
+    """The preferred candidates and why: raw over a compressed copy of the same stream, registered depth."""
+    why = "the only candidate"
+    base = {n for n in names if not n.endswith(("/compressed", "/compressedDepth"))}
+    raw = [n for n in names if n in base or n.rsplit("/", 1)[0] not in base]
+    if len(raw) < len(names):
+        names, why = raw, "the raw stream rather than its compressed copy"
+    if role == "depth":
+        reg = [n for n in names if any(k in n.lower() for k in _REGISTERED)]
+        if reg and len(reg) < len(names):
+            names, why = reg, "depth registered to color"
+    return names, why
+
+
+def _namespace(topic: str) -> str:
+    """``/camera/color/image_raw/compressed`` -> ``/camera/color``."""
+    if topic.endswith(("/compressed", "/compressedDepth")):
+        topic = topic.rsplit("/", 1)[0]
+    return topic.rsplit("/", 1)[0]
+
+
+@dataclass
+class TopicChoice:
+    topic: str | None
+    why: str
+
+
+def pick_topics(topics: dict, cfg: ImportConfig, label: str, *, strict: bool = True) -> dict[str, TopicChoice]:
+    """The topic of each role and why: the first configured one the bag holds, else the one
+    candidate of the right type and name. camera_info and lux are optional (lux: see
+    ``cfg.lux_constant``). With ``strict`` a role without a topic is a one-line error."""
+    chosen: dict[str, TopicChoice] = {}
+    for role in ("color", "depth", "lux", "camera_info", "depth_info"):
+        if role == "lux" and cfg.lux_constant is not None:
+            chosen[role] = TopicChoice(None, f"--lux-constant {cfg.lux_constant:g}")
+            continue
+        if role in ("camera_info", "depth_info"):
+            chosen[role] = _info_topic(topics, cfg, chosen, role)
+            continue
+        configured = getattr(cfg, role)
+        topic = next((t for t in configured if t in topics), None)
+        if topic is not None:
+            types = _types_of(topics[topic])
+            if strict and (len(types) != 1 or types[0] not in ROLE_TYPES[role]):
+                raise PeacError(f"{role} topic {topic} carries {_describe_type(topics[topic])}, expected "
+                                f"{' or '.join(ROLE_TYPES[role])}", path=label)
+            first = topic == configured[0] and cfg.source_of(role) == "option"
+            chosen[role] = TopicChoice(topic, "given by " + OPTION[role] if first else f"listed in {cfg.source}")
+            continue
+        if role in cfg.given:  # a topic the user named and the bag lacks: no guessing
+            if strict:
+                raise PeacError(f"no {role} topic {configured[0]} (given by {OPTION[role]}) in the bag; it has "
+                                f"{_topic_list(topics, ROLE_TYPES[role])}", path=label)
+            chosen[role] = TopicChoice(None, f"{configured[0]} (given by {OPTION[role]}) is not in the bag")
+            continue
+        found, why = _narrow(role, _candidates(topics, role))
+        if role != "color" and chosen.get("color") and chosen["color"].topic in found:
+            found = [t for t in found if t != chosen["color"].topic]
+        if len(found) == 1:
+            chosen[role] = TopicChoice(found[0], f"found by type and name ({why})")
+            continue
+        chosen[role] = TopicChoice(None, "no candidate" if not found else f"{len(found)} candidates: {', '.join(found[:MAX_LISTED])}")
+        if not strict or role == "lux" and not found:
+            continue
+        looked = ", ".join(configured) or "none configured"
+        if found:
+            raise PeacError(f"no {role} topic of {cfg.source} in the bag and {len(found)} candidates "
+                            f"({', '.join(found[:MAX_LISTED])}): name one with {OPTION[role]} "
+                            "(`peac import bag BAG --list` shows them all)", path=label)
+        raise PeacError(f"no {role} topic: looked for {looked}; the bag has {_topic_list(topics, ROLE_TYPES[role])}. "
+                        f"Name it with {OPTION[role]} or in a --topics file", path=label)
+    if strict and chosen["lux"].topic is None and cfg.lux_constant is None:
+        found = _candidates(topics, "lux")
+        more = f" ({len(found)} candidates: {', '.join(found[:MAX_LISTED])})" if found else ""
+        raise PeacError(f"no lux topic{more}: looked for {', '.join(cfg.lux) or 'none configured'}. Name it with "
+                        "--lux-topic, or give the scene's light level with --lux-constant LUX if the robot had no "
+                        "lux sensor", path=label)
+    if strict and chosen["color"].topic == chosen["depth"].topic:
+        raise PeacError(f"the color and depth topics are the same ({chosen['color'].topic})", path=label)
+    return chosen
+
+
+def _info_topic(topics: dict, cfg: ImportConfig, chosen: dict, role: str) -> TopicChoice:
+    """The color camera's camera_info (configured, else beside the color topic), or the depth camera's."""
+    infos = {n for n, i in topics.items() if _types_of(i) == [CAMERA_INFO]}
+    if role == "camera_info":
+        topic = next((t for t in cfg.camera_info if t in infos), None)
+        if topic is not None:
+            return TopicChoice(topic, f"listed in {cfg.source}")
+    image = chosen.get("color" if role == "camera_info" else "depth")
+    if image is None or image.topic is None:
+        return TopicChoice(None, "no image topic")
+    beside = f"{_namespace(image.topic)}/camera_info"
+    if beside in infos and not (role == "depth_info" and beside == chosen["camera_info"].topic):
+        return TopicChoice(beside, f"beside {image.topic}")
+    return TopicChoice(None, f"none beside {image.topic}")
 
 
 def choose_topics(reader, cfg: ImportConfig, label: str) -> dict[str, str | None]:
-    """The topic of each role: the first configured one the bag holds (camera_info is optional)."""
-    have = reader.topics
-    chosen: dict[str, str | None] = {}
-    for role in ("color", "depth", "lux", "camera_info"):
-        candidates = getattr(cfg, role)
-        topic = next((t for t in candidates if t in have), None)
-        if topic is None:
-            if role == "camera_info":
-                chosen[role] = None
-                continue
-            looked = ", ".join(candidates) or "none configured"
-            raise PeacError(f"no {role} topic: looked for {looked}; the bag has {_topic_list(reader)}. "
-                            f"Name it with {OPTION[role]} or in a --topics file", path=label)
-        msgtype = have[topic].msgtype
-        if msgtype not in ROLE_TYPES[role]:
-            raise PeacError(f"{role} topic {topic} carries {msgtype}, expected {' or '.join(ROLE_TYPES[role])}", path=label)
-        chosen[role] = topic
-    if chosen["color"] == chosen["depth"]:
-        raise PeacError(f"the color and depth topics are the same ({chosen['color']})", path=label)
-    return chosen
+    """The topic of each role (see ``pick_topics``)."""
+    return {role: c.topic for role, c in pick_topics(reader.topics, cfg, label).items()}
 
 
 def _stamp_ns(msg, recv: int) -> int:
@@ -173,16 +329,36 @@ def _stamp_ns(msg, recv: int) -> int:
     return ns if ns > 0 else recv
 
 
-def camera_from_info(info, width: int, height: int) -> Camera:
-    """Intrinsics from ``sensor_msgs/CameraInfo`` (K), rescaled if it was given for another size."""
-    k = getattr(info, "K", None)
-    if k is None:
-        k = info.k
-    k = [float(v) for v in k]
+def _field(info, upper: str):
+    value = getattr(info, upper, None)
+    return getattr(info, upper.lower()) if value is None else value
+
+
+def camera_from_info(info, width: int, height: int, where: str = "camera_info") -> Camera | None:
+    """Intrinsics from ``sensor_msgs/CameraInfo`` (K), rescaled if it was given for another size.
+
+    None for an all-zero K, which is how drivers publish an uncalibrated camera (REP 104).
+    Any other K that is not a pinhole camera (a focal length that is not positive and
+    finite, a principal point that is not finite) is a one-line error naming ``where``.
+    """
+    k = [float(v) for v in _field(info, "K")]
+    if len(k) != 9:
+        raise PeacError(f"{where}: K has {len(k)} values, not 9")
+    if not any(k):
+        return None
     fx, cx, fy, cy = k[0], k[2], k[4], k[5]
+    if not all(math.isfinite(v) for v in (fx, fy, cx, cy)) or fx <= 0 or fy <= 0:
+        raise PeacError(f"{where}: K is not a pinhole camera's (fx={fx:g}, fy={fy:g}, cx={cx:g}, cy={cy:g}; focal lengths "
+                        "must be positive): recalibrate, or drop the camera_info topic from the import to use default intrinsics")
     iw, ih = int(info.width) or width, int(info.height) or height
     sx, sy = width / iw, height / ih
     return Camera(width=width, height=height, fx=fx * sx, fy=fy * sy, cx=(cx + 0.5) * sx - 0.5, cy=(cy + 0.5) * sy - 0.5)
+
+
+def distortion_from_info(info) -> dict:
+    """The distortion model and coefficients of a ``CameraInfo`` (kept in dataset.toml, not applied)."""
+    d = [float(v) for v in _field(info, "D")]
+    return {"distortion_model": str(info.distortion_model), "distortion": [v if math.isfinite(v) else 0.0 for v in d]}
 
 
 def default_camera(width: int, height: int) -> Camera:
@@ -193,18 +369,42 @@ def default_camera(width: int, height: int) -> Camera:
 
 
 # --- the root and the instance ---------------------------------------------------------
+FINGERPRINT_BLOCKS = 16  # blocks of FINGERPRINT_BYTES read spread over each file
+FINGERPRINT_BYTES = 1 << 16
+
+
+def fingerprint(files: list[Path]) -> str:
+    """SHA-256 of each file's size and 16 blocks of 64 KiB spread over it, first and last included.
+
+    Two recordings of the same name and size differ in their message data and their
+    time-stamped index, so this tells them apart while reading about 1 MB per file,
+    where hashing a whole bag of gigabytes would take seconds per rerun.
+    """
+    digest = hashlib.sha256()
+    for f in files:
+        size = f.stat().st_size
+        digest.update(f"{f.name}\0{size}\0".encode())
+        with open(f, "rb") as fh:
+            span = max(size - FINGERPRINT_BYTES, 0)
+            for j in range(FINGERPRINT_BLOCKS):
+                fh.seek(span * j // (FINGERPRINT_BLOCKS - 1))
+                digest.update(fh.read(FINGERPRINT_BYTES))
+    return digest.hexdigest()
+
+
 def _identity(paths: list[Path], cfg: ImportConfig, every: int) -> dict:
     """What makes an import the same import: rerunning one with this identity skips it."""
     bags = []
     for p in paths:
         files = sorted(x for x in p.iterdir() if x.is_file()) if p.is_dir() else [p]
-        bags.append({"path": p.name, "bytes": sum(f.stat().st_size for f in files)})
+        bags.append({"path": p.name, "bytes": sum(f.stat().st_size for f in files), "fingerprint": fingerprint(files)})
     return {
         "version": IMPORT_VERSION,
         "bags": bags,
         "every": every,
         "tolerance_s": cfg.tolerance_s,
         "lux_hold_s": cfg.lux_hold_s,
+        "lux_constant": cfg.lux_constant,
         "topics_wanted": {r: list(getattr(cfg, r)) for r in ("color", "depth", "camera_info", "lux")},
     }
 
@@ -232,6 +432,26 @@ def _check_root(root: Path, layout: Layout) -> DatasetInfo | None:
             raise PeacError(f"folder is not empty and is not a dataset root (holds {', '.join(sorted(foreign)[:3])}); "
                             "choose an empty folder or an imported root", path=root)
     return None
+
+
+def _describe_record(record: dict | None, identity: dict) -> str:
+    """What the existing instance was imported from, for the refusal."""
+    if record is None:
+        return "not made by peac import"
+    try:
+        old = record["identity"]["bags"]
+        text = f"imported from {', '.join(b['path'] for b in old)}"
+        same_files = [(b["path"], b["bytes"]) for b in old] == [(b["path"], b["bytes"]) for b in identity["bags"]]
+    except (KeyError, TypeError):
+        return "imported by another peac version"
+    if same_files and [b.get("fingerprint") for b in old] != [b["fingerprint"] for b in identity["bags"]]:
+        text += ", a file of the same name and size but other content" if all(b.get("fingerprint") for b in old) \
+            else ", by a peac without content fingerprints"
+    return text
+
+
+def _camera_text(c: Camera) -> str:
+    return f"{c.width}x{c.height} fx={c.fx:.1f} fy={c.fy:.1f} cx={c.cx:.1f} cy={c.cy:.1f}"
 
 
 def _same_camera(a: Camera, b: Camera) -> bool:
@@ -325,6 +545,39 @@ def _renumber(tmp: Path, layout: Layout, n: int, first: int, last: int) -> None:
 
 
 
+@contextlib.contextmanager
+def _instance_lock(final: Path):
+    """Hold ``.instance_NN.lock`` beside the instance: one import of an instance at a time.
+
+    An advisory ``flock``, dropped by the kernel however its owner dies, so a lock file
+    left behind (``kill -9``) is never stale; a finished import removes its file before
+    releasing it. While it is held, any ``.instance_NN.partial-*`` folder is a dead
+    import's and can go.
+    """
+    import fcntl
+
+    path = final.parent / f".{final.name}.lock"
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            owner = os.pread(fd, 64, 0).decode("ascii", "replace").strip() or "unknown"
+            raise PeacError(f"another `peac import bag` is writing this instance (pid {owner}); wait for it to "
+                            "finish, or import into another --instance", path=final) from None
+        except OSError:
+            pass  # no locking on this file system: proceed as before
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, str(os.getpid()).encode(), 0)
+        try:
+            yield
+        finally:
+            with contextlib.suppress(OSError):
+                path.unlink()  # still ours: another import that opened it meanwhile was refused
+    finally:
+        os.close(fd)
+
+
 def _place(tmp: Path, final: Path) -> None:
     """Rename the finished instance into place; an old one is swapped out only now."""
     if final.exists():
@@ -360,19 +613,39 @@ def import_bag(
         raise PeacError(f"--every must be at least 1, not {every}", path="peac import bag")
     if scenario < 1 or instance < 1:
         raise PeacError(f"scenario and instance numbers start at 1 (got {scenario}, {instance})", path="peac import bag")
+    named = Layout.load().scenario_names
+    if named and scenario not in named:
+        raise PeacError(f"--scenario {scenario}: PEAC has scenarios {', '.join(str(k) for k in sorted(named))} "
+                        f"({'; '.join(f'{k} {v}' for k, v in sorted(named.items()))})", path="peac import bag")
     kinds = {p: bag_kind(p) for p in paths}
     if len(set(kinds.values())) > 1:
         raise PeacError("mixes ROS 1 and ROS 2 bags; give the files of one recording", path=_label(paths))
     if kinds[paths[0]] == "ros2" and any(p.is_dir() for p in paths) and len(paths) > 1:
         raise PeacError("a ROS 2 bag folder holds all its split files; give the folder alone", path=_label(paths))
-    AnyReader, Stores, get_typestore = _rosbags()
+    if len(set(p.resolve() for p in paths)) < len(paths):
+        raise PeacError("the same bag is given twice; give each split file once", path=_label(paths))
+    _rosbags()
     root = Path(root)
     root_info = _check_root(root, layout)
     final = layout.instance_dir(root, scenario, instance)
     label = _label(paths)
     identity = _identity(paths, cfg, every)
     result = ImportResult(instance_dir=final)
+    created = [d for d in (root, final.parent) if not d.exists()]  # removed again if the import fails
+    final.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        with _instance_lock(final):
+            return _import_locked(paths, root, root_info, final, label, identity, kinds, cfg, layout, every, force,
+                                  progress, check, result, start, created)
+    except BaseException:
+        for d in reversed(created):
+            with contextlib.suppress(OSError):
+                d.rmdir()  # only if still empty
+        raise
 
+
+def _import_locked(paths, root, root_info, final, label, identity, kinds, cfg, layout, every, force, progress, check,
+                   result, start, created) -> ImportResult:
     if final.exists():
         record = _read_record(final / layout.meta_file)
         if record is not None and record.get("identity") == identity and not force:
@@ -384,64 +657,74 @@ def import_bag(
             result.check = _check(root, layout, progress) if check else None
             return result
         if not force:
-            what = f"imported from {', '.join(b['path'] for b in record['identity']['bags'])}" if record else "not made by peac import"
+            what = _describe_record(record, identity)
             raise PeacError(f"instance already exists ({what}); choose another --instance, or --force to replace it", path=final)
 
-    created = [d for d in (root, final.parent) if not d.exists()]  # removed again if the import fails
-    final.parent.mkdir(parents=True, exist_ok=True)
-    for stale in final.parent.glob(f".{final.name}{PARTIAL}-*"):
+    for stale in final.parent.glob(f".{final.name}{PARTIAL}-*"):  # a dead import's: the lock is ours
         shutil.rmtree(stale, ignore_errors=True)
     tmp = final.parent / f".{final.name}{PARTIAL}-{os.getpid()}"
-    try:
-        record = _stream(paths, label, kinds[paths[0]], cfg, layout, tmp, root_info, every, progress, result,
-                         AnyReader, Stores, get_typestore)
+    try:  # an interruption (Ctrl-C, SIGTERM) or an error leaves no partial folder
+        record = _stream(paths, label, kinds[paths[0]], cfg, layout, tmp, root_info, every, progress, result)
         record["identity"] = identity
         _write_tables(tmp, layout, record, final.name)
         fsync_tree(tmp)
         if root_info is None:
             _write_root_info(root, record)
         elif not _same_camera(root_info.camera, Camera(**record["camera"])):
-            result.notes.append("this recording's camera_info differs from the root's dataset.toml; the root's intrinsics are kept")
+            result.notes.append("this recording's camera differs from the root's dataset.toml "
+                                f"({_camera_text(Camera(**record['camera']))} here, {_camera_text(root_info.camera)} "
+                                "there); the root's intrinsics are kept")
         _place(tmp, final)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
-        for d in reversed(created):
-            with contextlib.suppress(OSError):
-                d.rmdir()  # only if still empty
         raise
     result.seconds = time.perf_counter() - start
     result.check = _check(root, layout, progress) if check else None
     return result
 
 
-def _stream(paths, label, kind, cfg, layout, tmp, root_info, every, progress, result, AnyReader, Stores, get_typestore) -> dict:
-    """Read the bag once; write the frames; return the import record (without identity)."""
-    errors = read_errors()
+def _open_reader(paths: list[Path], kind: str, label: str):
+    """An open reader of the recording (see ``_rosbags``); damaged bags are one-line errors."""
+    RoleReader, Stores, get_typestore = _rosbags()
     typestore = get_typestore(Stores.ROS1_NOETIC if kind == "ros1" else Stores.ROS2_HUMBLE)
     try:
-        reader = AnyReader(paths, default_typestore=typestore)
+        reader = RoleReader(paths, default_typestore=typestore)
         reader.open()
-    except errors as exc:
-        raise PeacError(f"cannot read the bag ({exc})", path=label) from None
+    except read_errors() as exc:
+        raise PeacError(f"cannot read the bag ({' '.join(str(exc).split())[:300]})", path=label) from None
+    return reader
+
+
+def _stream(paths, label, kind, cfg, layout, tmp, root_info, every, progress, result) -> dict:
+    """Read the bag once; write the frames; return the import record (without identity)."""
+    errors = read_errors()
+    reader = _open_reader(paths, kind, label)
     try:
-        topics = choose_topics(reader, cfg, label)
-        result.topics = dict(topics)
+        choice = pick_topics(reader.topics, cfg, label)
+        topics = {role: c.topic for role, c in choice.items()}
+        result.topics = {role: t for role, t in topics.items() if role != "depth_info"}
+        result.notes += [f"{role} topic {c.topic}: {c.why}" for role, c in choice.items()
+                         if c.topic is not None and c.why.startswith("found")]
         types = {role: reader.topics[t].msgtype for role, t in topics.items() if t is not None}
-        role_of = {t: role for role, t in topics.items() if t is not None}
+        role_of: dict[str, list[str]] = {}
+        for role, t in topics.items():
+            if t is not None:
+                role_of.setdefault(t, []).append(role)
         conns = [c for c in reader.connections if c.topic in role_of]
         total = sum(c.msgcount for c in conns if c.topic == topics["color"] and c.msgcount > 0) or None
         pairer = Pairer(round(cfg.tolerance_s * 1e9), round(cfg.window_s * 1e9))
         writer = _InstanceWriter(tmp, layout, topics, types, label, root_info, every)
         lux_t: list[int] = []
         lux_v: list[float] = []
-        info = None
-        lux_field = LUX_FIELDS[types["lux"]]
+        infos: dict[str, object] = {}
+        lux_field = LUX_FIELDS[types["lux"]] if topics["lux"] else None
         bar = progress_bar(progress, f"import {tmp.parent.name}/{tmp.name.split(PARTIAL)[0].lstrip('.')}", total,
                            unit="frames", transient=True)
         try:
             for conn, recv, raw in reader.messages(connections=conns):
-                role = role_of[conn.topic]
+                roles = role_of[conn.topic]
                 msg = reader.deserialize(raw, conn.msgtype)
+                role = roles[0]
                 if role == "color":
                     pairs = pairer.add_color(_stamp_ns(msg, recv), recv, msg)
                     result.color_messages += 1
@@ -460,8 +743,9 @@ def _stream(paths, label, kind, cfg, layout, tmp, root_info, every, progress, re
                             lux_v.append(value)
                         else:
                             result.lux_invalid += 1
-                    elif info is None:
-                        info = msg
+                    for r in roles:
+                        if r in ("camera_info", "depth_info") and r not in infos:
+                            infos[r] = msg
                     pairs = pairer.tick(recv)
                 for pair in pairs:
                     writer.add(pair)
@@ -483,12 +767,17 @@ def _stream(paths, label, kind, cfg, layout, tmp, root_info, every, progress, re
         raise PeacError(f"no color frame has a depth frame within {cfg.tolerance_s * 1000:.1f} ms "
                         f"({result.color_messages} color messages on {topics['color']}, {result.depth_messages} depth "
                         f"messages on {topics['depth']})", path=label)
-    if not lux_t:
-        bad = f" ({result.lux_invalid} invalid: negative or not a number)" if result.lux_invalid else ""
-        raise PeacError(f"lux topic {topics['lux']} has no readings{bad}", path=label)
-    hold = round(cfg.lux_hold_s * 1e9)
-    first, last, lux = _interpolate_lux(writer, lux_t, lux_v, hold, label, topics["lux"])
     n = len(writer.stamps)
+    if cfg.lux_constant is not None:
+        first, last, lux = 0, n - 1, np.full(n, cfg.lux_constant)
+        lux_source = f"constant {cfg.lux_constant:g} lux (--lux-constant: no lux sensor)"
+    else:
+        if not lux_t:
+            bad = f" ({result.lux_invalid} invalid: negative or not a number)" if result.lux_invalid else ""
+            raise PeacError(f"lux topic {topics['lux']} has no readings{bad}", path=label)
+        hold = round(cfg.lux_hold_s * 1e9)
+        first, last, lux = _interpolate_lux(writer, lux_t, lux_v, hold, label, topics["lux"])
+        lux_source = f"topic {topics['lux']}"
     _renumber(tmp, layout, n, first, last)
     result.lux_dropped = n - (last - first + 1)
     stamps = np.asarray(writer.stamps[first : last + 1], dtype=np.int64)
@@ -496,10 +785,27 @@ def _stream(paths, label, kind, cfg, layout, tmp, root_info, every, progress, re
     steps = np.diff(stamps)
     fps = round(1e9 / float(np.median(steps)), 3) if len(steps) else 30.0 / every
     w, h = writer.size
-    if info is not None:
-        camera, intrinsics = camera_from_info(info, w, h), f"camera_info ({topics['camera_info']})"
-    else:
-        camera, intrinsics = default_camera(w, h), "default (the bag has no camera_info topic)"
+    camera, intrinsics, distortion = default_camera(w, h), "default (the bag has no camera_info topic)", {}
+    if "camera_info" in infos:
+        where = f"{label}: camera_info {topics['camera_info']}"
+        found = camera_from_info(infos["camera_info"], w, h, where)
+        if found is None:
+            intrinsics = f"default (camera_info {topics['camera_info']} has K = 0: uncalibrated)"
+            result.notes.append(f"camera_info {topics['camera_info']} has K = 0 (an uncalibrated camera): the Xtion's "
+                                "default intrinsics are used, scaled to the image size")
+        else:
+            camera, intrinsics = found, f"camera_info ({topics['camera_info']})"
+            distortion = distortion_from_info(infos["camera_info"])
+    depth_camera = None
+    if "depth_info" in infos:
+        info = infos["depth_info"]
+        with contextlib.suppress(PeacError):
+            depth_camera = camera_from_info(info, int(info.width) or w, int(info.height) or h, "depth camera_info")
+        if depth_camera is not None:
+            depth_camera = {**asdict(depth_camera), **distortion_from_info(info), "topic": topics["depth_info"]}
+            if not _same_camera(camera, Camera(**{k: depth_camera[k] for k in ("width", "height", "fx", "fy", "cx", "cy")})):
+                result.notes.append(f"the depth camera's intrinsics ({topics['depth_info']}) differ from the color "
+                                    "camera's: is the depth registered to color? Boxes cut from unregistered depth do not line up")
     result.camera, result.intrinsics, result.fps = asdict(camera), intrinsics, fps
     return {
         "topics": topics,
@@ -508,7 +814,10 @@ def _stream(paths, label, kind, cfg, layout, tmp, root_info, every, progress, re
         "start_time_ns": int(stamps[0]),
         "fps": fps,
         "camera": asdict(camera),
+        "distortion": distortion,
+        "depth_camera": depth_camera,
         "intrinsics": intrinsics,
+        "lux_source": lux_source,
         "lux_clock": writer.lux_clock,
         "counts": {
             "color_messages": result.color_messages, "depth_messages": result.depth_messages,
@@ -521,6 +830,61 @@ def _stream(paths, label, kind, cfg, layout, tmp, root_info, every, progress, re
     }
 
 
+@dataclass
+class TopicRow:
+    topic: str
+    msgtype: str
+    count: int
+    rate_hz: float  # messages over the bag's duration
+    encoding: str  # an image's encoding or a compressed image's format, from its first message
+
+
+@dataclass
+class BagListing:
+    label: str
+    duration_s: float
+    rows: list[TopicRow]
+    choice: dict[str, TopicChoice]
+
+
+def list_bag(paths: list[str | Path], cfg: ImportConfig | None = None) -> BagListing:
+    """``peac import bag BAG --list``: every topic, and which would fill each role and why."""
+    paths = [Path(p) for p in paths]
+    cfg = cfg or ImportConfig.load()
+    if not paths:
+        raise PeacError("give at least one bag", path="peac import bag")
+    kinds = {bag_kind(p) for p in paths}
+    if len(kinds) > 1:
+        raise PeacError("mixes ROS 1 and ROS 2 bags; give the files of one recording", path=_label(paths))
+    label = _label(paths)
+    reader = _open_reader(paths, kinds.pop(), label)
+    try:
+        topics = reader.topics
+        duration = reader.duration / 1e9 if reader.message_count else 0.0
+        rows = []
+        for name, info in sorted(topics.items()):
+            encoding = ""
+            if set(_types_of(info)) & {IMAGE, COMPRESSED}:
+                encoding = _first_encoding(reader, info)
+            rate = info.msgcount / duration if duration > 0 else float("nan")
+            rows.append(TopicRow(name, _describe_type(info), int(info.msgcount), rate, encoding))
+        choice = pick_topics(topics, cfg, label, strict=False)
+    finally:
+        reader.close()
+    return BagListing(label, duration, rows, choice)
+
+
+def _first_encoding(reader, info) -> str:
+    conns = [c for c in info.connections if c.msgtype in (IMAGE, COMPRESSED)]
+    try:
+        for conn, _recv, raw in reader.messages(connections=conns):
+            msg = reader.deserialize(raw, conn.msgtype)
+            return str(msg.encoding if conn.msgtype == IMAGE else msg.format)
+    except read_errors():
+        return "unreadable"
+    return ""
+
+
 def _write_tables(tmp: Path, layout: Layout, record: dict, name: str) -> None:
     ts, lux = record.pop("_timestamps"), record.pop("_lux")
     rows = ["frame,timestamp_s,lux"] + [f"{k},{t:.6f},{v:.4f}" for k, (t, v) in enumerate(zip(ts, lux))]
@@ -531,8 +895,14 @@ def _write_tables(tmp: Path, layout: Layout, record: dict, name: str) -> None:
 
 
 def _write_root_info(root: Path, record: dict) -> None:
+    extra = {"intrinsics": record["intrinsics"]}
+    if record.get("distortion"):  # kept for reference: the frames are used as recorded, not undistorted
+        extra["camera_distortion_model"] = record["distortion"]["distortion_model"]
+        extra["camera_distortion"] = record["distortion"]["distortion"]
+    if record.get("depth_camera"):
+        extra["depth_camera"] = record["depth_camera"]
     info = DatasetInfo(name=root.resolve().name, version="1.0", source="recorded", fps=float(record["fps"]),
-                       camera=Camera(**record["camera"]), extra={"intrinsics": record["intrinsics"]})
+                       camera=Camera(**record["camera"]), extra=extra)
     write_dataset_info(root, info)
 
 

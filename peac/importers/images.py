@@ -28,6 +28,10 @@ COMPRESSED_DEPTH_HEADER = 12  # compressed_depth_image_transport's ConfigHeader:
 # about 13 ms, for files of the same size. Lossless: the pixels read back are the pixels.
 DEFLATE_LEVEL = 1
 MAX_DEPTH_MM = 65535
+# A compressed image is sized from its header before it is decoded: a hostile or broken
+# message claiming 20000x20000 pixels would otherwise take gigabytes. No RGB-D camera
+# comes near this (the largest, Azure Kinect's color camera, has 4096x3072 = 12.6 Mpx).
+MAX_PIXELS = 50_000_000
 
 
 class ImageError(ValueError):
@@ -94,8 +98,44 @@ def depth_from_image(msg) -> np.ndarray:
     raise ImageError(f"unsupported depth encoding {enc!r} (supported: {', '.join(DEPTH_ENCODINGS)}, compressedDepth)")
 
 
+_JPEG_SOF = {0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF}
+
+
+def compressed_size(data: bytes) -> tuple[int, int] | None:
+    """(width, height) from a PNG's IHDR or a JPEG's start-of-frame marker; None if not found."""
+    if data[:8] == PNG_SIGNATURE and len(data) >= 24 and data[12:16] == b"IHDR":
+        return struct.unpack(">II", data[16:24])
+    if data[:2] != b"\xff\xd8":
+        return None
+    pos = 2
+    while pos + 4 <= len(data):
+        if data[pos] != 0xFF:
+            return None
+        marker = data[pos + 1]
+        if marker == 0xFF:  # fill byte
+            pos += 1
+            continue
+        if marker in (0xD8, 0x01) or 0xD0 <= marker <= 0xD7:
+            pos += 2
+            continue
+        (length,) = struct.unpack(">H", data[pos + 2 : pos + 4])
+        if marker in _JPEG_SOF and pos + 9 <= len(data):
+            h, w = struct.unpack(">HH", data[pos + 5 : pos + 9])
+            return w, h
+        pos += 2 + length
+    return None
+
+
 def _decode(data: np.ndarray | bytes, what: str) -> np.ndarray:
-    img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+    raw = data if isinstance(data, bytes) else bytes(memoryview(data)[: 1 << 18])
+    size = compressed_size(raw)
+    if size is not None and size[0] * size[1] > MAX_PIXELS:
+        raise ImageError(f"the {what} image claims {size[0]}x{size[1]} pixels, more than any RGB-D camera "
+                         f"({MAX_PIXELS // 1_000_000} Mpx at most); not decoded")
+    try:
+        img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+    except (cv2.error, MemoryError) as exc:
+        raise ImageError(f"cannot decode the {what} data ({type(exc).__name__}: {' '.join(str(exc).split())[:120]})") from None
     if img is None:
         raise ImageError(f"cannot decode the {what} data (not a JPEG or PNG image, or damaged)")
     return img
