@@ -140,20 +140,25 @@ def color_message(ts, kind, stamp_ns, bgr: np.ndarray, color: str):
     raise ValueError(color)
 
 
-def camera_info_msg(ts, kind, stamp_ns, size):
+DIST = (0.05, -0.12, 0.001, -0.002, 0.03)  # plumb_bob k1 k2 p1 p2 k3, as a calibration gives
+
+
+def camera_info_msg(ts, kind, stamp_ns, size, k=None, dist=DIST):
+    """``k``: the 9 values of K (default the fixed FX, FY, CX, CY camera)."""
     Info = ts.types["sensor_msgs/msg/CameraInfo"]
     Roi = ts.types["sensor_msgs/msg/RegionOfInterest"]
     w, h = size
-    k = np.array([FX, 0, CX, 0, FY, CY, 0, 0, 1], np.float64)
+    k = np.array([FX, 0, CX, 0, FY, CY, 0, 0, 1] if k is None else k, np.float64)
     r = np.eye(3).reshape(-1)
-    p = np.array([FX, 0, CX, 0, 0, FY, CY, 0, 0, 0, 1, 0], np.float64)
+    p = np.array([k[0], 0, k[2], 0, 0, k[4], k[5], 0, 0, 0, 1, 0], np.float64)
     fields = dict(header=_header(ts, kind, stamp_ns, "camera_rgb_optical_frame"), height=h, width=w,
                   distortion_model="plumb_bob", binning_x=0, binning_y=0,
                   roi=Roi(x_offset=0, y_offset=0, height=0, width=0, do_rectify=False))
+    d = np.array(dist, np.float64)
     if kind == "ros1":
-        fields.update(D=np.zeros(5), K=k, R=r, P=p)
+        fields.update(D=d, K=k, R=r, P=p)
     else:
-        fields.update(d=np.zeros(5), k=k, r=r, p=p)
+        fields.update(d=d, k=k, r=r, p=p)
     return Info(**fields)
 
 
@@ -189,8 +194,18 @@ def write_recording(
     extra_topics: bool = True,
     depth_size: tuple[int, int] | None = None,
     first_frame: int = 0,
+    k: list[float] | None = None,
+    depth_info_k: list[float] | None = None,
+    lux: bool = True,
+    more_topics: int = 0,
+    color_bytes: dict[int, bytes] | None = None,
 ) -> Recording:
-    """Write one recording; messages go in receive order (depth arriving a little after color)."""
+    """Write one recording; messages go in receive order (depth arriving a little after color).
+
+    ``k``: the color camera_info's K; ``depth_info_k``: also write a depth camera_info
+    (``/camera/depth_registered/camera_info``) with this K; ``lux=False``: no lux topic;
+    ``more_topics``: that many extra Float32 topics (a robot's diagnostics);
+    ``color_bytes``: frame -> the data of a compressed color message in place of its image."""
     from rosbags.typesys import Stores, get_typestore
 
     topics = {"color": COLOR_TOPIC, "depth": DEPTH_TOPIC, "info": INFO_TOPIC, "lux": LUX_TOPIC, **(topics or {})}
@@ -198,11 +213,14 @@ def write_recording(
     rec = Recording(path=Path(path), size=size, fps=fps)
     period = round(1e9 / fps)
     events = []  # (receive time, order, topic, message, type)
+    cam_k = k
     for k in range(first_frame, first_frame + frames):
         stamp = T0_NS + k * period
         rec.color_stamps.append(stamp)
         rec.boxes[k] = person_box(k, size)
         msg, typ = color_message(ts, kind, stamp, color_frame(k, size), color)
+        if color_bytes and k in color_bytes:
+            msg = compressed_msg(ts, kind, stamp, "bgr8; png compressed bgr8", color_bytes[k])
         events.append((stamp + 5_000_000, 0, topics["color"], msg, typ))
         if k not in drop_depth:
             rec.depth_frames.append(k)
@@ -210,8 +228,11 @@ def write_recording(
             msg, typ = depth_message(ts, kind, dstamp, depth_frame_mm(k, depth_size or size), depth)
             events.append((dstamp + 6_000_000, 1, topics["depth"], msg, typ))
         if camera_info and k % 10 == 0:
-            events.append((stamp + 5_500_000, 2, topics["info"], camera_info_msg(ts, kind, stamp, size), "sensor_msgs/msg/CameraInfo"))
-    n_lux = int((frames / fps - lux_start_s) * lux_hz) + 2
+            events.append((stamp + 5_500_000, 2, topics["info"], camera_info_msg(ts, kind, stamp, size, cam_k), "sensor_msgs/msg/CameraInfo"))
+        if depth_info_k is not None and k % 10 == 0:
+            events.append((stamp + 5_600_000, 2, "/camera/depth_registered/camera_info",
+                           camera_info_msg(ts, kind, stamp, depth_size or size, depth_info_k), "sensor_msgs/msg/CameraInfo"))
+    n_lux = int((frames / fps - lux_start_s) * lux_hz) + 2 if lux else 0
     for j in range(n_lux):
         t_s = first_frame / fps + lux_start_s + j / lux_hz
         stamp = T0_NS + round(t_s * 1e9)
@@ -220,9 +241,11 @@ def write_recording(
         rec.lux_values.append(value)
         msg, typ = lux_message(ts, kind, stamp, value, lux_type)
         events.append((stamp + 1_000_000, 3, topics["lux"], msg, typ))
+    Float32 = ts.types["std_msgs/msg/Float32"]
     if extra_topics:  # a topic the importer must ignore
-        Float32 = ts.types["std_msgs/msg/Float32"]
         events.append((T0_NS, 4, "/battery", Float32(data=12.5), "std_msgs/msg/Float32"))
+    for j in range(more_topics):
+        events.append((T0_NS + j, 5, f"/diagnostics/sensor_{j:04d}/temperature", Float32(data=30.0), "std_msgs/msg/Float32"))
     events.sort(key=lambda e: (e[0], e[1]))
     _write(rec.path, kind, ts, events)
     return rec
