@@ -165,3 +165,109 @@ def test_a_cvat_task_that_skips_frames_is_refused(tmp_path, root):
     xml.write_text(xml.read_text().replace("<frame_filter></frame_filter>", "<frame_filter>step=2</frame_filter>"))
     with pytest.raises(PeacError, match="frame filter 'step=2'"):
         import_labels(xml, root, 1, 1, "cvat")
+
+
+# --- issue: real label files --------------------------------------------------------------
+def _boxes_text(root):
+    return (root / "scenario1" / "instance_01" / "boxes.csv").read_text()
+
+
+def _yolov8(tmp_path, names_yaml, person_class):
+    """The Ultralytics layout: DATASET/data.yaml and DATASET/labels/train/*.txt, no classes.txt."""
+    ds = tmp_path / "ds"
+    folder = ds / "labels" / "train"
+    folder.mkdir(parents=True)
+    (ds / "data.yaml").write_text(f"path: ../datasets/ours\ntrain: images/train\nval: images/val\n{names_yaml}\n")
+    for f, (x, y, w, h) in MATE.items():
+        (folder / f"{f:06d}.txt").write_text(f"{person_class} {(x + w / 2) / W:.6f} {(y + h / 2) / H:.6f} {w / W:.6f} {h / H:.6f}\n"
+                                             f"0 0.5 0.5 0.1 0.1\n")
+    return folder
+
+
+@pytest.mark.parametrize("names", ["names: ['car', 'bus', 'person']", "names:\n  - car\n  - bus\n  - person",
+                                   "names:\n  0: car\n  1: bus\n  2: \"person\""])
+def test_yolov8_data_yaml_names_are_read(tmp_path, root, names):
+    folder = _yolov8(tmp_path, names, 2)
+    r = import_labels(folder, root, 1, 1)  # --format found from the folder
+    assert r.labelled == len(MATE) and sorted(_as_dict(_boxes(root))) == sorted(MATE)
+
+
+def test_an_empty_result_never_replaces_good_labels(tmp_path, root):
+    good = _mot(tmp_path / "gt.txt", {1: MATE})
+    import_labels(good, root, 1, 1, "mot")
+    before = _boxes_text(root)
+    # YOLO without any names file and a --label that is not COCO's person: an error naming where it looked
+    folder = _yolov8(tmp_path, "nc: 3", 2)
+    (tmp_path / "ds" / "data.yaml").unlink()
+    with pytest.raises(PeacError, match=r"no class named 'teammate': no class names file found \(looked for .*classes.txt, .*obj.names, .*data.yaml"):
+        import_labels(folder, root, 1, 1, "yolo", label="teammate")
+    # a MOT file with no person rows (all cars): refused, boxes.csv kept
+    cars = tmp_path / "cars.txt"
+    cars.write_text("".join(f"{f + 1},3,10,10,20,20,1,3,1.0\n" for f in range(N)))
+    with pytest.raises(PeacError, match="no person box matched .* holds 11 box.es. and is kept: .* --force"):
+        import_labels(cars, root, 1, 1, "mot")
+    # a CVAT file whose tracks carry another label: the label list is in the error
+    with pytest.raises(PeacError, match=r"no label named 'teammate' \(labels: car, person\)"):
+        import_labels(_cvat(tmp_path / "a.xml", {1: MATE}), root, 1, 1, "cvat", label="teammate")
+    assert _boxes_text(root) == before
+    out = CliRunner().invoke(app, ["import", "labels", str(cars), "--root", str(root), "--scenario", "1", "--instance", "1"])
+    assert out.exit_code == 2 and "is kept" in out.output and _boxes_text(root) == before
+    import_labels(cars, root, 1, 1, "mot", force=True)
+    assert _boxes(root).empty
+
+
+def test_mot_boxes_past_the_edge_are_clipped_and_mostly_hidden_ones_dropped(tmp_path, root):
+    people = {**MATE, 7: (140.0, 20.0, 30.0, 80.0), 8: (-20.0, 10.0, 30.0, 80.0), 9: (150.0, 20.0, 50.0, 80.0)}
+    r = import_labels(_mot(tmp_path / "gt.txt", {1: people}), root, 1, 1, "mot")
+    got = _as_dict(_boxes(root))
+    assert got[7] == (140.0, 20.0, 20.0, 80.0) and got[8] == (0.0, 10.0, 10.0, 80.0)
+    assert 9 not in got  # 10 of its 50 px inside the image: below MIN_VISIBLE (25 %), dropped
+    assert r.clipped == 2 and r.hidden == 1
+    assert any("2 box(es) ran past the image edge" in n for n in r.notes)
+    with pytest.raises(PeacError, match=r"\(--no-clip\)"):
+        import_labels(_mot(tmp_path / "gt2.txt", {1: people}), root, 1, 1, "mot", clip=False)
+
+
+def test_bom_files_duplicate_coco_ids_and_track_one_point_zero(tmp_path, root):
+    mot = _mot(tmp_path / "gt.txt", {1: MATE})
+    mot.write_bytes(b"\xef\xbb\xbf" + mot.read_bytes())  # saved by a Windows editor
+    assert import_labels(mot, root, 1, 1, "mot", track="1.0").labelled == len(MATE)  # --track 1.0 is track 1
+    folder = _yolo(tmp_path / "y", {1: MATE})
+    for f in folder.glob("*.txt"):
+        f.write_bytes(b"\xef\xbb\xbf" + f.read_bytes())
+    assert import_labels(folder, root, 1, 1, "yolo").labelled == len(MATE)
+    coco = _coco(tmp_path / "ann.json", {1: MATE})
+    doc = json.loads(coco.read_text())
+    doc["images"][4]["id"] = doc["images"][3]["id"]  # frames 3 and 4 share an id
+    coco.write_text(json.dumps(doc))
+    with pytest.raises(PeacError, match="two images have id 103 .'color/000003.png' and 'color/000004.png'."):
+        import_labels(coco, root, 1, 1, "coco")
+
+
+HOSTILE = {
+    "coco": ['[]', '{"images": 3, "annotations": []}', '{"images": [1], "annotations": []}',
+             '{"images": [{"id": [1], "file_name": "1.png"}], "annotations": [{"image_id": [1], "category_id": 1, "bbox": [1, 1, 2, 2]}], "categories": [{"id": 1, "name": "person"}]}',
+             '{"images": [{"id": 1, "file_name": "1.png", "width": "wide", "height": 3}], "annotations": [], "categories": [{"id": 1, "name": "person"}]}',
+             '{"images": [{"id": 1, "file_name": {"a": 1}}], "annotations": [{"image_id": 1, "category_id": 1, "bbox": [1, 1, 2, 2]}], "categories": [{"id": 1, "name": "person"}]}',
+             '{"images": [], "annotations": [5], "categories": ["person"]}', "[" * 100000],
+    "cvat": ['<annotations><image name="1.png" width="x" height="3"><box label="person"/></image></annotations>',
+             '<annotations><track id="1" label="person"><box frame="1e400" xtl="0" ytl="0" xbr="1" ybr="1"/></track></annotations>',
+             '<annotations><image name="7.png"><box label="person" xtl="nan" ytl="0" xbr="1" ybr="1"/></image></annotations>'],
+    "mot": ["inf,1,0,0,10,10,1,1,1", "nan,1,0,0,10,10", "1,1,nan,0,10,10,1,1,1", '"' + "x" * 200000, "1,1,1e400,0,10,10,1,1,1"],
+}
+
+
+@pytest.mark.parametrize("fmt", sorted(HOSTILE))
+def test_files_the_importer_does_not_expect_are_one_line_errors(tmp_path, root, fmt):
+    for k, text in enumerate(HOSTILE[fmt]):
+        path = tmp_path / f"f{k}.{ {'coco': 'json', 'cvat': 'xml', 'mot': 'txt'}[fmt] }"
+        path.write_text(text)
+        out = CliRunner().invoke(app, ["import", "labels", str(path), "--root", str(root), "--scenario", "1", "--instance", "1"])
+        lines = out.output.strip().splitlines()
+        assert out.exit_code == 2 and isinstance(out.exception, SystemExit), (text[:80], out.output, out.exception)
+        assert len(lines) == 1 and lines[0].startswith(f"error: {path}: "), (text[:80], out.output)
+    yolo = tmp_path / "yolo"
+    yolo.mkdir()
+    (yolo / "000001.txt").write_text("inf 0.5 0.5 0.1 0.1\n")
+    out = CliRunner().invoke(app, ["import", "labels", str(yolo), "--root", str(root), "--scenario", "1", "--instance", "1"])
+    assert out.exit_code == 2 and "line 1: not numbers" in out.output

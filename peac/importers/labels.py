@@ -123,8 +123,10 @@ def detect_format(path: Path) -> str:
 
 # --- formats ---------------------------------------------------------------------------
 def _hashable(value):
-    """A JSON value usable as a key (ids are numbers or strings; a list or object is no id)."""
-    return value if isinstance(value, (int, float, str, type(None))) else repr(value)
+    """A JSON value usable as a key: COCO ids are numbers or strings, anything else is no id."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, str)):
+        raise ValueError(f"id {json.dumps(value)[:40]} is not a number or a string")
+    return value
 
 
 def read_coco(path: Path, label: str, size_of) -> list[Box]:
