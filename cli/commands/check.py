@@ -7,8 +7,6 @@ from pathlib import Path
 import typer
 
 from peac.cli.app import command, console, fail
-from peac.check import check_dataset, summary_table
-from peac.layout import Layout
 
 
 @command("check")
@@ -18,6 +16,9 @@ def check(
     full: bool = typer.Option(False, "--full", help="Decode every image fully instead of reading headers and file ends."),
 ):
     """Validate a dataset root: list every problem with its file; exit 0 when usable, 2 when not."""
+    from peac.check import check_dataset, summary_table
+    from peac.layout import Layout
+
     report = check_dataset(root, Layout.load(layout_file), full=full, progress=True)
     if len(report.summary):
         console.print(summary_table(report))

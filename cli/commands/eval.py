@@ -8,8 +8,6 @@ from typing import Optional
 import typer
 
 from peac.cli.app import command, console
-from peac.report.tables import table1_rich
-from peac.experiment.evaluation import evaluate
 
 
 @command("eval")
@@ -21,6 +19,9 @@ def eval_command(
     jobs: int = typer.Option(1, "--jobs", "-j", help="Test instances scored at once (processes); the same scores as one."),
 ):
     """Table 1, per-instance figures, sensor and modality weights, accuracy against light, report.md."""
+    from peac.report.tables import table1_rich
+    from peac.experiment.evaluation import evaluate
+
     result = evaluate(run, cache, out, yolo_weights=yolo_weights, jobs=jobs)
     console.print(table1_rich(result.table, title=f"Table 1: frame accuracy (%), {result.source} data"))
     console.print(f"report -> {result.report_dir / 'report.md'}", markup=False, highlight=False)

@@ -7,10 +7,8 @@ from pathlib import Path
 from typing import Optional
 
 import typer
-from rich.table import Table
 
 from peac.cli.app import command, console, err_console
-from peac.extract import extract_dataset
 
 
 def _pct(value: float) -> str:
@@ -31,6 +29,9 @@ def extract_command(
 
     Reruns skip instances whose cache is up to date; an interrupted run resumes.
     """
+    from rich.table import Table
+    from peac.extract import extract_dataset
+
     summary = extract_dataset(root, cache, jobs=jobs, scheduler=scheduler, force=force, layout=layout, feature_config_path=features)
     for r in summary.failed:
         err_console.print(f"error: {r.reason}", markup=False, highlight=False, soft_wrap=True)

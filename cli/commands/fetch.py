@@ -9,11 +9,7 @@ from typing import List, Optional
 import typer
 
 from peac.cli.app import command, console, err_console
-from peac.check import summary_table
 from peac.errors import PeacError
-from peac.fetch import data_dir, fetch_release, load_registry, single_archive_registry
-from peac.fetch.release import fetch_error_if_unusable
-from peac.layout import Layout
 
 
 @command("fetch")
@@ -30,6 +26,11 @@ def fetch(
     full: bool = typer.Option(False, "--full", help="Decode every image when checking the unpacked data."),
 ):
     """Download a PEAC release resumably, verify its hashes, unpack it safely, and check it."""
+    from peac.check import summary_table
+    from peac.fetch import data_dir, fetch_release, load_registry, single_archive_registry
+    from peac.fetch.release import fetch_error_if_unusable
+    from peac.layout import Layout
+
     if url is not None:
         if names or registry_file is not None:
             raise PeacError("--url fetches one archive; give no archive names or --registry with it", path="peac fetch")

@@ -9,7 +9,6 @@ import typer
 
 from peac.cli.app import command, console
 from peac.errors import PeacError
-from peac.follow import follow
 
 
 @command("follow")
@@ -25,6 +24,8 @@ def follow_command(
     record: Optional[Path] = typer.Option(None, "--record", help="Also write the frames as dataset roots RECORD/<method>/."),
 ):
     """Every method follows the person through every test instance, seeing what its own driving shows it."""
+    from peac.follow import follow
+
     chosen = None
     if scenarios:
         try:

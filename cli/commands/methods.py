@@ -6,13 +6,8 @@ import json
 from pathlib import Path
 
 import typer
-from rich.table import Table
 
-from peac.baselines.linear import ALL_MODALITIES
-from peac.baselines.registry import load_methods, method_table
 from peac.cli.app import command, console
-from peac.experiment.protocol import load_experiment_config
-from peac.experiment.train import params_for
 
 
 @command("methods")
@@ -22,6 +17,12 @@ def methods(
     as_json: bool = typer.Option(False, "--json", help="Print the table as JSON."),
 ):
     """List every registered method (Table-1 order, then plug-ins) and why any cannot run."""
+    from rich.table import Table
+    from peac.baselines.linear import ALL_MODALITIES
+    from peac.baselines.registry import load_methods, method_table
+    from peac.experiment.protocol import load_experiment_config
+    from peac.experiment.train import params_for
+
     cfg = load_experiment_config(config)
     params = {name: params_for(cfg, name, yolo_weights) for name in load_methods()}
     rows = method_table(params)

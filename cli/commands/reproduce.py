@@ -8,9 +8,6 @@ from typing import List, Optional
 import typer
 
 from peac.cli.app import command, console, err_console
-from peac.report.tables import table1_rich
-from peac.experiment.protocol import load_experiment_config
-from peac.experiment.reproduce import reproduce
 
 
 @command("reproduce")
@@ -26,6 +23,10 @@ def reproduce_command(
     seed: int = typer.Option(0, "--seed", help="Seed of the synthetic dataset."),
 ):
     """Synthesize (if no data), check, extract, sweep, train, eval: everything, resumable."""
+    from peac.report.tables import table1_rich
+    from peac.experiment.protocol import load_experiment_config
+    from peac.experiment.reproduce import reproduce
+
     cfg = load_experiment_config(config, set_ or [])
 
     def log(message: str) -> None:

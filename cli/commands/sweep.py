@@ -6,11 +6,8 @@ from pathlib import Path
 from typing import List, Optional
 
 import typer
-from rich.table import Table
 
 from peac.cli.app import command, console
-from peac.experiment.protocol import load_experiment_config
-from peac.experiment.sweep import sweep
 
 
 @command("sweep")
@@ -22,6 +19,10 @@ def sweep_command(
     features: Optional[Path] = typer.Option(None, "--features", help="Feature config naming the cache (default: configs/features.toml)."),
 ):
     """Cross-validate over Scenario I training instances (folds by instance) for each alpha, beta, feature_scale."""
+    from rich.table import Table
+    from peac.experiment.protocol import load_experiment_config
+    from peac.experiment.sweep import sweep
+
     cfg = load_experiment_config(config, set_ or [])
     result = sweep(cache, out, cfg, feature_config_path=features)
     best = result.best

@@ -8,8 +8,6 @@ from typing import List, Optional
 import typer
 
 from peac.cli.app import command, console
-from peac.experiment.protocol import load_experiment_config
-from peac.experiment.train import train
 
 
 @command("train")
@@ -25,6 +23,9 @@ def train_command(
     jobs: int = typer.Option(1, "--jobs", "-j", help="Methods trained at once (processes), the costliest first."),
 ):
     """Train every selected method on about 4,000 frames of Scenario I; write the models into RUN/."""
+    from peac.experiment.protocol import load_experiment_config
+    from peac.experiment.train import train
+
     cfg = load_experiment_config(config, set_ or [])
     result = train(cache, out, cfg, methods=methods, feature_config_path=features, yolo_weights=yolo_weights,
                    sweep=sweep, jobs=jobs)
