@@ -54,6 +54,34 @@ class Problem:
         return f"{self.path}: {self.message}"
 
 
+# The protocol trains on Scenario I and holds its last instances out (peac.experiment.protocol.make_split),
+# so training needs two of them; Scenarios II and III are test-only.
+TRAIN_SCENARIO = 1
+MIN_TRAIN_INSTANCES = 2
+ROMAN = {1: "I", 2: "II", 3: "III"}
+
+
+def _names(scenarios) -> str:
+    return ", ".join(ROMAN.get(s, str(s)) for s in scenarios)
+
+
+def usable_stages(instances: dict[int, int], expected: list[int]) -> str:
+    """Which stages a root with these instance counts per scenario can feed (one rule for
+    ``peac check`` and ``peac import``): a root with only some scenarios is usable for the
+    stages that need only those."""
+    present = sorted(s for s, n in instances.items() if n > 0)
+    if not present:
+        return "no stage (no instance)"
+    which = "all scenarios" if all(s in present for s in expected) else f"Scenario {_names(present)} only"
+    if instances.get(TRAIN_SCENARIO, 0) < MIN_TRAIN_INSTANCES:
+        have = instances.get(TRAIN_SCENARIO, 0)
+        return (f"{which}: extract only (training needs at least {MIN_TRAIN_INSTANCES} Scenario "
+                f"{_names([TRAIN_SCENARIO])} instances, this root has {have})")
+    if which == "all scenarios":
+        return f"all stages: extract, train on Scenario {_names([TRAIN_SCENARIO])} and evaluate on {_names(present)}"
+    return f"{which}: extract, train on {_names([TRAIN_SCENARIO])} and evaluate on {_names(present)}"
+
+
 @dataclass
 class CheckReport:
     root: Path
@@ -61,11 +89,19 @@ class CheckReport:
     problems: list[Problem]
     summary: pd.DataFrame
     images_checked: int = 0
+    absent: list[int] = field(default_factory=list)  # scenarios the layout names that the root does not hold
+    expected: list[int] = field(default_factory=list)
 
     @property
     def ok(self) -> bool:
-        """True when the data is usable: no problem was found."""
+        """True when the data is usable: no problem was found (absent scenarios are none; see ``stages``)."""
         return not self.problems
+
+    @property
+    def stages(self) -> str:
+        """What the root can feed, e.g. "Scenario I only: extract, train on I and evaluate on I"."""
+        counts = {int(r.scenario): int(r.instances) for r in self.summary.itertuples(index=False)}
+        return usable_stages(counts, self.expected)
 
 
 # --- one instance ----------------------------------------------------------------------
@@ -191,8 +227,10 @@ def check_dataset(
 ) -> CheckReport:
     """Validate ``root``; never raises for bad data, every problem is in the report.
 
-    ``scenarios``: the scenario numbers that must be present (default: those the layout
-    names, else whatever is there). ``workers``: threads checking instances in parallel.
+    ``scenarios``: the scenario numbers that must be present, a problem if one is not (as
+    for a downloaded release). By default the layout's named scenarios are expected but
+    each may be absent: the report's ``stages`` then says what the root can feed.
+    ``workers``: threads checking instances in parallel.
     """
     root = Path(root)
     layout = layout or Layout.load()
@@ -210,9 +248,9 @@ def check_dataset(
     expected = sorted(scenarios if scenarios is not None else layout.scenario_names or present)
     if not present:
         problems.append(Problem(root, f"no scenario folders found (looking for {layout.scenario_pattern!r}, see {layout.source})"))
-    for s in expected:
-        if s not in present:
-            problems.append(Problem(layout.scenario_dir(root, s), "missing scenario folder"))
+    absent = [s for s in expected if s not in present]
+    if scenarios is not None:
+        problems.extend(Problem(layout.scenario_dir(root, s), "missing scenario folder") for s in absent)
 
     jobs = []
     for s in sorted(set(expected) | set(present)):
@@ -246,7 +284,8 @@ def check_dataset(
          "lux_min": np.float64, "lux_max": np.float64, "missing_files": np.int64, "unreadable_files": np.int64,
          "problems": np.int64}
     )
-    return CheckReport(root, full, problems, summary, images_checked=sum(r.images for r in results))
+    return CheckReport(root, full, problems, summary, images_checked=sum(r.images for r in results), absent=absent,
+                       expected=expected)
 
 
 def _run(root, jobs, layout, full, progress, workers, camera) -> list[InstanceCheck]:

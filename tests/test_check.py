@@ -44,8 +44,6 @@ def _truncate(path):
 BREAKS = [
     ("no dataset.toml", lambda r: (r / "dataset.toml").unlink(),
      "dataset.toml", "missing dataset.toml (is this a PEAC dataset root?)"),
-    ("missing scenario", lambda r: shutil.rmtree(r / "scenario3"),
-     "scenario3", "missing scenario folder"),
     ("empty scenario", lambda r: shutil.rmtree(r / "scenario2/instance_01"),
      "scenario2", "empty scenario: no instance folders (looking for 'instance_{instance:02d}')"),
     ("empty instance", lambda r: [shutil.rmtree(r / "scenario2/instance_01"), (r / "scenario2/instance_01").mkdir()],
@@ -243,7 +241,7 @@ def test_custom_layout_and_xyxy_boxes(tmp_path):
 def test_required_scenarios_and_missing_root(tmp_path):
     root = write_fake_dataset(tmp_path / "r", instances={1: 1})
     assert check_dataset(root, Layout(), scenarios=[1]).ok  # a layout naming no scenario expects none
-    report = check_dataset(root)
+    report = check_dataset(root, scenarios=[1, 2, 3])  # required, as for a downloaded release
     assert [str(p) for p in report.problems] == [f"{root}/scenario2: missing scenario folder", f"{root}/scenario3: missing scenario folder"]
     assert report.summary["missing_files"].tolist() == [0, 1, 1]
     missing = check_dataset(tmp_path / "nowhere")
@@ -264,3 +262,19 @@ def test_report_is_deterministic_and_table_renders(fake_root):
     console.print(summary_table(a))
     text = " ".join(console.export_text().split())
     assert "following all day" in text and "(quick: headers and file ends)" in text
+
+
+def test_a_root_with_some_scenarios_is_usable_for_the_stages_they_feed(tmp_path):
+    # one rule for `peac check` and `peac import`: absent scenarios are no problem; the report says what the root feeds
+    one = write_fake_dataset(tmp_path / "one", instances={1: 1})
+    report = check_dataset(one)
+    assert report.ok and report.absent == [2, 3]
+    assert report.stages == "Scenario I only: extract only (training needs at least 2 Scenario I instances, this root has 1)"
+    two = write_fake_dataset(tmp_path / "two", instances={1: 2})
+    assert check_dataset(two).stages == "Scenario I only: extract, train on I and evaluate on I"
+    out = CliRunner().invoke(app, ["check", str(two)])
+    assert out.exit_code == 0 and "usable for Scenario I only: extract, train on I and evaluate on I" in out.stdout
+    full = write_fake_dataset(tmp_path / "full", instances={1: 2, 2: 1, 3: 1})
+    assert check_dataset(full).stages == "all stages: extract, train on Scenario I and evaluate on I, II, III"
+    shutil.rmtree(full / "scenario1")
+    assert check_dataset(full).stages.startswith("Scenario II, III only: extract only")

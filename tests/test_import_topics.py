@@ -178,3 +178,16 @@ def test_import_bag_needs_out_scenario_and_instance_unless_listing(tmp_path):
         ImportConfig().override(tolerance_s=0.0)
     with pytest.raises(PeacError, match="no lux topic"):
         import_bag([rf.write_recording(tmp_path / "n.bag", frames=4, lux=False).path], tmp_path / "root", 1, 1)
+
+
+# --- point 3: the import and `peac check` apply one rule -----------------------------------
+def test_the_import_and_check_agree_on_a_root_with_scenario_one_only(tmp_path):
+    rec = rf.write_recording(tmp_path / "r.bag", frames=6)
+    root = tmp_path / "root"
+    for instance in (1, 2):
+        out = _import(tmp_path, rec.path, instance=instance)
+        assert out.exit_code == 0, out.output
+    said = "usable for Scenario I only: extract, train on I and evaluate on I"
+    assert said in out.output
+    check = _run("check", root)
+    assert check.exit_code == 0 and said in check.output, check.output

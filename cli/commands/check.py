@@ -26,4 +26,4 @@ def check(
         console.print(str(problem), markup=False, highlight=False, soft_wrap=True)
     if not report.ok:
         raise fail(f"{root}: {len(report.problems)} problem(s), the dataset is not usable", 2)
-    console.print(f"ok: {report.images_checked} images checked, the dataset is usable", markup=False, highlight=False)
+    console.print(f"ok: {report.images_checked} images checked, the dataset is usable for {report.stages}", markup=False, highlight=False)

@@ -94,7 +94,7 @@ def _report_check(report) -> None:
         _say(str(problem))
     if not report.ok:
         raise fail(f"{report.root}: {len(report.problems)} problem(s), the dataset is not usable", 2)
-    _say(f"ok: {report.images_checked} images checked, the dataset is usable")
+    _say(f"ok: {report.images_checked} images checked, the dataset is usable for {report.stages}")
 
 
 @command("labels", group=import_app)

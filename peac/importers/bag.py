@@ -918,4 +918,4 @@ def _fill_from_record(result: ImportResult, record: dict) -> None:
 
 def _check(root: Path, layout: Layout, progress: bool):
     named = Layout.load()  # the shipped layout: same patterns, plus the scenario names for the summary
-    return check_dataset(root, named, scenarios=layout.scenarios(root), progress=progress)
+    return check_dataset(root, named, progress=progress)  # the rule of `peac check`: absent scenarios are allowed
