@@ -73,7 +73,7 @@ def _print_listing(listing) -> None:
 
     table = Table(title=f"{listing.label}: {len(listing.rows)} topics over {listing.duration_s:.1f} s",
                   title_justify="left", box=None, pad_edge=False, padding=(0, 1))
-    for head, justify in (("topic", "left"), ("type", "left"), ("messages", "right"), ("Hz", "right"), ("encoding", "left")):
+    for head, justify in (("topic", "left"), ("type", "left"), ("messages", "right"), ("avg Hz", "right"), ("encoding", "left")):
         table.add_column(head, justify=justify, overflow="fold")
     for row in listing.rows:
         table.add_row(row.topic, row.msgtype, str(row.count), f"{row.rate_hz:.1f}", row.encoding)

@@ -276,7 +276,7 @@ def pick_topics(topics: dict, cfg: ImportConfig, label: str, *, strict: bool = T
         if role != "color" and chosen.get("color") and chosen["color"].topic in found:
             found = [t for t in found if t != chosen["color"].topic]
         if len(found) == 1:
-            chosen[role] = TopicChoice(found[0], f"found by type and name ({why})")
+            chosen[role] = TopicChoice(found[0], f"found by type and name: {why}")
             continue
         chosen[role] = TopicChoice(None, "no candidate" if not found else f"{len(found)} candidates: {', '.join(found[:MAX_LISTED])}")
         if not strict or role == "lux" and not found:
