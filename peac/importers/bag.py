@@ -7,12 +7,17 @@ once, so only the messages inside the pairing window are ever held in memory. Lu
 readings are small and kept; at the end every frame gets the lux interpolated at its
 time between the neighbouring readings.
 
+Each role's topic is the first one of ``configs/import.toml`` the bag holds, else the one
+candidate of the right type and name (``pick_topics``; ``list_bag`` shows the choice for
+``--list``). Only the messages of the chosen topics are deserialized.
+
 The instance is written into a hidden folder beside its final place and renamed into
 place when complete (an existing one, with ``force``, is swapped out only then), so an
-instance folder is always whole; an interrupted import leaves nothing but that hidden
-folder, which the next run removes. Rerunning an import that is already done (same
-bags, topics and options) skips it: importing a set of recordings is resumable one
-instance at a time.
+instance folder is always whole; an interrupted import removes that hidden folder, and
+one killed outright leaves it for the next import of the instance to remove. One import
+of an instance runs at a time (``_instance_lock``). Rerunning an import that is already
+done (same bags, by name, size and content fingerprint, same topics and options) skips
+it: importing a set of recordings is resumable one instance at a time.
 """
 
 from __future__ import annotations
@@ -636,7 +641,7 @@ def import_bag(
     try:
         with _instance_lock(final):
             return _import_locked(paths, root, root_info, final, label, identity, kinds, cfg, layout, every, force,
-                                  progress, check, result, start, created)
+                                  progress, check, result, start)
     except BaseException:
         for d in reversed(created):
             with contextlib.suppress(OSError):
@@ -645,7 +650,8 @@ def import_bag(
 
 
 def _import_locked(paths, root, root_info, final, label, identity, kinds, cfg, layout, every, force, progress, check,
-                   result, start, created) -> ImportResult:
+                   result, start) -> ImportResult:
+    """The import proper, with the instance's lock held: skip, refuse, or build and place it."""
     if final.exists():
         record = _read_record(final / layout.meta_file)
         if record is not None and record.get("identity") == identity and not force:
