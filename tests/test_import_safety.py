@@ -157,3 +157,16 @@ def test_a_compressed_image_claiming_gigapixels_is_refused_before_decoding(tmp_p
     out = CliRunner().invoke(app, ["import", "bag", str(rec.path), "--out", str(tmp_path / "root"), "--scenario", "1",
                                    "--instance", "1"])
     assert out.exit_code == 2 and "color topic /camera/rgb/image_raw: the compressed color image claims 20000x20000" in out.output
+
+
+def test_a_forced_reimport_keeps_the_labels_of_the_same_frames(tmp_path):
+    rec = rf.write_recording(tmp_path / "r.bag", frames=6)
+    root = tmp_path / "root"
+    import_bag([rec.path], root, 1, 1)
+    boxes = _inst(root) / "boxes.csv"
+    boxes.write_text("frame,x,y,w,h\n0,10.00,20.00,30.00,40.00\n3,11.00,21.00,31.00,41.00\n")
+    labelled = boxes.read_text()
+    r = import_bag([rec.path], root, 1, 1, force=True)  # the same frames: the labels stay
+    assert boxes.read_text() == labelled and any("(2 boxes) is kept" in n for n in r.notes)
+    r = import_bag([rec.path], root, 1, 1, every=2, force=True)  # other frames: said, not silent
+    assert boxes.read_text() == "frame,x,y,w,h\n" and any("does not fit the new frames" in n for n in r.notes)

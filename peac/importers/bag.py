@@ -673,6 +673,8 @@ def _import_locked(paths, root, root_info, final, label, identity, kinds, cfg, l
         record = _stream(paths, label, kinds[paths[0]], cfg, layout, tmp, root_info, every, progress, result)
         record["identity"] = identity
         _write_tables(tmp, layout, record, final.name)
+        if final.exists():
+            result.notes += _carry_labels(final, tmp, layout)
         fsync_tree(tmp)
         if root_info is None:
             _write_root_info(root, record)
@@ -898,6 +900,31 @@ def _write_tables(tmp: Path, layout: Layout, record: dict, name: str) -> None:
     (tmp / layout.boxes_file).write_text("frame,x,y,w,h\n", encoding="utf-8")  # `peac import labels` fills it
     meta = {"import": record}
     (tmp / layout.meta_file).write_text(json.dumps(meta, indent=2, sort_keys=True, allow_nan=False) + "\n", encoding="utf-8")
+
+
+def _frame_times(path: Path) -> list[str]:
+    """The frame and timestamp cells of a lux.csv, to tell whether two instances hold the same frames."""
+    try:
+        return [",".join(line.split(",")[:2]) for line in path.read_text(encoding="utf-8").splitlines()[1:]]
+    except (OSError, UnicodeDecodeError):
+        return []
+
+
+def _carry_labels(old: Path, new: Path, layout: Layout) -> list[str]:
+    """With ``--force``, the replaced instance's boxes go over to the new one when its frames
+    are the same frames (same numbers and times): re-importing must not wipe the labels."""
+    boxes = old / layout.boxes_file
+    try:
+        labelled = sum(1 for line in boxes.read_text(encoding="utf-8").splitlines()[1:] if line.strip())
+    except (OSError, UnicodeDecodeError):
+        return []
+    if not labelled:
+        return []
+    if _frame_times(old / layout.lux_file) == _frame_times(new / layout.lux_file):
+        shutil.copyfile(boxes, new / layout.boxes_file)
+        return [f"the replaced instance's {layout.boxes_file} ({labelled} boxes) is kept: the frames are the same"]
+    return [f"the replaced instance's {layout.boxes_file} ({labelled} boxes) does not fit the new frames and is "
+            "replaced by an empty one: import the labels again"]
 
 
 def _write_root_info(root: Path, record: dict) -> None:
