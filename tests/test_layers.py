@@ -19,7 +19,9 @@ The order, left to right (a module may import its own layer and those to its lef
 - ``peac.cli`` (folder ``cli/``): the command line.
 
 Imports go at the top of a module; only genuinely optional dependencies are imported inside
-functions, never a project module. docs/architecture.md draws the same layers.
+functions, never a project module, except in the command modules (``cli/commands/``),
+which import what a command uses when it runs so that the command line starts at once
+(tests/test_import_startup.py). docs/architecture.md draws the same layers.
 """
 
 from __future__ import annotations
@@ -272,7 +274,8 @@ def test_ropa_imports_only_numpy_scipy_and_the_standard_library():
 
 def test_no_project_import_inside_a_function():
     problems = [imp.where() for imp in ALL_IMPORTS
-                if imp.in_function and is_project(imp.target) and not _known(imp)]
+                if imp.in_function and is_project(imp.target) and not _known(imp)
+                and not imp.source.startswith("peac.cli.commands.")]
     _report(problems, "imports of project modules inside functions (move them to the top)")
 
 
