@@ -484,6 +484,8 @@ def import_labels(
         result.notes.append(f"{clipped} box(es) ran past the image edge and were clipped to it")
     if hidden:
         result.notes.append(f"{hidden} box(es) dropped: less than {MIN_VISIBLE:.0%} of them inside the image")
+    if not labelled:
+        result.notes.append(f"no {label} box matched: check --label, --track and --format")
     return result
 
 
