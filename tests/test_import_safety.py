@@ -170,3 +170,21 @@ def test_a_forced_reimport_keeps_the_labels_of_the_same_frames(tmp_path):
     assert boxes.read_text() == labelled and any("(2 boxes) is kept" in n for n in r.notes)
     r = import_bag([rec.path], root, 1, 1, every=2, force=True)  # other frames: said, not silent
     assert boxes.read_text() == "frame,x,y,w,h\n" and any("does not fit the new frames" in n for n in r.notes)
+
+
+def test_an_import_clears_the_partial_folders_of_dead_imports_of_other_instances(tmp_path):
+    rec = rf.write_recording(tmp_path / "r.bag", frames=4)
+    root = tmp_path / "root"
+    scen = root / "scenario1"
+    scen.mkdir(parents=True)
+    dead = scen / ".instance_05.partial-999999"  # killed with kill -9: nothing removed it
+    (dead / "color").mkdir(parents=True)
+    alive = scen / ".instance_06.partial-999998"  # running: it holds its lock
+    alive.mkdir()
+    fd = os.open(scen / ".instance_06.lock", os.O_RDWR | os.O_CREAT)
+    fcntl.flock(fd, fcntl.LOCK_EX)
+    try:
+        import_bag([rec.path], root, 1, 1)
+        assert not dead.exists() and alive.is_dir()
+    finally:
+        os.close(fd)

@@ -14,7 +14,7 @@ candidate of the right type and name (``pick_topics``; ``list_bag`` shows the ch
 The instance is written into a hidden folder beside its final place and renamed into
 place when complete (an existing one, with ``force``, is swapped out only then), so an
 instance folder is always whole; an interrupted import removes that hidden folder, and
-one killed outright leaves it for the next import of the instance to remove. One import
+one killed outright leaves it for the next import into that scenario to remove. One import
 of an instance runs at a time (``_instance_lock``). Rerunning an import that is already
 done (same bags, by name, size and content fingerprint, same topics and options) skips
 it: importing a set of recordings is resumable one instance at a time.
@@ -583,6 +583,32 @@ def _instance_lock(final: Path):
         os.close(fd)
 
 
+def _clear_dead_partials(scenario_dir: Path, mine: str) -> None:
+    """Remove other instances' partial folders whose import is dead (``kill -9``): their lock is free."""
+    import fcntl
+
+    for stale in scenario_dir.glob(f".*{PARTIAL}-*"):
+        name = stale.name[1:].split(PARTIAL)[0]
+        if name == mine or not stale.is_dir():
+            continue
+        lock = scenario_dir / f".{name}.lock"
+        try:
+            fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o666)
+        except OSError:
+            continue
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)  # held: that import is running
+            continue
+        try:
+            shutil.rmtree(stale, ignore_errors=True)
+            with contextlib.suppress(OSError):
+                lock.unlink()
+        finally:
+            os.close(fd)
+
+
 def _place(tmp: Path, final: Path) -> None:
     """Rename the finished instance into place; an old one is swapped out only now."""
     if final.exists():
@@ -668,6 +694,7 @@ def _import_locked(paths, root, root_info, final, label, identity, kinds, cfg, l
 
     for stale in final.parent.glob(f".{final.name}{PARTIAL}-*"):  # a dead import's: the lock is ours
         shutil.rmtree(stale, ignore_errors=True)
+    _clear_dead_partials(final.parent, final.name)
     tmp = final.parent / f".{final.name}{PARTIAL}-{os.getpid()}"
     try:  # an interruption (Ctrl-C, SIGTERM) or an error leaves no partial folder
         record = _stream(paths, label, kinds[paths[0]], cfg, layout, tmp, root_info, every, progress, result)

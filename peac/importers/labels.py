@@ -201,7 +201,7 @@ def read_cvat(path: Path, label: str, size_of) -> list[Box]:
         return Box(frame, x1, y1, x2 - x1, y2 - y1, track)
 
     seen = {el.attrib.get("label", "") for el in root.iter() if el.tag in ("track", "box")}
-    seen |= {(el.text or "").strip() for el in root.iter("name") if el.text}  # meta/task/labels/label/name
+    seen |= {(el.findtext("name") or "").strip() for el in root.iter("label")}  # meta/task/labels/label/name
     if label.lower() not in {n.lower() for n in seen} and seen - {""}:
         raise PeacError(f"no label named {label!r} (labels: {', '.join(sorted(seen - {''})[:20])}); name it with --label", path=path)
     out = []
