@@ -212,6 +212,13 @@ class Method:
         meta = read_method_json(folder)
         if meta.get("name") != cls.name:
             raise PeacError(f"holds method {meta.get('name')!r}, not {cls.name!r}", path=folder / METHOD_FILE)
+        problem = _meta_problem(meta)
+        if problem:
+            raise PeacError(f"not a method file peac wrote: {problem}", path=folder / METHOD_FILE)
+        try:
+            cls.check_params(meta.get("params", {}))
+        except PeacError as exc:
+            raise PeacError(f"saved parameters: {exc}", path=folder / METHOD_FILE) from None
         method = cls(**meta.get("params", {}))
         method.config_hash_ = meta.get("config_hash")
         method.modalities_ = [tuple(m) for m in meta.get("modalities", [])]
@@ -265,10 +272,25 @@ def select_modalities(features: "FeatureSet", names: tuple[str, ...] | list[str]
 
 
 # --- files --------------------------------------------------------------------------------
+def _meta_problem(meta: dict) -> str | None:
+    """What is wrong with the types of a method.json's fields (None when each is what ``save`` writes)."""
+    expected = {"params": dict, "state": dict, "training_log": dict, "modalities": list}
+    for key, kind in expected.items():
+        if key in meta and not isinstance(meta[key], kind):
+            return f"{key!r} must be a {'table' if kind is dict else 'list'}, not {meta[key]!r:.40}"
+    if meta.get("config_hash") is not None and not isinstance(meta["config_hash"], str):
+        return f"'config_hash' must be a string, not {meta['config_hash']!r:.40}"
+    for m in meta.get("modalities", []):
+        if not (isinstance(m, list) and len(m) == 3 and isinstance(m[0], str) and isinstance(m[1], str)
+                and isinstance(m[2], int) and not isinstance(m[2], bool) and m[2] >= 1):
+            return f"'modalities' must be [name, image, width] triples, not {m!r:.40}"
+    return None
+
+
 def read_method_json(folder: Path) -> dict:
     path = Path(folder) / METHOD_FILE
     meta = read_json(path, "no saved method here (method.json missing)", where=folder)
-    if not isinstance(meta, dict) or "name" not in meta:
+    if not isinstance(meta, dict) or not isinstance(meta.get("name"), str):
         raise PeacError("not a saved method (no 'name')", path=path)
     if meta.get("format") != FORMAT_VERSION:
         raise PeacError(f"method file format {meta.get('format')!r}, this peac reads {FORMAT_VERSION}", path=path)

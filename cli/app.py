@@ -2,18 +2,21 @@
 
 Commands live one per module in ``cli/commands/``; each registers itself with
 ``@command()``. The decorator turns a ``PeacError`` (or an OS error such as a full
-disk) into one line on stderr and a non-zero exit code, never a traceback.
+disk) into one line on stderr and a non-zero exit code, never a traceback; every
+message is printed by ``fail``, which escapes control characters (``one_line``).
 """
 
 from __future__ import annotations
 
 import functools
 import sys
+import unicodedata
 
 import typer
 from rich.console import Console
 
 from peac import __version__
+from peac.diskfull import full_disk_error, is_full
 from peac.errors import INTERRUPTED, PeacError
 from peac.progress import set_quiet
 
@@ -44,10 +47,27 @@ def interrupt_reported() -> bool:
     return 130 in _reported
 
 
+def one_line(text: str) -> str:
+    """``text`` with every control character (a newline in a path, say) escaped, so a message stays one line."""
+    return "".join(_escape(c) if unicodedata.category(c) in _UNPRINTABLE else c for c in text)
+
+
+_UNPRINTABLE = {"Cc", "Cs", "Zl", "Zp"}  # controls, lone surrogates (undecodable bytes of a name), line breaks
+
+
+def _escape(c: str) -> str:
+    if c in "\n\r\t":
+        return {"\n": "\\n", "\r": "\\r", "\t": "\\t"}[c]
+    code = ord(c)
+    if 0xDC80 <= code <= 0xDCFF:  # os.fsdecode's stand-in for the undecodable byte code - 0xDC00
+        return f"\\x{code - 0xDC00:02x}"
+    return f"\\x{code:02x}" if code < 0x100 else f"\\u{code:04x}"
+
+
 def fail(message: str, code: int = 2) -> typer.Exit:
-    """Print ``error: message`` on stderr and return the Exit to raise."""
+    """Print ``error: message`` on stderr, in one line, and return the Exit to raise."""
     _reported.append(code)
-    err_console.print(f"error: {message}", markup=False, emoji=False, highlight=False, soft_wrap=True)
+    err_console.print(f"error: {one_line(message)}", markup=False, emoji=False, highlight=False, soft_wrap=True)
     return typer.Exit(code)
 
 
@@ -63,7 +83,11 @@ def command(*args, group: typer.Typer | None = None, **kwargs):
                 raise fail(str(exc), exc.exit_code) from None
             except KeyboardInterrupt:
                 raise fail(INTERRUPTED, 130) from None
+            except MemoryError:
+                raise fail("out of memory; free some or raise the limit (`ulimit -v`) and rerun", 2) from None
             except OSError as exc:
+                if is_full(exc):  # a writer that did not name its file: found where the error was raised
+                    raise fail(str(full_disk_error(exc)), 2) from None
                 where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
                 raise fail(f"{where}{exc.strerror or exc}", 1) from None
 

@@ -9,7 +9,6 @@ old one and swapped in whole (``staged_folder``, ``swap_folder``).
 from __future__ import annotations
 
 import contextlib
-import errno
 import json
 import os
 import shutil
@@ -17,6 +16,7 @@ import tempfile
 from pathlib import Path
 from typing import IO, Callable, Iterator
 
+from peac.diskfull import full_disk_error, is_full
 from peac.errors import PeacError
 
 
@@ -35,8 +35,8 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
         os.chmod(tmp_path, 0o666 & ~_UMASK)
         os.replace(tmp_path, target)
     except OSError as exc:
-        if exc.errno in _FULL:  # raised by write() or fsync(), which name no file
-            raise PeacError(f"cannot write it: {_FULL[exc.errno]}", path=target) from None
+        if is_full(exc):  # raised by write() or fsync(), which name no file
+            raise full_disk_error(exc, target) from None
         raise
     finally:
         with contextlib.suppress(FileNotFoundError):
@@ -179,8 +179,6 @@ def _read_umask() -> int:
     os.umask(mask)
     return mask
 
-
-_FULL = {errno.ENOSPC: "no space left on the device", errno.EDQUOT: "disk quota exceeded"}
 
 # Read once: os.umask can only be read by setting it, which is not thread-safe.
 _UMASK = _read_umask()

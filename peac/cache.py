@@ -278,7 +278,9 @@ def read_meta(path: str | Path) -> dict[str, Any]:
     """The ``peac`` schema metadata of one cache file (raises PeacError if it is not one)."""
     try:
         schema = pq.read_schema(str(path))
-    except (OSError, pa.ArrowException) as exc:
+    except (OSError, pa.ArrowException, MemoryError) as exc:
+        if isinstance(exc, MemoryError):
+            raise _damaged(path, exc) from None
         raise PeacError(f"not a readable feature cache file ({exc})", path=path) from None
     blob = (schema.metadata or {}).get(METADATA_KEY)
     if blob is None:
@@ -293,6 +295,8 @@ def read_meta(path: str | Path) -> dict[str, Any]:
 
 
 def _damaged(path: str | Path, exc: Exception) -> PeacError:
+    if isinstance(exc, MemoryError):  # pyarrow's ArrowMemoryError under `ulimit -v`: the file may well be sound
+        return PeacError(f"out of memory reading {path}; free some or raise the limit (`ulimit -v`) and rerun")
     reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
     return PeacError(f"damaged feature cache file ({reason}); rerun `peac extract` to rebuild it", path=path)
 
@@ -301,7 +305,7 @@ def read_instance_table(path: str | Path, columns: list[str] | None = None) -> p
     """Columns of one cache file (a file that cannot be decoded: a PeacError naming it)."""
     try:
         return pq.read_table(str(path), columns=columns)
-    except (OSError, pa.ArrowException, ValueError) as exc:
+    except (OSError, pa.ArrowException, ValueError, MemoryError) as exc:
         raise _damaged(path, exc) from None
 
 
@@ -413,7 +417,7 @@ def cache_instances(cache_dir: str | Path) -> pd.DataFrame:
         meta = read_meta(path)
         try:
             frames, n_rows = int(meta["frames"]), pq.ParquetFile(str(path)).metadata.num_rows
-        except (KeyError, TypeError, ValueError, OSError, pa.ArrowException) as exc:
+        except (KeyError, TypeError, ValueError, OSError, pa.ArrowException, MemoryError) as exc:
             raise _damaged(path, exc) from None
         rows.append({"scenario": s, "instance": i, "rows": n_rows, "frames": frames, "path": str(path)})
     return pd.DataFrame(rows, columns=["scenario", "instance", "rows", "frames", "path"]).astype(

@@ -77,9 +77,9 @@ def write_dataset_info(root: str | Path, info: DatasetInfo) -> None:
     """Write ``ROOT/dataset.toml`` (atomically)."""
     cam = asdict(info.camera)
     lines = [
-        f'name = "{info.name}"',
-        f'version = "{info.version}"',
-        f'source = "{info.source}"',
+        f"name = {_toml_value(info.name)}",
+        f"version = {_toml_value(info.version)}",
+        f"source = {_toml_value(info.source)}",
         f"fps = {float(info.fps)!r}",
     ]
     for key, value in sorted(info.extra.items()):
@@ -98,4 +98,25 @@ def _toml_value(value: Any) -> str:
         return repr(value)
     if isinstance(value, (list, tuple)):
         return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    return '"' + str(value).replace("\\", "\\\\").replace('"', '\\"') + '"'
+    return toml_string(str(value))
+
+
+def toml_string(text: str) -> str:
+    """``text`` as a TOML basic string: quotes, backslashes and every control character escaped."""
+    out = []
+    for c in text:
+        if c in ('"', "\\"):
+            out.append("\\" + c)
+        elif c in _SHORT_ESCAPES:
+            out.append(_SHORT_ESCAPES[c])
+        elif ord(c) < 0x20 or ord(c) == 0x7F:
+            out.append(f"\\u{ord(c):04x}")
+        elif 0xD800 <= ord(c) <= 0xDFFF:  # a lone surrogate (an undecodable byte of a file name) is no Unicode text
+            raise PeacError(f"cannot be written to dataset.toml: {text.encode('utf-8', 'backslashreplace').decode()!r} "
+                            "is not valid UTF-8; rename it")
+        else:
+            out.append(c)
+    return '"' + "".join(out) + '"'
+
+
+_SHORT_ESCAPES = {"\b": "\\b", "\t": "\\t", "\n": "\\n", "\f": "\\f", "\r": "\\r"}

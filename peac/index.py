@@ -20,7 +20,7 @@ from peac.atomic import atomic_path
 from peac.errors import PeacError
 from peac.layout import Layout
 from peac.lux import normalize_lux
-from peac.validate import PNG_SIGNATURE, ImageProblem, camera_size_problem, png_info_bytes
+from peac.validate import PNG_SIGNATURE, ImageProblem, camera_size_problem, not_a_file_problem, png_info_bytes
 
 INDEX_COLUMNS = [
     "scenario", "instance", "frame", "timestamp_s", "color_path", "depth_path",
@@ -180,6 +180,9 @@ def _decode(path: str | Path, flags: int, what: str, camera) -> np.ndarray:
     without bound: a PNG's header is compared with the camera's size and every chunk's
     CRC is verified (``peac.validate``), so a damaged file is one PeacError rather than a
     libpng message, and a header claiming 60000 x 60000 costs nothing."""
+    problem = not_a_file_problem(Path(path))
+    if problem:
+        raise PeacError(problem, path=path)
     try:
         data = Path(path).read_bytes()
     except OSError as exc:

@@ -16,6 +16,7 @@ Lux and box tables are read by the same readers everywhere (``peac.index``).
 from __future__ import annotations
 
 import os
+import stat
 import struct
 import zlib
 from dataclasses import dataclass
@@ -148,8 +149,28 @@ def _verify_png_data(data: bytes, info: ImageInfo, interlace: int, inflate: bool
         raise ImageProblem("damaged PNG image data (invalid row filter)")
 
 
+def not_a_file_problem(path: Path) -> str | None:
+    """Why ``path`` is not a regular file to read (a FIFO, a socket, a device, a folder), or None.
+
+    Opening a FIFO blocks until someone writes to it, and a device can be endless: an image
+    named like a frame is read only when it is a regular file (a link to one included)."""
+    try:
+        mode = os.stat(path).st_mode
+    except OSError:
+        return None  # missing or unreadable: the read that follows says so
+    if stat.S_ISREG(mode):
+        return None
+    kinds = ((stat.S_ISFIFO, "a FIFO"), (stat.S_ISSOCK, "a socket"), (stat.S_ISCHR, "a device"),
+             (stat.S_ISBLK, "a device"), (stat.S_ISDIR, "a folder"))
+    kind = next((name for test, name in kinds if test(mode)), "a special file")
+    return f"is {kind}, not an image file"
+
+
 def image_info(path: Path, full: bool = False) -> ImageInfo:
     """Header information of any image the layout points at (PNG parsed, others decoded)."""
+    problem = not_a_file_problem(path)
+    if problem:
+        raise ImageProblem(problem)
     if path.suffix.lower() == ".png":
         return png_info(path, full)
     import cv2

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from peac.cli.app import command, console, fail
+from peac.cli.app import command, console, fail, one_line
 from peac.check import check_dataset, summary_table
 from peac.layout import Layout
 
@@ -22,7 +22,7 @@ def check(
     if len(report.summary):
         console.print(summary_table(report))
     for problem in report.problems:
-        console.print(str(problem), markup=False, highlight=False, soft_wrap=True)
+        console.print(one_line(str(problem)), markup=False, highlight=False, soft_wrap=True)
     if not report.ok:
         raise fail(f"{root}: {len(report.problems)} problem(s), the dataset is not usable", 2)
     console.print(f"ok: {report.images_checked} images checked, the dataset is usable", markup=False, highlight=False)

@@ -9,7 +9,7 @@ from typing import Optional
 import typer
 from rich.table import Table
 
-from peac.cli.app import command, console, err_console
+from peac.cli.app import command, console, err_console, one_line
 from peac.extract import extract_dataset
 
 
@@ -33,7 +33,7 @@ def extract_command(
     """
     summary = extract_dataset(root, cache, jobs=jobs, scheduler=scheduler, force=force, layout=layout, feature_config_path=features)
     for r in summary.failed:
-        err_console.print(f"error: {r.reason}", markup=False, highlight=False, soft_wrap=True)
+        err_console.print(f"error: {one_line(r.reason)}", markup=False, highlight=False, soft_wrap=True)
 
     table = Table(title="proposal recall (IoU >= threshold) per scenario")
     for name in ("scenario", "instances", "persons", "recall", "bright", "dark"):

@@ -8,7 +8,7 @@ from typing import List, Optional
 
 import typer
 
-from peac.cli.app import command, console, err_console
+from peac.cli.app import command, console, err_console, one_line
 from peac.check import summary_table
 from peac.errors import PeacError
 from peac.fetch import data_dir, fetch_release, load_registry, single_archive_registry
@@ -46,7 +46,7 @@ def fetch(
     target = data_dir(dest)
     console.print(f"fetching {len(registry.select(names))} archive(s) into {target}", markup=False, highlight=False)
 
-    warn = lambda text: err_console.print(f"warning: {text}", markup=False, highlight=False, soft_wrap=True)
+    warn = lambda text: err_console.print(f"warning: {one_line(text)}", markup=False, highlight=False, soft_wrap=True)
     result = fetch_release(
         registry, target, names or None, layout=Layout.load(layout_file), policy=policy,
         progress=True, warn=warn, full_check=full,
@@ -58,7 +58,7 @@ def fetch(
     if result.report is not None:
         console.print(summary_table(result.report))
         for problem in result.report.problems:
-            console.print(str(problem), markup=False, highlight=False, soft_wrap=True)
+            console.print(one_line(str(problem)), markup=False, highlight=False, soft_wrap=True)
     fetch_error_if_unusable(result)
     console.print(f"dataset ready: {result.root}", markup=False, highlight=False)
 

@@ -19,6 +19,7 @@ import pandas as pd
 
 from peac.config import default_config_path, from_table, load_config, merge
 from peac.errors import PeacError
+from peac.report.tables import SCENARIOS
 from peac.experiment.config_check import check_layer, check_methods, check_report
 
 Instance = tuple[int, int]  # (scenario, instance)
@@ -88,12 +89,19 @@ class Protocol:
         return from_table(cls, {t: cfg.get(t, {}) for t in ("protocol", "metrics")}, source)
 
     def problems(self) -> list[str]:
+        known = ", ".join(map(str, SCENARIOS))
+        unknown = [s for s in self.test_scenarios if s not in SCENARIOS]
         checks = [
+            # a scenario Table 1 has no column for would be scored and then silently dropped
+            (self.train_scenario in SCENARIOS, f"protocol.train_scenario must be one of {known}, not {self.train_scenario}"),
+            (not unknown, f"protocol.test_scenarios must hold only {known}, not {', '.join(map(str, unknown))}"),
+            (len(set(self.test_scenarios)) == len(self.test_scenarios), "protocol.test_scenarios names a scenario twice"),
             (self.train_frames >= 1, "protocol.train_frames must be at least 1"),
             (self.held_out >= 1, "protocol.held_out must be at least 1"),
             (0 < self.iou_threshold <= 1, "metrics.iou_threshold must be in (0, 1]"),
             (0 < self.confidence < 1, "metrics.confidence must be in (0, 1)"),
-            (self.bootstrap_samples >= 0, "metrics.bootstrap_samples must be >= 0"),
+            # no resample, no interval: every mean's 95% interval would be empty
+            (self.bootstrap_samples >= 1, "metrics.bootstrap_samples must be at least 1"),
             (self.max_gap_s >= 0, "metrics.max_gap_s must be >= 0"),
             (self.light_bins >= 1, "metrics.light_bins must be at least 1"),
             (self.train_scenario not in self.test_scenarios, "protocol.test_scenarios must not hold the training scenario"),

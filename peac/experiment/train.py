@@ -60,6 +60,8 @@ def choose_methods(names: Iterable[str] | None) -> list[str]:
             if part.strip():
                 get_method(part.strip())  # an unknown name is a PeacError listing the known ones
                 asked.append(part.strip())
+    if not asked:  # `--methods ''`: a run of nothing would only fail later, in eval
+        raise PeacError(f"--methods names no method; known: {', '.join(registry)}")
     return [n for n in registry if n in asked]
 
 

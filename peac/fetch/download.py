@@ -114,6 +114,36 @@ def _fetch_from_mirrors(urls, part, label, size, policy, session, progress) -> s
     raise PeacError(f"could not download {label}: " + "; ".join(failures))
 
 
+_HEAD = 64
+
+
+def _refuse_html(head: bytes) -> None:
+    if head.lstrip()[:16].lower().startswith(_HTML_STARTS):
+        raise _GiveUp("the server answered with an HTML page, not an archive")
+
+
+def _chunks(raw, policy: RetryPolicy):
+    """The body's bytes as they arrive, raw as stored (a server that labels a .tar.gz
+    "Content-Encoding: gzip" must not have it unpacked on the way, or the hash cannot match).
+
+    A transfer slower than ``policy.low_speed_bytes_per_s`` over ``policy.low_speed_s``
+    seconds is a stall (``_Retry``, which resumes): a server dripping a byte a second never
+    trips the per-read timeout, which only a silent connection does."""
+    read1 = getattr(raw, "read1", None)  # urllib3 2: whatever has arrived, without waiting for a full chunk
+    since, got = time.monotonic(), 0
+    while True:
+        chunk = read1(CHUNK, decode_content=False) if read1 else raw.read(CHUNK, decode_content=False)
+        if not chunk:
+            return
+        yield chunk
+        got += len(chunk)
+        elapsed = time.monotonic() - since
+        if elapsed >= policy.low_speed_s:
+            if got < policy.low_speed_bytes_per_s * elapsed:
+                raise _Retry(f"too slow: {got} bytes in {elapsed:.0f} s, under {policy.low_speed_bytes_per_s} bytes/s")
+            since, got = time.monotonic(), 0
+
+
 def _get(url, part: Path, label, size, policy, session, progress) -> None:
     have = part.stat().st_size if part.exists() else 0
     if size and have == size:
@@ -150,15 +180,19 @@ def _get(url, part: Path, label, size, policy, session, progress) -> None:
             bar = progress_bar(progress, label, total, unit=BYTES, transient=True, completed=start)
             written = start
             try:
+                head = b"" if start == 0 else None  # the body's first bytes, to tell an HTML page
                 with open(part, "ab" if start else "wb") as fh:
-                    # raw bytes as stored: a server that labels a .tar.gz "Content-Encoding:
-                    # gzip" must not have it unpacked on the way, or the hash cannot match
-                    for chunk in resp.raw.stream(CHUNK, decode_content=False):
-                        if written == 0 and chunk.lstrip()[:16].lower().startswith(_HTML_STARTS):
-                            raise _GiveUp("the server answered with an HTML page, not an archive")
+                    for chunk in _chunks(resp.raw, policy):
+                        if head is not None:
+                            head += chunk
+                            if len(head) >= _HEAD:
+                                _refuse_html(head)
+                                head = None
                         fh.write(chunk)
                         written += len(chunk)
                         bar.update(written)
+                if head is not None:
+                    _refuse_html(head)
             finally:
                 bar.close()
             if total is not None and written < total:

@@ -31,7 +31,9 @@ class RetryPolicy:
     retries: int = 5  # further attempts after the first, per URL
     backoff_s: float = 1.0  # wait before retry k is backoff_s * 2**k, capped below
     max_backoff_s: float = 60.0
-    timeout_s: float = 60.0  # connect and read timeout of one request
+    timeout_s: float = 60.0  # connect and read timeout of one request (a silent server)
+    low_speed_bytes_per_s: float = 1024.0  # slower than this ...
+    low_speed_s: float = 60.0  # ... for this long is a stall too (a server that drips)
 
     def wait(self, attempt: int) -> float:
         return min(self.max_backoff_s, self.backoff_s * 2**attempt)
@@ -123,6 +125,8 @@ def load_registry(path: str | Path | None = None) -> Registry:
             backoff_s=float(dl.get("backoff_s", d.backoff_s)),
             max_backoff_s=float(dl.get("max_backoff_s", d.max_backoff_s)),
             timeout_s=float(dl.get("timeout_s", d.timeout_s)),
+            low_speed_bytes_per_s=float(dl.get("low_speed_bytes_per_s", d.low_speed_bytes_per_s)),
+            low_speed_s=float(dl.get("low_speed_s", d.low_speed_s)),
         )
         archives = []
         for k, a in enumerate(cfg.get("archives", [])):

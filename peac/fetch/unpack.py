@@ -43,6 +43,11 @@ MIN_CAP_BYTES = 64 * 2**20  # a small archive may still unpack to this much
 BYTES_PER_MEMBER = 1024  # at most one member per KiB of archive (a frame's PNG is tens of KiB)
 MIN_CAP_MEMBERS = 10_000
 _DAMAGED = (tarfile.TarError, EOFError, zipfile.BadZipFile, zipfile.LargeZipFile, zlib.error, lzma.LZMAError)
+# The zip compression methods Python's zipfile reads; others (Deflate64 = 9, PPMd = 98, ...) it cannot.
+_ZIP_METHODS = {zipfile.ZIP_STORED: "stored", zipfile.ZIP_DEFLATED: "Deflate", zipfile.ZIP_BZIP2: "bzip2",
+                zipfile.ZIP_LZMA: "LZMA"}
+_OTHER_ZIP_METHODS = {9: "Deflate64", 10: "PKWARE DCL Implode", 93: "Zstandard", 95: "XZ", 98: "PPMd",
+                      99: "AES encryption"}
 
 
 def archive_kind(path: Path) -> str:
@@ -100,6 +105,14 @@ def _zip_members(zf: zipfile.ZipFile, archive: Path) -> int:
     total = 0
     for info in zf.infolist():
         _check_name(info.filename, archive)
+        if info.flag_bits & 0x1:
+            raise PeacError(f"member {info.filename!r} is encrypted (password-protected); "
+                            "unpack it yourself and give peac the folder", path=archive)
+        if info.compress_type not in _ZIP_METHODS:
+            method = _OTHER_ZIP_METHODS.get(info.compress_type, f"method {info.compress_type}")
+            raise PeacError(f"member {info.filename!r} is compressed with {method}, which peac cannot unpack "
+                            f"(it reads {', '.join(_ZIP_METHODS.values())}); repack it as tar.gz or a Deflate zip",
+                            path=archive)
         mode = info.external_attr >> 16
         if stat.S_ISCHR(mode) or stat.S_ISBLK(mode):
             raise PeacError(f"unsafe archive: member {info.filename!r} is a device file", path=archive)

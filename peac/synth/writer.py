@@ -164,6 +164,8 @@ def synthesize(out: Path, preset: str = "small", seed: int = 0, jobs: int = 1, p
     root = Path(out)
     if jobs < 1:
         raise PeacError(f"--jobs must be at least 1, not {jobs}")
+    if seed < 0:  # numpy's generators take no negative seed
+        raise PeacError(f"--seed must be 0 or more, not {seed}")
     if root.exists() and not root.is_dir():
         raise PeacError("exists and is not a folder", path=root)
     _check_root(root, p, seed)
