@@ -24,7 +24,10 @@ from peac.errors import PeacError
 def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it to ``path`` on success."""
     target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+    except (FileExistsError, NotADirectoryError):  # a file where a folder of the path belongs
+        raise PeacError("cannot write it: a file stands where one of its folders belongs", path=target) from None
     fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
     os.close(fd)
     tmp_path = Path(tmp)
@@ -82,6 +85,8 @@ def read_json(path: str | os.PathLike, missing: str, where: str | os.PathLike | 
         return json.loads(p.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise PeacError(missing, path=where if where is not None else p) from None
+    except (IsADirectoryError, NotADirectoryError):
+        raise PeacError("is a folder (or lies under a file), not a JSON file", path=p) from None
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise PeacError(f"not valid JSON ({exc})", path=p) from None
 
@@ -128,8 +133,14 @@ def _carry_over(old: Path, new: Path, owned: Callable[[str], bool]) -> None:
             key = (rel / name).as_posix()
             if src.is_symlink():
                 if not owned(key):
+                    if src.is_dir() and not _inside(os.path.realpath(src), os.path.realpath(old)):
+                        # the writer would write through it, outside the folder it was given
+                        raise PeacError(f"is a link to a folder outside {old.name} ({os.readlink(src)}); nothing is "
+                                        "written through it: remove it or make it a folder", path=src)
                     os.symlink(os.readlink(src), dst)
             elif src.is_dir():
+                if owned(key):  # the writer's file name, held by a folder that may hold a user's files
+                    raise PeacError("is a folder where a file of this output belongs; move it away and rerun", path=src)
                 dst.mkdir()
                 shutil.copystat(src, dst)
             elif not owned(key):
@@ -138,6 +149,10 @@ def _carry_over(old: Path, new: Path, owned: Callable[[str], bool]) -> None:
                 except OSError:
                     shutil.copy2(src, dst)
         dirs[:] = [d for d in dirs if not (here / d).is_symlink()]
+
+
+def _inside(path: str, folder: str) -> bool:
+    return path == folder or path.startswith(folder.rstrip(os.sep) + os.sep)
 
 
 def swap_folder(new: str | os.PathLike, target: str | os.PathLike) -> None:

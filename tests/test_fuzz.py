@@ -1,5 +1,6 @@
 """Random damage of a mini dataset, seeded: `peac check` and `peac extract` exit 0 or 2 and never
 print a traceback, and extract never changes the cache file of an instance that was not damaged.
+Part two damages run and report folders for `peac eval`, `peac follow` and `peac train`.
 
 Most damages go through `peac check` (quick or full); every tenth also through `peac
 extract` against a cache extracted before the damage.
@@ -7,6 +8,8 @@ extract` against a cache extracted before the damage.
 
 from __future__ import annotations
 
+import json
+import os
 import shutil
 import struct
 import zlib
@@ -20,6 +23,7 @@ from typer.testing import CliRunner
 import peac.extract
 from peac.cli.main import app
 from tests.fakedata import write_fake_dataset
+from tests.test_experiment import toys  # noqa: F401  (a fixture)
 from tests.test_extract import TinyExtractor, file_bytes, run, write_config
 
 CASES = 300
@@ -222,3 +226,187 @@ def test_random_damage_is_refused_cleanly_and_spares_the_other_instances(pristin
             shutil.rmtree(root / inst, ignore_errors=True)
             shutil.copytree(root0 / inst, root / inst)
     assert extracted == CASES // EXTRACT_EVERY
+
+
+# --- part two: damaged run and report folders -----------------------------------------------------------------
+# `peac eval`, `peac follow` and `peac train` on a run folder and a report folder damaged at random (JSON fields,
+# names, extra files, folders and files swapped, links pointing outside): each exits 0 or 2 without a traceback,
+# touches nothing outside the folders it was given, and loses no file of the user's.
+RUN_CASES = 24
+TRAIN_EVERY = 4
+VALUES = [None, 0, -1, 1.5, 1e308, True, "", "x", "../x", "a/b", "Toy", [], [1, 2], [[1, 2]], {}, {"status": "trained"},
+          "\n", "é" * 300]
+NAMES = ["../evil", "", "a/b", "x" * 250, ".", "..", "Toy\n", "NoSuch", "HOG"]
+NOTES = "NOTES.md"  # a user's file in the run and in the report folder: never lost
+
+
+def _snapshot(folder: Path) -> dict[str, object]:
+    """Every entry under ``folder``: a link's target, a file's bytes, a folder's presence (links not followed)."""
+    out: dict[str, object] = {}
+    for path in sorted(folder.rglob("*")):
+        key = path.relative_to(folder).as_posix()
+        if path.is_symlink():
+            out[key] = ("link", os.readlink(path))
+        elif path.is_file():
+            out[key] = ("file", path.read_bytes())
+        else:
+            out[key] = ("folder",)
+    return out
+
+
+def _json_files(work: Path) -> list[Path]:
+    return sorted(p for p in (work / "run").rglob("*.json") if p.is_file() and not p.is_symlink()) + \
+        sorted(p for p in (work / "report").glob("*.json") if p.is_file() and not p.is_symlink())
+
+
+def _entries(work: Path, which: str) -> list[Path]:
+    return sorted(p for p in (work / which).rglob("*") if p.name != NOTES)
+
+
+def json_field(rng, work):
+    f = _pick(rng, _json_files(work))
+    data = json.loads(f.read_text())
+    node, path = data, []
+    while isinstance(node, (dict, list)) and node and rng.random() < 0.7:
+        key = _pick(rng, sorted(node)) if isinstance(node, dict) else int(rng.integers(len(node)))
+        if not isinstance(node[key], (dict, list)) or not node[key]:
+            break
+        node, path = node[key], path + [key]
+    if isinstance(node, dict) and node:
+        key = _pick(rng, sorted(node))
+        if rng.random() < 0.2:
+            del node[key]
+            what = "deleted"
+        else:
+            node[key] = _pick(rng, VALUES)
+            what = f"= {node[key]!r:.30}"
+        path.append(key)
+    elif isinstance(node, list) and node:
+        node[int(rng.integers(len(node)))] = _pick(rng, VALUES)
+        what = "item replaced"
+    else:
+        data = _pick(rng, VALUES)
+        what = f"whole file = {data!r:.30}"
+    f.write_text(json.dumps(data))
+    return f"{f.relative_to(work)} {'/'.join(map(str, path))} {what}"
+
+
+def method_name(rng, work):
+    run = work / "run" / "run.json"
+    data = json.loads(run.read_text())
+    new = _pick(rng, NAMES)
+    data["methods"] = {new: data["methods"].pop("Toy")}
+    data["method_order"] = [new]
+    run.write_text(json.dumps(data))
+    moved = ""
+    if rng.random() < 0.5 and new not in ("", ".", "..") and "/" not in new:
+        os.rename(work / "run" / "models" / "Toy", work / "run" / "models" / new)
+        moved = ", its folder too"
+    return f"method renamed {new!r:.30}{moved}"
+
+
+def extra_file(rng, work):
+    folder = _pick(rng, [p for p in _entries(work, "run") + _entries(work, "report") if p.is_dir() and not p.is_symlink()]
+                   + [work / "run", work / "report"])
+    name = _pick(rng, ["junk.bin", ".run.json.tmp", "run.json.new", "x\ny.csv", ".report.new-1", "method.json", "Toy",
+                       "arrays.npz", "weights"])
+    target = folder / name
+    if target.exists() or target.is_symlink():
+        return "extra file: name taken"
+    target.write_bytes(bytes(rng.integers(0, 256, int(rng.integers(0, 64)), dtype=np.uint8)))
+    return f"extra file {target.relative_to(work)}"
+
+
+def link_outside(rng, work):
+    entry = _pick(rng, _entries(work, "run") + _entries(work, "report"))
+    outside = work / "outside"
+    target = _pick(rng, [outside / "dir", outside / "file.txt", outside / "model", outside / "missing", Path("/")])
+    if entry.is_dir() and not entry.is_symlink():
+        shutil.rmtree(entry)
+    else:
+        entry.unlink()
+    os.symlink(target, entry)
+    return f"{entry.relative_to(work)} -> {target}"
+
+
+def swap_kind(rng, work):
+    entry = _pick(rng, _entries(work, "run") + _entries(work, "report"))
+    if entry.is_dir() and not entry.is_symlink():
+        shutil.rmtree(entry)
+        entry.write_text("was a folder\n")
+        return f"folder {entry.relative_to(work)} is a file"
+    entry.unlink()
+    entry.mkdir()
+    (entry / "inner.txt").write_text("x")
+    return f"file {entry.relative_to(work)} is a folder"
+
+
+def remove(rng, work):
+    entry = _pick(rng, _entries(work, "run") + _entries(work, "report"))
+    shutil.rmtree(entry) if entry.is_dir() and not entry.is_symlink() else entry.unlink()
+    return f"delete {entry.relative_to(work)}"
+
+
+RUN_DAMAGES = [json_field, json_field, json_field, method_name, extra_file, link_outside, link_outside, swap_kind, remove]
+
+
+@pytest.fixture(scope="module")
+def pristine_run(tmp_path_factory):
+    from peac.baselines import registry
+    from peac.experiment.evaluation import evaluate
+    from peac.experiment.train import train
+    from tests.test_experiment import Toy, small_config, write_cache
+
+    with pytest.MonkeyPatch.context() as mp:
+        registry.load_methods()
+        mp.setitem(registry.METHODS, "Toy", Toy)
+        base = tmp_path_factory.mktemp("fuzzrun")
+        cache_dir = write_cache(base / "cache")
+        train(cache_dir, base / "run", small_config(), methods=["Toy"], progress=False)
+        evaluate(base / "run", cache_dir, base / "report", progress=False)
+    shutil.copytree(base / "run" / "models" / "Toy", base / "outside" / "model")
+    (base / "outside" / "dir").mkdir()
+    (base / "outside" / "dir" / "keep.txt").write_text("outside\n")
+    (base / "outside" / "file.txt").write_text("outside\n")
+    for folder in ("run", "report"):
+        (base / folder / NOTES).write_text(f"my notes on this {folder}\n")
+    return base, cache_dir
+
+
+@pytest.mark.slow
+def test_damaged_run_and_report_folders_are_refused_cleanly_and_touch_nothing_else(pristine_run, tmp_path, toys):  # noqa: F811
+    base, cache_dir = pristine_run
+    runner = CliRunner()
+    rng = np.random.default_rng(20261222)
+    work = tmp_path / "work"
+    sentinel = tmp_path / "sentinel"  # the user's other folders, beside the named ones
+    sentinel.mkdir()
+    (sentinel / "data.csv").write_text("a,b\n1,2\n")
+    os.symlink("../work/report", sentinel / "latest")
+    before = _snapshot(sentinel)
+    cache_before = _snapshot(cache_dir)
+    trained = 0
+    for case in range(RUN_CASES):
+        for name in ("run", "report", "outside"):
+            shutil.rmtree(work / name, ignore_errors=True)
+            shutil.copytree(base / name, work / name, symlinks=True)
+        shutil.rmtree(work / "follow", ignore_errors=True)
+        whats = [_pick(rng, RUN_DAMAGES)(rng, work) for _ in range(int(rng.integers(1, 3)))]
+        what = f"case {case}: {'; '.join(whats)}"
+        outside = _snapshot(work / "outside")
+        commands = [["eval", "--run", str(work / "run"), "--cache", str(cache_dir), "--out", str(work / "report")],
+                    ["follow", "--run", str(work / "run"), "--out", str(work / "follow"), "--methods", "Toy"]]
+        if case % TRAIN_EVERY == 0:
+            trained += 1
+            commands.append(["train", "--cache", str(cache_dir), "--out", str(work / "run"), "-m", "Toy",
+                             "--set", "protocol.train_frames=30", "--set", "report.weights_method='Toy'"])
+        for args in commands:
+            _no_traceback(runner.invoke(app, args), f"{what}: peac {args[0]}")
+            assert _snapshot(work / "outside") == outside, f"{what}: peac {args[0]} touched a folder outside"
+            assert _snapshot(sentinel) == before, f"{what}: peac {args[0]} touched the sentinel folder"
+            assert _snapshot(cache_dir) == cache_before, f"{what}: peac {args[0]} changed the cache"
+            for folder in ("run", "report"):
+                notes = work / folder / NOTES
+                if (work / folder).is_dir():
+                    assert notes.read_text() == f"my notes on this {folder}\n", f"{what}: peac {args[0]} lost {notes}"
+    assert trained == RUN_CASES // TRAIN_EVERY

@@ -461,3 +461,72 @@ def test_undecodable_bytes_of_a_name_are_escaped(tmp_path):
     result = CliRunner().invoke(app, ["check", str(root)])
     errors = _errors(result)
     assert errors[0].startswith(f"error: {tmp_path}/caf\\xe9")
+
+
+# --- links in a run or report folder pointing outside it: nothing is written through them ------------
+@pytest.mark.parametrize("link", ["report/weights/Toy", "report/figures", "report/weights"])
+def test_eval_writes_nothing_through_a_link_out_of_the_report(trained, tmp_path, link):
+    run, cache_dir = trained
+    runner = CliRunner()
+    args = ["eval", "--run", str(run), "--cache", str(cache_dir), "--out", str(tmp_path / "report")]
+    assert runner.invoke(app, args).exit_code == 0
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    entry = tmp_path / link
+    shutil.rmtree(entry)
+    os.symlink(outside, entry)
+    errors = _errors(runner.invoke(app, args))
+    assert errors == [f"error: {entry}: is a link to a folder outside report ({outside}); nothing is written through it: "
+                      "remove it or make it a folder"]
+    assert list(outside.iterdir()) == [] and os.readlink(entry) == str(outside)
+
+
+def test_eval_keeps_a_folder_named_like_one_of_its_files(trained, tmp_path):
+    run, cache_dir = trained
+    runner = CliRunner()
+    args = ["eval", "--run", str(run), "--cache", str(cache_dir), "--out", str(tmp_path / "report")]
+    assert runner.invoke(app, args).exit_code == 0
+    (tmp_path / "report" / "table1.csv").unlink()
+    (tmp_path / "report" / "table1.csv").mkdir()
+    (tmp_path / "report" / "table1.csv" / "mine.txt").write_text("mine\n")
+    errors = _errors(runner.invoke(app, args))
+    assert errors == [f"error: {tmp_path / 'report' / 'table1.csv'}: is a folder where a file of this output belongs; "
+                      "move it away and rerun"]
+    assert (tmp_path / "report" / "table1.csv" / "mine.txt").read_text() == "mine\n"
+
+
+def test_eval_refuses_a_file_where_its_folder_belongs(trained, tmp_path):
+    run, cache_dir = trained
+    (tmp_path / "report").mkdir()
+    (tmp_path / "report" / "figures").write_text("mine\n")
+    errors = _errors(CliRunner().invoke(app, ["eval", "--run", str(run), "--cache", str(cache_dir),
+                                              "--out", str(tmp_path / "report")]))
+    assert len(errors) == 1 and errors[0].startswith(f"error: {tmp_path / 'report' / 'figures'}/"), errors
+    assert errors[0].endswith(": cannot write it: a file stands where one of its folders belongs")
+    assert (tmp_path / "report" / "figures").read_text() == "mine\n"
+
+
+@pytest.mark.parametrize("link", ["models", "models/Toy", "sweep"])
+def test_train_writes_nothing_through_a_link_out_of_the_run(trained, tmp_path, link):
+    run, cache_dir = trained
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    (outside / "keep.txt").write_text("outside\n")
+    entry = run / link
+    if entry.is_dir():
+        shutil.rmtree(entry)
+    os.symlink(outside, entry)
+    result = CliRunner().invoke(app, ["train", "--cache", str(cache_dir), "--out", str(run), "-m", "Toy",
+                                      "--set", "protocol.train_frames=30"])
+    assert result.exit_code == 0, result.output
+    assert sorted(p.name for p in outside.iterdir()) == ["keep.txt"]
+    assert (run / "models" / "Toy" / "method.json").is_file() and not (run / "models").is_symlink()
+
+
+def test_a_run_json_that_is_a_folder_is_one_line(trained, tmp_path):
+    run, cache_dir = trained
+    (run / "run.json").unlink()
+    (run / "run.json").mkdir()
+    errors = _errors(CliRunner().invoke(app, ["eval", "--run", str(run), "--cache", str(cache_dir),
+                                              "--out", str(tmp_path / "rep")]))
+    assert errors == [f"error: {run / 'run.json'}: is a folder (or lies under a file), not a JSON file"]

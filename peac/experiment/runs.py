@@ -6,7 +6,6 @@ trainer (which imports the sweep, which imports evaluation's row columns).
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
@@ -86,12 +85,7 @@ def _run_problem(run: dict[str, Any]) -> str | None:
 def read_run_config(run_dir: str | Path) -> dict[str, Any]:
     """RUN/config.json: the experiment config, a table of tables (its values are checked where they are read)."""
     path = Path(run_dir) / CONFIG_FILE
-    try:
-        cfg = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise PeacError("run has no config.json (run `peac train` again)", path=run_dir) from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise PeacError(f"not valid JSON ({exc})", path=path) from None
+    cfg = read_json(path, "run has no config.json (run `peac train` again)", where=run_dir)
     if not isinstance(cfg, dict):
         raise PeacError("not an experiment config (not a table)", path=path)
     for table, value in cfg.items():

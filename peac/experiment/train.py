@@ -108,6 +108,8 @@ def train(
     choice = read_sweep_choice(sweep, features.config_hash, protocol) if sweep is not None else None
 
     models = run_dir / MODELS_DIR
+    if models.is_symlink() or models.is_file():
+        _remove(models)  # the models are written into RUN/, never through a link out of it
     (run_dir / RUN_FILE).unlink(missing_ok=True)  # until this run is complete, RUN/ is not a run
     _keep_sweep(choice, run_dir / SWEEP_DIR)
     result = TrainResult(run_dir=run_dir, train_frames=n_frames, train_rows=int(len(features.y)))
@@ -122,8 +124,7 @@ def train(
         method = cls(**params)
         reason = cls.availability({**cls.defaults, **params})
         target = models / name
-        if target.exists():
-            shutil.rmtree(target)  # a model left by an earlier run must not outlive this one
+        _remove(target)  # a model left by an earlier run must not outlive this one
         if reason:
             result.not_run[name] = reason
             status[name] = {"status": "not run", "reason": reason, "display_name": method.display_name}
@@ -230,8 +231,7 @@ def read_sweep_choice(sweep: str | Path, config_hash: str, protocol: Protocol) -
 
 def _keep_sweep(choice: dict[str, Any] | None, target: Path) -> None:
     """A copy of the sweep's files in the run (or no folder at all without one)."""
-    if target.exists():
-        shutil.rmtree(target)  # a sweep of an earlier run must not be reported as this one's
+    _remove(target)  # a sweep of an earlier run must not be reported as this one's
     if choice is None:
         return
     for name in (SWEEP_CSV, SWEEP_FOLDS_CSV, SWEEP_JSON):
@@ -239,6 +239,14 @@ def _keep_sweep(choice: dict[str, Any] | None, target: Path) -> None:
         if src.is_file():
             with atomic_open(target / name, "wb") as fh:
                 fh.write(src.read_bytes())
+
+
+def _remove(path: Path) -> None:
+    """Remove a folder, or a file or link in its place (a link is removed, never what it points to)."""
+    if path.is_symlink() or path.is_file():
+        path.unlink()
+    elif path.exists():
+        shutil.rmtree(path)
 
 
 def _solver_log(method) -> dict[str, Any]:
