@@ -2,18 +2,16 @@
 
 ``write()`` and ``fsync()`` fail with ``ENOSPC``, ``EDQUOT`` or ``EFBIG`` (``ulimit -f``,
 with SIGXFSZ ignored) and name no file, so the OSError reaches the user as "No space left
-on device" without saying where. The atomic writes (``peac.atomic``) and the other
-writers translate it where they know the target; the command line's last resort
+on device" without saying where. The atomic writes (``peac.atomic``), the download and
+the unpacking translate it where they know the target; the command line's last resort
 (``full_disk_error`` with no path) finds the file in the frames the error passed through.
 """
 
 from __future__ import annotations
 
-import contextlib
 import errno
 import io
 import os
-from typing import Iterator
 
 from peac.errors import PeacError
 
@@ -40,23 +38,16 @@ def _errno(exc: OSError) -> int | None:
     return None
 
 
+def reason(exc: OSError) -> str:
+    """What ``exc`` (``is_full``) means, in words: "no space left on the device", ..."""
+    return FULL[_errno(exc)]
+
+
 def full_disk_error(exc: OSError, path: str | os.PathLike | None = None) -> PeacError:
     """The one-line PeacError (exit 2) for ``exc``, naming ``path``, else the file ``exc``
     names, else the file being written where it was raised (None found: no name)."""
     where = path if path is not None else (exc.filename or _file_written(exc))
-    return PeacError(f"cannot write it: {FULL[_errno(exc)]}" if where else f"cannot write: {FULL[_errno(exc)]}",
-                     path=where)
-
-
-@contextlib.contextmanager
-def writing(path: str | os.PathLike) -> Iterator[None]:
-    """Around the writes of one file: a full disk or a size limit is a PeacError naming ``path``."""
-    try:
-        yield
-    except OSError as exc:
-        if is_full(exc):
-            raise full_disk_error(exc, path) from None
-        raise
+    return PeacError(f"cannot write it: {reason(exc)}" if where else f"cannot write: {reason(exc)}", path=where)
 
 
 def _file_written(exc: BaseException) -> str | None:

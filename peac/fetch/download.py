@@ -3,7 +3,6 @@ backoff, mirrors, size and hash checks before the file gets its final name)."""
 
 from __future__ import annotations
 
-import errno
 import hashlib
 import os
 import re
@@ -15,6 +14,7 @@ import requests
 import urllib3
 
 from peac.atomic import fsync
+from peac.diskfull import is_full, reason
 from peac.errors import PeacError
 from peac.fetch.registry import RetryPolicy
 from peac.progress import BYTES, progress_bar
@@ -205,6 +205,6 @@ def _get(url, part: Path, label, size, policy, session, progress) -> None:
     except requests.RequestException as exc:
         raise _GiveUp(f"{type(exc).__name__}: {exc}") from None
     except OSError as exc:
-        if exc.errno == errno.ENOSPC:
-            raise PeacError("no space left on the device while downloading; free some and rerun to resume", path=part) from None
+        if is_full(exc):
+            raise PeacError(f"{reason(exc)} while downloading; free some and rerun to resume", path=part) from None
         raise

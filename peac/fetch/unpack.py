@@ -25,6 +25,7 @@ from pathlib import Path
 
 from peac.atomic import swap_folder
 from peac.dataset import DatasetInfo, write_dataset_info
+from peac.diskfull import is_full, reason
 from peac.errors import PeacError
 from peac.layout import Layout
 
@@ -262,8 +263,8 @@ def unpack_archive(archive: Path, into: Path) -> None:
     except UnicodeDecodeError:
         raise PeacError("damaged archive: a link target is not valid UTF-8", path=archive) from None
     except OSError as exc:
-        if exc.errno == errno.ENOSPC:
-            raise PeacError("no space left on the device while unpacking", path=archive) from None
+        if is_full(exc):
+            raise PeacError(f"{reason(exc)} while unpacking", path=archive) from None
         if exc.errno is None:  # gzip.BadGzipFile and kin: damaged data, not a failing disk
             raise PeacError(f"truncated or damaged archive ({type(exc).__name__}: {exc})", path=archive) from None
         if exc.errno in (errno.ELOOP, errno.EEXIST, errno.ENOTDIR, errno.EISDIR):
