@@ -110,6 +110,7 @@ RUN_TAMPERINGS = {
     "unknown status": lambda r: r["methods"]["Toy"].update(status="done"),
     "unknown method": lambda r: (r["methods"].update(NoSuch={"status": "trained", "reason": ""}),
                                  r["method_order"].append("NoSuch")),
+    "no method": lambda r: r.update(methods={}, method_order=[]),
     "order names another method": lambda r: r.update(method_order=["Other"]),
     "order a dict": lambda r: r.update(method_order={"Toy": 1}),
     "sweep a number": lambda r: r.update(sweep=3),

@@ -66,6 +66,8 @@ def _run_problem(run: dict[str, Any]) -> str | None:
     methods = run.get("methods")
     if not isinstance(methods, dict):
         return "'methods' must be a table of method name -> status"
+    if not methods:  # a run of no method: nothing to score, Table 1 would have no row
+        return "'methods' lists no method"
     known = load_methods()
     for name, status in methods.items():
         if not (isinstance(status, dict) and status.get("status") in ("trained", "not run")
