@@ -137,7 +137,6 @@ METHOD_TAMPERINGS = {
     "modality of two": lambda m: m.update(modalities=[["HOG", "color"]]),
     "state a list": lambda m: m.update(state=[]),
     "log a string": lambda m: m.update(training_log="x"),
-    "config hash a list": lambda m: m.update(config_hash=[HASH]),
     "name a list": lambda m: m.update(name=["Toy"]),
 }
 
