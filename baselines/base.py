@@ -213,6 +213,8 @@ class Method:
         if meta.get("name") != cls.name:
             raise PeacError(f"holds method {meta.get('name')!r}, not {cls.name!r}", path=folder / METHOD_FILE)
         problem = _meta_problem(meta)
+        if problem is None and not cls.pretrained and not isinstance(meta["config_hash"], str):
+            problem = "'config_hash' is missing: nothing says which features the model was trained on"
         if problem:
             raise PeacError(f"not a method file peac wrote: {problem}", path=folder / METHOD_FILE)
         try:
@@ -275,12 +277,15 @@ def select_modalities(features: "FeatureSet", names: tuple[str, ...] | list[str]
 def _meta_problem(meta: dict) -> str | None:
     """What is wrong with the types of a method.json's fields (None when each is what ``save`` writes)."""
     expected = {"params": dict, "state": dict, "training_log": dict, "modalities": list}
+    missing = [key for key in (*expected, "config_hash") if key not in meta]  # save writes every one
+    if missing:
+        return f"missing {', '.join(map(repr, missing))}"
     for key, kind in expected.items():
-        if key in meta and not isinstance(meta[key], kind):
+        if not isinstance(meta[key], kind):
             return f"{key!r} must be a {'table' if kind is dict else 'list'}, not {meta[key]!r:.40}"
     if meta.get("config_hash") is not None and not isinstance(meta["config_hash"], str):
         return f"'config_hash' must be a string, not {meta['config_hash']!r:.40}"
-    for m in meta.get("modalities", []):
+    for m in meta["modalities"]:
         if not (isinstance(m, list) and len(m) == 3 and isinstance(m[0], str) and isinstance(m[1], str)
                 and isinstance(m[2], int) and not isinstance(m[2], bool) and m[2] >= 1):
             return f"'modalities' must be [name, image, width] triples, not {m!r:.40}"

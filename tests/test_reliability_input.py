@@ -138,6 +138,10 @@ METHOD_TAMPERINGS = {
     "state a list": lambda m: m.update(state=[]),
     "log a string": lambda m: m.update(training_log="x"),
     "name a list": lambda m: m.update(name=["Toy"]),
+    "params missing": lambda m: m.pop("params"),
+    "modalities missing": lambda m: m.pop("modalities"),
+    "config hash missing": lambda m: m.pop("config_hash"),
+    "config hash null": lambda m: m.update(config_hash=None),
 }
 
 
