@@ -235,6 +235,7 @@ def toy_run(tmp_path_factory):
     return base, cache_dir
 
 
+@pytest.mark.slow
 def test_synth_under_a_file_size_limit_names_the_file(tmp_path):
     errors, _ = _under_a_size_limit(20_000, ["synth", tmp_path / "s", "--preset", "mini", "--no-progress"], tmp_path)
     assert len(errors) == 1 and errors[0].startswith(f"error: {tmp_path / 's'}/") and errors[0].endswith(f".png: {LIMITED}")
@@ -425,6 +426,7 @@ def test_out_of_memory_reading_a_sound_cache_file_is_not_damage(tmp_path, monkey
         peac.cache.read_meta(path)
 
 
+@pytest.mark.slow
 def test_out_of_memory_under_a_real_address_space_limit_is_one_line(tmp_path):
     """Under `ulimit -v` set just above what the process holds, reading a sound cache file
     that needs more is "out of memory", never "damaged"."""
@@ -468,6 +470,7 @@ def test_undecodable_bytes_of_a_name_are_escaped(tmp_path):
 
 
 # --- links in a run or report folder pointing outside it: nothing is written through them ------------
+@pytest.mark.slow
 @pytest.mark.parametrize("link", ["report/weights/Toy", "report/figures", "report/weights"])
 def test_eval_writes_nothing_through_a_link_out_of_the_report(trained, tmp_path, link):
     run, cache_dir = trained
@@ -485,6 +488,7 @@ def test_eval_writes_nothing_through_a_link_out_of_the_report(trained, tmp_path,
     assert list(outside.iterdir()) == [] and os.readlink(entry) == str(outside)
 
 
+@pytest.mark.slow
 def test_eval_keeps_a_folder_named_like_one_of_its_files(trained, tmp_path):
     run, cache_dir = trained
     runner = CliRunner()
