@@ -25,6 +25,7 @@ from pathlib import Path
 
 from peac.atomic import swap_folder
 from peac.dataset import DatasetInfo, write_dataset_info
+from peac.diskfull import is_full, reason
 from peac.errors import PeacError
 from peac.layout import Layout
 
@@ -43,6 +44,11 @@ MIN_CAP_BYTES = 64 * 2**20  # a small archive may still unpack to this much
 BYTES_PER_MEMBER = 1024  # at most one member per KiB of archive (a frame's PNG is tens of KiB)
 MIN_CAP_MEMBERS = 10_000
 _DAMAGED = (tarfile.TarError, EOFError, zipfile.BadZipFile, zipfile.LargeZipFile, zlib.error, lzma.LZMAError)
+# The zip compression methods Python's zipfile reads; others (Deflate64 = 9, PPMd = 98, ...) it cannot.
+_ZIP_METHODS = {zipfile.ZIP_STORED: "stored", zipfile.ZIP_DEFLATED: "Deflate", zipfile.ZIP_BZIP2: "bzip2",
+                zipfile.ZIP_LZMA: "LZMA"}
+_OTHER_ZIP_METHODS = {9: "Deflate64", 10: "PKWARE DCL Implode", 93: "Zstandard", 95: "XZ", 98: "PPMd",
+                      99: "AES encryption"}
 
 
 def archive_kind(path: Path) -> str:
@@ -100,6 +106,14 @@ def _zip_members(zf: zipfile.ZipFile, archive: Path) -> int:
     total = 0
     for info in zf.infolist():
         _check_name(info.filename, archive)
+        if info.flag_bits & 0x1:
+            raise PeacError(f"member {info.filename!r} is encrypted (password-protected); "
+                            "unpack it yourself and give peac the folder", path=archive)
+        if info.compress_type not in _ZIP_METHODS:
+            method = _OTHER_ZIP_METHODS.get(info.compress_type, f"method {info.compress_type}")
+            raise PeacError(f"member {info.filename!r} is compressed with {method}, which peac cannot unpack "
+                            f"(it reads {', '.join(_ZIP_METHODS.values())}); repack it as tar.gz or a Deflate zip",
+                            path=archive)
         mode = info.external_attr >> 16
         if stat.S_ISCHR(mode) or stat.S_ISBLK(mode):
             raise PeacError(f"unsafe archive: member {info.filename!r} is a device file", path=archive)
@@ -249,8 +263,8 @@ def unpack_archive(archive: Path, into: Path) -> None:
     except UnicodeDecodeError:
         raise PeacError("damaged archive: a link target is not valid UTF-8", path=archive) from None
     except OSError as exc:
-        if exc.errno == errno.ENOSPC:
-            raise PeacError("no space left on the device while unpacking", path=archive) from None
+        if is_full(exc):
+            raise PeacError(f"{reason(exc)} while unpacking", path=archive) from None
         if exc.errno is None:  # gzip.BadGzipFile and kin: damaged data, not a failing disk
             raise PeacError(f"truncated or damaged archive ({type(exc).__name__}: {exc})", path=archive) from None
         if exc.errno in (errno.ELOOP, errno.EEXIST, errno.ENOTDIR, errno.EISDIR):
