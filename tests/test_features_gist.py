@@ -118,8 +118,27 @@ def test_many_crops_are_processed_in_bounded_chunks():
     patches[3] = 40  # a flat crop among them
     whole = gist_batch(bank, patches)
     assert not whole[3].any()
-    np.testing.assert_allclose(whole[-6:], gist_batch(bank, patches[-6:]), rtol=1e-5, atol=1e-7)
+    np.testing.assert_array_equal(whole[-6:], gist_batch(bank, patches[-6:]))  # see the test below
     np.testing.assert_allclose(whole[:2], np.stack([reference_gist(p, params) for p in patches[:2]]), rtol=1e-3, atol=1e-5)
+
+
+@pytest.mark.parametrize("params", [GistParams(), GistParams(patch=(30, 26), boundary=3, grid=3)])
+def test_a_crops_gist_is_the_same_bits_whatever_the_rest_of_its_batch(params):
+    """Bit equality is what the code guarantees here: every product is stacked per crop, so a
+    crop's arithmetic has one shape whatever its neighbours (one product over the rows of all
+    crops gave a crop 1.5e-8 apart at another position on an AMD EPYC)."""
+    bank = GistBank.build(params)
+    w, h = params.patch
+    rng = np.random.default_rng(4)
+    patches = cv2.GaussianBlur(rng.integers(0, 256, (CHUNK + 9, h, w), dtype=np.uint8).transpose(1, 2, 0), (3, 3), 1.0)
+    patches = np.ascontiguousarray(patches.transpose(2, 0, 1))
+    patches[5] = 17  # a flat crop shifts the positions of the crops after it
+    whole = gist_batch(bank, patches)
+    alone = np.concatenate([gist_batch(bank, patches[i : i + 1]) for i in range(len(patches))])
+    order = rng.permutation(len(patches))
+    for other in (alone, gist_batch(bank, patches[::-1])[::-1], gist_batch(bank, patches[order])[np.argsort(order)],
+                  np.concatenate([gist_batch(bank, patches[:7]), gist_batch(bank, patches[7:])])):
+        assert other.tobytes() == whole.tobytes()
 
 
 def test_the_prefilter_circulant_is_prefilts_frequency_domain_lowpass():

@@ -30,7 +30,8 @@ from peac.features.ldb import LdbParams
 
 # Bump whenever any descriptor's output values change.
 # 2: GIST as LMgist.m, LDB as OpenABLE's Ldb.cpp (tests/data/golden).
-EXTRACTOR_VERSION = "2"
+# 3: GIST's products stacked per crop (a crop's GIST no longer depends on its batch; up to 3e-8).
+EXTRACTOR_VERSION = "3"
 
 MODALITIES: list[tuple[str, str]] = [
     ("HOG", "color"), ("LBP", "color"), ("GIST", "color"),
@@ -166,8 +167,8 @@ class FeatureExtractor:
                     for name, _, _ in self.modalities}
 
     def _gist_both_sensors(self, frame: Frame, boxes: np.ndarray) -> dict[str, np.ndarray]:
-        """GIST and GIST-D as one batch: the filter bank's products then run on twice the
-        rows per call, which halves their per-call cost (each crop's result is unchanged)."""
+        """GIST and GIST-D as one batch: one call of each vectorized step for both sensors
+        (each crop's result is the same bits as in a batch of its own, see ``gist.py``)."""
         if not {"GIST", "GIST-D"} <= {name for name, _, _ in self.modalities}:
             return {}
         patch, k = self.params.gist.patch, len(boxes)

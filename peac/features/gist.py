@@ -28,10 +28,11 @@ Two choices differ from ``LMgist.m``, each a parameter or a documented rule:
 - A crop of a single grey value has no structure to describe: its GIST is zero, where
   ``LMgist.m`` divides 0 by 0 in step 1 and returns NaN.
 
-The batched path transforms all crops of a frame with one FFT, then, per filter, takes
+The batched path transforms all crops of a frame with one FFT call, then, per filter, takes
 the inverse transform as two matrix products restricted to the frequencies where the
 filter exceeds ``SUPPORT_FLOOR`` and to the patch pixels (the boundary is never formed),
-in single precision (as ``LMgist.m``), for all crops at once. It matches ``LMgist.m`` run
+in single precision (as ``LMgist.m``), stacked over the crops: each crop's products have
+one shape whatever the batch, so its GIST does not depend on the other crops. It matches ``LMgist.m`` run
 in Octave to within 1e-4 on L2-normalized rows (``tests/data/golden``).
 """
 
@@ -181,10 +182,9 @@ class GistBank:
             self._scratch.update(
                 z=np.empty(CHUNK * support, np.complex64),
                 along_x=np.empty(CHUNK * rows * w, np.complex64),
-                along_x_t=np.empty(CHUNK * rows * w, np.complex64),
-                response=np.empty((CHUNK * w, h), np.complex64),
+                response=np.empty(CHUNK * w * h, np.complex64),
                 # every filter's energy, averaged over the grid for all filters at once
-                energy=np.empty((len(self.terms), CHUNK * w, h), np.float32),
+                energy=np.empty(CHUNK * len(self.terms) * w * h, np.float32),
             )
         return self._scratch
 
@@ -269,7 +269,16 @@ def _rescale_log(patches: np.ndarray) -> np.ndarray:
 
 
 def _gabor_energy(bank: GistBank, patches: np.ndarray) -> np.ndarray:
-    """``(n, h, w)`` uint8 patches with contrast -> ``(n, filters, grid rows, grid columns)`` mean energies."""
+    """``(n, h, w)`` uint8 patches with contrast -> ``(n, filters, grid rows, grid columns)`` mean energies.
+
+    Every matrix product is stacked over the crops (``np.matmul`` on ``(n, ., .)`` operands
+    makes one BLAS call per crop, all of one shape), never one product over the rows of all
+    crops: BLAS kernels treat the rows at the end of a product (its remainder after the
+    register blocking) with other instruction sequences, so a crop's result would depend on
+    its position in the batch (1.5e-8 on an AMD EPYC). The FFT and the element-wise steps
+    combine no values of two crops. A crop's GIST is thus the same bits whatever the other
+    crops of the batch are.
+    """
     prm = bank.params
     n, (w, h), b = len(patches), prm.patch, prm.boundary
     x = _prefilter(_rescale_log(patches), bank.prefilter, prm.patch)
@@ -277,20 +286,18 @@ def _gabor_energy(bank: GistBank, patches: np.ndarray) -> np.ndarray:
     # The inverse FFT of each filter as two small matrix products over the filter's support
     # only, evaluated on the patch pixels only (the boundary is never formed).
     work = bank.scratch()
-    response = work["response"][: n * w]  # (n * w, h), x-major, reused by every filter
-    energy = work["energy"][:, : n * w]  # (filters, n * w, h)
+    filters = len(bank.terms)
+    response = work["response"][: n * w * h].reshape(n, w, h)  # x-major, reused by every filter
+    energy = work["energy"][: n * filters * w * h].reshape(n, filters, w, h)
     for f, term in enumerate(bank.terms):
         r, c = term.transfer.shape
         z = work["z"][: n * r * c].reshape(n, r, c)
-        along_x = work["along_x"][: n * r * w].reshape(n * r, w)
-        along_x_t = work["along_x_t"][: n * w * r].reshape(n * w, r)
+        along_x = work["along_x"][: n * r * w].reshape(n, r, w)
         np.multiply(spectrum[:, term.rows, term.cols], term.transfer, out=z)  # (n, r, c)
-        np.matmul(z.reshape(n * r, c), term.to_x, out=along_x)  # (n * r, w)
-        np.copyto(along_x_t.reshape(n, w, r), along_x.reshape(n, r, w).transpose(0, 2, 1))
-        np.matmul(along_x_t, term.to_y, out=response)
-        np.abs(response, out=energy[f])
-    # grid means of every filter's energy: two matrix products for the whole batch
-    filters = len(bank.terms)
-    cells = (energy.reshape(filters * n * w, h) @ bank.average_y).reshape(filters, n, w, prm.grid)
-    cells = np.ascontiguousarray(cells.transpose(1, 0, 3, 2))  # (n, filters, grid rows, w)
-    return (cells.reshape(-1, w) @ bank.average_x).reshape(n, filters, prm.grid, prm.grid)
+        np.matmul(z, term.to_x, out=along_x)  # (n, r, w)
+        np.matmul(along_x.transpose(0, 2, 1), term.to_y, out=response)  # (n, w, h)
+        np.abs(response, out=energy[:, f])
+    # grid means of every filter's energy: two products per crop
+    cells = np.matmul(energy.reshape(n, filters * w, h), bank.average_y).reshape(n, filters, w, prm.grid)
+    cells = np.ascontiguousarray(cells.transpose(0, 1, 3, 2)).reshape(n, filters * prm.grid, w)  # grid rows, w
+    return np.matmul(cells, bank.average_x).reshape(n, filters, prm.grid, prm.grid)
