@@ -33,6 +33,7 @@ from peac.config import value_type_problem
 from peac.errors import PeacError
 from peac.jsonable import jsonable
 from peac.npz import check_arrays, read_npz, write_npz  # noqa: F401  (also for methods' own files)
+from ropa.statistics import GramCache
 
 CONSUMES = ("features", "crops", "frames")
 METHOD_FILE = "method.json"
@@ -48,11 +49,14 @@ class MethodData:
     proposal, x, y, w, h, iou, label, has_person, lux, lux_norm, timestamp_s). Methods that
     read crops or frames also get the dataset ``root`` and its frame ``index``
     (``peac.index``: color_path, depth_path per (scenario, instance, frame)).
+    ``statistics``: when several methods are fitted on these rows, the X^T X they share
+    (``ropa.statistics.GramCache``; a method with ``shares_gram`` reads it from there).
     """
 
     features: "FeatureSet"
     root: Path | None = None
     index: pd.DataFrame | None = None
+    statistics: "GramCache | None" = None
 
 
 @dataclass
@@ -85,6 +89,9 @@ class Method:
     train_cost: ClassVar[float] = 1.0
     #: pretrained methods learn nothing from the cache, so their files carry no feature hash
     pretrained: ClassVar[bool] = False
+    #: fits on the X^T X of all six blocks, which methods with this flag compute once between
+    #: them (``MethodData.statistics``); ``peac train --jobs`` fits them in one worker
+    shares_gram: ClassVar[bool] = False
 
     def __init__(self, **params):
         unknown = sorted(set(params) - set(self.defaults))

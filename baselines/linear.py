@@ -49,7 +49,8 @@ class RuleFiveMethod(Method):
     def _fit(self, data: MethodData) -> None:
         X, layout = select_modalities(data.features, self.modalities)
         fs = data.features
-        self.model_ = self._model().fit(X, fs.y, fs.E, modalities=[tuple(m) for m in layout])
+        gram = data.statistics.gram(X) if self.shares_gram and data.statistics is not None else None
+        self.model_ = self._model().fit(X, fs.y, fs.E, modalities=[tuple(m) for m in layout], gram=gram)
         self.log_["n_iter"] = int(self.model_.n_iter_)
         self.log_["objective"] = [float(v) for v in np.asarray(self.model_.objective_, dtype=np.float64)]
         weights = self.modality_weights()
@@ -102,6 +103,7 @@ class ROPAMethod(RuleFiveMethod):
     name = "ROPA"
     modalities = ALL_MODALITIES
     calibrate = True
+    shares_gram = True
     defaults = {**RuleFiveMethod.defaults, "feature_scale": 1.0}
     summary = "objective (4), Algorithm 1, rule (5) with the lux calibration V"
 
@@ -168,4 +170,5 @@ class FusionMethod(RuleFiveMethod):
 
     name = "Fusion"
     modalities = ALL_MODALITIES
+    shares_gram = True
     summary = "all six blocks, objective (4) and rule (5) without calibration"

@@ -60,8 +60,13 @@ class ROPA(ParamsMixin):
         self.feature_scale = feature_scale
 
     # --- fit ------------------------------------------------------------------------------
-    def fit(self, X, y, E=None, modalities=None) -> "ROPA":
-        """Learn W, b and (with ``calibrate``) V from X (n, d), labels y (n,) and context E (n, s)."""
+    def fit(self, X, y, E=None, modalities=None, gram=None) -> "ROPA":
+        """Learn W, b and (with ``calibrate``) V from X (n, d), labels y (n,) and context E (n, s).
+
+        ``gram``: X^T X of this X from ``ropa.statistics.GramCache`` (or ``ropa.solver.gram``),
+        to share one pass over the rows between fits; the model is bitwise the one fitted
+        without it. Its diagonal is checked against X's column norms.
+        """
         self._check_params()
         X = _check_X(X)
         n, d = X.shape
@@ -76,14 +81,17 @@ class ROPA(ParamsMixin):
         if not np.any(norms > 0):
             raise ValueError("X: every row is zero")
 
-        return self._fit(X, y, c, E, layout)
+        if gram is not None:
+            _check_gram(gram, X)
+        return self._fit(X, y, c, E, layout, gram)
 
-    def _fit(self, X, y, c, E, layout) -> "ROPA":
+    def _fit(self, X, y, c, E, layout, gram=None) -> "ROPA":
         n, d = X.shape
         start = time.perf_counter()
         Y, b = solver.label_residuals(y, c)
         form = self.solver if self.solver != "auto" else ("dual" if n < d else "primal")
-        ws, vs = solver.data_statistics(X, Y - b, E, layout, form, self.calibrate, progress=self.verbose)
+        ws, vs = solver.data_statistics(X, Y - b, E, layout, form, self.calibrate, progress=self.verbose,
+                                        A=gram if form == "primal" else None)
         if vs is not None:
             vs = solver.scale_context(vs, float(self.feature_scale))
         t_stats = time.perf_counter() - start
@@ -339,6 +347,20 @@ def _check_E(E, n: int | None, required: bool, name: str, finite: bool = True):
         row = int(np.nonzero(~np.isfinite(E).all(axis=1))[0][0])
         raise ValueError(f"{name}: NaN or inf in row {row}")
     return E
+
+
+def _check_gram(A, X) -> None:
+    """A precomputed X^T X must be (d, d) float64 with X's squared column norms on its diagonal."""
+    d = X.shape[1]
+    A = np.asarray(A)
+    if A.shape != (d, d) or A.dtype != np.float64:
+        raise ValueError(f"gram: expected X^T X of shape ({d}, {d}) in float64, got {A.shape} {A.dtype}")
+    cols = np.zeros(d)
+    for a in range(0, X.shape[0], solver.CHUNK_ROWS):
+        Xc = np.asarray(X[a:a + solver.CHUNK_ROWS], dtype=np.float64)
+        cols += np.einsum("ij,ij->j", Xc, Xc)
+    if not np.allclose(np.diag(A), cols, rtol=1e-9, atol=1e-9 * max(1.0, float(cols.max(initial=0.0)))):
+        raise ValueError("gram: its diagonal is not the squared column norms of X (X^T X of other rows?)")
 
 
 def _row_sq_norms(X) -> np.ndarray:

@@ -119,8 +119,13 @@ def gram(X: np.ndarray, chunk_rows: int = CHUNK_ROWS, progress: Progress | None 
 
 
 def data_statistics(X, R, E, layout: GroupLayout, form: str, calibrate: bool,
-                    chunk_rows: int = CHUNK_ROWS, progress: Progress | None = None) -> tuple[WStatistics, VStatistics | None]:
-    """One pass over X for everything both parts need (step 1 included)."""
+                    chunk_rows: int = CHUNK_ROWS, progress: Progress | None = None,
+                    A: np.ndarray | None = None) -> tuple[WStatistics, VStatistics | None]:
+    """One pass over X for everything both parts need (step 1 included).
+
+    ``A``: X^T X already computed by ``gram(X)`` (``ropa.statistics.GramCache``), used by the
+    primal form as is: the pass then skips its largest product, and the statistics are the
+    same bits (``gram`` sums the same chunks in the same order)."""
     n, d = X.shape
     c = R.shape[1]
     XtR = np.zeros((d, c))
@@ -139,10 +144,14 @@ def data_statistics(X, R, E, layout: GroupLayout, form: str, calibrate: bool,
             vs.EtG, vs.gsq = _context_statistics(X64, E)
         ws = WStatistics("dual", XtR, np.einsum("ij,ij->j", R, R), K=K, X=X64, R=R)
         return ws, vs
-    A = np.zeros((d, d))
-    for i, Xc in enumerate(_chunks(X, chunk_rows, progress, "X^T X")):
+    given = A is not None
+    if given and (A.shape != (d, d) or A.dtype != np.float64):
+        raise ValueError(f"A: expected X^T X of shape ({d}, {d}) in float64 from gram(X), got {A.shape} {A.dtype}")
+    A = A if given else np.zeros((d, d))
+    for i, Xc in enumerate(_chunks(X, chunk_rows, progress, "X^T R" if given else "X^T X")):
         rows = slice(i * chunk_rows, i * chunk_rows + len(Xc))
-        A += Xc.T @ Xc
+        if not given:
+            A += Xc.T @ Xc
         XtR += Xc.T @ R[rows]
         if calibrate:
             EtG, gsq = _context_statistics(Xc, E[rows])

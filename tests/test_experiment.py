@@ -505,3 +505,30 @@ def test_reproduce_finds_a_release_where_peac_fetch_puts_it(tmp_path, monkeypatc
     assert find_data(out, None, "small") == (out / "data" / "synthetic-small", True)
     root = write_fake_dataset(tmp_path / "dest" / "PEAC")
     assert find_data(out, None, "small") == (root, False)
+
+
+def test_the_rows_sharing_x_t_x_compute_it_once_and_train_the_same_models(tmp_path, monkeypatch):
+    """ROPA and Fusion read the same six blocks: train computes their X^T X once
+    (ropa.statistics.GramCache), and each saved model is the bytes of its fit alone."""
+    from peac.baselines.base import MethodData
+    from peac.baselines.registry import get_method
+    from peac.experiment.data import load_training_set
+    from peac.experiment.train import params_for
+    from ropa import solver
+
+    cache_dir = write_cache(tmp_path / "cache", instances={1: 4, 2: 1, 3: 1}, layout=SIX)
+    cfg = ropa_config()
+    passes = []
+    real_gram = solver.gram
+    monkeypatch.setattr(solver, "gram", lambda X, *a, **k: passes.append(X.shape) or real_gram(X, *a, **k))
+    run = train(cache_dir, tmp_path / "run", cfg, methods=["HOG", "Fusion", "ROPA"], progress=False)
+    assert sorted(run.trained) == ["Fusion", "HOG", "ROPA"] and len(passes) == 1
+    info = json.loads((tmp_path / "run" / "run.json").read_text())
+    split = make_split([(1, i) for i in range(1, 5)] + [(2, 1), (3, 1)], Protocol.from_config(cfg))
+    rows = load_training_set(cache_dir, split.train, Protocol.from_config(cfg).train_frames)
+    assert info["train_rows"] == len(rows.y) and info["modalities"] == [list(m) for m in rows.modalities]
+    for name in ("Fusion", "ROPA"):
+        alone = get_method(name)(**params_for(cfg, name, None)).fit(MethodData(rows))
+        alone.save(tmp_path / "alone" / name)
+        assert (tmp_path / "alone" / name / "ropa.npz").read_bytes() == \
+            (tmp_path / "run" / "models" / name / "ropa.npz").read_bytes()

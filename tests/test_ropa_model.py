@@ -321,3 +321,26 @@ def test_feature_scale_is_checked_and_saved(tmp_path):
     assert back.feature_scale == 0.01 and back.get_params() == m.get_params()
     np.testing.assert_array_equal(back.V_, m.V_)
     np.testing.assert_array_equal(back.decision_function(X, E), m.decision_function(X, E))
+
+
+def test_a_shared_gram_gives_bitwise_the_same_models(tmp_path):
+    """ROPA, ROPA (CV) and Fusion share one X^T X pass (ropa.statistics.GramCache): each model
+    is the same bytes as its fit without it, over several row chunks of the data pass."""
+    from ropa.statistics import GramCache
+
+    X, y, E = data(n=9000, seed=2)
+    X = X.astype(np.float32)
+    cache = GramCache()
+    for k, params in enumerate([dict(alpha=0.1, beta=0.1), dict(alpha=0.3, beta=1.0, feature_scale=0.1),
+                                dict(alpha=0.1, calibrate=False)]):
+        alone = ROPA(**params).fit(X, y, E, MODS)
+        shared = ROPA(**params).fit(X, y, E, MODS, gram=cache.gram(X))
+        assert alone.save(tmp_path / f"a{k}").read_bytes() == shared.save(tmp_path / f"s{k}").read_bytes()
+    assert cache.computed == 1
+    assert cache.gram(X[:8000]) is not cache.gram(X) and cache.computed == 2  # other rows: their own pass
+    other = X.copy()
+    other[5, 3] += 1
+    with pytest.raises(ValueError, match="diagonal is not the squared column norms"):
+        ROPA().fit(other, y, E, MODS, gram=cache.gram(X))
+    with pytest.raises(ValueError, match="expected X\\^T X of shape"):
+        ROPA().fit(X, y, E, MODS, gram=np.zeros((3, 3)))

@@ -20,6 +20,7 @@ from peac.errors import PeacError
 from peac.experiment.protocol import select_training_frames
 from peac.index import load_index
 from peac.layout import Layout
+from ropa.statistics import GramCache
 
 
 def is_feature_dir(path: Path) -> bool:
@@ -89,6 +90,19 @@ def load_training_set(cache_dir: Path, instances, max_frames: int):
     return dataclasses.replace(first, X=X, y=y, E=E, keys=pd.concat(parts, ignore_index=True), meta=meta)
 
 
+def cache_modalities(features) -> list[tuple[str, str, int]]:
+    """Every modality of the cache in its order, (name, sensor, width), whatever was loaded."""
+    return [(str(a), str(b), int(c)) for a, b, c in features.meta["modalities"]]
+
+
+def training_keys(cache_dir: Path, instances, max_frames: int):
+    """The key columns of the rows ``load_training_set`` gives (no feature is read): what a
+    run records of its training set (frames, rows, the cache's config and source)."""
+    keys = load_features(cache_dir, instances=instances, modalities=[])
+    mask = select_training_frames(keys.keys, max_frames)
+    return subset(keys, mask)
+
+
 def cached_instances(cache_dir: Path) -> list[tuple[int, int]]:
     """(scenario, instance) of every cached instance, sorted."""
     table = cache_instances(cache_dir)
@@ -124,16 +138,17 @@ class MethodInputs:
     """Builds ``MethodData`` for a set of methods, reading the frame index only when one
     of them consumes crops or frames (and only once)."""
 
-    def __init__(self, cache_root: Path | None = None):
+    def __init__(self, cache_root: Path | None = None, statistics: GramCache | None = None):
         self.cache_root = cache_root
+        self.statistics = statistics  # training: the X^T X the fits on these rows share
         self._index = {}
 
     def __call__(self, features, consumes: str):
         if consumes == "features":
-            return MethodData(features)
+            return MethodData(features, statistics=self.statistics)
         root = dataset_root(features)
         if root is None or not root.is_dir():
             raise PeacError(f"the cache does not name a dataset root that exists here (needed for {consumes})", path=root)
         if root not in self._index:
             self._index[root] = load_index(root, dataset_layout(features), cache_dir=self.cache_root)
-        return MethodData(features, root=root, index=self._index[root])
+        return MethodData(features, root=root, index=self._index[root], statistics=self.statistics)

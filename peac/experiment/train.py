@@ -28,13 +28,15 @@ from peac.baselines.registry import get_method, load_methods
 from peac.cache import check_feature_config
 from peac.errors import PeacError
 from peac.report.names import SWEEP_CSV, SWEEP_FOLDS_CSV, SWEEP_JSON
-from peac.experiment.data import MethodInputs, cached_instances, data_source, dataset_root, load_training_set, resolve_cache_dir
+from peac.experiment.data import (MethodInputs, cache_modalities, cached_instances, data_source, dataset_root,
+                                  load_training_set, resolve_cache_dir, training_keys)
 from peac.progress import progress_bar
 from peac.workers import core_slots, one_core_worker
 from peac.experiment.protocol import Protocol, make_split, method_params
 from peac.experiment.runs import (  # noqa: F401  (read_run, read_run_config: readers of what train writes)
     CONFIG_FILE, LOG_FILE, MODELS_DIR, RUN_FILE, RUN_FORMAT, SWEEP_DIR, YOLO_PARAM, read_run, read_run_config)
 from peac.experiment.sweep import SWEEP_FORMAT
+from ropa.statistics import GramCache
 
 CV_METHOD = "ROPA (CV)"
 
@@ -99,9 +101,9 @@ def train(
     names = choose_methods(methods)
     run_dir = Path(out)
 
-    features = load_training_set(cache_dir, split.train, protocol.train_frames)
+    # the key columns only: what run.json records; the features are read where they are fitted
+    features = training_keys(cache_dir, split.train, protocol.train_frames)
     n_frames = int(features.keys[["scenario", "instance", "frame"]].drop_duplicates().shape[0])
-    inputs = MethodInputs(cache_root=Path(cache_dir).parent)
 
     choice = read_sweep_choice(sweep, features.config_hash, protocol) if sweep is not None else None
 
@@ -130,25 +132,29 @@ def train(
             status[name] = {"status": "trained", "reason": "", "display_name": method.display_name}
     with progress_bar(progress, "training", total=len(todo)) as bar:
         if jobs == 1 or len(todo) <= 1:
+            rows = load_training_set(cache_dir, split.train, protocol.train_frames) if todo else None
+            inputs = MethodInputs(cache_root=Path(cache_dir).parent, statistics=GramCache())
             for name, params in todo.items():
                 bar.describe(f"training {name}")
-                logs[name] = fit_and_save(name, params, str(models / name), features, inputs)
+                logs[name] = fit_and_save(name, params, str(models / name), rows, inputs)
                 bar.advance()
         else:
-            # the costliest first, so the longest fit does not start last (stable: Table-1 order otherwise)
-            order = sorted(todo, key=lambda n: -float(get_method(n).train_cost))
+            # the methods that share X^T X in one task; the costliest task first, so the longest
+            # does not start last (stable: Table-1 order otherwise)
+            order = sorted(share_groups(todo), key=lambda g: -sum(float(get_method(n).train_cost) for n in g))
             ctx = mp.get_context("spawn")  # a clean interpreter per worker: no inherited threads or locks
-            workers = min(jobs, len(todo))
+            workers = min(jobs, len(order))
             loader = (core_slots(ctx, workers), os.getpid(), str(cache_dir), [tuple(x) for x in split.train],
                       protocol.train_frames)
             with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_trainer,
                                         initargs=loader) as pool:
-                futures = {pool.submit(fit_and_save, name, todo[name], str(models / name)): name for name in order}
+                futures = {pool.submit(fit_group, [(n, todo[n], str(models / n)) for n in group]): group
+                           for group in order}
                 bar.describe(f"training {len(todo)} methods, {workers} at a time")
                 try:
                     for fut in cf.as_completed(futures):
-                        logs[futures[fut]] = fut.result()
-                        bar.advance()
+                        logs.update(fut.result())
+                        bar.advance(len(futures[fut]))
                 except BaseException:
                     pool.shutdown(wait=False, cancel_futures=True)  # a failed fit stops the rest from starting
                     raise
@@ -162,7 +168,7 @@ def train(
     write_json(run_dir / RUN_FILE, {
         "format": RUN_FORMAT,
         "feature_config_hash": features.config_hash,
-        "modalities": [list(m) for m in features.modalities],
+        "modalities": [list(m) for m in cache_modalities(features)],
         "cache_dir": str(Path(cache_dir).resolve()),
         "dataset_root": str(dataset_root(features) or ""),
         "source": data_source(features),
@@ -183,7 +189,24 @@ _WORKER: dict[str, Any] = {}  # a training worker's rows, loaded once by _init_t
 def _init_trainer(slots, parent_pid: int, cache_dir: str, instances: list, train_frames: int) -> None:
     one_core_worker(slots, parent_pid)
     features = load_training_set(Path(cache_dir), instances, train_frames)
-    _WORKER.update(features=features, inputs=MethodInputs(cache_root=Path(cache_dir).parent))
+    _WORKER.update(features=features, inputs=MethodInputs(cache_root=Path(cache_dir).parent, statistics=GramCache()))
+
+
+def share_groups(names: Iterable[str]) -> list[list[str]]:
+    """The methods in tasks: those that share X^T X (``Method.shares_gram``) together, so it is
+    computed once for them; every other method alone. Table-1 order within and across."""
+    names = list(names)
+    shared = [n for n in names if get_method(n).shares_gram]
+    return [shared if shared and n == shared[0] else [n] for n in names if n not in shared[1:]]
+
+
+def fit_group(group: list[tuple[str, dict[str, Any], str]]) -> dict[str, dict[str, Any]]:
+    """``fit_and_save`` for each (name, params, target) in turn in this worker, their X^T X
+    computed once (the worker's ``GramCache``, dropped after the group)."""
+    try:
+        return {name: fit_and_save(name, params, target) for name, params, target in group}
+    finally:
+        _WORKER["inputs"].statistics = GramCache()
 
 
 def fit_and_save(name: str, params: dict[str, Any], target: str, features=None, inputs=None) -> dict[str, Any]:
