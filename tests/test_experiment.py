@@ -436,14 +436,22 @@ def test_train_refuses_a_sweep_of_other_features(tmp_path):
 
 
 @pytest.mark.slow
-def test_training_and_scoring_in_parallel_give_the_same_files(tmp_path):
+def test_training_and_scoring_in_parallel_give_the_same_files(tmp_path, monkeypatch):
     """--jobs 2 fits each method alone in a worker (the costliest first) and scores the test
     instances two at a time, joined in split order: the same model files and report bytes."""
     cache_dir = write_cache(tmp_path / "cache", instances={1: 6, 2: 2, 3: 2}, layout=SIX)
     cfg = ropa_config()
     methods = ["HOG", "Fusion", "ROPA"]
     one = train(cache_dir, tmp_path / "one", cfg, methods=methods, progress=False)
-    two = train(cache_dir, tmp_path / "two", cfg, methods=methods, progress=False, jobs=2)
+    import peac.experiment.evaluation as evaluation
+    import peac.experiment.train as training
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("the parent of parallel work loads what only its workers need")
+
+    with monkeypatch.context() as patch:  # the workers read the training rows; the parent only their keys
+        patch.setattr(training, "load_training_set", refuse)
+        two = train(cache_dir, tmp_path / "two", cfg, methods=methods, progress=False, jobs=2)
     assert one.trained == two.trained and sorted(one.trained) == sorted(methods)
     for name in methods:
         files = sorted(p.relative_to(tmp_path / "one") for p in (tmp_path / "one" / "models" / name).rglob("*") if p.is_file())
@@ -461,7 +469,9 @@ def test_training_and_scoring_in_parallel_give_the_same_files(tmp_path):
     assert set(json.loads((tmp_path / "two" / "training_log.json").read_text())["methods"]) == set(methods)
 
     evaluate(tmp_path / "one", cache_dir, tmp_path / "rep1", progress=False)
-    evaluate(tmp_path / "one", cache_dir, tmp_path / "rep2", progress=False, jobs=2)
+    with monkeypatch.context() as patch:  # the workers load the models; the parent none
+        patch.setattr(evaluation, "load_method", refuse)
+        evaluate(tmp_path / "one", cache_dir, tmp_path / "rep2", progress=False, jobs=2)
     written = sorted(p.relative_to(tmp_path / "rep1") for p in (tmp_path / "rep1").rglob("*")
                      if p.is_file() and p.suffix in (".csv", ".json", ".md"))
     assert any(str(rel).startswith("weights/ROPA/") for rel in written)

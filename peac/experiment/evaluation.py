@@ -197,10 +197,13 @@ def score(
         raise PeacError(f"lacks test instance scenario {s} instance {i} of the run's split ({len(lacking)} missing); "
                         "extract the whole dataset", path=cache_dir)
 
-    methods = load_trained(run_dir, info, yolo_weights)
+    parallel = jobs > 1 and len(split.test) > 1
+    # in parallel each worker loads the models; the parent then loads none (it asks a worker
+    # what the report shows of them)
+    methods = {} if parallel else load_trained(run_dir, info, yolo_weights)
     inputs = MethodInputs(cache_root=Path(cache_dir).parent)
     row_parts: list[pd.DataFrame] = []
-    score_parts: dict[str, list[np.ndarray]] = {name: [] for name in methods}
+    score_parts: dict[str, list[np.ndarray]] = {name: [] for name in trained_names(info)}
     weight_parts: dict[str, list[pd.DataFrame]] = {}
 
     def keep(part: tuple) -> None:
@@ -212,11 +215,12 @@ def score(
             weight_parts.setdefault(name, []).append(table)
 
     with progress_bar(progress, "evaluating", total=len(split.test)) as bar:
-        if jobs == 1 or len(split.test) <= 1:
+        if not parallel:
             for s, i in split.test:
                 bar.describe(f"evaluating scenario {s} instance {i}")
                 keep(score_instance(s, i, methods, cache_dir, info, inputs))
                 bar.advance()
+            shown = describe_methods(methods, cfg)
         else:
             ctx = mp.get_context("spawn")  # a clean interpreter per worker: no inherited threads or locks
             workers = min(jobs, len(split.test))
@@ -224,11 +228,13 @@ def score(
                                         initargs=(core_slots(ctx, workers), os.getpid(), str(run_dir), str(cache_dir),
                                                   yolo_weights and str(yolo_weights))) as pool:
                 futures = [pool.submit(score_instance, s, i) for s, i in split.test]
+                described = pool.submit(describe_methods, None, cfg)
                 bar.describe(f"evaluating {len(futures)} test instances, {workers} at a time")
                 try:
                     for fut in futures:  # in split order, so the rows are concatenated as one process would
                         keep(fut.result())
                         bar.advance()
+                    shown = described.result()
                 except BaseException:
                     pool.shutdown(wait=False, cancel_futures=True)
                     raise
@@ -240,22 +246,34 @@ def score(
         rows=pd.concat(row_parts, ignore_index=True) if row_parts else pd.DataFrame(columns=ROW_COLUMNS),
         scores=pd.DataFrame({name: np.concatenate(parts) if parts else np.empty(0) for name, parts in score_parts.items()}),
         sensor_rows={name: pd.concat(parts, ignore_index=True) for name, parts in weight_parts.items()},
-        display_names={name: method.display_name for name, method in methods.items()},
-        modality_weights={name: method.modality_weights() for name, method in methods.items()},
-        fig6=_fig6_table(methods.get(_weights_method(cfg))),
-        context_map=_context_map(methods),
+        **shown,
     )
+
+
+def describe_methods(methods: dict[str, Any] | None, cfg: dict) -> dict[str, Any]:
+    """What the report shows of the trained models themselves (a scoring worker's when not given)."""
+    methods = methods if methods is not None else _WORKER["methods"]
+    return {
+        "display_names": {name: method.display_name for name, method in methods.items()},
+        "modality_weights": {name: method.modality_weights() for name, method in methods.items()},
+        "fig6": _fig6_table(methods.get(_weights_method(cfg))),
+        "context_map": _context_map(methods),
+    }
+
+
+def trained_names(info: dict[str, Any]) -> list[str]:
+    """The run's trained methods, in Table-1 order."""
+    order = info.get("method_order") or list(info["methods"])
+    return [name for name in order if info["methods"][name]["status"] == "trained"]
 
 
 def load_trained(run_dir: Path, info: dict[str, Any], yolo_weights: str | Path | None) -> dict[str, Any]:
     """The run's trained methods, in Table-1 order."""
-    order = info.get("method_order") or list(info["methods"])
     methods: dict[str, Any] = {}
-    for name in order:
-        if info["methods"][name]["status"] == "trained":
-            methods[name] = load_method(run_dir / MODELS_DIR / name, expected_hash=info["feature_config_hash"])
-            if yolo_weights is not None and YOLO_PARAM in methods[name].params:
-                methods[name].params[YOLO_PARAM] = str(Path(yolo_weights).resolve())
+    for name in trained_names(info):
+        methods[name] = load_method(run_dir / MODELS_DIR / name, expected_hash=info["feature_config_hash"])
+        if yolo_weights is not None and YOLO_PARAM in methods[name].params:
+            methods[name].params[YOLO_PARAM] = str(Path(yolo_weights).resolve())
     return methods
 
 
