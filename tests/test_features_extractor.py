@@ -105,6 +105,19 @@ def test_deterministic_and_row_independent():
         np.testing.assert_array_equal(a[name], b[name][::-1])
 
 
+def test_some_modalities_alone_are_the_bits_of_all_six():
+    """``compute(..., modalities)`` (peac follow with a single-block baseline) computes only
+    those, with the values they have beside the other five (GIST-D without GIST too)."""
+    fx = FeatureExtractor()
+    color, depth = scene(seed=5)
+    camera = Camera(width=160, height=120)
+    every = fx.compute(color, depth, BOXES, camera)
+    for names in (["HOG"], ["GIST-D"], ["GIST-D", "HOG", "GIST"], ["LBP-D"]):
+        some = fx.compute(color, depth, BOXES, camera, names)
+        assert list(some) == [n for n in every if n in names]
+        assert all(some[n].tobytes() == every[n].tobytes() for n in names)
+
+
 def test_pickles_for_worker_processes():
     fx = FeatureExtractor({"gist": {"scales": 3}})
     clone = pickle.loads(pickle.dumps(fx))

@@ -12,7 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 from functools import lru_cache
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterable
 
 import cv2
 import numpy as np
@@ -157,19 +157,24 @@ class FeatureExtractor:
             return describe(kind, sample_patches(source, boxes, self.params.gist.patch), self.params.gist)
         raise KeyError(f"unknown modality {name!r}")
 
-    def compute(self, color: np.ndarray, depth: np.ndarray, boxes: np.ndarray, camera: Camera) -> dict[str, np.ndarray]:
-        """All six modalities for ``boxes`` ``(k, 4)`` x, y, w, h: ``{name: (k, width) float32}``, L2-normalized rows."""
+    def compute(self, color: np.ndarray, depth: np.ndarray, boxes: np.ndarray, camera: Camera,
+                modalities: Iterable[str] | None = None) -> dict[str, np.ndarray]:
+        """All six modalities (or those named in ``modalities``, in this extractor's order) for
+        ``boxes`` ``(k, 4)`` x, y, w, h: ``{name: (k, width) float32}``, L2-normalized rows.
+
+        A modality's values do not depend on which others are computed beside it."""
         boxes = check_boxes(boxes)
+        wanted = [name for name, _, _ in self.modalities if modalities is None or name in set(modalities)]
         with one_blas_thread():
             frame = self.prepare(color, depth, camera)
-            raw = self._gist_both_sensors(frame, boxes)
+            raw = self._gist_both_sensors(frame, boxes, wanted)
             return {name: normalize_rows(raw[name] if name in raw else self.modality(name, frame, boxes))
-                    for name, _, _ in self.modalities}
+                    for name in wanted}
 
-    def _gist_both_sensors(self, frame: Frame, boxes: np.ndarray) -> dict[str, np.ndarray]:
+    def _gist_both_sensors(self, frame: Frame, boxes: np.ndarray, wanted: list[str]) -> dict[str, np.ndarray]:
         """GIST and GIST-D as one batch: one call of each vectorized step for both sensors
         (each crop's result is the same bits as in a batch of its own, see ``gist.py``)."""
-        if not {"GIST", "GIST-D"} <= {name for name, _, _ in self.modalities}:
+        if not {"GIST", "GIST-D"} <= set(wanted):
             return {}
         patch, k = self.params.gist.patch, len(boxes)
         both = np.concatenate([sample_patches(frame.grey, boxes, patch), sample_patches(frame.depth, boxes, patch)])

@@ -107,7 +107,10 @@ class Perception:
         self.camera = inputs.camera
         self.proposals = ProposalGenerator(inputs.feature_config["proposals"], self.camera)  # keeps its ground fit
         self.extractor = FeatureExtractor(inputs.feature_config["descriptors"])
-        self.modalities = [tuple(m) for m in inputs.info["modalities"]]
+        # only the blocks the method reads (a single-modality baseline skips the other five;
+        # each block's values are the same computed alone): all of them if it names none
+        named = set(getattr(method, "modalities", ()) or ())
+        self.modalities = [tuple(m) for m in inputs.info["modalities"] if not named or m[0] in named]
         self.scenario, self.instance = int(scenario), int(instance)
         self.scratch = Path(scratch)
         self.needs = method.consumes
@@ -133,7 +136,7 @@ class Perception:
             "lux": np.full(n, float(lux)), "lux_norm": np.full(n, lux_norm),
         })
         if self.needs == "features":
-            feats = self.extractor.compute(color, depth, boxes, self.camera)
+            feats = self.extractor.compute(color, depth, boxes, self.camera, [name for name, _, _ in self.modalities])
             X = np.concatenate([np.asarray(feats[name], np.float32) for name, _, _ in self.modalities], axis=1)
         else:
             X = np.zeros((n, 0), np.float32)
