@@ -174,7 +174,12 @@ def _context_statistics(X: np.ndarray, E: np.ndarray) -> tuple[np.ndarray, float
     E^T G = (E / ||x||^2)^T X and ||g_i||^2 = 1 / ||x_i||^2 (zero rows contribute nothing)."""
     sq = np.einsum("ij,ij->i", X, X)
     inv = np.divide(1.0, sq, out=np.zeros_like(sq), where=sq > 0)
-    return (E * inv[:, None]).T @ X, float(inv.sum())
+    # one BLAS thread: with a few context columns this product is a matrix-vector one, which
+    # OpenBLAS splits along the rows it sums over when threaded, so its bits (and V's) would
+    # depend on the thread count (peac train --jobs 1 fits in a threaded parent, --jobs 2 in
+    # one-thread workers); on one thread it is memory-bound anyway
+    with single_thread_if(True):
+        return (E * inv[:, None]).T @ X, float(inv.sum())
 
 
 def _chunks(X, chunk_rows, progress, label):

@@ -344,3 +344,22 @@ def test_a_shared_gram_gives_bitwise_the_same_models(tmp_path):
         ROPA().fit(other, y, E, MODS, gram=cache.gram(X))
     with pytest.raises(ValueError, match="expected X\\^T X of shape"):
         ROPA().fit(X, y, E, MODS, gram=np.zeros((3, 3)))
+
+
+def test_the_model_does_not_depend_on_the_blas_thread_count():
+    """peac train --jobs 1 fits in a parent with every BLAS thread, --jobs 2 in one-thread
+    workers: the same model either way, also above SMALL_FIT_D (where the solver is threaded)."""
+    from threadpoolctl import threadpool_limits
+
+    rng = np.random.default_rng(7)
+    d = model_module.SMALL_FIT_D + 76
+    X = rng.random((3000, d), dtype=np.float32)
+    y = (X[:, :5].sum(axis=1) > 2.5).astype(int)
+    E = rng.random((3000, 1))
+    mods = [("HOG", "color", d // 2), ("HOG-D", "depth", d - d // 2)]
+    fits = []
+    for threads in (1, 2):
+        with threadpool_limits(threads, user_api="blas"):
+            fits.append(ROPA(max_iter=3).fit(X, y, E, mods))
+    for name in ("W_", "V_", "b_"):
+        assert getattr(fits[0], name).tobytes() == getattr(fits[1], name).tobytes(), name
