@@ -134,9 +134,12 @@ def train(
         if jobs == 1 or len(todo) <= 1:
             rows = load_training_set(cache_dir, split.train, protocol.train_frames) if todo else None
             inputs = MethodInputs(cache_root=Path(cache_dir).parent, statistics=GramCache())
+            sharing = [n for n in todo if get_method(n).shares_gram]
             for name, params in todo.items():
                 bar.describe(f"training {name}")
                 logs[name] = fit_and_save(name, params, str(models / name), rows, inputs)
+                if sharing and name == sharing[-1]:
+                    inputs.statistics = GramCache()  # its last reader is done: the (d, d) matrix goes
                 bar.advance()
         else:
             # the methods that share X^T X in one task; the costliest task first, so the longest
