@@ -259,15 +259,13 @@ def gist_batch(bank: GistBank, patches: np.ndarray) -> np.ndarray:
 
 
 def _rescale_log(patches: np.ndarray) -> np.ndarray:
-    """``log(I + 1)`` of each crop rescaled to [0, 255], in single precision as ``LMgist.m``
-    (written as there: numpy's vectorized ``log`` is six times its ``log1p`` in float32)."""
+    """``log(I + 1)`` of each crop rescaled to [0, 255], in single precision as ``LMgist.m``."""
     x = patches.astype(np.float32)
     x -= x.min(axis=(1, 2), keepdims=True)
     top = x.max(axis=(1, 2), keepdims=True)  # crops with contrast only: never 0
     x *= np.float32(255.0)
     x /= top
-    x += np.float32(1.0)
-    return np.log(x, out=x)
+    return np.log1p(x, out=x)
 
 
 def _gabor_energy(bank: GistBank, patches: np.ndarray) -> np.ndarray:
