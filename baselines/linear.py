@@ -49,8 +49,8 @@ class RuleFiveMethod(Method):
     def _fit(self, data: MethodData) -> None:
         X, layout = select_modalities(data.features, self.modalities)
         fs = data.features
-        gram = data.statistics.gram(X) if self.shares_gram and data.statistics is not None else None
-        self.model_ = self._model().fit(X, fs.y, fs.E, modalities=[tuple(m) for m in layout], gram=gram)
+        shared = data.statistics if self.shares_gram else None
+        self.model_ = self._model().fit(X, fs.y, fs.E, modalities=[tuple(m) for m in layout], statistics=shared)
         self.log_["n_iter"] = int(self.model_.n_iter_)
         self.log_["objective"] = [float(v) for v in np.asarray(self.model_.objective_, dtype=np.float64)]
         weights = self.modality_weights()

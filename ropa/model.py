@@ -60,12 +60,12 @@ class ROPA(ParamsMixin):
         self.feature_scale = feature_scale
 
     # --- fit ------------------------------------------------------------------------------
-    def fit(self, X, y, E=None, modalities=None, gram=None) -> "ROPA":
+    def fit(self, X, y, E=None, modalities=None, statistics=None) -> "ROPA":
         """Learn W, b and (with ``calibrate``) V from X (n, d), labels y (n,) and context E (n, s).
 
-        ``gram``: X^T X of this X from ``ropa.statistics.GramCache`` (or ``ropa.solver.gram``),
-        to share one pass over the rows between fits; the model is bitwise the one fitted
-        without it. Its diagonal is checked against X's column norms.
+        ``statistics``: a ``ropa.statistics.GramCache`` shared between fits on the same rows;
+        the primal form takes X^T X from it (computed there once), the dual form needs none.
+        The model is bitwise the one fitted without it.
         """
         self._check_params()
         X = _check_X(X)
@@ -81,17 +81,18 @@ class ROPA(ParamsMixin):
         if not np.any(norms > 0):
             raise ValueError("X: every row is zero")
 
-        if gram is not None:
-            _check_gram(gram, X)
-        return self._fit(X, y, c, E, layout, gram)
+        return self._fit(X, y, c, E, layout, statistics)
 
-    def _fit(self, X, y, c, E, layout, gram=None) -> "ROPA":
+    def _fit(self, X, y, c, E, layout, statistics=None) -> "ROPA":
         n, d = X.shape
         start = time.perf_counter()
         Y, b = solver.label_residuals(y, c)
         form = self.solver if self.solver != "auto" else ("dual" if n < d else "primal")
-        ws, vs = solver.data_statistics(X, Y - b, E, layout, form, self.calibrate, progress=self.verbose,
-                                        A=gram if form == "primal" else None)
+        gram = None
+        if statistics is not None and form == "primal":
+            gram = statistics.gram(X, progress=self.verbose)
+            _check_gram(gram, X)
+        ws, vs = solver.data_statistics(X, Y - b, E, layout, form, self.calibrate, progress=self.verbose, A=gram)
         if vs is not None:
             vs = solver.scale_context(vs, float(self.feature_scale))
         t_stats = time.perf_counter() - start

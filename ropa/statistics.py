@@ -4,10 +4,11 @@ ROPA, ROPA (CV) and Fusion read the same six blocks of the same training rows, a
 X^T X pass is the largest part of each fit (n d^2 in float64: about 15 s on one core on
 the small preset). ``GramCache.gram(X)`` computes it once per distinct X, exactly as
 ``ropa.solver.data_statistics`` does in its own pass (``solver.gram``: the same row chunks,
-the same order of sums), so a fit given it (``ROPA.fit(..., gram=A)``) is bitwise the fit
-without it. X is identified by its shape, dtype and a digest of its bytes, never by a name
-a caller could reuse for other rows. ROPA+'s final refit (``ROPAPlus.fit``) pays the same
-pass and can take the same matrix through ``solver.data_statistics(..., A=A)``.
+the same order of sums), so a fit given the cache (``ROPA.fit(..., statistics=cache)``) is bitwise the fit
+without it; a dual-form fit (n < d) never asks for it. X is identified by its shape,
+dtype and a digest of its bytes, never by a name a caller could reuse for other rows.
+ROPA+'s final refit (``ROPAPlus.fit``) pays the same pass and can take the same matrix
+through ``solver.data_statistics(..., A=cache.gram(X))``.
 """
 
 from __future__ import annotations

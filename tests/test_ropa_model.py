@@ -334,16 +334,20 @@ def test_a_shared_gram_gives_bitwise_the_same_models(tmp_path):
     for k, params in enumerate([dict(alpha=0.1, beta=0.1), dict(alpha=0.3, beta=1.0, feature_scale=0.1),
                                 dict(alpha=0.1, calibrate=False)]):
         alone = ROPA(**params).fit(X, y, E, MODS)
-        shared = ROPA(**params).fit(X, y, E, MODS, gram=cache.gram(X))
+        shared = ROPA(**params).fit(X, y, E, MODS, statistics=cache)
         assert alone.save(tmp_path / f"a{k}").read_bytes() == shared.save(tmp_path / f"s{k}").read_bytes()
     assert cache.computed == 1
-    assert cache.gram(X[:8000]) is not cache.gram(X) and cache.computed == 2  # other rows: their own pass
-    other = X.copy()
-    other[5, 3] += 1
+    ROPA().fit(X[:8000], y[:8000], E[:8000], MODS, statistics=cache)
+    assert cache.computed == 2  # other rows: their own pass
+    ROPA(solver="dual").fit(X[:20], y[:20], E[:20], MODS, statistics=cache)
+    assert cache.computed == 2  # the dual form needs no X^T X
+
+    class Stale(GramCache):  # X^T X of other rows handed out: refused, not used
+        def gram(self, X, progress=None):
+            return super().gram(X[::-1] * np.float32(1.5))
+
     with pytest.raises(ValueError, match="diagonal is not the squared column norms"):
-        ROPA().fit(other, y, E, MODS, gram=cache.gram(X))
-    with pytest.raises(ValueError, match="expected X\\^T X of shape"):
-        ROPA().fit(X, y, E, MODS, gram=np.zeros((3, 3)))
+        ROPA().fit(X, y, E, MODS, statistics=Stale())
 
 
 def test_the_model_does_not_depend_on_the_blas_thread_count():
