@@ -436,14 +436,22 @@ def test_train_refuses_a_sweep_of_other_features(tmp_path):
 
 
 @pytest.mark.slow
-def test_training_and_scoring_in_parallel_give_the_same_files(tmp_path):
+def test_training_and_scoring_in_parallel_give_the_same_files(tmp_path, monkeypatch):
     """--jobs 2 fits each method alone in a worker (the costliest first) and scores the test
     instances two at a time, joined in split order: the same model files and report bytes."""
     cache_dir = write_cache(tmp_path / "cache", instances={1: 6, 2: 2, 3: 2}, layout=SIX)
     cfg = ropa_config()
     methods = ["HOG", "Fusion", "ROPA"]
     one = train(cache_dir, tmp_path / "one", cfg, methods=methods, progress=False)
-    two = train(cache_dir, tmp_path / "two", cfg, methods=methods, progress=False, jobs=2)
+    import peac.experiment.evaluation as evaluation
+    import peac.experiment.train as training
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("the parent of parallel work loads what only its workers need")
+
+    with monkeypatch.context() as patch:  # the workers read the training rows; the parent only their keys
+        patch.setattr(training, "load_training_set", refuse)
+        two = train(cache_dir, tmp_path / "two", cfg, methods=methods, progress=False, jobs=2)
     assert one.trained == two.trained and sorted(one.trained) == sorted(methods)
     for name in methods:
         files = sorted(p.relative_to(tmp_path / "one") for p in (tmp_path / "one" / "models" / name).rglob("*") if p.is_file())
@@ -461,7 +469,9 @@ def test_training_and_scoring_in_parallel_give_the_same_files(tmp_path):
     assert set(json.loads((tmp_path / "two" / "training_log.json").read_text())["methods"]) == set(methods)
 
     evaluate(tmp_path / "one", cache_dir, tmp_path / "rep1", progress=False)
-    evaluate(tmp_path / "one", cache_dir, tmp_path / "rep2", progress=False, jobs=2)
+    with monkeypatch.context() as patch:  # the workers load the models; the parent none
+        patch.setattr(evaluation, "load_method", refuse)
+        evaluate(tmp_path / "one", cache_dir, tmp_path / "rep2", progress=False, jobs=2)
     written = sorted(p.relative_to(tmp_path / "rep1") for p in (tmp_path / "rep1").rglob("*")
                      if p.is_file() and p.suffix in (".csv", ".json", ".md"))
     assert any(str(rel).startswith("weights/ROPA/") for rel in written)
@@ -505,3 +515,30 @@ def test_reproduce_finds_a_release_where_peac_fetch_puts_it(tmp_path, monkeypatc
     assert find_data(out, None, "small") == (out / "data" / "synthetic-small", True)
     root = write_fake_dataset(tmp_path / "dest" / "PEAC")
     assert find_data(out, None, "small") == (root, False)
+
+
+def test_the_rows_sharing_x_t_x_compute_it_once_and_train_the_same_models(tmp_path, monkeypatch):
+    """ROPA and Fusion read the same six blocks: train computes their X^T X once
+    (ropa.statistics.GramCache), and each saved model is the bytes of its fit alone."""
+    from peac.baselines.base import MethodData
+    from peac.baselines.registry import get_method
+    from peac.experiment.data import load_training_set
+    from peac.experiment.train import params_for
+    from ropa import solver
+
+    cache_dir = write_cache(tmp_path / "cache", instances={1: 4, 2: 1, 3: 1}, layout=SIX)
+    cfg = ropa_config()
+    passes = []
+    real_gram = solver.gram
+    monkeypatch.setattr(solver, "gram", lambda X, *a, **k: passes.append(X.shape) or real_gram(X, *a, **k))
+    run = train(cache_dir, tmp_path / "run", cfg, methods=["HOG", "Fusion", "ROPA"], progress=False)
+    assert sorted(run.trained) == ["Fusion", "HOG", "ROPA"] and len(passes) == 1
+    info = json.loads((tmp_path / "run" / "run.json").read_text())
+    split = make_split([(1, i) for i in range(1, 5)] + [(2, 1), (3, 1)], Protocol.from_config(cfg))
+    rows = load_training_set(cache_dir, split.train, Protocol.from_config(cfg).train_frames)
+    assert info["train_rows"] == len(rows.y) and info["modalities"] == [list(m) for m in rows.modalities]
+    for name in ("Fusion", "ROPA"):
+        alone = get_method(name)(**params_for(cfg, name, None)).fit(MethodData(rows))
+        alone.save(tmp_path / "alone" / name)
+        assert (tmp_path / "alone" / name / "ropa.npz").read_bytes() == \
+            (tmp_path / "run" / "models" / name / "ropa.npz").read_bytes()

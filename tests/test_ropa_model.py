@@ -321,3 +321,49 @@ def test_feature_scale_is_checked_and_saved(tmp_path):
     assert back.feature_scale == 0.01 and back.get_params() == m.get_params()
     np.testing.assert_array_equal(back.V_, m.V_)
     np.testing.assert_array_equal(back.decision_function(X, E), m.decision_function(X, E))
+
+
+def test_a_shared_gram_gives_bitwise_the_same_models(tmp_path):
+    """ROPA, ROPA (CV) and Fusion share one X^T X pass (ropa.statistics.GramCache): each model
+    is the same bytes as its fit without it, over several row chunks of the data pass."""
+    from ropa.statistics import GramCache
+
+    X, y, E = data(n=9000, seed=2)
+    X = X.astype(np.float32)
+    cache = GramCache()
+    for k, params in enumerate([dict(alpha=0.1, beta=0.1), dict(alpha=0.3, beta=1.0, feature_scale=0.1),
+                                dict(alpha=0.1, calibrate=False)]):
+        alone = ROPA(**params).fit(X, y, E, MODS)
+        shared = ROPA(**params).fit(X, y, E, MODS, statistics=cache)
+        assert alone.save(tmp_path / f"a{k}").read_bytes() == shared.save(tmp_path / f"s{k}").read_bytes()
+    assert cache.computed == 1
+    ROPA().fit(X[:8000], y[:8000], E[:8000], MODS, statistics=cache)
+    assert cache.computed == 2  # other rows: their own pass
+    ROPA(solver="dual").fit(X[:20], y[:20], E[:20], MODS, statistics=cache)
+    assert cache.computed == 2  # the dual form needs no X^T X
+
+    class Stale(GramCache):  # X^T X of other rows handed out: refused, not used
+        def gram(self, X, progress=None):
+            return super().gram(X[::-1] * np.float32(1.5))
+
+    with pytest.raises(ValueError, match="diagonal is not the squared column norms"):
+        ROPA().fit(X, y, E, MODS, statistics=Stale())
+
+
+def test_the_model_does_not_depend_on_the_blas_thread_count():
+    """peac train --jobs 1 fits in a parent with every BLAS thread, --jobs 2 in one-thread
+    workers: the same model either way, also above SMALL_FIT_D (where the solver is threaded)."""
+    from threadpoolctl import threadpool_limits
+
+    rng = np.random.default_rng(7)
+    d = model_module.SMALL_FIT_D + 76
+    X = rng.random((3000, d), dtype=np.float32)
+    y = (X[:, :5].sum(axis=1) > 2.5).astype(int)
+    E = rng.random((3000, 1))
+    mods = [("HOG", "color", d // 2), ("HOG-D", "depth", d - d // 2)]
+    fits = []
+    for threads in (1, 2):
+        with threadpool_limits(threads, user_api="blas"):
+            fits.append(ROPA(max_iter=3).fit(X, y, E, mods))
+    for name in ("W_", "V_", "b_"):
+        assert getattr(fits[0], name).tobytes() == getattr(fits[1], name).tobytes(), name
