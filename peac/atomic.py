@@ -10,14 +10,18 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import hashlib
 import json
 import os
+import re
 import shutil
+import stat
 import tempfile
 from pathlib import Path
 from typing import IO, Callable, Iterator
 
 from peac.errors import PeacError
+from peac.names import plain_component
 
 
 @contextlib.contextmanager
@@ -94,15 +98,16 @@ def staged_folder(target: str | os.PathLike, owned: Callable[[str], bool]) -> It
     folder starts with every file of the old one that it does not own (a user's notes,
     another stage's results), hard-linked where possible; the writer's own files from
     before are left out, so stale ones disappear with the swap. On any exception, Ctrl-C
-    included, the new folder is removed and ``target`` is as it was.
+    included, the new folder is removed and ``target`` is as it was. A folder on another
+    file system inside ``target`` (a mount point) is refused, never copied, moved or
+    removed; so is a ``target`` that holds the current folder (``.``, ``..``).
     """
-    target = Path(target)
-    if target.is_symlink():  # swap the folder it points to, and keep the link
-        target = Path(os.path.realpath(target))
+    target = swappable(target)
     if target.exists() and not target.is_dir():
         raise PeacError("exists and is not a folder", path=target)
     target.parent.mkdir(parents=True, exist_ok=True)
-    stage = Path(tempfile.mkdtemp(prefix=f".{target.name}.new-", dir=target.parent))
+    clean_stale(target)
+    stage = Path(tempfile.mkdtemp(prefix=sibling(target, f"new-{os.getpid()}."), dir=target.parent))
     try:
         os.chmod(stage, (target.stat().st_mode & 0o7777) if target.is_dir() else 0o777 & ~_UMASK)
         if target.is_dir():
@@ -116,10 +121,24 @@ def staged_folder(target: str | os.PathLike, owned: Callable[[str], bool]) -> It
         # name the file by where it was going, not by the hidden folder it was built in
         raise PeacError(str(target) + text[len(str(stage)):], exit_code=exc.exit_code) from None
     finally:
-        shutil.rmtree(stage, ignore_errors=True)
+        remove_tree(stage)
+
+
+def swappable(target: str | os.PathLike) -> Path:
+    """``target`` as the absolute path of a folder that can be swapped whole (a symlink: the
+    folder it points to); a PeacError for one that holds the current folder or the root."""
+    given = Path(target)
+    path = Path(os.path.realpath(given)) if given.is_symlink() else Path(os.path.abspath(given))
+    here, real = Path(os.path.realpath(os.getcwd())), Path(os.path.realpath(path))
+    if real == here or real in here.parents:
+        raise PeacError("holds the current folder; a folder written whole is built beside it and swapped in, "
+                        "so name a folder of its own (e.g. reports/NAME)", path=given if str(given) not in ("", ".") else ".")
+    plain_component(path.name, "the folder's name", path)
+    return path
 
 
 def _carry_over(old: Path, new: Path, owned: Callable[[str], bool]) -> None:
+    device = _device(old)
     for folder, dirs, files in os.walk(old):
         here = Path(folder)
         rel = here.relative_to(old)
@@ -129,7 +148,11 @@ def _carry_over(old: Path, new: Path, owned: Callable[[str], bool]) -> None:
             if src.is_symlink():
                 if not owned(key):
                     os.symlink(os.readlink(src), dst)
-            elif src.is_dir():
+                continue
+            if _device(src) != device:
+                raise PeacError("is on another file system (a mount point?), which is never copied, moved or deleted; "
+                                "move it out of the folder, or write to another one", path=src)
+            if src.is_dir():
                 dst.mkdir()
                 shutil.copystat(src, dst)
             elif not owned(key):
@@ -141,21 +164,133 @@ def _carry_over(old: Path, new: Path, owned: Callable[[str], bool]) -> None:
 
 
 def swap_folder(new: str | os.PathLike, target: str | os.PathLike) -> None:
-    """Rename the folder ``new`` to ``target``, replacing a previous ``target`` only once ``new`` is in place."""
+    """Rename the folder ``new`` to ``target``, replacing a previous ``target`` only once ``new`` is in place.
+
+    The previous version waits under ``.NAME.old-PID.*`` until the new one is in place: a run
+    killed between the two renames leaves it there, and the next one puts it back (``clean_stale``).
+    """
     new, target = Path(new), Path(target)
-    if not target.exists():
+    if not os.path.lexists(target):
         os.rename(new, target)
         return
-    old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old-", dir=target.parent))
+    old = Path(tempfile.mkdtemp(prefix=sibling(target, f"old-{os.getpid()}."), dir=target.parent))
     os.rmdir(old)
-    os.rename(target, old)
     try:
+        os.rename(target, old)
         os.rename(new, target)
     except BaseException:
-        os.rename(old, target)
+        if os.path.lexists(old) and not os.path.lexists(target):
+            os.rename(old, target)
         raise
+    remove_tree(old)
+
+
+# --- staging names, and what dead runs left --------------------------------------------------
+_NAME_BYTES = 200  # of a name inside a sibling's name: with ".", ".new-PID." and mkdtemp's 8, under 255
+_PID = re.compile(r"(\d+)(?:[.-]|$)")
+
+
+def sibling(target: str | os.PathLike, tag: str) -> str:
+    """The hidden name ``.NAME.TAG`` of something beside ``target`` (a staging folder, a lock);
+    a long NAME is cut, with a hash of the whole, so the sibling's name still fits."""
+    name = Path(target).name
+    raw = name.encode("utf-8", "surrogateescape")
+    if len(raw) > _NAME_BYTES:
+        name = raw[:_NAME_BYTES - 11].decode("utf-8", "surrogateescape") + "~" + hashlib.sha1(raw).hexdigest()[:10]
+    return f".{name}.{tag}"
+
+
+def pid_alive(pid: int) -> bool:
+    """Whether process ``pid`` runs on this machine (someone else's counts)."""
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # exists, someone else's
+        return True
+    except (OverflowError, ValueError):
+        return False
+    return True
+
+
+def remove_stale(folder: str | os.PathLike, prefix: str) -> list[Path]:
+    """Remove the entries of ``folder`` named ``PREFIX<pid>...`` whose pid no longer runs (what a
+    killed run left: a staging folder, a partial download); the live ones are left. Returns the removed."""
+    folder = Path(folder)
+    removed = []
+    try:
+        names = sorted(os.listdir(folder))
+    except (FileNotFoundError, NotADirectoryError):
+        return removed
+    for name in names:
+        pid = _owner_pid(name, prefix)
+        if pid is not None and not pid_alive(pid):
+            remove_tree(folder / name)
+            removed.append(folder / name)
+    return removed
+
+
+def clean_stale(target: str | os.PathLike) -> None:
+    """What runs that died left beside the folder ``target``: a previous version a swap had moved
+    aside is put back when ``target`` is missing (else removed); half-built new versions are removed."""
+    target = Path(target)
+    old_prefix = sibling(target, "old-")
+    try:
+        names = sorted(os.listdir(target.parent))
+    except (FileNotFoundError, NotADirectoryError):
+        return
+    for name in names:
+        pid = _owner_pid(name, old_prefix)
+        if pid is not None and not pid_alive(pid):
+            if not os.path.lexists(target):
+                os.rename(target.parent / name, target)
+            else:
+                remove_tree(target.parent / name)
+    remove_stale(target.parent, sibling(target, "new-"))
+
+
+def _owner_pid(name: str, prefix: str) -> int | None:
+    if not name.startswith(prefix):
+        return None
+    m = _PID.match(name[len(prefix):])
+    return int(m.group(1)) if m else None
+
+
+def remove_tree(path: str | os.PathLike) -> None:
+    """``shutil.rmtree`` that never crosses into another file system (a mount point inside, and
+    the folders holding it, are left) nor follows a link; best effort, errors ignored."""
+    path = Path(path)
+    try:
+        if not stat.S_ISDIR(os.lstat(path).st_mode):
+            path.unlink()
+            return
+        device = _device(path)
+    except OSError:
+        return
+    _remove_below(path, device)
+
+
+def _remove_below(folder: Path, device: int) -> None:
+    try:
+        entries = list(os.scandir(folder))
+    except OSError:
+        return
+    for entry in entries:
+        with contextlib.suppress(OSError):
+            if entry.is_dir(follow_symlinks=False):
+                if _device(entry.path) == device:
+                    _remove_below(Path(entry.path), device)
+            else:
+                os.unlink(entry.path)
     with contextlib.suppress(OSError):
-        shutil.rmtree(old)
+        os.rmdir(folder)
+
+
+def _device(path: str | os.PathLike) -> int:
+    """The file system ``path`` (not what a link points to) lies on."""
+    return os.lstat(path).st_dev
 
 
 def fsync(path: str | os.PathLike) -> None:

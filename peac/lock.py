@@ -19,6 +19,7 @@ import time
 from pathlib import Path
 from typing import Iterator
 
+from peac.atomic import pid_alive, sibling
 from peac.errors import PeacError
 
 LOCK_NAME = ".lock"
@@ -36,9 +37,9 @@ def _describe(path: Path) -> str:
         return "owner unknown"
 
 
-def _refuse(folder: Path, path: Path, what: str) -> PeacError:
+def _refuse(folder: Path, path: Path, what: str, option: str = "--cache") -> PeacError:
     return PeacError(
-        f"another {what} is writing here ({_describe(path)}); wait for it to finish, or give it another --cache",
+        f"another {what} is writing here ({_describe(path)}); wait for it to finish, or give it another {option}",
         path=folder,
     )
 
@@ -48,24 +49,32 @@ def _alive_here(owner: dict) -> bool:
     if owner.get("host") != socket.gethostname():
         return True
     try:
-        os.kill(int(owner["pid"]), 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:  # exists, someone else's
+        return pid_alive(int(owner["pid"]))
+    except (KeyError, TypeError, ValueError):
         return True
-    return True
 
 
 @contextlib.contextmanager
-def exclusive(folder: str | Path, what: str = "`peac extract`") -> Iterator[Path]:
-    """Hold the lock of ``folder`` for the duration; refuse with one line if another run holds it."""
+def exclusive(folder: str | Path, what: str = "`peac extract`", *, beside: bool = False,
+              option: str = "--cache") -> Iterator[Path]:
+    """Hold the lock of ``folder`` for the duration; refuse with one line if another run holds it.
+
+    The lock file is ``folder/.lock``, or with ``beside`` ``.NAME.lock`` next to the folder: for
+    a folder that is built anew and swapped in whole (a run), which its lock must outlive.
+    ``option`` is the command-line option the refusal suggests changing.
+    """
     folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    path = folder / LOCK_NAME
+    if beside:
+        folder = Path(os.path.abspath(folder))
+        folder.parent.mkdir(parents=True, exist_ok=True)
+        path = folder.parent / sibling(folder, "lock")
+    else:
+        folder.mkdir(parents=True, exist_ok=True)
+        path = folder / LOCK_NAME
     fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
     try:
-        if not _flock(fd, path, folder, what):
-            _claim_by_content(fd, path, folder, what)
+        if not _flock(fd, path, folder, what, option):
+            _claim_by_content(fd, path, folder, what, option)
         os.ftruncate(fd, 0)
         os.pwrite(fd, json.dumps(_owner()).encode(), 0)
         try:
@@ -76,7 +85,7 @@ def exclusive(folder: str | Path, what: str = "`peac extract`") -> Iterator[Path
         os.close(fd)  # releases the flock
 
 
-def _flock(fd: int, path: Path, folder: Path, what: str) -> bool:
+def _flock(fd: int, path: Path, folder: Path, what: str, option: str) -> bool:
     """True when the kernel lock is taken; False when the file system does not support one."""
     try:
         import fcntl
@@ -85,7 +94,7 @@ def _flock(fd: int, path: Path, folder: Path, what: str) -> bool:
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:
-        raise _refuse(folder, path, what) from None
+        raise _refuse(folder, path, what, option) from None
     except OSError as exc:
         if exc.errno in (errno.ENOLCK, errno.EOPNOTSUPP, errno.EINVAL, errno.ENOSYS):
             return False
@@ -93,10 +102,10 @@ def _flock(fd: int, path: Path, folder: Path, what: str) -> bool:
     return True
 
 
-def _claim_by_content(fd: int, path: Path, folder: Path, what: str) -> None:
+def _claim_by_content(fd: int, path: Path, folder: Path, what: str, option: str) -> None:
     try:
         owner = json.loads(os.pread(fd, 4096, 0) or b"{}")
     except ValueError:
         owner = {}
     if owner and owner.get("pid") != os.getpid() and _alive_here(owner):
-        raise _refuse(folder, path, what)
+        raise _refuse(folder, path, what, option)

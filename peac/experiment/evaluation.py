@@ -35,10 +35,11 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from peac.atomic import atomic_open, atomic_path, read_json, staged_folder, write_json, write_text
+from peac.atomic import atomic_open, atomic_path, clean_stale, read_json, staged_folder, swappable, write_json, write_text
 from peac.baselines.registry import load_method
 from peac.cache import check_feature_config, load_features
 from peac.errors import PeacError
+from peac.names import plain_component
 from peac.jsonable import jsonable
 from peac.report import metrics
 from peac.report.adaptation import REFERENCE, Adaptation, frame_weights, sensor_rows, summarize_adaptation, write_adaptation
@@ -128,6 +129,8 @@ class Scores:
         if not isinstance(meta, dict) or meta.get("format") != SCORES_FORMAT:
             raise PeacError(f"scores format {meta.get('format') if isinstance(meta, dict) else None!r}, "
                             f"this peac reads {SCORES_FORMAT}", path=folder / "scores.json")
+        for name in [*meta.get("methods", []), *meta.get("adaptive", [])]:
+            plain_component(name, "method name", folder / "scores.json")  # it names the report's weights/<name>/
         table = pd.read_parquet(folder / "scores.parquet")
         optional = {name: pd.read_parquet(folder / f"{name}.parquet") if (folder / f"{name}.parquet").is_file() else None
                     for name in ("fig6", "context_map")}
@@ -153,7 +156,7 @@ class Summary:
     fig6: pd.DataFrame | None
     context_map: pd.DataFrame | None
     results: dict[str, Any]               # results.json
-    sweep_dir: Path                       # the run's copy of its sweep (Fig. 7), copied into the report
+    sweep_dir: Path | None                # the run's copy of its sweep (Fig. 7), copied into the report
 
 
 def evaluate(
@@ -165,6 +168,7 @@ def evaluate(
     jobs: int = 1,
 ) -> EvalResult:
     """Score ``run`` on its test instances (``jobs`` at once), summarize and write the report into ``out``."""
+    clean_stale(swappable(out))  # `--out .` is refused before any work; what killed evals left is removed
     summary = summarize(score(run, cache, yolo_weights=yolo_weights, progress=progress, jobs=jobs))
     write_report(summary, out)
     return EvalResult(report_dir=Path(out), table=summary.table, source=summary.results["source"])
@@ -338,7 +342,8 @@ def summarize(scores: Scores, protocol: Protocol | None = None) -> Summary:
     ref_parts = frames_by_method.get(REFERENCE) or []
     adaptation = summarize_adaptation({name: pd.concat(parts, ignore_index=True) for name, parts in weight_tables.items()},
                                       pd.concat(ref_parts, ignore_index=True) if ref_parts else None, protocol.light_bins)
-    sweep_dir = scores.run_dir / SWEEP_DIR
+    # the run's sweep only if its run.json says it was trained with one: a folder left there is not this run's
+    sweep_dir = scores.run_dir / SWEEP_DIR if info.get("sweep") else None
     results = {
         "source": info.get("source", "unknown"),
         "dataset_root": info.get("dataset_root", ""),
@@ -377,7 +382,7 @@ def write_report(summary: Summary, out: str | Path) -> Path:
     The report is built in a folder beside ``out``, then swapped in whole, so an interrupted
     eval leaves the previous report as it was; only the report's own files (``EVAL_OWNED``)
     are replaced, anything else in ``out`` is kept."""
-    with staged_folder(out, owned=eval_owns) as stage:
+    with staged_folder(out, owned=_report_owns) as stage:
         stage = Path(stage)
         write_adaptation(stage, summary.adaptation)  # first, as when eval wrote the weights while scoring
         write_csv(stage / PER_INSTANCE_CSV, summary.per_instance)
@@ -395,6 +400,14 @@ def write_report(summary: Summary, out: str | Path) -> Path:
         redraw(stage)
         render_report(stage)
     return Path(out)
+
+
+# Fig. 7 in a report is the evaluated run's sweep: an earlier run's must not stay beside this one's results
+_SWEEP_OWNED = (SWEEP_CSV, SWEEP_FOLDS_CSV, SWEEP_JSON, "figures/fig7_sweep.png")
+
+
+def _report_owns(relative_path: str) -> bool:
+    return eval_owns(relative_path) or relative_path in _SWEEP_OWNED
 
 
 def _write_parquet(path: Path, frame: pd.DataFrame) -> None:
@@ -418,9 +431,9 @@ def _check_layout(fs, info: dict, cache_dir: Path) -> None:
                          against="the cache holds", path=cache_dir)
 
 
-def _copy_sweep(src: Path, out: Path) -> None:
+def _copy_sweep(src: Path | None, out: Path) -> None:
     """The run's sweep (the choice ``ROPA (CV)`` was trained with) into the report, for Fig. 7."""
-    if not (src / SWEEP_JSON).is_file():
+    if src is None or not (src / SWEEP_JSON).is_file():
         return
     for name in (SWEEP_CSV, SWEEP_FOLDS_CSV, SWEEP_JSON):
         if (src / name).is_file():
@@ -428,9 +441,9 @@ def _copy_sweep(src: Path, out: Path) -> None:
                 fh.write((src / name).read_bytes())
 
 
-def _sweep_info(src: Path) -> dict | None:
+def _sweep_info(src: Path | None) -> dict | None:
     """What results.json records of the run's sweep (None without one)."""
-    if not (src / SWEEP_JSON).is_file():
+    if src is None or not (src / SWEEP_JSON).is_file():
         return None
     info = read_json(src / SWEEP_JSON, "no sweep result", where=src)
     return {k: info.get(k) for k in ("method", "chosen", "frame_accuracy", "folds", "grid")}

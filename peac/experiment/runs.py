@@ -12,6 +12,7 @@ from typing import Any
 
 from peac.atomic import read_json
 from peac.errors import PeacError
+from peac.names import plain_component
 
 RUN_FILE = "run.json"
 CONFIG_FILE = "config.json"
@@ -28,6 +29,11 @@ def read_run(run_dir: str | Path) -> dict[str, Any]:
     run = read_json(path, "not a trained run (run.json missing; run `peac train` first)", where=run_dir)
     if not isinstance(run, dict) or run.get("format") != RUN_FORMAT:
         raise PeacError(f"run format {run.get('format') if isinstance(run, dict) else None!r}, this peac reads {RUN_FORMAT}", path=path)
+    methods = run.get("methods")
+    if not isinstance(methods, dict) or not isinstance(run.get("method_order") or [], list):
+        raise PeacError("run.json lists no methods (a damaged run; train it again)", path=path)
+    for name in [*methods, *(run.get("method_order") or [])]:
+        plain_component(name, "method name", path)  # it names RUN/models/<name>/ and the report's folders
     return run
 
 

@@ -15,18 +15,22 @@ RUN/ receives
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
+import fnmatch
+import json
 import multiprocessing as mp
 import os
-import shutil
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable
 
-from peac.atomic import atomic_open, read_json, write_json
+from peac.atomic import atomic_open, read_json, staged_folder, swappable, write_json
 from peac.baselines.registry import get_method, load_methods
 from peac.cache import check_feature_config
 from peac.errors import PeacError
+from peac.lock import exclusive
+from peac.names import plain_component
 from peac.report.names import SWEEP_CSV, SWEEP_FOLDS_CSV, SWEEP_JSON
 from peac.experiment.data import MethodInputs, cached_instances, data_source, dataset_root, load_training_set, resolve_cache_dir
 from peac.progress import progress_bar
@@ -51,13 +55,14 @@ class TrainResult:
 
 def choose_methods(names: Iterable[str] | None) -> list[str]:
     """The registry names asked for (all registered ones by default), in Table-1 order."""
-    registry = list(load_methods())
+    registry = [plain_component(n, "registered method name", "the method registry") for n in load_methods()]
     if not names:
         return registry
     asked = []
     for n in names:
         for part in str(n).split(","):
             if part.strip():
+                plain_component(part.strip(), "method name", "--methods")  # it names RUN/models/<name>/
                 get_method(part.strip())  # an unknown name is a PeacError listing the known ones
                 asked.append(part.strip())
     return [n for n in registry if n in asked]
@@ -99,15 +104,51 @@ def train(
     names = choose_methods(methods)
     run_dir = Path(out)
 
+    swappable(run_dir)  # `--out .` and the like are refused before any work
+    with exclusive(run_dir, "`peac train`", beside=True, option="--out"):
+        previous = written_before(run_dir)
+        # the new run is built beside the old one and swapped in whole: until then RUN/ is the
+        # previous complete run, and files train did not write are carried over, never deleted
+        with staged_folder(run_dir, owned=lambda rel: rel in previous or rel in RUN_OWNED) as stage:
+            result = _train_into(Path(stage), run_dir, previous, cache_dir, split, protocol, names, cfg, yolo_weights,
+                                 progress, sweep, jobs)
+    result.run_dir = run_dir
+    return result
+
+
+# The files of RUN/ that train always writes (besides those a run.json lists under "files").
+RUN_OWNED = (RUN_FILE, CONFIG_FILE, LOG_FILE)
+# What a run written before runs listed their files owned: each method's saved files, the sweep's copy.
+_LEGACY_OWNED = (f"{MODELS_DIR}/*/method.json", f"{MODELS_DIR}/*/arrays.npz", f"{MODELS_DIR}/*/ropa.npz",
+                 f"{SWEEP_DIR}/{SWEEP_CSV}", f"{SWEEP_DIR}/{SWEEP_FOLDS_CSV}", f"{SWEEP_DIR}/{SWEEP_JSON}")
+
+
+def written_before(run_dir: Path) -> set[str]:
+    """The files of RUN/ an earlier ``peac train`` wrote (its run.json lists them), which this one
+    replaces or drops; anything else in RUN/ is someone else's."""
+    files = None
+    with contextlib.suppress(OSError, ValueError):
+        files = json.loads((run_dir / RUN_FILE).read_text(encoding="utf-8")).get("files")
+    if isinstance(files, list) and all(isinstance(f, str) for f in files):
+        return set(files)
+    if not run_dir.is_dir():
+        return set()
+    return {p.relative_to(run_dir).as_posix() for p in run_dir.rglob("*")
+            if not p.is_symlink() and p.is_file()
+            and any(fnmatch.fnmatchcase(p.relative_to(run_dir).as_posix(), pat) for pat in _LEGACY_OWNED)}
+
+
+def _train_into(stage: Path, run_dir: Path, previous: set[str], cache_dir, split, protocol, names, cfg, yolo_weights,
+                progress, sweep, jobs) -> TrainResult:
     features = load_training_set(cache_dir, split.train, protocol.train_frames)
     n_frames = int(features.keys[["scenario", "instance", "frame"]].drop_duplicates().shape[0])
     inputs = MethodInputs(cache_root=Path(cache_dir).parent)
 
     choice = read_sweep_choice(sweep, features.config_hash, protocol) if sweep is not None else None
 
-    models = run_dir / MODELS_DIR
-    (run_dir / RUN_FILE).unlink(missing_ok=True)  # until this run is complete, RUN/ is not a run
-    _keep_sweep(choice, run_dir / SWEEP_DIR)
+    carried = _inodes(stage)
+    models = stage / MODELS_DIR
+    _keep_sweep(choice, stage / SWEEP_DIR, run_dir / SWEEP_DIR, previous)
     result = TrainResult(run_dir=run_dir, train_frames=n_frames, train_rows=int(len(features.y)))
     status: dict[str, dict[str, Any]] = {}
     logs: dict[str, Any] = {}
@@ -119,9 +160,6 @@ def train(
             params.update(choice["params"])
         method = cls(**params)
         reason = cls.availability({**cls.defaults, **params})
-        target = models / name
-        if target.exists():
-            shutil.rmtree(target)  # a model left by an earlier run must not outlive this one
         if reason:
             result.not_run[name] = reason
             status[name] = {"status": "not run", "reason": reason, "display_name": method.display_name}
@@ -157,9 +195,10 @@ def train(
         result.seconds[name] = logs[name]["seconds"]
     logs = {name: logs[name] for name in todo}
 
-    write_json(run_dir / CONFIG_FILE, cfg)
-    write_json(run_dir / LOG_FILE, {"methods": logs})
-    write_json(run_dir / RUN_FILE, {
+    write_json(stage / CONFIG_FILE, cfg)
+    write_json(stage / LOG_FILE, {"methods": logs})
+    written = sorted({rel for rel, ino in _inodes(stage).items() if carried.get(rel) != ino} | set(RUN_OWNED))
+    write_json(stage / RUN_FILE, {
         "format": RUN_FORMAT,
         "feature_config_hash": features.config_hash,
         "modalities": [list(m) for m in features.modalities],
@@ -173,6 +212,7 @@ def train(
         "method_order": names,  # JSON keys are sorted; this keeps Table-1 order
         "yolo_weights": str(Path(yolo_weights).resolve()) if yolo_weights else "",
         "sweep": None if choice is None else {k: choice[k] for k in ("method", "chosen", "frame_accuracy", "folds")},
+        "files": written,  # what this train wrote, so the next one replaces these and nothing else
     })
     return result
 
@@ -226,17 +266,24 @@ def read_sweep_choice(sweep: str | Path, config_hash: str, protocol: Protocol) -
             "params": {**chosen, "chosen_by": by}}
 
 
-def _keep_sweep(choice: dict[str, Any] | None, target: Path) -> None:
-    """A copy of the sweep's files in the run (or no folder at all without one)."""
-    if target.exists():
-        shutil.rmtree(target)  # a sweep of an earlier run must not be reported as this one's
+def _keep_sweep(choice: dict[str, Any] | None, target: Path, run_sweep: Path, previous: set[str]) -> None:
+    """A copy of the sweep's files in the new run (none without a sweep: an earlier run's is not
+    carried over). A sweep given from RUN/sweep itself that train did not write stays as it is."""
     if choice is None:
         return
+    here = Path(os.path.realpath(choice["folder"])) == Path(os.path.realpath(run_sweep))
     for name in (SWEEP_CSV, SWEEP_FOLDS_CSV, SWEEP_JSON):
         src = choice["folder"] / name
+        if here and f"{SWEEP_DIR}/{name}" not in previous:
+            continue  # the user's own file, carried over into the new run as it is
         if src.is_file():
             with atomic_open(target / name, "wb") as fh:
                 fh.write(src.read_bytes())
+
+
+def _inodes(folder: Path) -> dict[str, int]:
+    """Every file under ``folder`` (relative POSIX path) and its inode: what a step wrote is what changed."""
+    return {p.relative_to(folder).as_posix(): p.lstat().st_ino for p in folder.rglob("*") if p.is_symlink() or p.is_file()}
 
 
 def _solver_log(method) -> dict[str, Any]:

@@ -18,6 +18,7 @@ from peac.atomic import write_json
 from peac.config import load_config
 from peac.dataset import SOURCES, DatasetInfo
 from peac.errors import PeacError
+from peac.names import plain_component
 from peac.fetch.destination import lock_path
 
 _HEX64 = re.compile(r"[0-9a-f]{64}")
@@ -70,10 +71,10 @@ class Registry:
 
 
 def file_name_of(url: str) -> str:
-    name = unquote(Path(urlparse(url).path).name)
+    name = unquote(Path(urlparse(url).path).name)  # decoded, "..%2Fx" is "../x": checked as a path
     if not name or name in (".", ".."):
         raise PeacError("the URL names no file", path=url)
-    return name
+    return plain_component(name, "the URL's file name", url)
 
 
 def root_name_of(file: str) -> str:
@@ -84,9 +85,7 @@ def root_name_of(file: str) -> str:
 
 
 def _plain_name(value: str, what: str, source: str) -> str:
-    if not value or "/" in value or "\\" in value or value in (".", ".."):
-        raise PeacError(f"{what} must be a plain file or folder name, not {value!r}", path=source)
-    return value
+    return plain_component(value, what, source)
 
 
 def _check_url(url: str, source: str) -> str:
