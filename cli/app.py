@@ -2,7 +2,8 @@
 
 Commands live one per module in ``cli/commands/``; each registers itself with
 ``@command()``. The decorator turns a ``PeacError`` (or an OS error such as a full
-disk) into one line on stderr and a non-zero exit code, never a traceback.
+disk) into one line on stderr and a non-zero exit code, never a traceback; Ctrl-C and
+SIGTERM (``peac.interrupts``) into one line and exit code 130 or 143.
 """
 
 from __future__ import annotations
@@ -14,7 +15,8 @@ import typer
 from rich.console import Console
 
 from peac import __version__
-from peac.errors import INTERRUPTED, PeacError
+from peac.errors import PeacError
+from peac.interrupts import MESSAGES, exit_code, said
 from peac.progress import set_quiet
 
 app = typer.Typer(
@@ -37,17 +39,11 @@ console = Console(width=_width(sys.stdout))
 err_console = Console(stderr=True, width=_width(sys.stderr))
 
 
-_reported: list[int] = []  # exit codes of the errors printed, so the entry point never repeats one
-
-
-def interrupt_reported() -> bool:
-    return 130 in _reported
-
-
 def fail(message: str, code: int = 2) -> typer.Exit:
     """Print ``error: message`` on stderr and return the Exit to raise."""
-    _reported.append(code)
     err_console.print(f"error: {message}", markup=False, emoji=False, highlight=False, soft_wrap=True)
+    if message == MESSAGES.get(code):
+        said(code)  # so the entry point does not print it again
     return typer.Exit(code)
 
 
@@ -61,8 +57,9 @@ def command(*args, group: typer.Typer | None = None, **kwargs):
                 return fn(*a, **k)
             except PeacError as exc:
                 raise fail(str(exc), exc.exit_code) from None
-            except KeyboardInterrupt:
-                raise fail(INTERRUPTED, 130) from None
+            except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM (peac.interrupts)
+                code = exit_code(exc)
+                raise fail(MESSAGES[code], code) from None
             except OSError as exc:
                 where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
                 raise fail(f"{where}{exc.strerror or exc}", 1) from None

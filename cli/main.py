@@ -1,7 +1,8 @@
 """Entry point of the ``peac`` console script; importing it registers every command.
 
 The toolkit's imports take a second or two, and a Ctrl-C in that second must end like
-one anywhere else (one line, exit code 130), so they are guarded here.
+one anywhere else (one line, exit code 130), so they are guarded here. ``main`` handles
+Ctrl-C and SIGTERM alike for the whole command (``peac.interrupts``).
 """
 
 from __future__ import annotations
@@ -10,7 +11,7 @@ import importlib
 import pkgutil
 import sys
 
-from peac.errors import INTERRUPTED
+from peac import interrupts
 
 
 def load_commands() -> None:
@@ -33,16 +34,16 @@ class _Interrupts:
             self._default(unraisable)
 
 
-def _interrupted() -> None:
-    print(f"error: {INTERRUPTED}", file=sys.stderr, flush=True)
-    sys.exit(130)
+def _interrupted(code: int = 130) -> None:
+    interrupts.say(code)
+    sys.exit(code)
 
 
 _interrupts = _Interrupts()
 sys.unraisablehook = _interrupts.hook
 try:
     import peac.cli.commands
-    from peac.cli.app import app, interrupt_reported  # ``from peac.cli.main import app``: every command registered
+    from peac.cli.app import app  # ``from peac.cli.main import app``: every command registered
 
     load_commands()
 except KeyboardInterrupt:
@@ -50,21 +51,26 @@ except KeyboardInterrupt:
 
 
 def main() -> None:
-    interrupts = _interrupts
+    interrupts.install()  # Ctrl-C and SIGTERM: one line, exit 130 or 143, wherever they land
+    code: int | str | None = 0
     try:
-        load_commands()
-        app(prog_name="peac")
-    except KeyboardInterrupt:
-        _interrupted()
-    except SystemExit as exc:
-        # typer ends a Ctrl-C outside a command's body (while parsing, say) with a silent exit 130
-        if exc.code == 130 and not interrupt_reported():
-            _interrupted()
-        if interrupts.swallowed and exc.code != 130:
-            _interrupted()
-        raise
-    if interrupts.swallowed:
-        _interrupted()
+        try:
+            load_commands()
+            app(prog_name="peac")
+        except SystemExit as exc:
+            code = exc.code
+        except KeyboardInterrupt as exc:
+            code = interrupts.exit_code(exc)
+    except KeyboardInterrupt as exc:  # the one interruption, landing in the handlers above
+        code = interrupts.exit_code(exc)
+    interrupts.settle()  # decided: a late signal must not end the process silently while Python exits
+    if interrupts.received() is not None:  # typer ends one outside a command's body with a silent 130
+        code = interrupts.received()
+    elif _interrupts.swallowed:  # a Ctrl-C that Python reported as "ignored"
+        code = 130
+    if code in interrupts.MESSAGES:
+        interrupts.say(code)
+    sys.exit(code)
 
 
 if __name__ == "__main__":

@@ -215,9 +215,10 @@ def pid_alive(pid: int) -> bool:
     return True
 
 
-def remove_stale(folder: str | os.PathLike, prefix: str) -> list[Path]:
+def remove_stale(folder: str | os.PathLike, prefix: str, wildcard: bool = False) -> list[Path]:
     """Remove the entries of ``folder`` named ``PREFIX<pid>...`` whose pid no longer runs (what a
-    killed run left: a staging folder, a partial download); the live ones are left. Returns the removed."""
+    killed run left: a staging folder, a half-written instance); the live ones are left. With
+    ``wildcard``, a ``*`` in ``prefix`` stands for any characters. Returns what was removed."""
     folder = Path(folder)
     removed = []
     try:
@@ -225,7 +226,7 @@ def remove_stale(folder: str | os.PathLike, prefix: str) -> list[Path]:
     except (FileNotFoundError, NotADirectoryError):
         return removed
     for name in names:
-        pid = _owner_pid(name, prefix)
+        pid = _owner_pid(name, prefix, wildcard)
         if pid is not None and not pid_alive(pid):
             remove_tree(folder / name)
             removed.append(folder / name)
@@ -251,7 +252,11 @@ def clean_stale(target: str | os.PathLike) -> None:
     remove_stale(target.parent, sibling(target, "new-"))
 
 
-def _owner_pid(name: str, prefix: str) -> int | None:
+def _owner_pid(name: str, prefix: str, wildcard: bool = False) -> int | None:
+    """The pid in ``name`` right after ``prefix`` (None when ``name`` is not such an entry)."""
+    if wildcard:
+        m = re.match(re.escape(prefix).replace(r"\*", ".*?") + _PID.pattern, name)
+        return int(m.group(1)) if m else None
     if not name.startswith(prefix):
         return None
     m = _PID.match(name[len(prefix):])

@@ -14,7 +14,7 @@ from peac.errors import PeacError
 from peac.fetch.destination import data_dir, downloads_dir
 from peac.fetch.download import download, rejected_path, sha256_of
 from peac.fetch.registry import Archive, Lock, Registry, RetryPolicy, load_registry
-from peac.fetch.unpack import unpack_into_place
+from peac.fetch.unpack import remove_stale_unpacks, unpack_into_place
 from peac.layout import Layout
 
 
@@ -70,6 +70,7 @@ def fetch_release(
     dest.mkdir(parents=True, exist_ok=True)
     lock = Lock.load(dest)
     root = dest / registry.root
+    remove_stale_unpacks(root)  # what killed fetches left here
     if root.exists() and registry.root not in lock.roots:
         raise PeacError(f"exists but was not unpacked by peac fetch (no record in {lock.path.name}); "
                         "move it away or fetch into another destination", path=root)

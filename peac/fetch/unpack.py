@@ -23,7 +23,7 @@ import zipfile
 import zlib
 from pathlib import Path
 
-from peac.atomic import swap_folder
+from peac.atomic import clean_stale, remove_stale, remove_tree, sibling, swap_folder
 from peac.dataset import DatasetInfo, write_dataset_info
 from peac.errors import PeacError
 from peac.layout import Layout
@@ -309,7 +309,7 @@ def unpack_into_place(
     root = Path(root)
     layout = layout or Layout()
     root.parent.mkdir(parents=True, exist_ok=True)
-    work = Path(tempfile.mkdtemp(prefix=f".{root.name}.unpack-", dir=root.parent))
+    work = Path(tempfile.mkdtemp(prefix=sibling(root, f"unpack-{os.getpid()}."), dir=root.parent))
     try:
         for archive in archives:
             unpack_archive(archive, work)
@@ -319,5 +319,11 @@ def unpack_into_place(
             write_dataset_info(content, dataset)
         swap_folder(content, root)
     finally:
-        shutil.rmtree(work, ignore_errors=True)
+        remove_tree(work)
     return root
+
+
+def remove_stale_unpacks(root: Path) -> None:
+    """What fetches that died left beside ``root``: unpack folders, a previous root a swap had moved aside."""
+    remove_stale(Path(root).parent, sibling(root, "unpack-"))
+    clean_stale(root)

@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from peac.atomic import atomic_open, read_json, write_json, write_text
+from peac.atomic import atomic_open, read_json, remove_stale, swap_folder, write_json, write_text
 from peac.baselines.registry import load_method
 from peac.boxes import box_iou
 from peac.dataset import DatasetInfo, write_dataset_info
@@ -237,9 +237,7 @@ def run_task(task: Task) -> Episode:
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
     if record_tmp is not None:
-        if final.exists():
-            shutil.rmtree(final)
-        os.replace(record_tmp, final)
+        swap_folder(record_tmp, final)  # the earlier recording goes only once this one is in place
     write_trajectory(folder / f"{ep.stem}.csv", traj)
     draw_episode(inputs, ep, read_trajectory(folder / f"{ep.stem}.csv"), folder / f"{ep.stem}.png")
     write_json(folder / f"{ep.stem}.json", task.settings)  # last: the episode is complete
@@ -347,12 +345,12 @@ def follow(
 
 
 def _remove_leftovers(out: Path, record: Path | None) -> None:
-    """Scratch folders and half-written recordings a killed run left behind (never read)."""
-    for stale in (out / TRAJ_DIR).glob(".scratch-*"):
-        shutil.rmtree(stale, ignore_errors=True)
+    """Scratch folders and half-written recordings a killed run left behind (never read); those
+    of a follow still running (its pid alive) are left alone."""
+    remove_stale(out / TRAJ_DIR, ".scratch-")
     if record is not None and record.is_dir():
-        for stale in record.glob("*/scenario*/.instance_*.partial-*"):
-            shutil.rmtree(stale, ignore_errors=True)
+        for folder in record.glob("*/scenario*"):
+            remove_stale(folder, ".instance_*.partial-", wildcard=True)
 
 
 def follow_table(out: Path, episodes: list[Episode], controller: ControllerParams) -> pd.DataFrame:

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from peac.atomic import fsync_tree
+from peac.atomic import fsync_tree, remove_stale
 from peac.check import check_dataset
 from peac.dataset import Camera, DatasetInfo, dataset_toml, read_dataset_info, write_dataset_info
 from peac.errors import PeacError
@@ -389,8 +389,7 @@ def import_bag(
 
     created = [d for d in (root, final.parent) if not d.exists()]  # removed again if the import fails
     final.parent.mkdir(parents=True, exist_ok=True)
-    for stale in final.parent.glob(f".{final.name}{PARTIAL}-*"):
-        shutil.rmtree(stale, ignore_errors=True)
+    remove_stale(final.parent, f".{final.name}{PARTIAL}-")  # a dead import's, never a running one's
     tmp = final.parent / f".{final.name}{PARTIAL}-{os.getpid()}"
     try:
         record = _stream(paths, label, kinds[paths[0]], cfg, layout, tmp, root_info, every, progress, result,

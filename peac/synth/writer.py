@@ -21,7 +21,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from peac.atomic import fsync_tree, write_json
+from peac.atomic import fsync_tree, remove_stale, write_json
 from peac.dataset import DatasetInfo, dataset_toml, read_dataset_info, write_dataset_info
 from peac.errors import PeacError
 from peac.layout import Layout
@@ -177,8 +177,7 @@ def synthesize(out: Path, preset: str = "small", seed: int = 0, jobs: int = 1, p
     for s in p.instances:
         sdir = layout.scenario_dir(root, s)
         if sdir.is_dir():
-            for stale in sdir.glob(f".*{PARTIAL}-*"):
-                shutil.rmtree(stale, ignore_errors=True)
+            remove_stale(sdir, f".*{PARTIAL}-", wildcard=True)  # a dead run's, never a running one's
     total = sum(j.n_frames for j in todo)
     with progress_bar(progress and total > 0, f"synth {p.name}", total, unit="frames") as bar:
         if jobs == 1 or len(todo) <= 1:
