@@ -128,6 +128,8 @@ def swappable(target: str | os.PathLike) -> Path:
     """``target`` as the absolute path of a folder that can be swapped whole (a symlink: the
     folder it points to); a PeacError for one that holds the current folder or the root."""
     given = Path(target)
+    if given.name:
+        plain_component(given.name, "the folder's name", given)  # a name too long fails here, in one line
     path = Path(os.path.realpath(given)) if given.is_symlink() else Path(os.path.abspath(given))
     here, real = Path(os.path.realpath(os.getcwd())), Path(os.path.realpath(path))
     if real == here or real in here.parents:
