@@ -30,12 +30,12 @@ class Terminated(KeyboardInterrupt):
     """SIGTERM, raised where a Ctrl-C would be."""
 
 
-_state: dict = {"signal": None, "said": False}
+_state: dict = {"signal": None, "said": False, "pid": None}
 
 
 def install() -> None:
     """Ctrl-C and SIGTERM raise in the main thread (first call of a command-line process)."""
-    _state.update(signal=None, said=False)
+    _state.update(signal=None, said=False, pid=os.getpid())
     for sig in EXIT_CODES:
         signal.signal(sig, _on_signal)
 
@@ -70,6 +70,10 @@ def said(code: int) -> None:
 
 
 def _on_signal(signum: int, frame) -> None:
+    if os.getpid() != _state["pid"]:  # a forked worker inherited the handler: the default action there
+        signal.signal(signum, signal.SIG_DFL)
+        os.kill(os.getpid(), signum)
+        return
     if _state["signal"] is not None:  # interrupted already: this one ends the clean-up too
         code = EXIT_CODES[_state["signal"]]
         say(code)

@@ -23,8 +23,13 @@ def test_ctrl_c_while_the_commands_load_is_one_line(monkeypatch, capsys):
 
     monkeypatch.setattr(peac.cli.main, "load_commands", interrupted)
     monkeypatch.setattr(sys, "argv", ["peac", "eval", "--help"])
-    with pytest.raises(SystemExit) as exit_:
-        peac.cli.main.main()
+    saved = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        with pytest.raises(SystemExit) as exit_:
+            peac.cli.main.main()
+    finally:  # main() takes over both signals for the rest of a process's life
+        for sig, handler in saved.items():
+            signal.signal(sig, handler)
     assert exit_.value.code == 130
     assert capsys.readouterr().err == INTERRUPTED + "\n"
 
