@@ -15,7 +15,8 @@ REPORT/ receives (all CSVs and JSON byte-identical for the same run and cache):
   representativeness of its chosen proposal (``peac.report.adaptation``);
 - ``adaptation.csv``, ``transitions.csv``: those per lux bin, and after large changes of
   light, against Fusion on the same frames;
-- ``fig7_sweep*.csv``, ``sweep.json``: the sweep the run's ``ROPA (CV)`` was trained with;
+- ``fig7_sweep*.csv``, ``sweep.json``: the sweep the run's ``ROPA (CV)`` was trained with
+  (owned by the report: an earlier run's are not kept beside this one's results);
 - ``fig6_modalities.csv``: modality importance and calibration;
 - ``fig6_context.csv``: per method that learns one (ROPA+), how strongly each context
   variable recalibrates each modality;

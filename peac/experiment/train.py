@@ -9,7 +9,13 @@ RUN/ receives
 - ``training_log.json``: per method the solver's figures (objective per iteration,
   iterations) and the wall time; the only file of a run with timings in it;
 - ``sweep/``: with ``--sweep``, a copy of the sweep whose choice ``ROPA (CV)`` was trained
-  with (``fig7_sweep*.csv``, ``sweep.json``), so eval can report Fig. 7 and the chosen values.
+  with (``fig7_sweep*.csv``, ``sweep.json``), so eval can report Fig. 7 and the chosen values
+  (a sweep given from RUN/sweep itself is read where it is).
+
+RUN/ is built beside the previous run and swapped in whole (``peac.atomic.staged_folder``),
+under a lock beside it (``.RUN.lock``): an interrupted retrain leaves the previous run
+complete, and two trains into one folder cannot mix. Only the files the previous train wrote
+(its run.json's ``files``) are replaced or dropped; anything else in RUN/ is carried over.
 """
 
 from __future__ import annotations
