@@ -322,3 +322,10 @@ def test_reevaluating_another_run_drops_the_old_runs_sweep(tmp_path):
     assert "Fig. 7" not in (out / "report.md").read_text()
     assert json.loads((out / "results.json").read_text())["sweep"] is None
     assert (out / "notes.md").read_text() == "mine"
+
+
+def test_an_archive_name_in_the_fetch_lock_file_that_is_a_path_is_refused(tmp_path):
+    from peac.fetch.release import _previous_still_valid
+
+    with pytest.raises(PeacError, match="an archive's file name in the lock file must be a plain file or folder name"):
+        _previous_still_valid({"../../x.tar": "0" * 64}, set(), tmp_path, print)

@@ -11,7 +11,8 @@ import requests
 
 from peac.check import CheckReport, check_dataset
 from peac.errors import PeacError
-from peac.fetch.destination import data_dir, downloads_dir
+from peac.names import plain_component
+from peac.fetch.destination import data_dir, downloads_dir, lock_path
 from peac.fetch.download import download, rejected_path, sha256_of
 from peac.fetch.registry import Archive, Lock, Registry, RetryPolicy, load_registry
 from peac.fetch.unpack import remove_stale_unpacks, unpack_into_place
@@ -131,7 +132,7 @@ def _previous_still_valid(built_from: dict[str, str], fetching: set[str], dest: 
     for file, digest in built_from.items():
         if file in fetching:
             continue
-        path = downloads_dir(dest) / file
+        path = downloads_dir(dest) / plain_component(file, "an archive's file name in the lock file", lock_path(dest))
         if path.is_file() and sha256_of(path) == digest:
             keep[file] = digest
         else:
