@@ -21,7 +21,6 @@ complete, and two trains into one folder cannot mix. Only the files the previous
 from __future__ import annotations
 
 import concurrent.futures as cf
-import contextlib
 import fnmatch
 import json
 import multiprocessing as mp
@@ -132,13 +131,14 @@ _LEGACY_OWNED = (f"{MODELS_DIR}/*/method.json", f"{MODELS_DIR}/*/arrays.npz", f"
 def written_before(run_dir: Path) -> set[str]:
     """The files of RUN/ an earlier ``peac train`` wrote (its run.json lists them), which this one
     replaces or drops; anything else in RUN/ is someone else's."""
-    files = None
-    with contextlib.suppress(OSError, ValueError):
-        files = json.loads((run_dir / RUN_FILE).read_text(encoding="utf-8")).get("files")
+    try:
+        info = json.loads((run_dir / RUN_FILE).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return set()  # no run here (yet): nothing in the folder is train's
+    files = info.get("files") if isinstance(info, dict) else None
     if isinstance(files, list) and all(isinstance(f, str) for f in files):
         return set(files)
-    if not run_dir.is_dir():
-        return set()
+    # a run from before runs listed their files: what train always wrote there
     return {p.relative_to(run_dir).as_posix() for p in run_dir.rglob("*")
             if not p.is_symlink() and p.is_file()
             and any(fnmatch.fnmatchcase(p.relative_to(run_dir).as_posix(), pat) for pat in _LEGACY_OWNED)}
