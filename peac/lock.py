@@ -60,8 +60,9 @@ def exclusive(folder: str | Path, what: str = "`peac extract`", *, beside: bool 
     """Hold the lock of ``folder`` for the duration; refuse with one line if another run holds it.
 
     The lock file is ``folder/.lock``, or with ``beside`` ``.NAME.lock`` next to the folder: for
-    a folder that is built anew and swapped in whole (a run), which its lock must outlive.
-    ``option`` is the command-line option the refusal suggests changing.
+    a folder that is built anew and swapped in whole (a run), which its lock must outlive; that
+    one is removed again when the run ends (a run that finds the file gone once it holds the
+    lock locks the new one instead). ``option`` is the command-line option the refusal suggests.
     """
     folder = Path(folder)
     if beside:
@@ -71,18 +72,39 @@ def exclusive(folder: str | Path, what: str = "`peac extract`", *, beside: bool 
     else:
         folder.mkdir(parents=True, exist_ok=True)
         path = folder / LOCK_NAME
-    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+    while True:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+        try:
+            kernel = _flock(fd, path, folder, what, option)
+            if not kernel:
+                _claim_by_content(fd, path, folder, what, option)
+        except BaseException:
+            os.close(fd)
+            raise
+        if not (beside and kernel) or _same_file(fd, path):
+            break
+        os.close(fd)  # the run before removed the file as it ended: lock the one there now
     try:
-        if not _flock(fd, path, folder, what, option):
-            _claim_by_content(fd, path, folder, what, option)
         os.ftruncate(fd, 0)
         os.pwrite(fd, json.dumps(_owner()).encode(), 0)
         try:
             yield path
         finally:
             os.ftruncate(fd, 0)  # a finished run names no owner
+            if beside and kernel:
+                with contextlib.suppress(OSError):
+                    os.unlink(path)  # while still held, so no one locks the file being removed
     finally:
         os.close(fd)  # releases the flock
+
+
+def _same_file(fd: int, path: Path) -> bool:
+    try:
+        here = os.stat(path)
+    except FileNotFoundError:
+        return False
+    held = os.fstat(fd)
+    return (held.st_dev, held.st_ino) == (here.st_dev, here.st_ino)
 
 
 def _flock(fd: int, path: Path, folder: Path, what: str, option: str) -> bool:

@@ -109,7 +109,7 @@ def test_interrupted_retrain_leaves_the_previous_run_whole(tmp_path, cache, monk
     with pytest.raises(signal_):
         _train(cache, run, "methods.Toy.alpha=0.3", methods=("Toy", "NeedsFile"))
     assert _snapshot(run) == before
-    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".run.") and p.name != ".run.lock"] == []
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".run.")] == []  # no stage, no lock left
     assert read_run(run)["methods"]["Toy"]["status"] == "trained"  # still a complete run
     load_method(run / "models" / "Toy", expected_hash=read_run(run)["feature_config_hash"])
 
@@ -296,7 +296,7 @@ def test_a_folder_name_of_250_characters_gets_a_staging_name_that_fits(tmp_path,
         with atomic.staged_folder(out, owned=lambda rel: True) as stage:
             (stage / "table1.csv").write_text(text)
     assert (out / "table1.csv").read_text() == "second"
-    assert sorted(p.name for p in tmp_path.iterdir() if p.name.startswith(".r") and p.name != ".run.lock") == []
+    assert sorted(p.name for p in tmp_path.iterdir() if p.name.startswith(".r")) == []
     too_long = tmp_path / ("r" * 256)
     result = CliRunner().invoke(app, ["eval", "--run", str(run), "--cache", str(cache), "--out", str(too_long)])
     assert result.exit_code == 2

@@ -13,7 +13,7 @@ RUN/ receives
   (a sweep given from RUN/sweep itself is read where it is).
 
 RUN/ is built beside the previous run and swapped in whole (``peac.atomic.staged_folder``),
-under a lock beside it (``.RUN.lock``): an interrupted retrain leaves the previous run
+under a lock beside it (``.RUN.lock``, while it runs): an interrupted retrain leaves the previous run
 complete, and two trains into one folder cannot mix. Only the files the previous train wrote
 (its run.json's ``files``) are replaced or dropped; anything else in RUN/ is carried over.
 """
