@@ -144,6 +144,20 @@ def test_a_second_train_into_the_same_run_is_refused(tmp_path, cache):
     _train(cache, run)  # the lock of a finished train is free again
 
 
+def test_a_run_lock_is_removed_when_the_run_ends(tmp_path):
+    from peac.lock import exclusive
+
+    run = tmp_path / "run"
+    with exclusive(run, "`peac train`", beside=True, option="--out") as path:
+        assert path == tmp_path / ".run.lock" and path.is_file()
+    assert not path.exists()
+    # and while held it refuses a second writer (another open file, as another process's)
+    with exclusive(run, "`peac train`", beside=True, option="--out"):
+        with pytest.raises(PeacError, match="another `peac train` is writing here"):
+            with exclusive(run, "`peac train`", beside=True, option="--out"):
+                pass
+
+
 # --- 4. a report folder holding another file system ----------------------------------------------
 @pytest.fixture
 def run(tmp_path, cache):
