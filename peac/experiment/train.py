@@ -60,9 +60,9 @@ class TrainResult:
 
 def choose_methods(names: Iterable[str] | None) -> list[str]:
     """The registry names asked for (all registered ones by default), in Table-1 order."""
-    registry = [plain_component(n, "registered method name", "the method registry") for n in load_methods()]
+    registry = list(load_methods())
     if not names:
-        return registry
+        return [plain_component(n, "registered method name", "the method registry") for n in registry]  # RUN/models/<name>/
     asked = []
     for n in names:
         for part in str(n).split(","):
