@@ -84,6 +84,7 @@ peac.cli.main.main()
 """
 
 
+@pytest.mark.slow  # a whole command line in a new interpreter: about 5 s on a busy machine
 def test_a_ctrl_c_while_python_exits_never_ends_it_silently_with_130(tmp_path):
     proc = _peac(_AT, "exit", "methods")
     out, err = proc.communicate(timeout=120)
@@ -91,6 +92,7 @@ def test_a_ctrl_c_while_python_exits_never_ends_it_silently_with_130(tmp_path):
     assert out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sig, code, line", [(signal.SIGTERM, 143, TERMINATED), (signal.SIGINT, 130, INTERRUPTED)])
 def test_a_second_signal_ends_a_hanging_clean_up_with_one_line(sig, code, line):
     proc = _peac(_AT, "command", "wait")
