@@ -108,6 +108,7 @@ def staged_folder(target: str | os.PathLike, owned: Callable[[str], bool]) -> It
     target.parent.mkdir(parents=True, exist_ok=True)
     clean_stale(target)
     stage = Path(tempfile.mkdtemp(prefix=sibling(target, f"new-{os.getpid()}."), dir=target.parent))
+    held = _hold(stage)  # so no one takes it for a dead run's, whatever pid it sees (containers)
     try:
         os.chmod(stage, (target.stat().st_mode & 0o7777) if target.is_dir() else 0o777 & ~_UMASK)
         if target.is_dir():
@@ -122,6 +123,8 @@ def staged_folder(target: str | os.PathLike, owned: Callable[[str], bool]) -> It
         raise PeacError(str(target) + text[len(str(stage)):], exit_code=exc.exit_code) from None
     finally:
         remove_tree(stage)
+        if held is not None:
+            os.close(held)
 
 
 def swappable(target: str | os.PathLike) -> Path:
@@ -229,7 +232,7 @@ def remove_stale(folder: str | os.PathLike, prefix: str, wildcard: bool = False)
         return removed
     for name in names:
         pid = _owner_pid(name, prefix, wildcard)
-        if pid is not None and not pid_alive(pid):
+        if pid is not None and not pid_alive(pid) and not _held_by_another(folder / name):
             remove_tree(folder / name)
             removed.append(folder / name)
     return removed
@@ -252,6 +255,43 @@ def clean_stale(target: str | os.PathLike) -> None:
             else:
                 remove_tree(target.parent / name)
     remove_stale(target.parent, sibling(target, "new-"))
+
+
+def _hold(folder: Path) -> int | None:
+    """An open, ``flock``ed descriptor of ``folder`` while its writer works (None where unsupported)."""
+    try:
+        import fcntl
+
+        fd = os.open(folder, os.O_RDONLY)
+    except (ImportError, OSError):
+        return None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        os.close(fd)
+        return None
+    return fd
+
+
+def _held_by_another(path: Path) -> bool:
+    """Whether a live writer holds ``path`` (``_hold``): a pid from another PID namespace looks dead."""
+    if path.is_symlink() or not path.is_dir():
+        return False
+    try:
+        import fcntl
+
+        fd = os.open(path, os.O_RDONLY)
+    except (ImportError, OSError):
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return True
+    except OSError:
+        return False
+    finally:
+        os.close(fd)
+    return False
 
 
 def _owner_pid(name: str, prefix: str, wildcard: bool = False) -> int | None:

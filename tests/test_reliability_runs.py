@@ -358,3 +358,15 @@ def test_follow_removes_the_leftovers_of_dead_workers_only(tmp_path):
         folder.mkdir(parents=True)
     _remove_leftovers(out, record)
     assert [p.exists() for p in names] == [False, True, False, True, True]
+
+
+def test_a_staging_folder_in_use_is_never_taken_for_a_dead_runs(tmp_path, monkeypatch):
+    target = tmp_path / "report"
+    with atomic.staged_folder(target, owned=lambda rel: False) as stage:
+        # seen from another PID namespace (a container), the writer's pid does not run
+        monkeypatch.setattr(atomic, "pid_alive", lambda pid: False)
+        atomic.clean_stale(target)
+        assert stage.is_dir()
+        monkeypatch.undo()
+        (stage / "table1.csv").write_text("new")
+    assert (target / "table1.csv").read_text() == "new"
