@@ -3,7 +3,8 @@
 Commands live one per module in ``cli/commands/``; each registers itself with
 ``@command()``. The decorator turns a ``PeacError`` (or an OS error such as a full
 disk) into one line on stderr and a non-zero exit code, never a traceback; every
-message is printed by ``fail``, which escapes control characters (``one_line``).
+message is printed by ``fail``, which escapes control characters (``one_line``); Ctrl-C and
+SIGTERM (``peac.interrupts``) become one line and exit code 130 or 143.
 """
 
 from __future__ import annotations
@@ -17,7 +18,8 @@ from rich.console import Console
 
 from peac import __version__
 from peac.diskfull import full_disk_error, is_full
-from peac.errors import INTERRUPTED, PeacError
+from peac.errors import PeacError
+from peac.interrupts import MESSAGES, exit_code, said
 from peac.progress import set_quiet
 
 app = typer.Typer(
@@ -40,13 +42,6 @@ console = Console(width=_width(sys.stdout))
 err_console = Console(stderr=True, width=_width(sys.stderr))
 
 
-_reported: list[int] = []  # exit codes of the errors printed, so the entry point never repeats one
-
-
-def interrupt_reported() -> bool:
-    return 130 in _reported
-
-
 def one_line(text: str) -> str:
     """``text`` with every control character (a newline in a path, say) escaped, so a message stays one line."""
     return "".join(_escape(c) if unicodedata.category(c) in _UNPRINTABLE else c for c in text)
@@ -66,8 +61,9 @@ def _escape(c: str) -> str:
 
 def fail(message: str, code: int = 2) -> typer.Exit:
     """Print ``error: message`` on stderr, in one line, and return the Exit to raise."""
-    _reported.append(code)
     err_console.print(f"error: {one_line(message)}", markup=False, emoji=False, highlight=False, soft_wrap=True)
+    if message == MESSAGES.get(code):
+        said(code)  # so the entry point does not print it again
     return typer.Exit(code)
 
 
@@ -81,8 +77,9 @@ def command(*args, group: typer.Typer | None = None, **kwargs):
                 return fn(*a, **k)
             except PeacError as exc:
                 raise fail(str(exc), exc.exit_code) from None
-            except KeyboardInterrupt:
-                raise fail(INTERRUPTED, 130) from None
+            except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM (peac.interrupts)
+                code = exit_code(exc)
+                raise fail(MESSAGES[code], code) from None
             except MemoryError:
                 raise fail("out of memory; free some or raise the limit (`ulimit -v`) and rerun", 2) from None
             except OSError as exc:

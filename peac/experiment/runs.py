@@ -13,6 +13,7 @@ from peac.atomic import read_json
 from peac.baselines.registry import load_methods
 from peac.errors import PeacError
 from peac.experiment.config_check import check_report
+from peac.names import plain_component
 
 RUN_FILE = "run.json"
 CONFIG_FILE = "config.json"
@@ -33,6 +34,8 @@ def read_run(run_dir: str | Path) -> dict[str, Any]:
     problem = _run_problem(run)
     if problem:
         raise PeacError(f"not a run peac wrote: {problem}; retrain it with `peac train`", path=path)
+    for name in [*run["methods"], *(run.get("method_order") or [])]:
+        plain_component(name, "method name", path)  # it names RUN/models/<name>/ and the report's folders
     return run
 
 

@@ -11,10 +11,11 @@ import requests
 
 from peac.check import CheckReport, check_dataset
 from peac.errors import PeacError
-from peac.fetch.destination import data_dir, downloads_dir
+from peac.names import plain_component
+from peac.fetch.destination import data_dir, downloads_dir, lock_path
 from peac.fetch.download import download, rejected_path, sha256_of
 from peac.fetch.registry import Archive, Lock, Registry, RetryPolicy, load_registry
-from peac.fetch.unpack import unpack_into_place
+from peac.fetch.unpack import remove_stale_unpacks, unpack_into_place
 from peac.layout import Layout
 
 
@@ -70,6 +71,7 @@ def fetch_release(
     dest.mkdir(parents=True, exist_ok=True)
     lock = Lock.load(dest)
     root = dest / registry.root
+    remove_stale_unpacks(root)  # what killed fetches left here
     if root.exists() and registry.root not in lock.roots:
         raise PeacError(f"exists but was not unpacked by peac fetch (no record in {lock.path.name}); "
                         "move it away or fetch into another destination", path=root)
@@ -130,7 +132,7 @@ def _previous_still_valid(built_from: dict[str, str], fetching: set[str], dest: 
     for file, digest in built_from.items():
         if file in fetching:
             continue
-        path = downloads_dir(dest) / file
+        path = downloads_dir(dest) / plain_component(file, "an archive's file name in the lock file", lock_path(dest))
         if path.is_file() and sha256_of(path) == digest:
             keep[file] = digest
         else:
