@@ -14,7 +14,6 @@ inputs give the same bytes, whether written in one go, after a resume, or on a c
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import re
@@ -33,6 +32,7 @@ from peac.config import config_hash, load_config
 from peac.context import CONTEXT_COLUMNS
 from peac.errors import PeacError
 from peac.features import FeatureExtractor
+from peac.hashing import file_sha256
 
 # 2: a sha256 file beside each parquet; no dataset path inside it.
 # 3: the context columns (depth_valid, grey_mean, grey_std, saturated) beside the keys.
@@ -337,14 +337,6 @@ def recorded_dataset_root(cache_dir: str | Path) -> str:
 def digest_path(path: str | Path) -> Path:
     """``instance_NN.sha256`` beside ``instance_NN.parquet``, in ``sha256sum`` format."""
     return Path(path).with_suffix(".sha256")
-
-
-def file_sha256(path: str | Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def write_digest(target: str | Path, written: str | Path) -> None:

@@ -4,7 +4,6 @@ backoff, mirrors, size and hash checks before the file gets its final name)."""
 from __future__ import annotations
 
 import errno
-import hashlib
 import os
 import re
 import time
@@ -17,6 +16,7 @@ import urllib3
 from peac.atomic import fsync
 from peac.errors import PeacError
 from peac.fetch.registry import RetryPolicy
+from peac.hashing import file_sha256 as sha256_of
 from peac.progress import BYTES, progress_bar
 
 # Small enough that a connection dropped mid-file loses at most this much of what arrived.
@@ -39,11 +39,6 @@ class Downloaded:
     sha256: str
     size: int
     url: str
-
-
-def sha256_of(path: Path) -> str:
-    with open(path, "rb") as fh:
-        return hashlib.file_digest(fh, "sha256").hexdigest()
 
 
 def part_path(target: Path) -> Path:
