@@ -91,7 +91,7 @@ class ModelFiles:
     kind: str  # "darknet" or "onnx"
     weights: Path
     cfg: Path | None = None
-    pinned: tuple[str, str] | None = None  # the SHA-256 of (cfg, weights)
+    pinned: tuple[tuple[str, str], ...] | None = None  # (published name, SHA-256) of cfg and weights
     label: str = ""
 
     @property
@@ -109,7 +109,7 @@ def model_files(params: dict) -> ModelFiles | str:
         found = packaged_files()
         if found is None:
             return f"the detector's weights are not installed: {INSTALL} (or pass {FLAG})"
-        return ModelFiles("darknet", found[1], found[0], (PACKAGED_CFG[1], PACKAGED_WEIGHTS[1]), PACKAGED_NAME)
+        return ModelFiles("darknet", found[1], found[0], (PACKAGED_CFG, PACKAGED_WEIGHTS), PACKAGED_NAME)
     path = Path(weights)
     if not path.is_file():
         return f"weights file {weights} not found ({FLAG})"
@@ -342,8 +342,9 @@ def read_files(model: ModelFiles, expected: tuple[str | None, ...] | None = None
         except OSError as exc:
             raise PeacError(f"cannot be read ({exc.strerror or exc})", path=path) from None
         digest = bytes_sha256(blob)
-        if model.pinned is not None and digest != model.pinned[i]:
-            raise PeacError(f"SHA-256 {digest} is not the published {path.name}'s {model.pinned[i]}: "
+        if model.pinned is not None and digest != model.pinned[i][1]:
+            name, published = model.pinned[i]
+            raise PeacError(f"SHA-256 {digest} is not the published {name}'s {published}: "
                             f"refusing to load it (reinstall: {INSTALL})", path=path)
         if expected is not None and expected[i] is not None and digest != expected[i]:
             raise PeacError("file changed since this YOLO run was set up; rerun `peac train`", path=path)
@@ -415,7 +416,10 @@ class YOLOMethod(FrameDetector):
     def _net(self):
         if getattr(self, "net_", None) is None:
             model = self._model()
-            self.net_ = load_net(model, read_files(model, self._expected(model)), self.floor)
+            blobs = read_files(model, self._expected(model) if self.fitted_ else None)
+            self.net_ = load_net(model, blobs, self.floor)
+            if not self.fitted_:  # detect() on an unfitted method: these are the files it ran
+                self.sha256_ = [bytes_sha256(b) for b in blobs]
         return self.net_
 
     def input_wh(self) -> tuple[int, int]:

@@ -90,16 +90,20 @@ def _conv(x: np.ndarray, kernels: np.ndarray, stride: int, pad: int) -> np.ndarr
 
 
 def _maxpool(x: np.ndarray, size: int, stride: int, padding: int) -> np.ndarray:
+    """The max over each window; cells outside the input (the padding) never win."""
     c, h, w = x.shape
     oh, ow = (h + padding - size) // stride + 1, (w + padding - size) // stride + 1
     off = -(padding // 2)  # C's -padding / 2 truncates toward zero
     out = np.full((c, oh, ow), -np.inf)
-    for i in range(oh):
-        for j in range(ow):
-            for n in range(size):
-                for m in range(size):
-                    y, xx = off + i * stride + n, off + j * stride + m
-                    if 0 <= y < h and 0 <= xx < w:
+    for n in range(size):
+        for m in range(size):
+            for i in range(oh):
+                y = off + i * stride + n
+                if not 0 <= y < h:
+                    continue
+                for j in range(ow):
+                    xx = off + j * stride + m
+                    if 0 <= xx < w:
                         out[:, i, j] = np.maximum(out[:, i, j], x[:, y, xx])
     return out
 
@@ -165,14 +169,13 @@ def yolo_boxes(heads: list[dict], person: int = 0) -> tuple[np.ndarray, np.ndarr
     for head in heads:
         x, (netw, neth), nc = head["input"], head["net"], head["classes"]
         _, lh, lw = x.shape
+        i, j = np.meshgrid(np.arange(lh), np.arange(lw), indexing="ij")
         for n, (aw, ah) in enumerate(head["anchors"]):
             t = x[n * (5 + nc) : (n + 1) * (5 + nc)]
-            for i in range(lh):
-                for j in range(lw):
-                    boxes.append([(j + sig(t[0, i, j])) / lw, (i + sig(t[1, i, j])) / lh,
-                                  np.exp(t[2, i, j]) * aw / netw, np.exp(t[3, i, j]) * ah / neth])
-                    probs.append(sig(t[4, i, j]) * sig(t[5 + person, i, j]))
-    return np.array(boxes), np.array(probs)
+            boxes.append(np.stack([(j + sig(t[0])) / lw, (i + sig(t[1])) / lh,
+                                   np.exp(t[2]) * aw / netw, np.exp(t[3]) * ah / neth], axis=-1).reshape(-1, 4))
+            probs.append((sig(t[4]) * sig(t[5 + person])).reshape(-1))
+    return np.concatenate(boxes), np.concatenate(probs)
 
 
 def correct_yolo_boxes(boxes: np.ndarray, w: int, h: int, netw: int, neth: int) -> np.ndarray:

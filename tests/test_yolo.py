@@ -118,7 +118,7 @@ def test_round_trip_and_changed_weights(tmp_path, data):
     assert again.display_name == "YOLO (y, 64 x 64)"
     np.testing.assert_array_equal(again.score(data), scores)
     constant_detector(path, 0.5 * v5_rows()[None])
-    with pytest.raises(PeacError, match="weights file changed"):
+    with pytest.raises(PeacError, match="y.onnx: file changed since this YOLO run was set up"):
         again.score(data)
 
 
@@ -156,26 +156,55 @@ def _by_probability(boxes, probs):
     return boxes[order], probs[order]
 
 
+def _assert_same_detections(got, want, box_tol, prob_tol, subset=False):
+    """The same (box, probability) pairs in any order (or, with ``subset``, some of them): each
+    of ``got``'s is within the tolerances of one of ``want``'s, a different one each (cells of
+    the grey padding share a probability)."""
+    from scipy.spatial import cKDTree
+
+    scale = box_tol / prob_tol  # one tolerance in every coordinate
+    a = np.column_stack([got[0], got[1] * scale])
+    b = np.column_stack([want[0], want[1] * scale])
+    assert a.shape == b.shape or (subset and a.shape[0] <= b.shape[0])
+    dist, idx = cKDTree(b).query(a, p=np.inf)
+    assert dist.max() <= box_tol, f"{int((dist > box_tol).sum())} of {len(a)} detections have no match"
+    assert len(np.unique(idx)) == len(idx)
+
+
 @pytest.mark.parametrize("input_size", [0, 96])
 def test_darknet_path_equals_an_independent_darknet(tmp_path, input_size):
     cfg, weights = ref.write_tiny_model(tmp_path)
     image = _frame()
     method = get_method("YOLO")(weights=str(weights), num_classes=2, floor=0.0, input_size=input_size)
     net = 96 if input_size else 64  # 0: the cfg's own 64 x 64
-    got = _by_probability(*method.candidates(image))
+    got = method.candidates(image)
     want = _by_probability(*_reference(cfg, weights, image, net, net, 0.0))
     # both heads: 16 x 16 and 32 x 32 cells (at 64) x 3 anchors, every one reported above a floor of 0
     assert len(got[1]) == len(want[1]) == 3 * ((net // 4) ** 2 + (net // 2) ** 2)
-    np.testing.assert_allclose(got[1], want[1], atol=2e-5)  # float32 network against float64
-    np.testing.assert_allclose(got[0], want[0], atol=2e-3)  # pixels of a 40 x 30 frame
-    # detect: darknet's NMS at 0.45 over the same boxes, then clipped to the frame
-    boxes, conf = method.detect(image)
-    kept = ref.nms(want[0], want[1], 0.0, 0.45)
-    np.testing.assert_allclose(conf, want[1][kept], atol=2e-5)
-    x0, y0 = np.clip(want[0][kept, 0], 0, 40), np.clip(want[0][kept, 1], 0, 30)
-    x1 = np.clip(want[0][kept, 0] + want[0][kept, 2], 0, 40)
-    y1 = np.clip(want[0][kept, 1] + want[0][kept, 3], 0, 30)
-    np.testing.assert_allclose(boxes, np.column_stack([x0, y0, x1 - x0, y1 - y0]), atol=2e-3)
+    _assert_same_detections(got, want, box_tol=2e-3, prob_tol=2e-5)  # float32 network against float64
+    # detect: darknet's NMS at 0.45, then clipped to the frame; on a square frame (no padding,
+    # whose cells share probabilities and whose boxes clip to nothing) the kept set is unambiguous
+    square = _frame(seed=2, size=(48, 48))
+    floor = 0.3
+    boxes, conf = get_method("YOLO")(weights=str(weights), num_classes=2, floor=floor, input_size=input_size).detect(square)
+    want = _reference(cfg, weights, square, net, net, floor)
+    kept = ref.nms(want[0], want[1], floor, 0.45)
+    assert 10 < len(kept) < len(want[1])
+    _assert_same_detections((boxes, conf), (_clip(want[0][kept], 48, 48), want[1][kept]), box_tol=2e-3, prob_tol=2e-5)
+
+
+def _clip(b, w, h):
+    x0, y0 = np.clip(b[:, 0], 0, w), np.clip(b[:, 1], 0, h)
+    x1, y1 = np.clip(b[:, 0] + b[:, 2], 0, w), np.clip(b[:, 1] + b[:, 3], 0, h)
+    return np.column_stack([x0, y0, x1 - x0, y1 - y0])
+
+
+def _iou(a, b):
+    """IoU of every box of a (n, 4) with every box of b (m, 4), x, y, w, h."""
+    ix = np.clip(np.minimum(a[:, None, 0] + a[:, None, 2], b[None, :, 0] + b[None, :, 2]) - np.maximum(a[:, None, 0], b[None, :, 0]), 0, None)
+    iy = np.clip(np.minimum(a[:, None, 1] + a[:, None, 3], b[None, :, 1] + b[None, :, 3]) - np.maximum(a[:, None, 1], b[None, :, 1]), 0, None)
+    inter = ix * iy
+    return inter / (a[:, None, 2] * a[:, None, 3] + b[None, :, 2] * b[None, :, 3] - inter)
 
 
 def test_darknet_resize_equals_darknets_loops():
@@ -298,11 +327,10 @@ def test_cameraman_found_as_an_independent_darknet_finds_him():
     skimage_data = pytest.importorskip("skimage.data", reason="scikit-image (the dev extra) holds the photo")
     image = cv2.cvtColor(skimage_data.camera(), cv2.COLOR_GRAY2BGR)[:, 32:480]  # 448 x 512: a letterbox with padding
     method = get_method("YOLO")(input_size=320)
-    got = _by_probability(*method.candidates(image))
-    want = _by_probability(*_reference(*PACKAGED, image, 320, 320, method.floor))
+    got = method.candidates(image)
+    want = _reference(*PACKAGED, image, 320, 320, method.floor)
     assert len(got[1]) == len(want[1]) >= 1
-    np.testing.assert_allclose(got[1], want[1], atol=1e-3)
-    np.testing.assert_allclose(got[0], want[0], atol=0.5)
+    _assert_same_detections(got, want, box_tol=0.5, prob_tol=1e-3)
     boxes, conf = method.detect(image)
     assert conf[0] >= 0.9 and np.all(np.diff(conf) <= 0)
     x, y, w, h = boxes[0]
