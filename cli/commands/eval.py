@@ -17,7 +17,7 @@ def eval_command(
     run: Path = typer.Option(..., "--run", help="Run folder written by `peac train`."),
     cache: Path = typer.Option(..., "--cache", help="Feature cache the run was trained on (CACHE/ or CACHE/<hash>/)."),
     out: Path = typer.Option(..., "--out", help="Report folder: table1.md/.csv, results.json, figures, report.md."),
-    yolo_weights: Optional[Path] = typer.Option(None, "--yolo-weights", help="YOLO ONNX file, if it moved since training."),
+    yolo_weights: Optional[Path] = typer.Option(None, "--yolo-weights", help="The YOLO weights file (darknet or ONNX), if it moved since training."),
     jobs: int = typer.Option(1, "--jobs", "-j", help="Test instances scored at once (processes); the same scores as one."),
 ):
     """Table 1, per-instance figures, sensor and modality weights, accuracy against light, report.md."""

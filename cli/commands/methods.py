@@ -18,7 +18,7 @@ from peac.experiment.train import params_for
 @command("methods")
 def methods(
     config: Path = typer.Option(None, "--config", help="Experiment config whose [methods.NAME] tables apply (default: configs/experiment.toml)."),
-    yolo_weights: Path = typer.Option(None, "--yolo-weights", help="A YOLOv5/YOLOv8 ONNX file for the YOLO method."),
+    yolo_weights: Path = typer.Option(None, "--yolo-weights", help="Another YOLO than the default YOLOv3-tiny: darknet .weights (its .cfg beside it) or a YOLOv5/YOLOv8 ONNX file."),
     as_json: bool = typer.Option(False, "--json", help="Print the table as JSON."),
 ):
     """List every registered method (Table-1 order, then plug-ins) and why any cannot run."""

@@ -22,7 +22,7 @@ def reproduce_command(
     methods: Optional[List[str]] = typer.Option(None, "--methods", "-m", help="Methods to train (default: all registered)."),
     config: Optional[Path] = typer.Option(None, "--config", help="Experiment config (default: configs/experiment.toml)."),
     set_: Optional[List[str]] = typer.Option(None, "--set", help="Override one config value: TABLE.KEY=VALUE (repeatable)."),
-    yolo_weights: Optional[Path] = typer.Option(None, "--yolo-weights", help="YOLOv5/YOLOv8 ONNX file for the YOLO baseline."),
+    yolo_weights: Optional[Path] = typer.Option(None, "--yolo-weights", help="Another YOLO than the default YOLOv3-tiny: darknet .weights (its .cfg beside it) or a YOLOv5/YOLOv8 ONNX file."),
     seed: int = typer.Option(0, "--seed", help="Seed of the synthetic dataset."),
 ):
     """Synthesize (if no data), check, extract, sweep, train, eval: everything, resumable."""

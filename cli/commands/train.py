@@ -20,7 +20,7 @@ def train_command(
     config: Optional[Path] = typer.Option(None, "--config", help="Experiment config (default: configs/experiment.toml)."),
     set_: Optional[List[str]] = typer.Option(None, "--set", help="Override one config value: TABLE.KEY=VALUE (repeatable)."),
     features: Optional[Path] = typer.Option(None, "--features", help="Feature config naming the cache (default: configs/features.toml)."),
-    yolo_weights: Optional[Path] = typer.Option(None, "--yolo-weights", help="YOLOv5/YOLOv8 ONNX file for the YOLO baseline."),
+    yolo_weights: Optional[Path] = typer.Option(None, "--yolo-weights", help="Another YOLO than the default YOLOv3-tiny: darknet .weights (its .cfg beside it) or a YOLOv5/YOLOv8 ONNX file."),
     sweep: Optional[Path] = typer.Option(None, "--sweep", help="Folder written by `peac sweep`: ROPA (CV) is trained with its chosen alpha, beta, feature_scale."),
     jobs: int = typer.Option(1, "--jobs", "-j", help="Methods trained at once (processes), the costliest first."),
 ):
