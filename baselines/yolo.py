@@ -16,7 +16,8 @@ SHA-256 before OpenCV reads them. Nothing is downloaded at run time.
 - any other file is an ONNX export, in one of two layouts: YOLOv5 ``(1, N, 5 + C)`` (cx, cy,
   w, h, objectness, C class scores; person = objectness x class score) or YOLOv8
   ``(1, 4 + C, N)`` (cx, cy, w, h, C class scores), letterboxed as those exporters expect
-  (OpenCV resize, grey 114 padding).
+  (OpenCV resize, grey 114 padding, 640 x 640 unless ``input_size`` says otherwise);
+  ``conf_threshold`` stays 0.5 (Ultralytics' own ``predict`` uses 0.25: set it in the config).
 
 The darknet path is darknet's ``detect``: the frame, RGB in [0, 1], is letterboxed with
 darknet's own resize (bilinear with the corners aligned) onto a 0.5-grey square of the
@@ -441,46 +442,62 @@ class YOLOMethod(FrameDetector):
             raise PeacError("the model changed since this YOLO run was set up; rerun `peac train`", path=model.weights)
         return tuple(recorded)
 
-    def candidates(self, image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Every person box the network reports above ``floor`` (before NMS), x, y, w, h in frame pixels."""
-        model = self._model()
+    def blob(self, image: np.ndarray) -> np.ndarray:
+        """The network's input for a BGR frame: darknet's letterbox, or Ultralytics' for ONNX."""
         net_w, net_h = self.input_wh()
-        h, w = image.shape[:2]
-        p = self.params
+        if self._model().kind == "darknet":
+            return darknet_letterbox(image, net_w, net_h)
+        return cv2.dnn.blobFromImage(letterbox(image, net_w)[0], 1 / 255.0, (net_w, net_w), swapRB=True, crop=False)
+
+    def outputs(self, blob: np.ndarray) -> list[np.ndarray]:
+        """The network's raw outputs: both YOLO heads' Region outputs (darknet), or the one ONNX output."""
         net = self._net()
         try:
-            if model.kind == "darknet":
-                net.setInput(darknet_letterbox(image, net_w, net_h))
-                outs = net.forward(net.getUnconnectedOutLayersNames())
-            else:
-                canvas, r, (left, top) = letterbox(image, net_w)
-                net.setInput(cv2.dnn.blobFromImage(canvas, 1 / 255.0, (net_w, net_w), swapRB=True, crop=False))
-                outs = net.forward()
+            net.setInput(blob)
+            if self._model().kind == "darknet":
+                return list(net.forward(net.getUnconnectedOutLayersNames()))
+            return [net.forward()]
         except cv2.error as exc:
-            raise PeacError(f"the model failed on a {net_w}x{net_h} input ({_cv_message(exc)})", path=model.weights) from None
+            raise PeacError(f"the model failed on a {blob.shape[3]}x{blob.shape[2]} input ({_cv_message(exc)})",
+                            path=self._model().weights) from None
+
+    def person_boxes(self, outputs: list[np.ndarray], frame_w: int, frame_h: int) -> tuple[np.ndarray, np.ndarray]:
+        """Every person box above ``floor`` in the outputs (before NMS), x, y, w, h in frame pixels."""
+        model, p = self._model(), self.params
+        net_w, net_h = self.input_wh()
         if model.kind == "darknet":
-            rel, conf = decode_region(outs, int(p["num_classes"]), int(p["person_class"]), path=model.cfg)
+            rel, conf = decode_region(outputs, int(p["num_classes"]), int(p["person_class"]), path=model.cfg)
             keep = conf > self.floor
-            return darknet_boxes(rel[keep], w, h, net_w, net_h), conf[keep].astype(np.float64)
-        cxcywh, conf = decode_yolo(outs, int(p["num_classes"]), int(p["person_class"]), path=model.weights)
+            return darknet_boxes(rel[keep], frame_w, frame_h, net_w, net_h), conf[keep].astype(np.float64)
+        cxcywh, conf = decode_yolo(outputs[0], int(p["num_classes"]), int(p["person_class"]), path=model.weights)
         keep = conf >= self.floor
         b, conf = cxcywh[keep].astype(np.float64), conf[keep].astype(np.float64)
+        r = min(net_w / frame_w, net_w / frame_h)  # as letterbox() placed the frame
+        left = (net_w - max(1, int(round(frame_w * r)))) // 2
+        top = (net_w - max(1, int(round(frame_h * r)))) // 2
         boxes = np.column_stack([(b[:, 0] - b[:, 2] / 2 - left) / r, (b[:, 1] - b[:, 3] / 2 - top) / r, b[:, 2] / r, b[:, 3] / r])
         return boxes.reshape(-1, 4), conf
 
-    def detect(self, image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        boxes, conf = self.candidates(image)
+    def candidates(self, image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Every person box the network reports above ``floor`` (before NMS), x, y, w, h in frame pixels."""
+        return self.person_boxes(self.outputs(self.blob(image)), image.shape[1], image.shape[0])
+
+    def suppress(self, boxes: np.ndarray, conf: np.ndarray, frame_w: int, frame_h: int) -> tuple[np.ndarray, np.ndarray]:
+        """NMS at ``nms_iou``; darknet's boxes are then clipped to the frame, as darknet draws them."""
         if len(conf) == 0:
             return boxes, conf
         idx = cv2.dnn.NMSBoxes(boxes.tolist(), conf.tolist(), self.floor, float(self.params["nms_iou"]))
         idx = np.asarray(idx, dtype=np.int64).reshape(-1)
         boxes, conf = boxes[idx], conf[idx]
-        if self._model().kind == "darknet":  # clipped to the frame, as darknet draws them
-            h, w = image.shape[:2]
-            x0, y0 = np.clip(boxes[:, 0], 0, w), np.clip(boxes[:, 1], 0, h)
-            x1, y1 = np.clip(boxes[:, 0] + boxes[:, 2], 0, w), np.clip(boxes[:, 1] + boxes[:, 3], 0, h)
+        if self._model().kind == "darknet":
+            x0, y0 = np.clip(boxes[:, 0], 0, frame_w), np.clip(boxes[:, 1], 0, frame_h)
+            x1, y1 = np.clip(boxes[:, 0] + boxes[:, 2], 0, frame_w), np.clip(boxes[:, 1] + boxes[:, 3], 0, frame_h)
             boxes = np.column_stack([x0, y0, x1 - x0, y1 - y0])
         return boxes, conf
+
+    def detect(self, image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        h, w = image.shape[:2]
+        return self.suppress(*self.candidates(image), w, h)
 
     def _score(self, data) -> np.ndarray:
         model = self._model()

@@ -25,7 +25,6 @@ import numpy as np
 from benchmarks.bench_detectors import PROPOSALS, _frames
 from peac.baselines.matching import match_scores
 from peac.baselines.registry import get_method
-from peac.baselines.yolo import darknet_letterbox
 
 
 def run() -> None:
@@ -61,33 +60,28 @@ def _measure() -> None:
     proposals = np.column_stack([rng.uniform(0, 240, PROPOSALS), rng.uniform(0, 120, PROPOSALS),
                                  rng.uniform(20, 80, PROPOSALS), rng.uniform(40, 120, PROPOSALS)])
     print(f"data: {what}; one core, 1 OpenCV thread; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
-    print(f"{'model':<46} {'wall ms/frame':>14} {'cpu ms/frame':>13} {'letterbox':>10} {'forward':>8} "
+    print(f"{'model':<50} {'wall ms/frame':>14} {'cpu ms/frame':>13} {'letterbox':>10} {'forward':>8} "
           f"{'decode+NMS+match':>17}  detections at the threshold")
     for size in sizes:
         method = cls(**params, input_size=size)
         method.detect(frames[0])  # build the network once, outside the timing
-        darknet = method._model().kind == "darknet"
         found = 0
-        stages = {"letterbox": 0.0, "forward": 0.0}
+        stages = dict.fromkeys(("letterbox", "forward", "decode"), 0.0)  # CPU seconds
         wall, cpu = time.perf_counter(), time.process_time()
         for image in frames:
-            boxes, conf = method.detect(image)
+            h, w = image.shape[:2]
+            t0 = time.process_time()
+            blob = method.blob(image)
+            t1 = time.process_time()
+            outputs = method.outputs(blob)
+            t2 = time.process_time()
+            boxes, conf = method.suppress(*method.person_boxes(outputs, w, h), w, h)
             match_scores(proposals, boxes, conf, method.threshold, method.floor)
+            t3 = time.process_time()
+            for k, dt in zip(stages, (t1 - t0, t2 - t1, t3 - t2)):
+                stages[k] += dt
             found += int(np.sum(conf >= method.threshold))
         wall = (time.perf_counter() - wall) / len(frames)
         cpu = (time.process_time() - cpu) / len(frames)
-        if darknet:  # the same work again, one stage at a time (CPU time)
-            net = method._net()
-            names = net.getUnconnectedOutLayersNames()
-            for image in frames:
-                t0 = time.process_time()
-                blob = darknet_letterbox(image, size, size)
-                t1 = time.process_time()
-                net.setInput(blob)
-                net.forward(names)
-                t2 = time.process_time()
-                stages["letterbox"] += t1 - t0
-                stages["forward"] += t2 - t1
-        lb, fw = (stages[k] / len(frames) * 1e3 for k in ("letterbox", "forward"))
-        rest = f"{cpu * 1e3 - lb - fw:>17.1f}" if darknet else f"{'-':>17}"
-        print(f"{method.display_name:<46} {wall * 1e3:>14.1f} {cpu * 1e3:>13.1f} {lb:>10.1f} {fw:>8.1f} {rest}  {found}", flush=True)
+        lb, fw, dec = (stages[k] / len(frames) * 1e3 for k in stages)
+        print(f"{method.display_name:<50} {wall * 1e3:>14.1f} {cpu * 1e3:>13.1f} {lb:>10.1f} {fw:>8.1f} {dec:>17.1f}  {found}", flush=True)
