@@ -69,6 +69,21 @@ class SensorWeights:
     calibration: np.ndarray | None = None
 
 
+@dataclass
+class SensorParts:
+    """A score split into what each sensor's features contribute, per proposal row (the
+    report's headroom section, docs/metrics.md "Sensor parts").
+
+    ``parts`` (n, l): sensor k's part of the score, columns in ``sensors`` order; ``rest`` (n,):
+    what belongs to no sensor (the intercept, context-dependent or not). For every row,
+    score = parts.sum(axis=1) + rest, up to rounding.
+    """
+
+    sensors: list[str]
+    parts: np.ndarray
+    rest: np.ndarray
+
+
 class Method:
     """Base class of every method. Subclasses set the class variables and implement
     ``fit``, ``score`` and the two state hooks ``_state`` / ``_set_state``."""
@@ -180,6 +195,15 @@ class Method:
         """Per row of ``data``: each sensor's share of the decision weights, for methods that adapt
         it to the context (ROPA); None for the others. A method returning one gets the report's
         adaptation section (``peac.report.adaptation``) with no change to the report code."""
+        return None
+
+    def sensor_parts(self, data: MethodData) -> SensorParts | None:
+        """Per row of ``data``: the score split into one part per sensor and a rest, such that
+        score = sum of the parts + rest (``SensorParts``), for methods whose score is a sum over
+        the sensors' features (ROPA, Fusion, ROPA+ at each row's context); None for the others.
+        A method returning one with a color and a depth part gets the report's headroom section
+        (``peac.report.headroom``: what re-weighting the two sensors could gain) with no change to
+        the report code."""
         return None
 
     # --- persistence ------------------------------------------------------------------

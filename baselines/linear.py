@@ -14,7 +14,7 @@ from typing import ClassVar
 import numpy as np
 
 from peac.atomic import atomic_open
-from peac.baselines.base import Method, MethodData, SensorWeights, select_modalities
+from peac.baselines.base import Method, MethodData, SensorParts, SensorWeights, select_modalities
 from peac.baselines.registry import register
 from peac.errors import PeacError
 from ropa import ROPA
@@ -22,6 +22,7 @@ from peac.features import MODALITY_NAMES as ALL_MODALITIES
 
 PERSON = 1
 MODEL_STEM = "ropa"
+PARTS_CHUNK_ROWS = 2048    # rows per float64 block when splitting scores into sensor parts
 
 
 class RuleFiveMethod(Method):
@@ -62,6 +63,28 @@ class RuleFiveMethod(Method):
         others = np.delete(S, PERSON, axis=1)
         return S[:, PERSON] - others.max(axis=1)
 
+    def sensor_parts(self, data: MethodData) -> SensorParts | None:
+        """The margin of rule (5) split by sensor (docs/metrics.md, "Sensor parts"): with
+        dw = w_person - w_other and c(e) = 1 + V^T e, sensor k's part is
+        x_k^T (c(e)_k * dw_k) and the rest is b_person - b_other. None for one sensor."""
+        self._require_fitted()
+        model = self.model_
+        layout = model.layout_
+        if layout.n_sensors < 2 or model.n_classes_ != 2:
+            return None
+        X, _ = select_modalities(data.features, self.modalities)
+        dw = model.W_[:, PERSON] - model.W_[:, 1 - PERSON]
+        columns, coef = [dw], [np.ones(len(X))]
+        if model.calibrate and model.n_context_ > 0:
+            E = np.asarray(data.features.E, dtype=np.float64).reshape(len(X), -1)
+            for p in range(model.V_.shape[0]):      # x^T (V_p * dw) times e_p: the calibration's share
+                columns.append(model.V_[p] * dw)
+                coef.append(E[:, p])
+        products = modality_products(X, layout, np.column_stack(columns))      # (n, m, q)
+        contrib = np.einsum("nmq,nq->nm", products, np.column_stack(coef))
+        rest = np.full(len(X), float(model.b_[PERSON] - model.b_[1 - PERSON]))
+        return SensorParts(sensors=list(model.sensors_), parts=contrib @ layout.membership.T, rest=rest)
+
     def modality_weights(self) -> dict[str, float] | None:
         if len(self.modalities) < 2 or not hasattr(self, "model_"):
             return None
@@ -87,6 +110,18 @@ def load_model_file(cls, folder: Path):
         return cls.load(Path(folder) / MODEL_STEM)
     except (ValueError, OSError) as exc:  # ropa's errors name the file
         raise PeacError(str(exc)) from None
+
+
+def modality_products(X: np.ndarray, layout, M: np.ndarray) -> np.ndarray:
+    """(n, m, q): x_j^T M[block j, :] for every row and modality block j, in float64 (X read
+    in blocks of rows, so float32 features are never copied whole)."""
+    M = np.asarray(M, dtype=np.float64)
+    out = np.empty((X.shape[0], layout.n_modalities, M.shape[1]))
+    for a in range(0, X.shape[0], PARTS_CHUNK_ROWS):
+        block = np.asarray(X[a:a + PARTS_CHUNK_ROWS], dtype=np.float64)
+        for j, sl in enumerate(layout.slices()):
+            out[a:a + len(block), j] = block[:, sl] @ M[sl]
+    return out
 
 
 def named(values, names: tuple[str, ...]) -> dict[str, float]:

@@ -19,8 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from peac.baselines.base import Method, MethodData, SensorWeights, select_modalities
-from peac.baselines.linear import ALL_MODALITIES, PERSON, load_model_file, named, save_model_file
+from peac.baselines.base import Method, MethodData, SensorParts, SensorWeights, select_modalities
+from peac.baselines.linear import ALL_MODALITIES, PERSON, load_model_file, modality_products, named, save_model_file
 from peac.baselines.registry import register
 from peac.baselines.ropa_plus_cv import cross_validate_plus, fit_plus
 from peac.cache import CONTEXT_VARIABLES
@@ -93,6 +93,26 @@ class ROPAPlusMethod(Method):
         self._require_fitted()
         weights = self.model_.sensor_importance(self.context(data.features))
         return SensorWeights(sensors=list(self.model_.sensors_), weights=weights, calibration=None)
+
+    def sensor_parts(self, data: MethodData) -> SensorParts | None:
+        """The margin split by sensor at each row's own context (docs/metrics.md, "Sensor parts"):
+        modality j contributes x_j^T dw_0j + dg_j(e) x_j^T u_j (dw_0 = w_0,person - w_0,other,
+        dg_j(e) the difference of the two classes' ``modality_gains``); the rest is the
+        context-dependent intercept b(e)_person - b(e)_other."""
+        self._require_fitted()
+        model = self.model_
+        if model.layout_.n_sensors < 2 or model.n_classes_ != 2:
+            return None
+        X, _ = select_modalities(data.features, self.modalities)
+        E = self.context(data.features)
+        other = 1 - PERSON
+        dw0 = model.W0_[:, PERSON] - model.W0_[:, other]
+        dg = model.modality_gains(E, PERSON) - model.modality_gains(E, other)        # (n, m)
+        products = modality_products(X, model.layout_, np.column_stack([dw0, model.U_]))
+        contrib = products[:, :, 0] + dg * products[:, :, 1]
+        bias = model.context_bias_[:, PERSON] - model.context_bias_[:, other]
+        rest = float(model.b_[PERSON] - model.b_[other]) + model.basis_(E) @ bias
+        return SensorParts(sensors=list(model.sensors_), parts=contrib @ model.layout_.membership.T, rest=rest)
 
     def modality_weights(self) -> dict[str, float]:
         return named(self.model_.modality_importance(), self.modalities)

@@ -16,6 +16,7 @@ an ``AssertionError`` naming the broken rule:
 - a foreign feature config is refused: loading with another feature hash, and scoring features
   of another hash, raise PeacError (methods that learn from the cache, ``pretrained = False``);
 - ``get_params`` / ``set_params``, where a method has them, round-trip;
+- ``sensor_parts``, where a method returns it, sums (parts plus rest) to its score row by row;
 - ``modality_weights`` and ``sensor_weights``, where a method returns them, name its blocks and
   sensors, and sensor weights are shares (rows sum to one).
 
@@ -208,6 +209,19 @@ def _check_weights(method: Method, test: MethodData, expect) -> None:
         expect(bool(np.allclose(w.sum(axis=1), 1.0)), "sensor weights of a row do not sum to one")
         if sw.calibration is not None:
             expect(np.shape(sw.calibration) == (n,), f"calibration shape {np.shape(sw.calibration)}, expected ({n},)")
+    sp = method.sensor_parts(test)
+    if sp is not None:
+        n = len(test.features.y)
+        parts, rest = np.asarray(sp.parts, dtype=np.float64), np.asarray(sp.rest, dtype=np.float64)
+        expect(parts.shape == (n, len(sp.sensors)), f"sensor_parts shape {parts.shape}, expected ({n}, {len(sp.sensors)})")
+        expect(rest.shape == (n,), f"sensor_parts rest shape {rest.shape}, expected ({n},)")
+        if parts.shape == (n, len(sp.sensors)) and rest.shape == (n,):
+            score = method.score(test)
+            # the parts are computed apart from the score (float32 scoring rounds): a relative tolerance
+            scale = max(1.0, float(np.abs(score).max(initial=0.0)))
+            expect(bool(np.isfinite(parts).all() and np.isfinite(rest).all()), "sensor parts are not finite")
+            expect(bool(np.allclose(parts.sum(axis=1) + rest, score, rtol=1e-4, atol=1e-4 * scale)),
+                   "sensor parts plus rest do not sum to the score")
 
 
 def _digest(data: MethodData) -> str:

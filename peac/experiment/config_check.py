@@ -52,3 +52,26 @@ def check_report(cfg: dict[str, Any], source: str) -> None:
     name = cfg.get("report", {}).get("weights_method", "ROPA")
     if not isinstance(name, str):
         raise PeacError(f"report.weights_method must be a string, not {name!r}", path=source)
+
+
+def check_claims(cfg: dict[str, Any], source: str) -> None:
+    """[claims] names registered methods (a plug-in may take a part) and gives numbers where due."""
+    claims = cfg.get("claims", {})
+    methods = load_methods()
+    for key in ("color_rows", "depth_rows", "fusion_rows", "rivals"):
+        names = claims.get(key, [])
+        if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+            raise PeacError(f"claims.{key} must be a list of method names, not {names!r}", path=source)
+        unknown = [n for n in names if n not in methods]
+        if unknown:
+            raise PeacError(f"claims.{key}: no method named {', '.join(unknown)} (see `peac methods`)", path=source)
+    if claims.get("method", "ROPA") not in methods:
+        raise PeacError(f"claims.method: no method named {claims.get('method')!r} (see `peac methods`)", path=source)
+    shift = claims.get("shift", 0.2)
+    if isinstance(shift, bool) or not isinstance(shift, (int, float)) or not 0 <= shift <= 1:
+        raise PeacError(f"claims.shift must be a number in [0, 1], not {shift!r}", path=source)
+    scen = claims.get("scenarios_ab", [1, 2])
+    if not isinstance(scen, list) or not all(isinstance(s, int) and not isinstance(s, bool) for s in scen) \
+            or not isinstance(claims.get("scenario_c", 3), int):
+        raise PeacError("claims.scenarios_ab must be a list of scenario numbers and claims.scenario_c a number",
+                        path=source)

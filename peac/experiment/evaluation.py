@@ -20,6 +20,9 @@ REPORT/ receives (all CSVs and JSON byte-identical for the same run and cache):
 - ``fig6_context.csv``: per method that learns one (ROPA+), how strongly each context
   variable recalibrates each modality;
 - ``accuracy_vs_light.csv``: frame accuracy per bin of normalized lux, per method;
+- ``claims.csv``: the paper's claims checked on the run (``peac.report.claims``);
+- ``headroom.csv``, ``headroom_weights.csv``, ``sensors_by_light.csv``: what re-weighting the
+  sensors could gain, for every method whose score splits by sensor (``peac.report.headroom``);
 - ``figures/*.png`` drawn from those CSVs, and ``report.md``.
 """
 
@@ -43,6 +46,8 @@ from peac.jsonable import jsonable
 from peac.report import metrics
 from peac.report.adaptation import REFERENCE, Adaptation, frame_weights, sensor_rows, summarize_adaptation, write_adaptation
 from peac.report.figures import redraw
+from peac.report.findings import Findings, summarize_findings, write_findings
+from peac.report.headroom import part_rows
 from peac.report.names import (FIG6_CONTEXT_CSV, FIG6_CSV, LIGHT_CSV, PER_INSTANCE_CSV, RESULTS_FILE, SWEEP_CSV,
                                SWEEP_FOLDS_CSV, SWEEP_JSON, TABLE1_CSV, TABLE1_MD, eval_owns)
 from peac.report.page import render_report
@@ -52,6 +57,7 @@ from peac.progress import progress_bar
 from peac.workers import core_slots, one_core_worker
 from peac.experiment.protocol import Protocol, Split
 from peac.experiment.runs import MODELS_DIR, SWEEP_DIR, YOLO_PARAM, read_run, read_run_config
+from peac.experiment.training_parts import training_parts
 
 ROW_COLUMNS = ["scenario", "instance", "frame", "proposal", "timestamp_s", "lux", "lux_norm", "has_person", "iou", "label"]
 DECISION_COLUMNS = ["scenario", "instance", "frame", "lux_norm", "correct"]
@@ -82,6 +88,10 @@ class Scores:
     modality_weights: dict[str, Any] = field(default_factory=dict)
     fig6: pd.DataFrame | None = None      # modality importance and calibration of ``report.weights_method``
     context_map: pd.DataFrame | None = None
+    # per method whose score splits by sensor: ``headroom.part_rows``, aligned with ``rows``; and its
+    # Scenario I training rows with their scores and parts (``training_parts``)
+    sensor_parts: dict[str, pd.DataFrame] = field(default_factory=dict)
+    train_parts: dict[str, pd.DataFrame] = field(default_factory=dict)
 
     @property
     def protocol(self) -> Protocol:
@@ -108,6 +118,13 @@ class Scores:
         adaptive = list(self.sensor_rows)
         for k, name in enumerate(adaptive):
             _write_parquet(folder / f"sensor_rows_{k}.parquet", self.sensor_rows[name])
+        for old in list(folder.glob("sensor_parts_*.parquet")) + list(folder.glob("train_parts_*.parquet")):
+            old.unlink()
+        split_methods = list(self.sensor_parts)
+        for k, name in enumerate(split_methods):
+            _write_parquet(folder / f"sensor_parts_{k}.parquet", self.sensor_parts[name])
+            if name in self.train_parts:
+                _write_parquet(folder / f"train_parts_{k}.parquet", self.train_parts[name])
         for name, frame in (("fig6", self.fig6), ("context_map", self.context_map)):
             if frame is not None:
                 _write_parquet(folder / f"{name}.parquet", frame)
@@ -116,7 +133,7 @@ class Scores:
         write_json(folder / "scores.json", jsonable({
             "format": SCORES_FORMAT, "run_dir": str(self.run_dir), "info": self.info, "cfg": self.cfg,
             "methods": list(self.scores.columns), "adaptive": adaptive, "display_names": self.display_names,
-            "modality_weights": self.modality_weights,
+            "modality_weights": self.modality_weights, "split_methods": split_methods,
         }, digits=10))
         return folder
 
@@ -138,6 +155,11 @@ class Scores:
             sensor_rows={name: pd.read_parquet(folder / f"sensor_rows_{k}.parquet") for k, name in enumerate(meta["adaptive"])},
             display_names=meta["display_names"], modality_weights=meta["modality_weights"],
             fig6=optional["fig6"], context_map=optional["context_map"],
+            sensor_parts={name: pd.read_parquet(folder / f"sensor_parts_{k}.parquet")
+                          for k, name in enumerate(meta.get("split_methods", []))},
+            train_parts={name: pd.read_parquet(folder / f"train_parts_{k}.parquet")
+                         for k, name in enumerate(meta.get("split_methods", []))
+                         if (folder / f"train_parts_{k}.parquet").is_file()},
         )
 
 
@@ -154,6 +176,7 @@ class Summary:
     context_map: pd.DataFrame | None
     results: dict[str, Any]               # results.json
     sweep_dir: Path                       # the run's copy of its sweep (Fig. 7), copied into the report
+    findings: Findings | None = None      # the paper's claims checked, the headroom of adaptation
 
 
 def evaluate(
@@ -202,14 +225,17 @@ def score(
     row_parts: list[pd.DataFrame] = []
     score_parts: dict[str, list[np.ndarray]] = {name: [] for name in methods}
     weight_parts: dict[str, list[pd.DataFrame]] = {}
+    split_parts: dict[str, list[pd.DataFrame]] = {}
 
     def keep(part: tuple) -> None:
-        rows, scored, weights = part
+        rows, scored, weights, parts = part
         row_parts.append(rows)
         for name, values in scored.items():
             score_parts[name].append(values)
         for name, table in weights.items():
             weight_parts.setdefault(name, []).append(table)
+        for name, table in parts.items():
+            split_parts.setdefault(name, []).append(table)
 
     with progress_bar(progress, "evaluating", total=len(split.test)) as bar:
         if jobs == 1 or len(split.test) <= 1:
@@ -233,6 +259,9 @@ def score(
                     pool.shutdown(wait=False, cancel_futures=True)
                     raise
 
+    train_parts = training_parts(methods, list(split_parts), Path(cache_dir), split,
+                                 Protocol.from_config(cfg, source=str(run_dir / "config.json")), inputs, ROW_COLUMNS,
+                                 progress=progress)
     return Scores(
         run_dir=run_dir,
         info=info,
@@ -244,6 +273,8 @@ def score(
         modality_weights={name: method.modality_weights() for name, method in methods.items()},
         fig6=_fig6_table(methods.get(_weights_method(cfg))),
         context_map=_context_map(methods),
+        sensor_parts={name: pd.concat(parts, ignore_index=True) for name, parts in split_parts.items()},
+        train_parts=train_parts,
     )
 
 
@@ -271,9 +302,10 @@ def _init_scorer(slots, parent_pid: int, run_dir: str, cache_dir: str, yolo_weig
 
 def score_instance(s: int, i: int, methods: dict[str, Any] | None = None, cache_dir: Path | None = None,
                    info: dict[str, Any] | None = None, inputs: MethodInputs | None = None,
-                   ) -> tuple[pd.DataFrame, dict[str, np.ndarray], dict[str, pd.DataFrame]]:
-    """One test instance: its ROW_COLUMNS, each method's scores and each adaptive method's
-    ``sensor_rows`` (with a scoring worker's methods, cache, run and inputs when not given)."""
+                   ) -> tuple[pd.DataFrame, dict[str, np.ndarray], dict[str, pd.DataFrame], dict[str, pd.DataFrame]]:
+    """One test instance: its ROW_COLUMNS, each method's scores, each adaptive method's
+    ``sensor_rows`` and each split method's ``headroom.part_rows`` (with a scoring worker's
+    methods, cache, run and inputs when not given)."""
     methods = methods if methods is not None else _WORKER["methods"]
     cache_dir = cache_dir if cache_dir is not None else _WORKER["cache_dir"]
     info = info if info is not None else _WORKER["info"]
@@ -283,13 +315,17 @@ def score_instance(s: int, i: int, methods: dict[str, Any] | None = None, cache_
     rows = fs.keys[ROW_COLUMNS].reset_index(drop=True)
     scored: dict[str, np.ndarray] = {}
     weights: dict[str, pd.DataFrame] = {}
+    parts: dict[str, pd.DataFrame] = {}
     for name, method in methods.items():
         data = inputs(fs, method.consumes)
         scored[name] = np.asarray(method.score(data))
         per_row = sensor_rows(name, method, data, rows, others=weights)
         if per_row is not None:
             weights[name] = per_row
-    return rows, scored, weights
+        split = part_rows(method, data, len(rows))
+        if split is not None:
+            parts[name] = split
+    return rows, scored, weights, parts
 
 
 def summarize(scores: Scores, protocol: Protocol | None = None) -> Summary:
@@ -367,8 +403,12 @@ def summarize(scores: Scores, protocol: Protocol | None = None) -> Summary:
         "fig6": scores.fig6.to_dict("records") if scores.fig6 is not None else None,
         "paper_table1": paper,
     }
+    findings = summarize_findings(scores.rows, scores.scores, scores.sensor_parts, scores.train_parts, per_inst,
+                                  adaptation.tables, cfg, scores.display_names, protocol.iou_threshold,
+                                  protocol.light_bins, protocol.bootstrap_samples, protocol.confidence, protocol.seed)
+    results.update(findings.info)
     return Summary(per_instance=per_inst, table=table, scenarios=scenarios, light=light, adaptation=adaptation, fig6=scores.fig6,
-                   context_map=scores.context_map, results=results, sweep_dir=sweep_dir)
+                   context_map=scores.context_map, results=results, sweep_dir=sweep_dir, findings=findings)
 
 
 def write_report(summary: Summary, out: str | Path) -> Path:
@@ -391,6 +431,7 @@ def write_report(summary: Summary, out: str | Path) -> Path:
             write_csv(stage / FIG6_CONTEXT_CSV, summary.context_map)
         else:
             (stage / FIG6_CONTEXT_CSV).unlink(missing_ok=True)
+        write_findings(stage, summary.findings)
         write_json(stage / RESULTS_FILE, jsonable(summary.results, digits=10))
         redraw(stage)
         render_report(stage)

@@ -19,7 +19,7 @@ import pandas as pd
 
 from peac.config import default_config_path, from_table, load_config, merge
 from peac.errors import PeacError
-from peac.experiment.config_check import check_layer, check_methods, check_report
+from peac.experiment.config_check import check_claims, check_layer, check_methods, check_report
 
 Instance = tuple[int, int]  # (scenario, instance)
 
@@ -57,6 +57,7 @@ def load_experiment_config(path: str | Path | None = None, overrides: Iterable[s
         cfg = merge(cfg, layer)
         Protocol.from_config(cfg, source=source)
         check_report(cfg, source)
+        check_claims(cfg, source)
         check_methods(layer, cfg, source)
     if not layers:
         Protocol.from_config(cfg, source=str(default_config_path("experiment")))

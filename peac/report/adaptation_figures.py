@@ -68,7 +68,8 @@ def draw_adaptation(csv_path: Path, png: Path, transitions_csv: Path | None = No
     methods = list(dict.fromkeys(t["method"]))
     colors = method_colors(methods)
     sensors = [c[: -len("_share")] for c in t.columns if c.endswith("_share")]
-    has_changes = transitions_csv is not None and transitions_csv.is_file() and len(pd.read_csv(transitions_csv))
+    # the transitions panel is drawn whenever transitions.csv exists, empty or not: "no change" is a result
+    has_changes = transitions_csv is not None and transitions_csv.is_file()
     fig = Figure(figsize=(12.5 if has_changes else 9.5, 6.4))
     grid = fig.add_gridspec(2, 2 if has_changes else 1, width_ratios=[2.2, 1] if has_changes else [1],
                             height_ratios=[3, 2])
@@ -104,35 +105,48 @@ def draw_adaptation(csv_path: Path, png: Path, transitions_csv: Path | None = No
     axg.grid(alpha=0.3)
     axg.legend(fontsize=8, frameon=False)
     if has_changes:
-        axt = fig.add_subplot(grid[:, 1])
-        c = pd.read_csv(transitions_csv)
-        width = 0.8 / max(len(methods), 1)
-        gains = []
-        counts = {d: int((c[c["method"] == methods[0]]["direction"] == d).sum()) if methods else 0
-                  for d in ("darker", "brighter")}
-        for j, name in enumerate(methods):
-            part = c[c["method"] == name]
-            for k, direction in enumerate(("darker", "brighter")):
-                d = part[part["direction"] == direction]
-                if not len(d):
-                    continue
-                n = d["n_frames"].to_numpy(dtype=np.float64)
-                gain = 100 * float(((d["frame_accuracy"] - d["fusion_frame_accuracy"]) * n).sum() / n.sum())
-                gains.append(gain)
-                axt.bar(k + (j - (len(methods) - 1) / 2) * width, gain, width=width * 0.9, color=colors[name], label=name)
-        labels, xs = [f"to darker\n({counts['darker']} changes)", f"to brighter\n({counts['brighter']} changes)"], [0, 1]
-        top = max([abs(g) for g in gains] + [1.0]) * 1.3
-        axt.set_ylim(-top, top)
-        axt.set_xticks(xs, labels)
-        axt.axhline(0, color="#444444", lw=0.8)
-        axt.set_ylabel("gain over Fusion (points)")
-        axt.set_title(f"{AFTER_S:g} s after a 10x change of lux within 1 s", fontsize=9)
-        axt.grid(axis="y", alpha=0.3)
-        handles, names = axt.get_legend_handles_labels()
-        seen = dict(zip(names, handles))
-        axt.legend(seen.values(), seen.keys(), fontsize=8, frameon=False)
+        draw_transitions(fig.add_subplot(grid[:, 1]), pd.read_csv(transitions_csv), methods, colors)
     fig.tight_layout()
     return save_figure(fig, png)
+
+
+def draw_transitions(axt, c: pd.DataFrame, methods: list[str], colors: dict) -> None:
+    """Each method's frame accuracy over the seconds after the large changes of light, per
+    direction, with Fusion's on the same frames (black tick) and the count of changes and frames;
+    with no change at all, the panel says so."""
+    width = 0.8 / max(len(methods), 1)
+    labels = []
+    for k, direction in enumerate(("darker", "brighter")):
+        ref = c[(c["method"] == methods[0]) & (c["direction"] == direction)] if methods else c.iloc[0:0]
+        frames = int(ref["n_frames"].sum()) if len(ref) else 0
+        labels.append(f"to {direction}\n({len(ref)} change{'s' if len(ref) != 1 else ''}, {frames} frames)")
+        for j, name in enumerate(methods):
+            d = c[(c["method"] == name) & (c["direction"] == direction)]
+            n = d["n_frames"].to_numpy(dtype=np.float64)
+            if not len(d) or n.sum() == 0:
+                continue
+            acc = 100 * float((d["frame_accuracy"] * n).sum() / n.sum())
+            ref_acc = 100 * float((d["fusion_frame_accuracy"] * n).sum() / n.sum())
+            x = k + (j - (len(methods) - 1) / 2) * width
+            axt.bar(x, acc, width=width * 0.9, color=colors[name], label=name)
+            axt.text(x, acc + 1.5, f"{acc:.0f}", ha="center", va="bottom", fontsize=7)
+            if np.isfinite(ref_acc):
+                axt.plot([x - width * 0.45, x + width * 0.45], [ref_acc, ref_acc], color="black", lw=1.6,
+                         label="Fusion on the same frames")
+    if not len(c):
+        axt.text(0.5, 50, "no 10x change of lux within 1 s\nin any test run: 0 changes, nothing to score",
+                 ha="center", va="center", fontsize=9, color="#444444")
+    axt.set_xticks([0, 1], labels)
+    axt.set_xlim(-0.6, 1.6)
+    axt.set_ylim(0, 110)
+    axt.set_ylabel("frame accuracy (%)")
+    axt.set_title(f"{AFTER_S:g} s after a 10x change of lux within 1 s ({len(c[c['method'] == methods[0]]) if methods else 0} "
+                  "changes in the test runs)", fontsize=9)
+    axt.grid(axis="y", alpha=0.3)
+    handles, names = axt.get_legend_handles_labels()
+    seen = dict(zip(names, handles))
+    if seen:
+        axt.legend(seen.values(), seen.keys(), fontsize=8, frameon=False, loc="lower right")
 
 
 def redraw_adaptation(report_dir: str | Path) -> list[Path]:

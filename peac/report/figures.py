@@ -15,6 +15,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 
 from peac.report.adaptation_figures import redraw_adaptation
+from peac.report.headroom_figures import redraw_headroom
 from peac.report.drawing import SENSOR_COLORS, method_colors, save_figure
 from peac.report.names import FIG6_CONTEXT_CSV, FIG6_CSV, FIGURES_DIR, LIGHT_CSV, SWEEP_CSV, weights_method
 
@@ -164,6 +165,7 @@ def redraw(report_dir: str | Path) -> list[Path]:
     out_dir = report_dir / FIGURES_DIR
     method = weights_method(report_dir)
     written = redraw_adaptation(report_dir)  # sensor weights along the runs (Fig. 3-5) and adaptation.png
+    written += redraw_headroom(report_dir)   # headroom.png, sensors_by_light.png
     if (report_dir / FIG6_CSV).is_file():
         written.append(draw_fig6(report_dir / FIG6_CSV, out_dir / "fig6_modalities.png", method))
     if (report_dir / FIG6_CONTEXT_CSV).is_file():

@@ -21,6 +21,12 @@ SWEEP_JSON = "sweep.json"
 ADAPTATION_CSV = "adaptation.csv"
 TRANSITIONS_CSV = "transitions.csv"
 FIGURES_DIR = "figures"
+CLAIMS_CSV = "claims.csv"
+HEADROOM_CSV = "headroom.csv"
+HEADROOM_WEIGHTS_CSV = "headroom_weights.csv"
+SENSORS_BY_LIGHT_CSV = "sensors_by_light.csv"
+HEADROOM_PNG = "headroom.png"
+SENSORS_BY_LIGHT_PNG = "sensors_by_light.png"
 
 # The files of a report folder that `peac eval` writes, and so replaces or removes;
 # everything else in the folder (a user's files, `peac sweep`'s) is carried over.
@@ -31,6 +37,8 @@ EVAL_OWNED = (
     f"{FIGURES_DIR}/weights_*scenario*.png", f"{FIGURES_DIR}/adaptation.png",
     f"{FIGURES_DIR}/fig6_modalities.png", f"{FIGURES_DIR}/accuracy_vs_light.png",
     FIG6_CONTEXT_CSV, f"{FIGURES_DIR}/fig6_context.png",
+    CLAIMS_CSV, HEADROOM_CSV, HEADROOM_WEIGHTS_CSV, SENSORS_BY_LIGHT_CSV,
+    f"{FIGURES_DIR}/{HEADROOM_PNG}", f"{FIGURES_DIR}/{SENSORS_BY_LIGHT_PNG}",
 )
 
 

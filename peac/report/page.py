@@ -13,6 +13,8 @@ import pandas as pd
 from peac.atomic import write_text
 from peac.errors import PeacError
 from peac.report.adaptation_report import adaptation_lines
+from peac.report.claims_report import claims_lines
+from peac.report.headroom_report import headroom_lines
 from peac.report.metrics import registered_metrics
 from peac.report.following import follow_section
 from peac.report.names import FIGURES_DIR, REPORT_MD, SWEEP_CSV, TABLE1_MD, read_results
@@ -44,7 +46,9 @@ def render_report(report_dir: str | Path) -> Path:
     parts += _not_run(results)
     parts += _cv_choice(results)
     parts += _beside(results)
+    parts += claims_lines(results)
     parts += adaptation_lines(report_dir, results)
+    parts += headroom_lines(report_dir, results)
     parts += _figures(report_dir, results)
     parts += follow_section(report_dir)
     parts += ["Metric definitions: `docs/metrics.md`. Machine-readable figures: `results.json`, `table1.csv`, "

@@ -1,0 +1,45 @@
+"""The sensor parts of the split methods on the Scenario I training frames, for the report's
+headroom section (``peac.report.headroom``: the lux-bin weights a simple rule learns there).
+
+The frames are those the methods were fitted on (``protocol.select_training_frames``), read
+one training instance at a time, so memory holds one instance's features, not the training set.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from peac.cache import load_features
+from peac.experiment.data import MethodInputs, subset
+from peac.experiment.protocol import Protocol, Split, select_training_frames
+from peac.progress import progress_bar
+from peac.report.headroom import part_rows
+
+
+def training_parts(methods: dict[str, Any], names: list[str], cache_dir: Path, split: Split, protocol: Protocol,
+                   inputs: MethodInputs, columns: list[str], progress: bool = True) -> dict[str, pd.DataFrame]:
+    """Per method of ``names``: its training rows (``columns``), ``score`` and ``part_rows`` columns."""
+    if not names or not split.train:
+        return {}
+    keys = load_features(cache_dir, instances=split.train, modalities=[]).keys
+    mask = select_training_frames(keys, protocol.train_frames)
+    scen, inst_no = keys["scenario"].to_numpy(), keys["instance"].to_numpy()
+    parts: dict[str, list[pd.DataFrame]] = {name: [] for name in names}
+    instances = sorted({(int(s), int(i)) for s, i in split.train})
+    with progress_bar(progress, "headroom: training frames", total=len(instances)) as bar:
+        for s, i in instances:
+            mine = (scen == s) & (inst_no == i)
+            fs = subset(load_features(cache_dir, instances=[(s, i)]), mask[mine])
+            rows = fs.keys[columns].reset_index(drop=True)
+            for name in names:
+                method = methods[name]
+                data = inputs(fs, method.consumes)
+                p = part_rows(method, data, len(rows))
+                if p is not None:
+                    parts[name].append(pd.concat([rows, p], axis=1).assign(score=np.asarray(method.score(data))))
+            bar.advance()
+    return {name: pd.concat(t, ignore_index=True) for name, t in parts.items() if t}
