@@ -3,18 +3,25 @@ decisions against ``frame_decisions``, and the headroom oracles on a tiny hand-m
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pandas as pd
 import pytest
 
-from peac.baselines.base import MethodData
+from peac.baselines import registry
+from peac.baselines.base import Method, MethodData, SensorParts, select_modalities
 from peac.baselines.registry import get_method
 from peac.cache import FeatureSet
 from peac.decisions import frame_decisions
+from peac.experiment.evaluation import evaluate
+from peac.experiment.protocol import load_experiment_config
+from peac.experiment.train import train
 from peac.report.headroom import (METHOD_AT, WEIGHTS, Frames, auc, choose_weights, part_rows, summarize_headroom,
                                   within_frame_spread)
 from ropa import ROPA
 from tests.fakedata import write_fake_dataset
+from tests.test_experiment import write_cache
 from tests.methodfakes import method_data
 
 SIX = [("HOG", "color", 1), ("LBP", "color", 1), ("GIST", "color", 1),
@@ -144,3 +151,56 @@ def test_choice_ties_go_to_the_method_and_helpers():
     assert auc(np.array([1.0, 1.0, 0.0]), np.array([1, 0, 0])) == pytest.approx(0.75)
     assert np.isnan(auc(np.array([1.0, 2.0]), np.array([1, 1])))
     np.testing.assert_allclose(within_frame_spread(np.array([1.0, 3.0, 5.0]), np.array([0, 0, 1]), 2), [1.0, 0.0])
+
+
+# --- through `peac eval`: a plug-in that splits its score gets the section -----------------------
+class SplitToy(Method):
+    """score = x_HOG[0] + x_HOG-D[0] - 0.3: its color part, its depth part and a rest."""
+
+    name = "SplitToy"
+    consumes = "features"
+    modalities = ("HOG", "HOG-D")
+
+    def _fit(self, data):
+        pass
+
+    def _score(self, data):
+        parts = self.sensor_parts(data)
+        return parts.parts.sum(axis=1) + parts.rest
+
+    def sensor_parts(self, data):
+        X, layout = select_modalities(data.features, self.modalities)
+        depth = layout[0][2]
+        X = np.asarray(X, dtype=np.float64)
+        return SensorParts(["color", "depth"], np.column_stack([X[:, 0], X[:, depth]]), np.full(len(X), -0.3))
+
+
+@pytest.mark.slow
+def test_eval_writes_the_headroom_and_claims_of_a_split_plugin(tmp_path, monkeypatch):
+    registry.load_methods()
+    monkeypatch.setitem(registry.METHODS, "SplitToy", SplitToy)
+    cache_dir = write_cache(tmp_path / "cache")
+    cfg = load_experiment_config(None, ["protocol.train_frames=30", "metrics.bootstrap_samples=200"])
+    train(cache_dir, tmp_path / "run", cfg, methods=["SplitToy"], progress=False)
+    for out in ("a", "b"):
+        evaluate(tmp_path / "run", cache_dir, tmp_path / out, progress=False)
+    rep = tmp_path / "a"
+    for name in ("claims.csv", "headroom.csv", "headroom_weights.csv", "sensors_by_light.csv", "report.md",
+                 "figures/headroom.png", "figures/sensors_by_light.png"):
+        assert (rep / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name   # deterministic
+    table = pd.read_csv(rep / "headroom.csv")
+    assert set(table["method"]) == {"SplitToy"} and set(table["scenario"]) == {1, 2, 3}
+    acc = table.set_index(["scenario", "variant"])["frame_accuracy_pct"]
+    for s in (1, 2, 3):
+        assert acc[(s, "oracle_lux_bins")] >= acc[(s, "as_is")] and acc[(s, "oracle_per_frame")] >= acc[(s, "as_is")]
+    table1 = pd.read_csv(rep / "table1.csv").set_index("method")
+    assert acc[(2, "as_is")] == pytest.approx(table1.loc["SplitToy", "scenario2_mean_pct"], abs=1e-6)
+    rule = pd.read_csv(rep / "headroom_weights.csv")
+    assert (rule[rule["chosen_on"] == "Scenario I training frames"]["n_frames"].sum()) == 30   # the training frames
+    claims = pd.read_csv(rep / "claims.csv")
+    assert set(claims["claim"]) == set("abcde") and (claims["claim_verdict"] == "undecided").all()   # no row ran
+    report = (rep / "report.md").read_text()
+    assert "## Does this run reproduce the paper?" in report and "## How much could adaptation gain here?" in report
+    assert "ORACLE: best w per lux bin (test frames)" in report and "figures/headroom.png" in report
+    res = json.loads((rep / "results.json").read_text())
+    assert res["headroom"]["oracles"] == ["oracle_lux_bins", "oracle_per_frame"] and len(res["claims"]) == 5
