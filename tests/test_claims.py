@@ -3,6 +3,8 @@ undecided, the verdict rules, the paper's own Table 1 against its claims, and th
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -10,6 +12,7 @@ import pytest
 from peac.config import load_config
 from peac.errors import PeacError
 from peac.experiment.protocol import load_experiment_config
+from peac.jsonable import jsonable
 from peac.report.claims import (FAILS, HOLDS, UNDECIDED, Estimate, claim_spec, claims_info, claims_table, combine,
                                 compare, evaluate_claims)
 from peac.report.claims_report import claims_lines
@@ -128,3 +131,12 @@ def test_shipped_spec_and_config_check(tmp_path):
     with pytest.raises(PeacError, match=r"claims.shift must be a number in \[0, 1\]"):
         load_experiment_config(overrides=["claims.shift=2"])
     assert load_experiment_config(overrides=['claims.method="Fusion"'])["claims"]["method"] == "Fusion"
+
+
+def test_report_lines_read_the_claims_back_from_results_json():
+    """Missing numbers (a row not run, no sensor shares) are null in results.json; the section still renders."""
+    levels = {k: v for k, v in PAPER_LIKE.items() if k not in ("HOG-D", "LBP-D", "GIST-D")}
+    info = json.loads(json.dumps(jsonable(claims_info(list(run(levels, None).values())), digits=10)))
+    text = "\n".join(claims_lines({"claims": info}))
+    assert "| (a) The color-feature rows" in text and "**(a) undecided.** (not run, left out: HOG-D, LBP-D, GIST-D)" in text
+    assert "**(e) undecided.** (not run, left out: ROPA)" in text

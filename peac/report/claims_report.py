@@ -8,23 +8,29 @@ from peac.report.names import CLAIMS_CSV
 SHOWN_PER_GROUP = 3
 
 
+def _f(x) -> float:
+    """results.json writes a missing number as null."""
+    return float("nan") if x is None else float(x)
+
+
 def _value(e: dict, unit: str) -> str:
     spec = ".2f" if unit == "%" else ".3f"
-    if e["mean"] is None or e["mean"] != e["mean"]:
+    mean, lo, hi = _f(e["mean"]), _f(e["ci_low"]), _f(e["ci_high"])
+    if mean != mean:
         return f"{e['label']} -"
-    same = e["ci_low"] == e["ci_high"] == e["mean"]
-    interval = "" if same else f" [{format(e['ci_low'], spec)}, {format(e['ci_high'], spec)}]"
-    return f"{e['label']} {format(e['mean'], spec)}{interval}"
+    interval = "" if lo == hi == mean or lo != lo else f" [{format(lo, spec)}, {format(hi, spec)}]"
+    return f"{e['label']} {format(mean, spec)}{interval}"
 
 
 def _distance(k: dict) -> float:
     """How near a comparison is to another verdict (the nearest first)."""
     left, right = k["left"], k["right"]
     if k["verdict"] == HOLDS:
-        return left["ci_low"] - right["ci_high"]
+        return _f(left["ci_low"]) - _f(right["ci_high"])
     if k["verdict"] == FAILS:
-        return right["ci_low"] - left["ci_high"]
-    return abs(left["mean"] - right["mean"]) if left["mean"] == left["mean"] else 0.0
+        return _f(right["ci_low"]) - _f(left["ci_high"])
+    d = abs(_f(left["mean"]) - _f(right["mean"]))
+    return d if d == d else float("inf")
 
 
 def _relation(k: dict) -> str:
