@@ -119,14 +119,15 @@ def draw_transitions(axt, c: pd.DataFrame, methods: list[str], colors: dict) -> 
     for k, direction in enumerate(("darker", "brighter")):
         ref = c[(c["method"] == methods[0]) & (c["direction"] == direction)] if methods else c.iloc[0:0]
         frames = int(ref["n_frames"].sum()) if len(ref) else 0
-        labels.append(f"to {direction}\n({len(ref)} change{'s' if len(ref) != 1 else ''}, {frames} frames)")
+        labels.append(f"to {direction}\n{len(ref)} change{'s' if len(ref) != 1 else ''}\n{frames} frames")
         for j, name in enumerate(methods):
             d = c[(c["method"] == name) & (c["direction"] == direction)]
             n = d["n_frames"].to_numpy(dtype=np.float64)
             if not len(d) or n.sum() == 0:
                 continue
             acc = 100 * float((d["frame_accuracy"] * n).sum() / n.sum())
-            ref_acc = 100 * float((d["fusion_frame_accuracy"] * n).sum() / n.sum())
+            ref = d["fusion_frame_accuracy"].to_numpy(dtype=np.float64)
+            ref_acc = 100 * float((ref * n).sum() / n.sum())          # NaN without Fusion
             x = k + (j - (len(methods) - 1) / 2) * width
             axt.bar(x, acc, width=width * 0.9, color=colors[name], label=name)
             axt.text(x, acc + 1.5, f"{acc:.0f}", ha="center", va="bottom", fontsize=7)
@@ -146,7 +147,7 @@ def draw_transitions(axt, c: pd.DataFrame, methods: list[str], colors: dict) -> 
     handles, names = axt.get_legend_handles_labels()
     seen = dict(zip(names, handles))
     if seen:
-        axt.legend(seen.values(), seen.keys(), fontsize=8, frameon=False, loc="lower right")
+        axt.legend(seen.values(), seen.keys(), fontsize=8, frameon=False, loc="upper left")
 
 
 def redraw_adaptation(report_dir: str | Path) -> list[Path]:

@@ -17,9 +17,10 @@ from matplotlib.figure import Figure
 from peac.report.drawing import SENSOR_COLORS, method_colors, save_figure, scenario_title
 from peac.report.names import FIGURES_DIR, HEADROOM_CSV, HEADROOM_PNG, SENSORS_BY_LIGHT_CSV, SENSORS_BY_LIGHT_PNG
 
-SHOWN = (("as_is", "as is"), ("rule_training", "rule: lux-bin weights\nfrom Scenario I training"),
-         ("oracle_lux_bins", "ORACLE: best weight\nper lux bin (test frames)"),
-         ("oracle_per_frame", "ORACLE: best sensor\nper frame (test frames)"))
+SHOWN = (("as_is", "as is"), ("rule_training", "rule:\nlux-bin w from\nScenario I training"),
+         ("oracle_lux_bins", "ORACLE:\nbest w per\nlux bin"),
+         ("oracle_per_frame", "ORACLE:\nbest sensor\nper frame"))
+MARKERS = ("o", "s", "^", "D", "v", "P", "X")
 
 
 def draw_headroom(csv_path: Path, png: Path) -> Path:
@@ -64,20 +65,20 @@ def draw_sensors_by_light(csv_path: Path, png: Path) -> Path:
     t = t[t["scope"] == "all"]
     methods = list(dict.fromkeys(t["method"]))
     colors = method_colors(methods)
-    fig = Figure(figsize=(9.5, 7.0))
+    fig = Figure(figsize=(10.5, 7.6))
     ax, axf = fig.subplots(2, 1, sharex=True, gridspec_kw={"height_ratios": [3, 2]})
-    for name in methods:
+    for j, name in enumerate(methods):
         m = t[(t["method"] == name) & (t["n_frames"] > 0)]
         centre = (m["lux_low"] + m["lux_high"]) / 2
         for sensor, style in (("color", "-"), ("depth", "--")):
-            ax.plot(centre, m[f"{sensor}_auc"], ls=style, marker="o", ms=3.5, color=colors[name],
-                    label=f"{name}: {sensor} part")
-            axf.plot(centre, 100 * m[f"{sensor}_frame_accuracy"], ls=style, marker="o", ms=3.5, color=colors[name],
-                     label=f"{name}: {sensor} only")
+            look = {"ls": style, "marker": MARKERS[j % len(MARKERS)], "ms": 4, "lw": 1.3, "alpha": 0.85,
+                    "color": SENSOR_COLORS.get(sensor, colors[name])}
+            ax.plot(centre, m[f"{sensor}_auc"], label=f"{name}: {sensor} part", **look)
+            axf.plot(centre, 100 * m[f"{sensor}_frame_accuracy"], label=f"{name}: {sensor} only", **look)
     ax.axhline(0.5, color="#888888", lw=0.8, ls=":")
     ax.set_ylabel("proposal AUC of the sensor's part\n(person vs not, per lux bin)")
-    ax.set_title("What each sensor tells apart, against light (solid: color, dashed: depth; all test proposals)",
-                 fontsize=10)
+    ax.set_title("What each sensor tells apart, against light (orange solid: color, blue dashed: depth; "
+                 "one marker per method; all test proposals)", fontsize=9)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, frameon=False, ncol=2, loc="lower center")
     first = t[(t["method"] == methods[0]) & (t["n_frames"] > 0)] if methods else t
