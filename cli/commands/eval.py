@@ -20,7 +20,7 @@ def eval_command(
     yolo_weights: Optional[Path] = typer.Option(None, "--yolo-weights", help="YOLO ONNX file, if it moved since training."),
     jobs: int = typer.Option(1, "--jobs", "-j", help="Test instances scored at once (processes); the same scores as one."),
 ):
-    """Table 1, per-instance figures, sensor and modality weights, accuracy against light, report.md."""
+    """Table 1, per-instance figures, sensor and modality weights, accuracy against light, the paper's claims checked, the headroom of adaptation, report.md."""
     result = evaluate(run, cache, out, yolo_weights=yolo_weights, jobs=jobs)
     console.print(table1_rich(result.table, title=f"Table 1: frame accuracy (%), {result.source} data"))
     console.print(f"report -> {result.report_dir / 'report.md'}", markup=False, highlight=False)
