@@ -139,7 +139,8 @@ def draw_transitions(axt, c: pd.DataFrame, methods: list[str], colors: dict) -> 
                  ha="center", va="center", fontsize=9, color="#444444")
     axt.set_xticks([0, 1], labels)
     axt.set_xlim(-0.6, 1.6)
-    axt.set_ylim(0, 110)
+    axt.set_ylim(0, 135)                                       # room above 100 % for the legend
+    axt.set_yticks(range(0, 101, 20))
     axt.set_ylabel("frame accuracy (%)")
     axt.set_title(f"{AFTER_S:g} s after a 10x change of lux within 1 s ({len(c[c['method'] == methods[0]]) if methods else 0} "
                   "changes in the test runs)", fontsize=9)
@@ -147,7 +148,7 @@ def draw_transitions(axt, c: pd.DataFrame, methods: list[str], colors: dict) -> 
     handles, names = axt.get_legend_handles_labels()
     seen = dict(zip(names, handles))
     if seen:
-        axt.legend(seen.values(), seen.keys(), fontsize=8, frameon=False, loc="upper left")
+        axt.legend(seen.values(), seen.keys(), fontsize=8, frameon=False, loc="upper center", ncol=2)
 
 
 def redraw_adaptation(report_dir: str | Path) -> list[Path]:

@@ -299,7 +299,7 @@ def evaluate_claims(per_instance: pd.DataFrame, method_frames: pd.DataFrame | No
             if f"{sensor}_weight" not in method_frames.columns:
                 continue
             est, dark, bright = share_swing(method_frames, sensor, bins, samples, confidence, seed, reverse)
-            comps.append(Comparison("all test frames", est, Estimate.point(f"{shift:g}", shift), "share"))
+            comps.append(Comparison("all test frames", est, Estimate.point("", shift), "share"))   # "" = a threshold
             bins_note = f"darkest bin holding frames: lux {dark[0]:g}-{dark[1]:g}; brightest: lux {bright[0]:g}-{bright[1]:g}"
         groups.append(Group(f"{rows.name(method)}'s sensor shares across light", "all", tuple(comps)))
     claims.append(Claim("e", f"{method}'s color weight share is higher in the brightest lux bin than in the darkest, "
@@ -327,7 +327,7 @@ def claims_table(claims: list[Claim]) -> pd.DataFrame:
                 records.append({**base, "group": g.label, "group_mode": g.mode, "group_verdict": g.verdict,
                                 "scope": k.scope, "unit": k.unit,
                                 "left": k.left.label, "left_mean": k.left.mean, "left_ci_low": k.left.lo,
-                                "left_ci_high": k.left.hi, "right": k.right.label, "right_mean": k.right.mean,
+                                "left_ci_high": k.left.hi, "right": k.right.label or "threshold", "right_mean": k.right.mean,
                                 "right_ci_low": k.right.lo, "right_ci_high": k.right.hi, "verdict": k.verdict,
                                 "paper_left": k.paper_left, "paper_right": k.paper_right,
                                 "comparison_paper_verdict": k.paper_verdict})

@@ -14,10 +14,12 @@ def _f(x) -> float:
 
 
 def _value(e: dict, unit: str) -> str:
-    spec = ".2f" if unit == "%" else ".3f"
+    spec = ".2f" if unit == "%" else ".4f"
     mean, lo, hi = _f(e["mean"]), _f(e["ci_low"]), _f(e["ci_high"])
     if mean != mean:
         return f"{e['label']} -"
+    if not e["label"]:                       # a threshold
+        return f"{mean:g}"
     interval = "" if lo == hi == mean or lo != lo else f" [{format(lo, spec)}, {format(hi, spec)}]"
     return f"{e['label']} {format(mean, spec)}{interval}"
 
@@ -65,8 +67,8 @@ def claims_lines(results: dict) -> list[str]:
             shown = "; ".join(f"{k['scope']}: {_value(k['left'], k['unit'])} {_relation(k)} "
                               f"{_value(k['right'], k['unit'])}" for k in comps[:SHOWN_PER_GROUP])
             more = len(g["comparisons"]) - min(len(comps), SHOWN_PER_GROUP)
-            tail = f" ({more} more comparisons in `{CLAIMS_CSV}`)" if more > 0 else ""
-            lines.append(f"  - {g['label']} ({'every' if g['mode'] == 'all' else 'one'} of "
-                         f"{len(g['comparisons'])} must hold): {g['verdict']}. {shown}{tail}.")
+            tail = f" ({more} more in `{CLAIMS_CSV}`)" if more > 0 else ""
+            need = f"all {len(g['comparisons'])}" if g["mode"] == "all" else f"one of {len(g['comparisons'])}"
+            lines.append(f"  - {g['label']} ({need} must hold): {g['verdict']}. {shown}{tail}.")
     lines.append("")
     return lines

@@ -31,7 +31,8 @@ def draw_headroom(csv_path: Path, png: Path) -> Path:
     fig = Figure(figsize=(4.2 * len(scenarios) + 1.0, 4.6))
     axes = fig.subplots(1, len(scenarios), squeeze=False, sharey=True)[0]
     width = 0.8 / max(len(methods), 1)
-    lo_all = np.nanmin(t["ci_low_pct"]) if len(t) else 0.0
+    drawn = t[t["variant"].isin([v for v, _ in SHOWN])]
+    lo_all = np.nanmin(drawn["ci_low_pct"]) if len(drawn) else 0.0
     for ax, s in zip(axes, scenarios):
         for j, name in enumerate(methods):
             m = t[(t["scenario"] == s) & (t["method"] == name)].set_index("variant")
@@ -53,10 +54,11 @@ def draw_headroom(csv_path: Path, png: Path) -> Path:
         ax.axvspan(1.5, len(SHOWN) - 0.5, color="#eeeeee", zorder=0)
     axes[0].set_ylabel("frame accuracy (%), 95% interval over instances")
     axes[0].set_ylim(max(0.0, float(lo_all) - 5.0), 100.5)
-    axes[0].legend(fontsize=8, frameon=False, loc="lower left")
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, fontsize=8, frameon=False, loc="lower center", ncol=max(len(methods), 1))
     fig.suptitle("How much could re-weighting the two sensors gain? (shaded, hatched: ORACLES chosen on the test "
                  "frames, ceilings, not methods)", fontsize=10)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.06, 1, 1))
     return save_figure(fig, png)
 
 
