@@ -209,3 +209,24 @@ def test_every_registered_method_has_its_own_weights_folder():
     slugs = [method_slug(name) for name in TABLE1_ORDER]
     assert len(set(slugs)) == len(slugs), slugs
     assert method_slug("ROPA+") == "ROPA-plus" and method_slug("ROPA (CV)") == "ROPA-CV"
+
+
+def _png_width(path) -> int:
+    return int.from_bytes(path.read_bytes()[16:20], "big")     # the IHDR chunk's width
+
+
+@pytest.mark.slow
+def test_the_transitions_panel_is_drawn_when_no_change_of_light_happened(tmp_path):
+    """An empty transitions.csv is a result (no 10x change in any test run): the panel is still
+    drawn, as wide as with changes; without the file there is none."""
+    from peac.report.adaptation_figures import draw_adaptation
+
+    rep = hand_made_report(tmp_path, "recorded")
+    with_changes = draw_adaptation(rep / "adaptation.csv", tmp_path / "with.png", rep / "transitions.csv")
+    empty = tmp_path / "empty.csv"
+    write_csv(empty, pd.read_csv(rep / "transitions.csv").iloc[0:0])
+    none = draw_adaptation(rep / "adaptation.csv", tmp_path / "none.png", empty)
+    without = draw_adaptation(rep / "adaptation.csv", tmp_path / "without.png", tmp_path / "missing.csv")
+    assert len(pd.read_csv(rep / "transitions.csv")) > 0
+    assert abs(_png_width(none) - _png_width(with_changes)) < 20          # tight bounding boxes differ by a pixel
+    assert _png_width(none) > _png_width(without) + 200
