@@ -322,9 +322,9 @@ def score_instance(s: int, i: int, methods: dict[str, Any] | None = None, cache_
         per_row = sensor_rows(name, method, data, rows, others=weights)
         if per_row is not None:
             weights[name] = per_row
-        split = part_rows(method, data, len(rows))
-        if split is not None:
-            parts[name] = split
+        per_sensor = part_rows(method, data, len(rows))
+        if per_sensor is not None:
+            parts[name] = per_sensor
     return rows, scored, weights, parts
 
 
