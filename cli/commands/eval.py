@@ -18,7 +18,7 @@ def eval_command(
     yolo_weights: Optional[Path] = typer.Option(None, "--yolo-weights", help="The YOLO weights file (darknet or ONNX), if it moved since training."),
     jobs: int = typer.Option(1, "--jobs", "-j", help="Test instances scored at once (processes); the same scores as one."),
 ):
-    """Table 1, per-instance figures, sensor and modality weights, accuracy against light, report.md."""
+    """Table 1, per-instance figures, sensor and modality weights, accuracy against light, the paper's claims checked, the headroom of adaptation, report.md."""
     from peac.report.tables import table1_rich
     from peac.experiment.evaluation import evaluate
 
