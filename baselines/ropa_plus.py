@@ -3,9 +3,11 @@
 The context of a proposal is ``FeatureSet.context()``: normalized lux, the fraction of
 valid depth readings in the box, the box's grey mean and contrast, the frame's saturated
 fraction. alpha and gamma are chosen inside ``fit`` by cross-validation over whole
-training instances (the folds of ``peac sweep``: instance k of the sorted training
-instances in fold k mod ``folds``), scored by frame accuracy averaged per instance, then
-over instances; the model is then refitted on every training row. ``fit`` only ever sees
+training instances, dealt from both ends of their lux ranking inwards so that one fold
+holds out the darkest and the brightest instance (``extrapolation_folds``), scored by frame
+accuracy averaged per instance, then over instances; the model is then refitted on every
+training row. The training log gives, per fold, how far its held-out rows lie outside the
+fold's training range, and the context range the refitted model clips to. ``fit`` only ever sees
 the training rows ``peac train`` gives it (Scenario I), so nothing of Scenarios II and III
 enters the choice. The grid's solves stop at ``cv_tol`` (looser than ``tol``: only their
 ranking matters). The per-fold data work is shared across the grid: X^T X once per
@@ -64,10 +66,15 @@ class ROPAPlusMethod(Method):
         if len(alphas) * len(gammas) > 1:
             # the grid's solves stop at cv_tol: on small's folds 1e-6 ranks the grid as 1e-8 does
             # (the same held-out accuracies to 1e-4) in 60 % of the time; the chosen pair is refitted at tol
+            fold_log: list = []
             grid = cross_validate_plus(X, fs.y, E, [tuple(m) for m in layout], list(CONTEXT_VARIABLES), fs.keys,
-                                       instances, alphas, gammas, folds, float(self.params["cv_tol"]), max_iter)
+                                       instances, alphas, gammas, folds, float(self.params["cv_tol"]), max_iter,
+                                       fold_log=fold_log)
             best = max(grid, key=lambda r: (r["frame_accuracy"], -r["alpha"], -r["gamma"]))
             self.log_["cv"] = grid
+            # the chosen pair's accuracy on each fold beside how far that fold's held-out rows
+            # lie outside the fold's training range: fold 0 is the extrapolating one
+            self.log_["cv_folds"] = [dict(f, frame_accuracy=a) for f, a in zip(fold_log, best["fold_accuracy"])]
             alpha, gamma = best["alpha"], best["gamma"]
         else:
             alpha, gamma = alphas[0], gammas[0]
@@ -77,11 +84,19 @@ class ROPAPlusMethod(Method):
         self.log_["objective"] = [float(v) for v in self.model_.objective_]
         self.log_["modality_weights"] = self.modality_weights()
         self.log_["modality_calibration"] = self.modality_calibration()
+        ranges = self.model_.basis_.ranges
+        self.log_["context_range"] = {v: [float(ranges[i, 0]), float(ranges[i, 1])] for i, v in enumerate(CONTEXT_VARIABLES)}
+        self.log_["floored_share"] = float(self.model_.floored_share_)
 
     def _score(self, data: MethodData) -> np.ndarray:
         X, _ = select_modalities(data.features, self.modalities)
         S = np.asarray(self.model_.decision_function(X, data.features.context()), dtype=np.float64)
         return S[:, PERSON] - np.delete(S, PERSON, axis=1).max(axis=1)
+
+    def extrapolation(self, features) -> dict[str, dict[str, float]]:
+        """How far the context of ``features`` lies outside the training range the model clips to."""
+        self._require_fitted()
+        return self.model_.extrapolation(self.context(features))
 
     def context(self, features) -> np.ndarray:
         """The context rows the model reads (for sensor weights along a run)."""

@@ -8,9 +8,9 @@ import pytest
 from peac.baselines.base import select_modalities
 from peac.baselines.registry import TABLE1_ORDER, get_method, load_method
 from peac.cache import CONTEXT_VARIABLES
-from peac.baselines.ropa_plus_cv import cross_validate_plus, frame_accuracy
+from peac.baselines.ropa_plus_cv import cross_validate_plus, extrapolation_folds, frame_accuracy
 from ropa import ROPA, GroupLayout, NotFittedError, ROPAPlus
-from ropa.plus import ContextBasis, context_design, context_statistics, expanded_layout, fused_directions
+from ropa.plus import ContextBasis, context_design, context_statistics, expanded_layout, fused_directions, outside_range
 from tests.fakedata import write_fake_dataset
 from tests.methodfakes import method_data
 
@@ -69,18 +69,19 @@ def test_blockwise_statistics_equal_the_materialized_expanded_design():
     basis = ContextBasis.fit(E, NAMES)
     R = np.random.default_rng(2).normal(size=(len(y), 2))
     rows = np.r_[np.arange(0, 300), np.arange(450, 900)]
-    B, C, ZtR = context_statistics(X, E, R, U, layout, basis, rows=rows, chunk_rows=128)
+    B, C, ZtR, centers = context_statistics(X, E, R, U, layout, basis, rows=rows, chunk_rows=128)
     X64 = X.astype(np.float64)[rows]
     Phi = basis(E[rows])
     S = np.column_stack([X64[:, sl] @ U[sl] for sl in layout.slices()])
-    Z = np.concatenate([(Phi[:, :, None] * S[:, None, :]).reshape(len(rows), -1), Phi], axis=1)
+    np.testing.assert_allclose(centers, S.mean(axis=0), atol=1e-12)
+    Z = (Phi[:, :, None] * (S - S.mean(axis=0))[:, None, :]).reshape(len(rows), -1)     # centred evidence
     np.testing.assert_allclose(B, X64.T @ Z, atol=1e-9)
     np.testing.assert_allclose(C, Z.T @ Z, atol=1e-9)
     np.testing.assert_allclose(ZtR, Z.T @ R[rows], atol=1e-9)
-    np.testing.assert_allclose(context_design(X64, Phi, U, layout), Z)
+    np.testing.assert_allclose(context_design(X64, Phi, U, layout, centers), Z, atol=1e-12)
     big = expanded_layout(layout, basis)
-    assert big.d == 20 + basis.size * 5 and big.n_modalities == 4 + basis.size * 5
-    assert set(big.sensors) == {"color", "depth", "bias"} | {f"{s}@{p}" for s in ("color", "depth") for p in basis.names}
+    assert big.d == 20 + basis.size * 4 and big.n_modalities == 4 + basis.size * 4
+    assert set(big.sensors) == {"color", "depth"} | {f"{s}@{p}" for s in ("color", "depth") for p in basis.names}
 
 
 def test_basis_is_centred_and_documents_its_knots():
@@ -89,6 +90,60 @@ def test_basis_is_centred_and_documents_its_knots():
     assert b.names == ["a", "a>0.5", "b"]              # b's median is its minimum: no hinge
     np.testing.assert_allclose(b(E).mean(axis=0), 0, atol=1e-12)
     np.testing.assert_allclose(b(np.array([[0.75, 0.0]]))[0] + b.means, [0.75, 0.25, 0.0])
+    # beyond the training range every basis function is its value at the range's end
+    np.testing.assert_array_equal(b(np.array([[-3.0, 7.0], [2.0, -1.0]])), b(np.array([[0.0, 1.0], [1.0, 0.0]])))
+    np.testing.assert_array_equal(b.ranges, [[0, 1], [0, 1]])
+    out = outside_range(np.array([[-0.5, 0.5], [0.5, 0.5], [1.25, 0.5]]), b.ranges)
+    np.testing.assert_allclose(out["below"], [1 / 3, 0])
+    np.testing.assert_allclose(out["above"], [1 / 3, 0])
+    np.testing.assert_allclose(out["max_beyond"], [0.5, 0.0])
+
+
+def dark_beyond_training(n, lux, seed):
+    """Non-negative features with an offset, as HOG's are; the color blocks carry the person
+    only in light (nothing at lux 0.4, most at 1), the depth blocks everywhere."""
+    rng = np.random.default_rng(seed)
+    y = (rng.random(n) < 0.3).astype(np.int64)
+    E = np.column_stack([lux(rng, n), rng.random(n)])
+    s_color = np.clip((E[:, 0] - 0.4) / 0.6, 0, None) * 1.5
+    X = 1.0 + 0.5 * rng.normal(size=(n, 20))
+    X[:, :11] += y[:, None] * s_color[:, None]
+    X[:, 11:] += y[:, None] * 0.5
+    return X.astype(np.float32), y, E
+
+
+def test_a_context_beyond_its_training_range_does_not_flip_decisions():
+    # trained on lux 0.4-1; scored at lux 0 (darker than any training row), where the color
+    # blocks carry nothing: an unclipped linear basis extrapolates the color gain past zero and
+    # turns color's evidence against the label (that model, with context intercepts, changed 14 %
+    # of its decisions between lux 0.4 and lux 0 here and was right on 61 % against Fusion's 68 %)
+    X, y, E = dark_beyond_training(3000, lambda r, n: 0.4 + 0.6 * r.random(n), 0)
+    Xt, yt, Et = dark_beyond_training(2000, lambda r, n: np.zeros(n), 1)
+    plus = ROPAPlus(alpha=0.1, gamma=0.1).fit(X, y, E, MODS, NAMES)
+    fusion = ROPA(alpha=0.1, calibrate=False).fit(X, y, None, MODS)
+    edge = Et.copy()
+    edge[:, 0] = 0.4                                  # the same rows at the darkest training lux
+    np.testing.assert_array_equal(plus.predict(Xt, Et), plus.predict(Xt, edge))
+    assert accuracy(plus.decision_function(Xt, Et), yt) >= accuracy(fusion.decision_function(Xt), yt) - 0.01
+    # no condition, inside the range or far beyond it, turns a modality against its fused direction
+    grid = np.array([[lux, valid] for lux in (-5.0, 0.0, 0.4, 0.7, 1.0, 9.0) for valid in (-1.0, 0.0, 0.5, 1.0, 3.0)])
+    along = plus.along_directions()[:, 1][None]
+    assert (along * (along + plus.modality_gains(grid)) >= 0).all()
+    ext = plus.extrapolation(Et)
+    assert ext["lux"]["below"] == 1.0 and ext["lux"]["max_beyond"] == pytest.approx(0.4 / 0.6, abs=1e-3)
+    assert ext["depth_valid"]["below"] == ext["depth_valid"]["above"] == 0.0
+
+
+def test_the_score_splits_into_modality_parts_of_the_effective_weights():
+    X, y, E = toy(n=600)
+    m = ROPAPlus(alpha=0.1, gamma=0.1).fit(X, y, E, MODS, NAMES)
+    X = X.astype(np.float64)                          # float64 rows are scored in float64
+    S = m.decision_function(X, E)
+    parts = m.modality_scores(X, E)
+    np.testing.assert_allclose(parts.sum(axis=1) + m.bias_at(E), S[:, 1], rtol=1e-9, atol=1e-9)
+    W = m.weights_at(E[:3])
+    for j, sl in enumerate(m.layout_.slices()):
+        np.testing.assert_allclose(parts[:3, j], np.einsum("nd,nd->n", X[:3, sl].astype(np.float64), W[:, sl]), atol=1e-9)
 
 
 @pytest.mark.slow
@@ -112,6 +167,9 @@ def test_save_load_round_trip_and_same_bytes(tmp_path):
     assert pa.read_bytes() == pb.read_bytes()
     c = ROPAPlus.load(tmp_path / "a")
     assert c.meta_ == {"k": 1} and c.gamma == 0.2 and c.context_names_ == NAMES
+    np.testing.assert_array_equal(c.basis_.ranges, a.basis_.ranges)
+    far = E * 3 - 1                                   # mostly outside the training range: clipped alike
+    np.testing.assert_array_equal(c.decision_function(X, far), a.decision_function(X, far))
     np.testing.assert_array_equal(c.decision_function(X, E), a.decision_function(X, E))
     np.testing.assert_array_equal(c.sensor_importance(E[:5]), a.sensor_importance(E[:5]))
     ROPA(calibrate=False).fit(X, y, None, MODS).save(tmp_path / "ropa")
@@ -165,6 +223,11 @@ def test_method_cross_validates_on_training_instances_then_refits(split, tmp_pat
     grid = method.log_["cv"]
     assert [(r["alpha"], r["gamma"]) for r in grid] == [(0.1, 0.1), (0.1, 1.0), (1.0, 0.1), (1.0, 1.0)]
     assert all(r["n_instances"] == 3 for r in grid)          # each training instance validated once
+    folds = method.log_["cv_folds"]                          # the chosen pair per fold, and how far out it was
+    assert sorted(i for f in folds for i in map(tuple, f["held_out"])) == sorted(set(map(tuple, train.features.keys[["scenario", "instance"]].to_numpy().tolist())))
+    assert [f["frame_accuracy"] for f in folds] == best_fold_accuracy(grid, method.log_)
+    assert set(folds[0]["outside_training_range"]) == set(CONTEXT_VARIABLES)
+    assert set(method.log_["context_range"]) == set(CONTEXT_VARIABLES)
     best = max(grid, key=lambda r: r["frame_accuracy"])
     assert (method.log_["alpha"], method.log_["gamma"]) == (best["alpha"], best["gamma"])
     assert method.model_.alpha == best["alpha"] and method.model_.context_names_[0] == "lux_norm"
@@ -175,6 +238,21 @@ def test_method_cross_validates_on_training_instances_then_refits(split, tmp_pat
     np.testing.assert_array_equal(again.score(test), scores)
     assert set(method.modality_weights()) == set(method.modalities)
     assert method.context(test.features).shape == (len(test.features.y), 5)
+
+
+def test_folds_hold_out_the_ends_of_the_training_conditions():
+    level = {(1, i): lux for i, lux in enumerate([0.6, 0.45, 0.9, 0.7, 0.5, 0.8, 0.55], start=1)}
+    folds = extrapolation_folds(level, 3)
+    assert folds[0] == [(1, 2), (1, 3), (1, 5)]           # the darkest (0.45), the brightest (0.9), the next darkest
+    assert folds[1] == [(1, 6), (1, 7)] and folds[2] == [(1, 1), (1, 4)]
+    five = extrapolation_folds({k: v for k, v in level.items() if k not in ((1, 5), (1, 6))}, 3)
+    assert five == [[(1, 2), (1, 3)], [(1, 4), (1, 7)], [(1, 1)]]
+    assert sorted(i for f in folds for i in f) == sorted(level)
+    assert extrapolation_folds({(1, 1): 0.2, (1, 2): 0.3, (1, 3): 0.25}, 3) == [[(1, 1)], [(1, 2)], [(1, 3)]]
+
+
+def best_fold_accuracy(grid, log):
+    return next(r["fold_accuracy"] for r in grid if (r["alpha"], r["gamma"]) == (log["alpha"], log["gamma"]))
 
 
 def test_cross_validation_equals_fitting_on_the_other_folds(split):
