@@ -241,18 +241,63 @@ def test_scenario_three_runs_from_dawn_to_night(mini_root):
 
 
 @pytest.mark.slow
-def test_mine_portals_make_fast_lux_changes(mini_root):
-    for i in (1, 2, 3, 4):
+def test_mine_portals_make_fast_lux_changes_and_unlit_drifts_are_dark(mini_root):
+    for i in (1, 3):  # bulb-lit drifts, walked in from daylight or through
         lux = pd.read_csv(mini_root / "scenario1" / f"instance_{i:02d}" / "lux.csv").lux.to_numpy()
         assert lux.max() / max(lux.min(), 0.1) > 10  # a decade within a few seconds' walk
+    for i in (2, 4):  # unlit drifts: the run lies beyond the portal's reach
+        lux = pd.read_csv(mini_root / "scenario1" / f"instance_{i:02d}" / "lux.csv").lux.to_numpy()
+        assert lux.max() < 5
 
 
 @pytest.mark.slow
 def test_hog_people_detector_finds_the_synthetic_person(mini_root):
     r = realism(mini_root, every=2)
-    assert r.well_lit_frames >= 20 and r.dark_frames >= 5
-    assert r.well_lit_rate >= 0.5
-    assert r.dark_rate < 0.2
+    assert r.well_lit_frames >= 20 and r.well_lit_rate >= 0.5
+    assert r.dark_found <= 0.2 * r.dark_frames  # mini holds few: see the next test
+    # structured light: blind in direct sun, reading in shade and indoors
+    assert r.sun_depth_frames >= 3 and r.sun_depth_valid <= 0.1
+    assert r.shade_depth_frames >= 20 and r.shade_depth_valid >= 0.25
+    assert set(r.unlit_dark_share) == {2, 4} and r.scenario1_low_share > 0.1
+    assert r.ssd_frames == 0 and np.isnan(r.ssd_rate)
+
+
+@pytest.mark.slow
+def test_hog_people_detector_misses_the_person_deep_in_an_unlit_drift():
+    """Below 1 lux on the person the fixed-exposure camera records noise (mini's runs are too
+    short to hold many such frames, so a small run deep in an unlit drift is rendered here)."""
+    from peac.boxes import box_iou
+    from peac.synth.presets import get_preset
+    from peac.synth.realism import MIN_HEIGHT_AT_640, detect
+    from peac.synth.writer import instance_scene
+
+    hog = cv2.HOGDescriptor()
+    hog.setSVMDetector(cv2.HOGDescriptor_getDefaultPeopleDetector())
+    scene, rng = instance_scene(get_preset("small"), 0, 1, 2)
+    assert scene.variant == "deep exit" and not scene.lights
+    renderer = Renderer(scene, intrinsics(320, 240))
+    tried = found = 0
+    for k in range(0, len(scene.traj.t), 12):
+        f = renderer.frame(k, rng)
+        if f.box is None:
+            continue
+        x, y, w, h = f.box
+        whole = x > 0 and y > 0 and x + w < 319 and y + h < 239 and f.truth["visible_fraction"] >= 0.95
+        if whole and 2 * h >= MIN_HEIGHT_AT_640 and f.truth["person_lux"] < 1.0:
+            tried += 1
+            found += any(box_iou([f.box], d)[0] >= 0.3 for d in detect(f.color, f.box, 2.0, hog))
+    assert tried >= 5 and found <= 0.1 * tried
+
+
+@pytest.mark.slow
+def test_realism_runs_a_second_detector_on_the_lit_frames(mini_root):
+    class Everywhere:  # finds a person filling the whole frame, always
+        def detect(self, image):
+            h, w = image.shape[:2]
+            return np.array([[0.0, 0.0, w, h]]), np.array([0.9])
+
+    r = realism(mini_root, every=4, ssd=Everywhere())
+    assert r.ssd_frames == (r.well_lit_frames) and 0 <= r.ssd_found <= r.ssd_frames
 
 
 @pytest.mark.slow

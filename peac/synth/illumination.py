@@ -78,12 +78,15 @@ class Enclosure:
     """An axis-aligned interior (mine drift, building hall) along z, open to the outdoors at its ends.
 
     ``openings`` holds, per open end, (z of the end plane, half width, height) of the
-    portal or door; light from outside enters only through those.
+    portal or door; light from outside enters only through those. ``wall_albedo`` is the
+    mean reflectance of its walls, floor and roof (what inter-reflection carries inward).
     """
 
     lo: np.ndarray
     hi: np.ndarray
     openings: list[tuple[float, float, float]] = field(default_factory=list)
+    wall_albedo: float = 0.25
+    _indirect: dict = field(default_factory=dict, repr=False, compare=False)
 
     def contains(self, p: np.ndarray) -> np.ndarray:
         """Whether points (N, 3) lie inside: along the path first, the other axes only there."""
@@ -97,22 +100,105 @@ class Enclosure:
             out[idx] = (r[:, 0] > lo[0]) & (r[:, 0] < hi[0]) & (r[:, 1] > lo[1]) & (r[:, 1] < hi[1])
         return out.reshape(p.shape[:-1])
 
-    def daylight_factor(self, p: np.ndarray, n: np.ndarray) -> np.ndarray:
-        """Share of the outdoor daylight reaching interior points through the openings.
+    def portal_factor(self, p: np.ndarray, n: np.ndarray) -> np.ndarray:
+        """Configuration factor from interior points (normals ``n``) to the openings.
 
-        An opening of area A seen from distance d acts as a coaxial disk of radius
-        R = sqrt(A / pi), whose view factor is R^2 / (R^2 + d^2); a surface receives it by
-        the cosine between its normal and the direction to the opening, plus a small share
-        scattered by the walls near the portal.
+        The illuminance an opening of uniform luminance L gives a point is pi L F; F is
+        the exact factor of a polygon seen from a differential area (Lambert's contour
+        integral: F = 1/(2 pi) sum over edges of the angle each edge subtends times the
+        cosine between the normal and that edge's plane), with each edge clipped to the
+        half space the surface faces (the closing edge along the surface's own plane adds
+        nothing). So the light falls with the cube of the distance deep inside (a small
+        opening seen at grazing incidence), as photometry has it.
         """
-        out = np.zeros(p.shape[:-1], p.dtype)
+        p = np.asarray(p, np.float32)
+        n = np.asarray(n, np.float32)
+        out = np.zeros(len(p), np.float32)
+        if not self.openings:
+            return out
+        px, py, pz = (np.ascontiguousarray(p[:, i]) for i in range(3))
+        nx, ny, nz = (np.ascontiguousarray(n[:, i]) for i in range(3))
         for z, hw, h in self.openings:
-            r2 = 2 * hw * h / np.pi
-            vx, vy, vz = -p[..., 0], h / 2 - p[..., 1], z - p[..., 2]
-            d2 = np.maximum(vx * vx + vy * vy + vz * vz, 1e-6)
-            cos = np.clip((vx * n[..., 0] + vy * n[..., 1] + vz * n[..., 2]) / np.sqrt(d2), 0, None)
-            out += r2 / (r2 + d2) * (0.15 + 0.85 * cos)
+            x0, x1, y0, y1, d = -np.float32(hw) - px, np.float32(hw) - px, -py, np.float32(h) - py, np.float32(z) - pz
+            side = [nx * x + ny * y + nz * d for x, y in ((x0, y0), (x1, y0), (x1, y1), (x0, y1))]
+            lo, hi = np.minimum.reduce(side), np.maximum.reduce(side)
+            # an axis-aligned rectangle's edges in closed form: a horizontal edge at height y
+            # from xa to xb subtends arctan2(|xb - xa| r, xa xb + r^2) with r^2 = y^2 + d^2, its
+            # plane's normal is (0, d, -y) / r (and likewise for the vertical edges)
+            total = (_flat_edge(x0, x1, y0, d, ny, nz) + _flat_edge(y0, y1, x1, d, -nx, -nz)
+                     + _flat_edge(x1, x0, y1, d, ny, nz) + _flat_edge(y1, y0, x0, d, -nx, -nz))
+            f = np.where(hi > 0, np.abs(total), np.float32(0.0)) / np.float32(2 * np.pi)
+            cut = np.flatnonzero((lo < 0) & (hi > 0))  # the surface's plane cuts the opening
+            if len(cut):
+                corners = np.array([[-hw, 0.0, z], [hw, 0.0, z], [hw, h, z], [-hw, h, z]], np.float32)
+                f[cut] = polygon_factor(corners, p[cut], n[cut])
+            out += f
         return np.minimum(out, 1.0)
+
+    def indirect(self, sky: "Sky") -> tuple[np.ndarray, np.ndarray]:
+        """Inter-reflected daylight inside: (z of cell centres, illuminance in lux) along the interior.
+
+        The walls, floor and roof are rings of cells 0.5 m long; each ring gets the direct
+        light of the openings (their luminance, ``opening_luminance``, times the exact
+        factor at points round the ring) and the sun where it reaches, and passes on what
+        its walls reflect (``wall_albedo``) by the ring-to-ring exchange of a duct of the
+        same hydraulic radius (the ring-to-disk factor of a cylinder, Siegel & Howell);
+        light passing out through an opening is lost, a closed end reflects it back. The
+        one-dimensional radiosity system is solved once per instance.
+        """
+        key = (sky.diffuse, sky.direct, tuple(np.round(sky.sun_dir, 9)))
+        if key in self._indirect:
+            return self._indirect[key]
+        if not self.openings:
+            out = (np.array([self.lo[2], self.hi[2]]), np.zeros(2))
+            self._indirect[key] = out
+            return out
+        z0, z1 = float(self.lo[2]), float(self.hi[2])
+        cells = max(2, int(np.ceil((z1 - z0) / INDIRECT_CELL_M)))
+        dz = (z1 - z0) / cells
+        zc = z0 + dz * (np.arange(cells) + 0.5)
+        # sample points round each ring (floor, roof, both walls), with their share of the perimeter
+        (x0, y0), (x1, y1) = self.lo[:2], self.hi[:2]
+        w, h = x1 - x0, y1 - y0
+        u = (np.arange(RING_SAMPLES) + 0.5) / RING_SAMPLES
+        ring = [((x0 + u * w, np.full_like(u, y0 + 1e-3)), (0, 1, 0), w),
+                ((x0 + u * w, np.full_like(u, y1 - 1e-3)), (0, -1, 0), w),
+                ((np.full_like(u, x0 + 1e-3), y0 + u * h), (1, 0, 0), h),
+                ((np.full_like(u, x1 - 1e-3), y0 + u * h), (-1, 0, 0), h)]
+        pts, nrm, wts = [], [], []
+        for (xs, ys), normal, length in ring:
+            for zi in zc:
+                pts.append(np.column_stack([xs, ys, np.full_like(xs, zi)]))
+                nrm.append(np.tile(np.asarray(normal, np.float32), (len(xs), 1)))
+                wts.append(np.full(len(xs), length / RING_SAMPLES))
+        pts = np.concatenate(pts).astype(np.float32)
+        nrm = np.concatenate(nrm)
+        wts = np.concatenate(wts) / (2 * (w + h))
+        cell = np.tile(np.repeat(np.arange(cells), RING_SAMPLES), 4)
+        e = self.portal_factor(pts, nrm) * np.float32(opening_luminance(sky))
+        cos_sun = np.clip(nrm @ sky.sun_dir.astype(np.float32), 0.0, None)
+        facing = np.flatnonzero(cos_sun > 0)
+        if sky.direct > 0 and len(facing):
+            sunlit = np.zeros(len(pts), bool)
+            sunlit[facing] = self.sun_reaches(pts[facing], sky.sun_dir)
+            e = e + np.where(sunlit, sky.direct * cos_sun, 0.0)
+        direct = np.bincount(cell, weights=wts * e, minlength=cells)
+        # ring-to-ring exchange: the share of a ring's light reaching the rings m cells away
+        radius = w * h / (w + h)
+        gap = np.abs(np.arange(cells)[:, None] - np.arange(cells)[None, :]).astype(float)
+        exchange = np.where(gap > 0, _ring_to_disk((gap - 0.5) * dz / radius) - _ring_to_disk((gap + 0.5) * dz / radius),
+                            1.0 - 2.0 * _ring_to_disk(0.5 * dz / radius))
+        open_lo = any(abs(zo - z0) < 1e-6 for zo, _, _ in self.openings)
+        open_hi = any(abs(zo - z1) < 1e-6 for zo, _, _ in self.openings)
+        if not open_lo:  # a closed end sends back what passes beyond it
+            exchange[:, 0] += _ring_to_disk((np.arange(cells) + 0.5) * dz / radius)
+        if not open_hi:
+            exchange[:, -1] += _ring_to_disk((cells - np.arange(cells) - 0.5) * dz / radius)
+        rho = float(self.wall_albedo)
+        exitance = np.linalg.solve(np.eye(cells) - rho * exchange, rho * direct)
+        out = (zc, exchange @ exitance)
+        self._indirect[key] = out
+        return out
 
     def sun_reaches(self, p: np.ndarray, s: np.ndarray) -> np.ndarray:
         """Whether the ray from interior points toward the sun leaves through an opening."""
@@ -126,6 +212,85 @@ class Enclosure:
         for z, hw, h in self.openings:
             ok |= (np.abs(q[..., 2] - z) < 1e-3) & (np.abs(q[..., 0]) < hw) & (q[..., 1] < h)
         return ok
+
+
+INDIRECT_CELL_M = 0.5  # length of a ring of wall in the inter-reflection solve
+RING_SAMPLES = 6  # points per side of a ring where its direct light is taken
+
+
+def _flat_edge(a, b, c, d, n_c, n_d) -> np.ndarray:
+    """Contour term of an edge of an axis-aligned rectangle facing z, from a to b along one
+    axis at offset c on the other, the rectangle's plane d ahead (all relative to the points);
+    n_c, n_d: the normal's components along the other axis (signed) and along z."""
+    r2 = c * c + d * d
+    r = np.sqrt(r2)
+    length = b - a
+    angle = np.arctan2(np.abs(length) * r, a * b + r2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        term = np.sign(length) * angle * (n_c * d - n_d * c) / r
+    return np.where(r > 1e-9, term, np.float32(0.0))
+
+
+def _contour_term(a, b, n) -> np.ndarray:
+    """Angle between a and b times the cosine between n and the plane through them (unit(a x b));
+    vectors as (x, y, z) component arrays."""
+    cx = a[1] * b[2] - a[2] * b[1]
+    cy = a[2] * b[0] - a[0] * b[2]
+    cz = a[0] * b[1] - a[1] * b[0]
+    sin = np.sqrt(cx * cx + cy * cy + cz * cz)
+    angle = np.arctan2(sin, a[0] * b[0] + a[1] * b[1] + a[2] * b[2])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        term = angle * (n[0] * cx + n[1] * cy + n[2] * cz) / sin
+    return np.where(sin > 1e-12, term, np.float32(0.0))
+
+
+def polygon_factor(corners: np.ndarray, p: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """Configuration factor from points ``p`` (normals ``n``) to a convex polygon (its corners in order).
+
+    Lambert's contour integral, F = 1/(2 pi) |sum over edges of angle x (n . unit(a x b))|,
+    over the polygon clipped to the half space each surface faces: edges are cut where they
+    cross the surface's plane and a closing edge runs in that plane from where the outline
+    leaves the half space to where it comes back."""
+    p = np.asarray(p, np.float32)
+    n = np.asarray(n, np.float32)
+    pc = [np.ascontiguousarray(p[:, i]) for i in range(3)]
+    nc = [np.ascontiguousarray(n[:, i]) for i in range(3)]
+    rel = [[np.float32(c[i]) - pc[i] for i in range(3)] for c in np.asarray(corners, np.float32)]
+    side = [r[0] * nc[0] + r[1] * nc[1] + r[2] * nc[2] for r in rel]
+    total = np.zeros(len(p), np.float32)
+    zero = np.zeros(len(p), np.float32)
+    leave, back = [zero] * 3, [zero] * 3  # where the outline leaves the half space and comes back
+    crossed = np.zeros(len(p), bool)
+    for k in range(len(rel)):
+        a, b = rel[k], rel[(k + 1) % len(rel)]
+        sa, sb = side[k], side[(k + 1) % len(rel)]
+        in_out, out_in = (sa > 0) & (sb < 0), (sa < 0) & (sb > 0)
+        if in_out.any() or out_in.any():
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t = np.where(in_out | out_in, sa / (sa - sb), np.float32(0.0))
+            cut = [a[i] + (b[i] - a[i]) * t for i in range(3)]
+            a = [np.where(out_in, cut[i], a[i]) for i in range(3)]
+            b = [np.where(in_out, cut[i], b[i]) for i in range(3)]
+            leave = [np.where(in_out, cut[i], leave[i]) for i in range(3)]
+            back = [np.where(out_in, cut[i], back[i]) for i in range(3)]
+            crossed |= in_out
+        term = _contour_term(a, b, nc)
+        total += np.where((sa > 0) | (sb > 0), term, np.float32(0.0))
+    if crossed.any():
+        total += np.where(crossed, _contour_term(leave, back, nc), np.float32(0.0))
+    return np.abs(total) / np.float32(2 * np.pi)
+
+
+def _ring_to_disk(x: np.ndarray) -> np.ndarray:
+    """Share of a ring of a cylinder's wall reaching beyond the cross-section x radii away."""
+    x = np.asarray(x, float)
+    return ((x * x + 2.0) / np.sqrt(x * x + 4.0) - x) / 2.0
+
+
+def opening_luminance(sky: "Sky") -> float:
+    """pi x the luminance of an opening seen from inside (white-equivalent lux): the outdoors
+    through it is half sky, half sunlit ground."""
+    return 0.5 * sky.diffuse + 0.5 * sky.ground_albedo * sky.horizontal
 
 
 @dataclass
@@ -184,10 +349,11 @@ def irradiance(
         inn = enc.contains(probe)
         if inn.any():
             inside |= inn
-            # the opening shows the outdoors: half sky, half sunlit ground
-            f = enc.daylight_factor(probe[inn], n[inn])
-            sky_view[inn] = 0.5 * f
-            ground[inn] = 0.5 * f * sky.ground_albedo * sky.horizontal
+            # the openings show the outdoors (direct), the walls pass on what they reflect
+            q = probe[inn]
+            zc, e_ind = enc.indirect(sky)
+            sky_view[inn] = 0.0
+            ground[inn] = enc.portal_factor(q, n[inn]) * np.float32(opening_luminance(sky)) + np.interp(q[:, 2], zc, e_ind).astype(np.float32)
             facing = np.flatnonzero(inn & (cos_sun > 0))  # only surfaces facing the sun can get it
             sun_ok[inn] = False
             sun_ok[facing] = enc.sun_reaches(probe[facing], sky.sun_dir)
@@ -326,8 +492,8 @@ class LampSet:
         intensity = np.broadcast_to(self.intensity[chosen][None, :], r2.shape)
         down = self.down[chosen]
         if down.all():  # a hall of ceiling fixtures, a row of street lamps
-            intensity = intensity * np.maximum(-vy * inv_r, 0.0)
+            intensity = intensity * np.maximum(vy * inv_r, 0.0)
         elif down.any():
-            cos_down = np.maximum(-vy * inv_r, 0.0)
+            cos_down = np.maximum(vy * inv_r, 0.0)
             intensity = np.where(down[None, :], intensity * cos_down, intensity)
         return intensity * lam / r2

@@ -20,7 +20,7 @@ import numpy as np
 from peac.synth import geometry as g
 from peac.synth.geometry import Material, Prim
 from peac.synth.illumination import (
-    LATITUDE, Enclosure, Light, Sky, daylight, illuminant, sky_color, sun_color, sun_position,
+    LATITUDE, LUMA, Enclosure, Light, Sky, daylight, illuminant, sky_color, sun_color, sun_position,
 )
 from peac.synth.lux_sensor import LuxSensor
 from peac.synth.person import Person
@@ -225,14 +225,28 @@ def _outdoor_clutter(rng, z_ranges, kinds, density, x_range=(1.3, 9.0)) -> list[
 
 # --- Scenario I ------------------------------------------------------------------------
 
+DEEP_RUN_M = (40.0, 55.0)  # how far from the portal an unlit drift's run begins (walking in) or ends (walking out)
+
 
 def mine(rng, instance: int, n_frames: int, fps: float) -> Scene:
-    variant = ("enter", "exit", "through")[(instance - 1) % 3]
     lit = (instance - 1) % 2 == 0
+    # Lit drifts: walked in from daylight, out into it, or through. Unlit ones: the run lies
+    # deep in the drift, beyond the reach of the portal's daylight (a straight drift's portal
+    # still gives an upward-facing sensor about 1 lux 50-65 m in, ``Enclosure.portal_factor``;
+    # a through drift short enough to cross in one run is lit from both ends and never dark):
+    # walking further in, the portal behind, or out toward it, the portal ahead.
+    if lit:
+        variant = ("enter", "through", "exit")[((instance - 1) // 2) % 3]
+    else:
+        variant = ("deep exit", "deep enter")[((instance - 1) // 2) % 2]
     W, H = rng.uniform(3.8, 5.0), rng.uniform(3.2, 4.0)
     traj = follow(rng, n_frames, fps, half_width=W / 2)
     zmin, zmax = _span(traj)
-    if variant == "enter":
+    if variant == "deep enter":
+        z0, z1, open_ends = float(traj.robot_z[0]) - rng.uniform(*DEEP_RUN_M), zmax + 20, (True, False)
+    elif variant == "deep exit":
+        z0, z1, open_ends = zmin - 30, float(traj.robot_z[-1]) + rng.uniform(*DEEP_RUN_M), (False, True)
+    elif variant == "enter":
         z0, z1, open_ends = _cross(traj, rng.uniform(0.15, 0.3)), zmax + 20, (True, False)
     elif variant == "exit":
         z0, z1, open_ends = zmin - 30, _cross(traj, rng.uniform(0.6, 0.85)), (False, True)
@@ -269,7 +283,9 @@ def mine(rng, instance: int, n_frames: int, fps: float) -> Scene:
             openings.append((z_end, W / 2, H))
         else:
             prims.append(g.plane(2, z_end, (-W / 2, 0, 0), (W / 2, H, 0), wall))
-    enc = Enclosure(np.array([-W / 2, 0.0, z0]), np.array([W / 2, H, z1]), openings)
+    # the rock's reflectance round the drift's section (walls, roof: rock; floor: gravel)
+    rock_albedo = float((2 * H + W) * (rock_c @ LUMA) + W * (rock_c * 0.8 @ LUMA)) / (2 * (W + H))
+    enc = Enclosure(np.array([-W / 2, 0.0, z0]), np.array([W / 2, H, z1]), openings, wall_albedo=rock_albedo)
     lights: list[Light] = []
     # timber sets and rocks along the drift; bulbs hung from the back (the roof)
     z = z0 + rng.uniform(2, 5)
@@ -308,7 +324,7 @@ def mine(rng, instance: int, n_frames: int, fps: float) -> Scene:
     prims += _outdoor_clutter(rng, outside, ["rock", "rock", "post", "tree", "sign"], 0.25, (1.5, 10))
     person = Person.random(rng, helmet_probability=0.7)
     robot = ("husky", "jackal")[int(rng.integers(2))]
-    lighting = "drift lit by incandescent bulbs every 7-11 m" if lit else "unlit drift (no lamps; daylight only near the portal)"
+    lighting = "drift lit by incandescent bulbs every 7-11 m" if lit else "unlit drift (no lamps; daylight from the portal only, 40-55 m from the run)"
     meta = {
         "scene": f"mine drift {W:.1f} m wide, {H:.1f} m high; {variant}",
         "lighting": f"{lighting}; outside: sun {np.degrees(el):.0f} deg above the horizon, cloud cover {cloud:.2f}",
@@ -357,7 +373,9 @@ def building(rng, instance: int, n_frames: int, fps: float) -> Scene:
     ]
     far_end = z0 if variant == "exit" else z1
     prims.append(g.plane(2, far_end, (-W / 2, 0, 0), (W / 2, H, 0), plaster))
-    enc = Enclosure(np.array([-W / 2, 0.0, z0]), np.array([W / 2, H, z1]), [(door_z, door_w / 2, door_h)])
+    # plaster walls, a white ceiling, a tile floor round the hall's section
+    albedo = float(2 * H * (np.asarray(plaster.albedo) @ LUMA) + W * 0.8 + W * (np.array([0.45, 0.42, 0.38]) @ LUMA)) / (2 * (W + H))
+    enc = Enclosure(np.array([-W / 2, 0.0, z0]), np.array([W / 2, H, z1]), [(door_z, door_w / 2, door_h)], wall_albedo=albedo)
     lights: list[Light] = []
     fixture_lum = rng.uniform(4000, 8000)
     z = z0 + 1.5

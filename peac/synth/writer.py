@@ -31,7 +31,7 @@ from peac.synth.presets import Preset, get_preset
 from peac.synth.render import Renderer
 from peac.synth.scenes import Scene, build_scene
 
-SYNTH_VERSION = "2"
+SYNTH_VERSION = "3"
 MARKER = ".peac-synth.json"  # what a partly written root is being synthesized as
 PARTIAL = ".partial"
 TRUTH_FILE = "truth.csv"
