@@ -101,3 +101,25 @@ def test_unlit_drifts_go_dark_and_lit_ones_keep_their_lamps(seed):
             assert not scene.lights
             dark_shares.append(float(np.mean(lux < 1.0)))
     assert len(dark_shares) == 5 and min(dark_shares) >= 0.3
+
+
+def test_drift_profiles_fall_to_darkness_where_the_runs_are():
+    from peac.synth.drift_light import profiles
+
+    df = profiles("mini", 0)
+    assert set(df.instance) == {2, 4} and set(df.variant) == {"deep exit", "deep enter"}
+    for _, g in df.groupby("instance"):
+        far = g[g.distance_m >= 5].sort_values("distance_m")
+        assert np.all(np.diff(far.lux.to_numpy()) < 0)  # past the sun patch: darker with depth
+        assert np.all(far.lux >= far.direct_lux)  # the walls only add
+        assert g[g.in_run].distance_m.min() >= 40 and g[g.in_run].lux.max() < 5
+
+
+def test_noise_estimate_recovers_the_noise_of_a_smooth_image():
+    from peac.synth.sensor_study import noise_sigma
+
+    rng = np.random.default_rng(0)
+    y, x = np.mgrid[0:240, 0:320]
+    smooth = 60 + 40 * np.sin(x / 40.0) * np.cos(y / 30.0)
+    for sigma in (1.0, 3.0, 8.0):
+        assert noise_sigma(smooth + rng.normal(0, sigma, smooth.shape)) == pytest.approx(sigma, rel=0.06)
