@@ -1,6 +1,6 @@
 """What limits each sensor, per bin of light on the person: measured from a dataset root's files.
 
-``python -m peac.synth.sensor_study ROOT [CACHE_DIR]`` prints a Markdown table per lux bin
+``python -m peac.synth.sensor_study ROOT [CACHE_DIR] [--every N]`` prints a Markdown table per lux bin
 (the illuminance on the person, ``truth.csv``) over labelled frames with a whole, mostly
 visible person:
 
@@ -27,6 +27,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pandas as pd
+import pyarrow.parquet as pq
 
 from peac.index import read_color, read_depth
 from peac.synth.camera import NATIVE_FX
@@ -124,27 +125,38 @@ def _auc(score: np.ndarray, y: np.ndarray) -> float:
     return float((ranks[: len(pos)].sum() - len(pos) * (len(pos) + 1) / 2) / (len(pos) * len(neg)))
 
 
-def descriptor_table(cache: Path, person_lux: pd.DataFrame) -> pd.DataFrame:
-    """Per lux bin and descriptor: the two-fold (by instance) AUC of a nearest-class-mean score."""
-    parts = []
-    for path in sorted(Path(cache).glob("scenario*/instance_*.parquet")):
-        df = pd.read_parquet(path, columns=["scenario", "instance", "frame", "label", *DESCRIPTORS])
-        parts.append(df)
-    feats = pd.concat(parts, ignore_index=True).merge(person_lux, on=["scenario", "instance", "frame"])
-    feats["bin"] = pd.cut(feats.person_lux, LUX_BINS, right=False, labels=_labels())
-    fold = ((feats.scenario * 100 + feats.instance) % 2).to_numpy()
-    y = feats.label.to_numpy() > 0
+def _column(path: Path, name: str, stride: int) -> np.ndarray:
+    table = pq.read_table(path, columns=[name])
+    col = table.column(name).combine_chunks()
+    values = col.flatten().to_numpy(zero_copy_only=False).reshape(len(col), -1)
+    return values[::stride].astype(np.float32)
+
+
+def descriptor_table(cache: Path, person_lux: pd.DataFrame, stride: int = 2) -> pd.DataFrame:
+    """Per lux bin and descriptor: the two-fold (by instance) AUC of a nearest-class-mean score,
+    person proposals (label 1) against the others, on every ``stride``-th proposal row."""
+    paths = sorted(Path(cache).glob("scenario*/instance_*.parquet"))
+    keys = pd.concat([pq.read_table(p, columns=["scenario", "instance", "frame", "label"]).to_pandas().iloc[::stride] for p in paths],
+                     ignore_index=True)
+    keys = keys.merge(person_lux, on=["scenario", "instance", "frame"], how="left")
+    bins = pd.cut(keys.person_lux, LUX_BINS, right=False, labels=_labels())
+    fold = ((keys.scenario * 100 + keys.instance) % 2).to_numpy()
+    y = keys.label.to_numpy() > 0
+    groups = pd.Series(np.arange(len(keys))).groupby(bins.to_numpy(), observed=True).indices
     rows = []
     for name in DESCRIPTORS:
-        x = np.stack(feats[name].to_numpy()).astype(np.float32)
+        x = np.concatenate([_column(p, name, stride) for p in paths])
         score = np.zeros(len(x))
         for f in (0, 1):
             train, test = fold != f, fold == f
             direction = x[train & y].mean(0) - x[train & ~y].mean(0)
             score[test] = x[test] @ direction
-        for b, idx in feats.groupby("bin", observed=True).indices.items():
+        for b, idx in groups.items():
             rows.append({"bin": b, "descriptor": name, "auc": _auc(score[idx], y[idx])})
-    return pd.DataFrame(rows).pivot(index="bin", columns="descriptor", values="auc")[list(DESCRIPTORS)]
+        del x
+    out = pd.DataFrame(rows).pivot(index="bin", columns="descriptor", values="auc")[list(DESCRIPTORS)]
+    out.insert(0, "rows", pd.Series({b: len(i) for b, i in groups.items()}))
+    return out.reindex([b for b in _labels() if b in out.index])
 
 
 def markdown(df: pd.DataFrame) -> str:
@@ -157,11 +169,15 @@ def markdown(df: pd.DataFrame) -> str:
 
 
 def main(argv: list[str]) -> int:
+    every = 1
+    if "--every" in argv:
+        i = argv.index("--every")
+        every, argv = int(argv[i + 1]), argv[:i] + argv[i + 2 :]
     if not argv:
-        print("usage: python -m peac.synth.sensor_study ROOT [CACHE_DIR]", file=sys.stderr)
+        print("usage: python -m peac.synth.sensor_study ROOT [CACHE_DIR] [--every N]", file=sys.stderr)
         return 2
     root = Path(argv[0])
-    df = image_table(root)
+    df = image_table(root, every)
     print(markdown(summarize(df)))
     if len(argv) > 1:
         frames = labelled_frames(root)[["scenario", "instance", "frame", "person_lux"]]
