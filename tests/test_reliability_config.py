@@ -14,7 +14,7 @@ SHIPPED = str(default_config_path("experiment"))
 
 
 @pytest.mark.parametrize("item,message", [
-    ("nosuch.key=3", "--set nosuch.key=3: unknown table [nosuch] (known: methods, metrics, paper, protocol, report, sweep)"),
+    ("nosuch.key=3", "--set nosuch.key=3: unknown table [nosuch] (known: claims, methods, metrics, paper, protocol, report, sweep)"),
     ("protocol.nosuch=3", "--set protocol.nosuch=3: unknown key nosuch in [protocol] (known: held_out, test_scenarios, "
                           "train_frames, train_scenario)"),
     ("protocol=3", "--set protocol=3: [protocol] must be a table, not 3"),
@@ -49,7 +49,7 @@ def test_misspelt_table_in_a_file_names_the_file(tmp_path):
     path.write_text("[protocl]\ntrain_frames = 100\n")
     with pytest.raises(PeacError) as err:
         load_experiment_config(path)
-    assert str(err.value) == f"{path}: unknown table [protocl] (known: methods, metrics, paper, protocol, report, sweep)"
+    assert str(err.value) == f"{path}: unknown table [protocl] (known: claims, methods, metrics, paper, protocol, report, sweep)"
 
 
 def test_bad_value_in_a_file_is_blamed_on_the_file_not_on_the_set(tmp_path):
