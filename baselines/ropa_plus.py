@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from peac.baselines.base import Method, MethodData, SensorParts, SensorWeights, select_modalities
-from peac.baselines.linear import ALL_MODALITIES, PERSON, load_model_file, modality_products, named, save_model_file
+from peac.baselines.linear import ALL_MODALITIES, PERSON, load_model_file, named, save_model_file
 from peac.baselines.registry import register
 from peac.baselines.ropa_plus_cv import cross_validate_plus, fit_plus
 from peac.cache import CONTEXT_VARIABLES
@@ -111,9 +111,9 @@ class ROPAPlusMethod(Method):
 
     def sensor_parts(self, data: MethodData) -> SensorParts | None:
         """The margin split by sensor at each row's own context (docs/metrics.md, "Sensor parts"):
-        modality j contributes x_j^T dw_0j + dg_j(e) x_j^T u_j (dw_0 = w_0,person - w_0,other,
-        dg_j(e) the difference of the two classes' ``modality_gains``); the rest is the
-        context-dependent intercept b(e)_person - b(e)_other."""
+        modality j contributes its block's part of the person score minus the other class's
+        (``ROPAPlus.modality_scores``, x_j^T w(e)_j); the rest is the context's intercept
+        b(e)_person - b(e)_other (``ROPAPlus.bias_at``)."""
         self._require_fitted()
         model = self.model_
         if model.layout_.n_sensors < 2 or model.n_classes_ != 2:
@@ -121,12 +121,8 @@ class ROPAPlusMethod(Method):
         X, _ = select_modalities(data.features, self.modalities)
         E = self.context(data.features)
         other = 1 - PERSON
-        dw0 = model.W0_[:, PERSON] - model.W0_[:, other]
-        dg = model.modality_gains(E, PERSON) - model.modality_gains(E, other)        # (n, m)
-        products = modality_products(X, model.layout_, np.column_stack([dw0, model.U_]))
-        contrib = products[:, :, 0] + dg * products[:, :, 1]
-        bias = model.context_bias_[:, PERSON] - model.context_bias_[:, other]
-        rest = float(model.b_[PERSON] - model.b_[other]) + model.basis_(E) @ bias
+        contrib = model.modality_scores(X, E, PERSON) - model.modality_scores(X, E, other)   # (n, m)
+        rest = model.bias_at(E, PERSON) - model.bias_at(E, other)
         return SensorParts(sensors=list(model.sensors_), parts=contrib @ model.layout_.membership.T, rest=rest)
 
     def modality_weights(self) -> dict[str, float]:
