@@ -526,9 +526,12 @@ def test_train_writes_nothing_through_a_link_out_of_the_run(trained, tmp_path, l
     os.symlink(outside, entry)
     result = CliRunner().invoke(app, ["train", "--cache", str(cache_dir), "--out", str(run), "-m", "Toy",
                                       "--set", "protocol.train_frames=30"])
-    assert result.exit_code == 0, result.output
+    # the new run is built beside the old one, which carries the link over: refused, never written through
+    assert result.exit_code == 2, result.output
+    assert _errors(result) == [f"error: {entry}: is a link to a folder outside run ({outside}); nothing is written "
+                               "through it: remove it or make it a folder"]
     assert sorted(p.name for p in outside.iterdir()) == ["keep.txt"]
-    assert (run / "models" / "Toy" / "method.json").is_file() and not (run / "models").is_symlink()
+    assert entry.is_symlink() and (run / "run.json").is_file()  # the previous run stays as it was
 
 
 def test_a_run_json_that_is_a_folder_is_one_line(trained, tmp_path):

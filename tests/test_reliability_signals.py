@@ -30,15 +30,20 @@ def handlers():
         signal.signal(sig, handler)
 
 
-def _sleep():
+def _sleep(ready):
+    ready.set()
     time.sleep(60)
 
 
 def test_sigterm_raises_terminated_and_stops_the_workers(handlers):
     interrupts.install()
-    workers = [mp.get_context(how).Process(target=_sleep) for how in ("spawn", "fork")]  # fork: the handler inherited
+    contexts = [mp.get_context(how) for how in ("spawn", "fork")]  # fork: the handler inherited
+    ready = [ctx.Event() for ctx in contexts]
+    workers = [ctx.Process(target=_sleep, args=(r,)) for ctx, r in zip(contexts, ready)]
     for worker in workers:
         worker.start()
+    for r in ready:  # running their own code: a signal landing between fork and exec is another matter
+        assert r.wait(60)
     with pytest.raises(interrupts.Terminated):
         os.kill(os.getpid(), signal.SIGTERM)
         time.sleep(5)  # the handler raises here, at once

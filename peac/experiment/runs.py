@@ -31,11 +31,14 @@ def read_run(run_dir: str | Path) -> dict[str, Any]:
     run = read_json(path, "not a trained run (run.json missing; run `peac train` first)", where=run_dir)
     if not isinstance(run, dict) or run.get("format") != RUN_FORMAT:
         raise PeacError(f"run format {run.get('format') if isinstance(run, dict) else None!r}, this peac reads {RUN_FORMAT}", path=path)
+    methods, order = run.get("methods"), run.get("method_order")
+    names = [*(methods if isinstance(methods, dict) else []), *(order if isinstance(order, list) else [])]
+    for name in names:  # before anything else: each names RUN/models/<name>/ and the report's folders
+        if isinstance(name, str):
+            plain_component(name, "method name", path)
     problem = _run_problem(run)
     if problem:
         raise PeacError(f"not a run peac wrote: {problem}; retrain it with `peac train`", path=path)
-    for name in [*run["methods"], *(run.get("method_order") or [])]:
-        plain_component(name, "method name", path)  # it names RUN/models/<name>/ and the report's folders
     return run
 
 
