@@ -61,7 +61,10 @@ def test_follow_writes_the_table_and_plots_and_same_inputs_give_the_same_bytes(r
     assert list(zip(table["method"], table["scenario"], table["instance"])) == [
         ("HOG", 1, 2), ("HOG", 2, 1), ("HOG", 3, 1), ("Oracle", 1, 2), ("Oracle", 2, 1), ("Oracle", 3, 1)]
     assert ((table["in_band"] >= 0) & (table["in_band"] <= 1)).all()
-    assert (table["steps"] >= 12).all() and (table["path_ratio"] > 0).all()
+    assert (table["steps"] >= 12).all() and (table["path_ratio"] >= 0).all()
+    # the oracle's perception sees the person in every run, so its robot always follows; a color
+    # method may stand still where the person is in the dark (Scenario I's unlit drift)
+    assert (table.loc[table["method"] == "Oracle", "path_ratio"] > 0).all()
     for m, s, i in zip(table["method"], table["scenario"], table["instance"]):
         stem = tmp_path / "a" / TRAJ_DIR / m / f"scenario{s}_instance{i:02d}"
         assert stem.with_suffix(".png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
