@@ -68,9 +68,8 @@ def test_ctrl_c_while_python_imports_the_toolkit(tmp_path):
     assert (proc.returncode, err.decode()) == (130, INTERRUPTED + "\n")
 
 
-@pytest.mark.slow
-def test_ctrl_c_while_eval_runs(tmp_path):
-    # eval waits on its run.json: a FIFO nobody writes
+def eval_waiting_on_its_run_json(tmp_path):
+    """A `peac eval` blocked in read() on its run.json (a FIFO nobody writes), and the FIFO's write end."""
     run = tmp_path / "run"
     run.mkdir()
     os.mkfifo(run / "run.json")
@@ -78,11 +77,15 @@ def test_ctrl_c_while_eval_runs(tmp_path):
     deadline = time.monotonic() + 120
     while True:  # opening the write end succeeds once eval has opened the read end; eval then waits in read()
         try:
-            writer = os.open(run / "run.json", os.O_WRONLY | os.O_NONBLOCK)
-            break
+            return proc, os.open(run / "run.json", os.O_WRONLY | os.O_NONBLOCK)
         except OSError:
             assert time.monotonic() < deadline and proc.poll() is None, "eval never opened run.json"
             time.sleep(0.05)
+
+
+@pytest.mark.slow
+def test_ctrl_c_while_eval_runs(tmp_path):
+    proc, writer = eval_waiting_on_its_run_json(tmp_path)
     proc.send_signal(signal.SIGINT)
     out, err = proc.communicate(timeout=60)
     os.close(writer)

@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 
 from peac import interrupts
+from tests.test_reliability_cli import eval_waiting_on_its_run_json
 
 REPO = Path(__file__).resolve().parents[1]
 TERMINATED = "error: terminated; rerun the same command to resume"
@@ -111,21 +112,7 @@ def test_a_second_signal_ends_a_hanging_clean_up_with_one_line(sig, code, line):
 
 @pytest.mark.slow
 def test_sigterm_while_eval_runs_is_one_line_and_exit_143(tmp_path):
-    # eval waits on its run.json: a FIFO nobody writes
-    run = tmp_path / "run"
-    run.mkdir()
-    os.mkfifo(run / "run.json")
-    proc = subprocess.Popen([sys.executable, "-m", "peac.cli.main", "eval", "--run", str(run), "--cache", str(tmp_path),
-                             "--out", str(tmp_path / "r")], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            env={**os.environ, "PYTHONPATH": str(REPO)}, cwd=tmp_path)
-    deadline = time.monotonic() + 120
-    while True:  # opening the write end succeeds once eval has opened the read end; eval then waits in read()
-        try:
-            writer = os.open(run / "run.json", os.O_WRONLY | os.O_NONBLOCK)
-            break
-        except OSError:
-            assert time.monotonic() < deadline and proc.poll() is None, "eval never opened run.json"
-            time.sleep(0.05)
+    proc, writer = eval_waiting_on_its_run_json(tmp_path)
     proc.send_signal(signal.SIGTERM)
     out, err = proc.communicate(timeout=60)
     os.close(writer)

@@ -29,7 +29,7 @@ can be named in a claim; rows the run did not train are listed as not run and le
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Iterable
 
 import numpy as np
