@@ -18,6 +18,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from benchmarks import cpus_restored
+
 SIZE = (320, 240)
 STEPS = int(os.environ.get("PEAC_BENCH_FOLLOW_STEPS", "40"))
 TARGET_S = 0.1
@@ -41,18 +43,8 @@ def _run(folder: Path) -> Path:
 def run() -> None:
     """The measurement on one pinned core; afterwards this process's CPUs and OpenCV threads
     are as they were (``python -m benchmarks`` runs the next benchmark in the same process)."""
-    import cv2
-
-    from peac.workers import pin_threads
-
-    saved = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
-    threads = cv2.getNumThreads()
-    try:
+    with cpus_restored():
         _measure()
-    finally:
-        cv2.setNumThreads(threads)
-        if saved is not None:
-            pin_threads(saved)
 
 
 def _measure() -> None:

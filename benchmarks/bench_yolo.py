@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from benchmarks import cpus_restored
 from benchmarks.bench_detectors import PROPOSALS, _frames
 from peac.baselines.matching import match_scores
 from peac.baselines.registry import get_method
@@ -30,19 +31,11 @@ from peac.baselines.registry import get_method
 def run() -> None:
     """The measurement on one pinned core; afterwards this process's CPUs and OpenCV threads
     are as they were (``python -m benchmarks`` runs the next benchmark in the same process)."""
-    import cv2
+    from peac.workers import one_thread
 
-    from peac.workers import one_thread, pin_threads
-
-    saved = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
-    threads = cv2.getNumThreads()
-    try:
+    with cpus_restored() as saved:
         one_thread(saved[0] if saved else None)
         _measure()
-    finally:
-        cv2.setNumThreads(threads)
-        if saved is not None:
-            pin_threads(saved)
 
 
 def _measure() -> None:
