@@ -5,10 +5,10 @@
 >>> scores = method.score(MethodData(test_features))   # > 0: person
 """
 
-from peac.baselines.base import Method, MethodData, select_modalities
+from peac.baselines.base import Method, MethodData
 from peac.baselines.registry import METHODS, TABLE1_ORDER, get_method, load_method, load_methods, method_table, register
 
 __all__ = [
     "METHODS", "TABLE1_ORDER", "Method", "MethodData", "get_method", "load_method", "load_methods",
-    "method_table", "register", "select_modalities",
+    "method_table", "register",
 ]

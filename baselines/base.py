@@ -162,7 +162,7 @@ class Method:
         if reason:
             raise PeacError(f"method {self.name} is not available: {reason}")
         # refuse a cache without the needed blocks before any work
-        self.modalities_ = select_modalities(data.features, self.modalities)[1] if self.modalities else []
+        self.modalities_ = data.features.select_modalities(self.modalities)[1] if self.modalities else []
         start = time.perf_counter()
         try:
             self._fit(data)
@@ -282,26 +282,6 @@ class Method:
     def _check_hash(self, data: MethodData) -> None:
         check_feature_config(self.config_hash_, data.features.config_hash, f"method {self.name}",
                              "retrain it on this cache", against="these features are")
-
-
-# --- feature blocks ---------------------------------------------------------------------
-def select_modalities(features: "FeatureSet", names: tuple[str, ...] | list[str]) -> tuple[np.ndarray, list[tuple[str, str, int]]]:
-    """The columns of ``names`` (in that order) and their layout; a missing one is a PeacError."""
-    layout = [tuple(m) for m in features.modalities]
-    have = {m[0]: i for i, m in enumerate(layout)}
-    missing = [n for n in names if n not in have]
-    if missing:
-        where = features.meta.get("cache_dir") if isinstance(features.meta, dict) else None
-        held = ", ".join(m[0] for m in layout) or "none"
-        raise PeacError(
-            f"feature cache {features.config_hash} holds modalities {held}; missing {', '.join(missing)}",
-            path=where,
-        )
-    starts = np.cumsum([0] + [int(m[2]) for m in layout])
-    if [m[0] for m in layout[: len(names)]] == list(names):  # the common case: a prefix, no copy
-        return features.X[:, : starts[len(names)]], layout[: len(names)]
-    cols = np.concatenate([np.arange(starts[have[n]], starts[have[n] + 1]) for n in names])
-    return features.X[:, cols], [layout[have[n]] for n in names]
 
 
 # --- files --------------------------------------------------------------------------------

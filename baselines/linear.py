@@ -14,7 +14,7 @@ from typing import ClassVar
 import numpy as np
 
 from peac.atomic import atomic_open
-from peac.baselines.base import Method, MethodData, SensorParts, SensorWeights, select_modalities
+from peac.baselines.base import Method, MethodData, SensorParts, SensorWeights
 from peac.baselines.registry import register
 from peac.errors import PeacError
 from ropa import ROPA
@@ -48,7 +48,7 @@ class RuleFiveMethod(Method):
         return None
 
     def _fit(self, data: MethodData) -> None:
-        X, layout = select_modalities(data.features, self.modalities)
+        X, layout = data.features.select_modalities(self.modalities)
         fs = data.features
         shared = data.statistics if self.shares_gram else None
         self.model_ = self._model().fit(X, fs.y, fs.E, modalities=[tuple(m) for m in layout], statistics=shared)
@@ -59,7 +59,7 @@ class RuleFiveMethod(Method):
             self.log_["modality_weights"] = weights
 
     def _score(self, data: MethodData) -> np.ndarray:
-        X, _ = select_modalities(data.features, self.modalities)
+        X, _ = data.features.select_modalities(self.modalities)
         S = np.asarray(self.model_.decision_function(X, data.features.E), dtype=np.float64)
         others = np.delete(S, PERSON, axis=1)
         return S[:, PERSON] - others.max(axis=1)
@@ -73,7 +73,7 @@ class RuleFiveMethod(Method):
         layout = model.layout_
         if layout.n_sensors < 2 or model.n_classes_ != 2:
             return None
-        X, _ = select_modalities(data.features, self.modalities)
+        X, _ = data.features.select_modalities(self.modalities)
         dw = model.W_[:, PERSON] - model.W_[:, 1 - PERSON]
         columns, coef = [dw], [np.ones(len(X))]
         if model.calibrate and model.n_context_ > 0:

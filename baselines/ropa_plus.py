@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from peac.baselines.base import Method, MethodData, SensorParts, SensorWeights, select_modalities
+from peac.baselines.base import Method, MethodData, SensorParts, SensorWeights
 from peac.baselines.linear import ALL_MODALITIES, PERSON, load_model_file, named, save_model_file
 from peac.baselines.registry import register
 from peac.baselines.ropa_plus_cv import cross_validate_plus, fit_plus
@@ -58,7 +58,7 @@ class ROPAPlusMethod(Method):
 
     def _fit(self, data: MethodData) -> None:
         fs = data.features
-        X, layout = select_modalities(fs, self.modalities)
+        X, layout = fs.select_modalities(self.modalities)
         E = fs.context()
         alphas, gammas, folds = self._grid()
         tol, max_iter = float(self.params["tol"]), int(self.params["max_iter"])
@@ -89,7 +89,7 @@ class ROPAPlusMethod(Method):
         self.log_["floored_share"] = float(self.model_.floored_share_)
 
     def _score(self, data: MethodData) -> np.ndarray:
-        X, _ = select_modalities(data.features, self.modalities)
+        X, _ = data.features.select_modalities(self.modalities)
         S = np.asarray(self.model_.decision_function(X, data.features.context()), dtype=np.float64)
         return S[:, PERSON] - np.delete(S, PERSON, axis=1).max(axis=1)
 
@@ -118,7 +118,7 @@ class ROPAPlusMethod(Method):
         model = self.model_
         if model.layout_.n_sensors < 2 or model.n_classes_ != 2:
             return None
-        X, _ = select_modalities(data.features, self.modalities)
+        X, _ = data.features.select_modalities(self.modalities)
         E = self.context(data.features)
         other = 1 - PERSON
         contrib = model.modality_scores(X, E, PERSON) - model.modality_scores(X, E, other)   # (n, m)

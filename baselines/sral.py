@@ -24,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.linalg
 
-from peac.baselines.base import ARRAYS_FILE, Method, MethodData, check_arrays, select_modalities
+from peac.baselines.base import ARRAYS_FILE, Method, MethodData, check_arrays
 from peac.baselines.registry import register
 from peac.progress import track
 from peac.features import MODALITY_NAMES
@@ -280,7 +280,7 @@ class SRALMethod(Method):
     summary = "modality (Frobenius) and row (l2,1) sparsity, reweighted least squares"
 
     def _fit(self, data: MethodData) -> None:
-        X, layout = select_modalities(data.features, self.modalities)
+        X, layout = data.features.select_modalities(self.modalities)
         starts = np.cumsum([0] + [int(m[2]) for m in layout])
         blocks = [slice(int(a), int(z)) for a, z in zip(starts[:-1], starts[1:])]
         p = self.params
@@ -294,7 +294,7 @@ class SRALMethod(Method):
         self.log_["modality_weights"] = self.modality_weights()
 
     def _score(self, data: MethodData) -> np.ndarray:
-        X, _ = select_modalities(data.features, self.modalities)
+        X, _ = data.features.select_modalities(self.modalities)
         S = linear_scores(X, self.W_, self.b_)
         return S[:, 1] - np.delete(S, 1, axis=1).max(axis=1)
 

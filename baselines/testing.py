@@ -74,7 +74,7 @@ def feature_data(n_frames: int = 40, proposals: int = 4, width: int = 6, seed: i
     direction = np.random.default_rng(7).normal(0, 1.5, d)
     X = (rng.normal(size=(n, d)) + label[:, None] * direction).astype(np.float32)
     features = FeatureSet(X=X, y=label, E=lux_norm[:, None].astype(np.float64), keys=keys,
-                          modalities=layout, config_hash=config_hash, meta={"source": "synthetic", "root": ""})
+                          modalities=layout, config_hash=config_hash, meta={"dataset_source": "synthetic", "dataset_root": ""})
     return MethodData(features)
 
 

@@ -112,7 +112,7 @@ def _pin_one_core() -> None:
 
 def _child_stages(root: str) -> dict:
     """Per-stage time per frame, on one core."""
-    from peac.cache import InstanceWriter, load_feature_config
+    from peac.cache import FeatureFileWriter, load_feature_config
     from peac.context import proposal_context
     from peac.dataset import read_dataset_info
     from peac.extract import InstanceJob, frame_rows
@@ -132,7 +132,7 @@ def _child_stages(root: str) -> dict:
     job = InstanceJob(1, 1, "", index, cam, cfg, {})
     clock = time.process_time  # CPU time of this process: the machine may be shared
     tmp = Path(tempfile.mkdtemp()) / "bench.parquet"
-    writer = InstanceWriter(tmp, fx.modalities, {"bench": True})
+    writer = FeatureFileWriter(tmp, fx.modalities, {"bench": True})
     for row in index.itertuples(index=False):
         t0 = clock()
         color, depth = read_color(row.color_path, cam), read_depth(row.depth_path, cam)

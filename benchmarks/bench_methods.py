@@ -27,9 +27,9 @@ import numpy as np
 
 from peac.baselines.base import MethodData
 from peac.baselines.registry import get_method, load_methods
-from peac.cache import FeatureSet, load_features
-from peac.experiment.data import MethodInputs, cached_instances, resolve_cache_dir, subset
-from peac.experiment.protocol import Protocol, load_experiment_config, make_split, select_training_frames
+from peac.cache import FeatureSet, cached_instances, resolve_cache_dir
+from peac.experiment.data import MethodInputs, load_training_set
+from peac.experiment.protocol import Protocol, load_experiment_config, make_split
 from peac.index import build_index
 from tests.fakedata import write_fake_dataset
 from tests.methodfakes import rows_for_index
@@ -43,8 +43,7 @@ def _from_cache(cache: str):
     protocol = Protocol.from_config(load_experiment_config())
     cache_dir = resolve_cache_dir(cache)
     split = make_split(cached_instances(cache_dir), protocol, where=cache_dir)
-    fs = load_features(cache_dir, instances=split.train)
-    fs = subset(fs, select_training_frames(fs.keys, protocol.train_frames))
+    fs = load_training_set(cache_dir, split.train, protocol.train_frames)
     inputs = MethodInputs(cache_root=Path(cache_dir).parent)
     return fs, inputs, f"cache {cache_dir}"
 
@@ -61,7 +60,7 @@ def _stand_in(folder: Path):
         b = rng.normal(size=(len(keys), w)).astype(np.float32) + y[:, None] * rng.normal(0, 0.3, w).astype(np.float32)
         blocks.append(b / np.linalg.norm(b, axis=1, keepdims=True))
     fs = FeatureSet(X=np.hstack(blocks), y=y, E=keys[["lux_norm"]].to_numpy(), keys=keys,
-                    modalities=list(WIDTHS), config_hash="stand-in", meta={"root": str(root)})
+                    modalities=list(WIDTHS), config_hash="stand-in", meta={"dataset_root": str(root)})
 
     def inputs(features, consumes):
         return MethodData(features) if consumes == "features" else MethodData(features, root=root, index=index)
@@ -72,7 +71,7 @@ def _stand_in(folder: Path):
 def _first_frames(fs, n_frames: int):
     frames = fs.keys[["scenario", "instance", "frame"]].drop_duplicates().head(n_frames)
     mask = fs.keys.merge(frames.assign(_keep=True), how="left", on=["scenario", "instance", "frame"])["_keep"].notna().to_numpy()
-    return subset(fs, mask)
+    return fs.select_rows(mask)
 
 
 def run() -> None:

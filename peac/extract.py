@@ -30,7 +30,7 @@ from peac import proposals
 from peac.atomic import atomic_path
 from peac.cache import (
     SCHEMA_VERSION,
-    InstanceWriter,
+    FeatureFileWriter,
     cache_hash,
     digest_path,
     instance_path,
@@ -363,7 +363,7 @@ def run_job(job: InstanceJob, report: Callable[[int], None] | None = None) -> In
         _remove_stale_temporaries(target)
         recall_keys = []
         with atomic_path(target) as tmp:
-            with InstanceWriter(tmp, modalities, job.meta, target=target) as writer:
+            with FeatureFileWriter(tmp, modalities, job.meta, target=target) as writer:
                 for row in job.index.itertuples(index=False):
                     color, depth = _read_frame(row, job.camera)
                     boxes = gen(color, depth)

@@ -57,7 +57,7 @@ def features_for(keys: pd.DataFrame, seed: int = 0, config_hash: str = "feedface
     y = keys["label"].to_numpy(np.int64)
     X = (rng.normal(size=(len(keys), d)) + y[:, None] * shift).astype(np.float32)
     E = keys[["lux_norm"]].to_numpy(np.float64)
-    meta = {"source": "recorded", "root": str(root) if root else ""}
+    meta = {"dataset_source": "recorded", "dataset_root": str(root) if root else ""}
     return FeatureSet(X=X, y=y, E=E, keys=keys.reset_index(drop=True), modalities=list(layout), config_hash=config_hash, meta=meta)
 
 

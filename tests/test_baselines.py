@@ -14,7 +14,7 @@ from typer.testing import CliRunner
 
 import peac.baselines.registry as registry
 from peac.baselines import yolo
-from peac.baselines.base import MethodData, select_modalities
+from peac.baselines.base import MethodData
 from peac.baselines.registry import TABLE1_ORDER, get_method, load_method, load_methods, load_plugins
 from peac.cli.app import console
 from peac.cli.main import app
@@ -86,8 +86,8 @@ def test_without_regularization_the_score_is_the_least_squares_margin(split, nam
     # alpha = 0 leaves objective (2) least squares: b = the label means, w_person = -w_other =
     # argmin ||X w - (y - mean y)||, so the margin of rule (5) is 2 x^T w + 2 mean(y) - 1
     train, test = split
-    X = select_modalities(train.features, get_method(name).modalities)[0].astype(np.float64)
-    Xt = select_modalities(test.features, get_method(name).modalities)[0].astype(np.float64)
+    X = train.features.select_modalities(get_method(name).modalities)[0].astype(np.float64)
+    Xt = test.features.select_modalities(get_method(name).modalities)[0].astype(np.float64)
     y = train.features.y.astype(np.float64)
     w = np.linalg.lstsq(X, y - y.mean(), rcond=None)[0]
     expected = 2 * Xt @ w + 2 * y.mean() - 1

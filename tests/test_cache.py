@@ -11,11 +11,12 @@ import pytest
 from typer.testing import CliRunner
 
 import peac.cache as cache_mod
+import peac.cache.load as cache_load
 from peac.cache import (
     CONTEXT_VARIABLES,
     KEY_COLUMNS,
     ROW_GROUP_ROWS,
-    InstanceWriter,
+    FeatureFileWriter,
     cache_hash,
     cache_instances,
     feature_cache_dir,
@@ -45,7 +46,7 @@ def rows(frame: int, k: int = 32) -> tuple[dict, dict]:
 
 
 def write(path, batches, frames=70):
-    with InstanceWriter(path, MODS, {"frames": frames}) as w:
+    with FeatureFileWriter(path, MODS, {"frames": frames}) as w:
         pending = [rows(f) for f in range(frames)]
         i = 0
         for size in batches:
@@ -77,7 +78,7 @@ def test_load_selects_instances_and_modalities_reading_only_their_columns(tmp_pa
     summary = run(root, tmp_path / "cache", write_config(tmp_path / "f.toml", variant=0))
     asked = []
     real = pq.read_table
-    monkeypatch.setattr(cache_mod.pq, "read_table", lambda path, columns=None, **kw: asked.append(columns) or real(path, columns=columns, **kw))
+    monkeypatch.setattr(cache_load.pq, "read_table", lambda path, columns=None, **kw: asked.append(columns) or real(path, columns=columns, **kw))
     fs = load_features(summary.cache_dir, instances=[(1, 2), (2, 1)], modalities=["GIST-D", "HOG"])
     assert asked == [KEY_COLUMNS + list(CONTEXT_COLUMNS) + ["GIST-D", "HOG"]] * 2
     assert fs.X.shape == (2 * 3 * 32, 4 + 12) and fs.X.dtype == np.float32

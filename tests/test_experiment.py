@@ -11,7 +11,7 @@ import pytest
 
 from peac.baselines import registry
 from peac.baselines.base import Method, SensorWeights
-from peac.cache import InstanceWriter, instance_path
+from peac.cache import FeatureFileWriter, instance_path
 from peac.errors import PeacError
 from peac.experiment.evaluation import evaluate
 from peac.experiment.protocol import (
@@ -66,7 +66,7 @@ def write_cache(cache_root, instances=None, config_hash=HASH, layout=LAYOUT, sou
                     "scenario": s, "instance": i, "sources": {}, "dataset_root": "", "dataset_source": source}
             path = instance_path(cache_dir, s, i)
             path.parent.mkdir(parents=True, exist_ok=True)
-            with InstanceWriter(path, layout, meta) as w:
+            with FeatureFileWriter(path, layout, meta) as w:
                 w.write(keys, feats)
     return cache_dir
 

@@ -9,7 +9,6 @@ import pytest
 from peac.baselines.base import MethodData
 from peac.baselines.linear import ROPAMethod
 from peac.cache import FeatureSet
-from peac.experiment.data import subset
 from ropa.cv import cv_margins
 
 LAYOUT = [("HOG", "color", 5), ("LBP", "color", 4), ("GIST", "color", 3),
@@ -34,7 +33,7 @@ def test_cv_margins_match_separate_fits(n):
     grid = cv_margins(fs.X, fs.y, fs.E, fold_of_row, LAYOUT, alphas, betas, tol=1e-10, max_iter=300)
     assert sorted(grid) == [0, 1, 2]
     for f in range(3):
-        train, valid = subset(fs, fold_of_row != f), subset(fs, fold_of_row == f)
+        train, valid = fs.select_rows(fold_of_row != f), fs.select_rows(fold_of_row == f)
         for alpha in alphas:
             for beta in betas:
                 method = ROPAMethod(alpha=alpha, beta=beta, tol=1e-10, max_iter=300).fit(MethodData(train))
@@ -47,7 +46,7 @@ def test_cv_margins_over_feature_scales_match_separate_fits():
     alphas, betas, scales = [0.1], [0.1, 1.0], [1.0, 0.1, 0.001]
     grid = cv_margins(fs.X, fs.y, fs.E, fold_of_row, LAYOUT, alphas, betas, tol=1e-10, max_iter=300, scales=scales)
     for f in range(3):
-        train, valid = subset(fs, fold_of_row != f), subset(fs, fold_of_row == f)
+        train, valid = fs.select_rows(fold_of_row != f), fs.select_rows(fold_of_row == f)
         for beta in betas:
             for k in scales:
                 method = ROPAMethod(alpha=0.1, beta=beta, feature_scale=k, tol=1e-10, max_iter=300).fit(MethodData(train))

@@ -10,7 +10,7 @@ import pandas as pd
 import pytest
 
 from peac.baselines import registry
-from peac.baselines.base import Method, MethodData, SensorParts, select_modalities
+from peac.baselines.base import Method, MethodData, SensorParts
 from peac.baselines.registry import get_method
 from peac.cache import FeatureSet
 from peac.decisions import frame_decisions
@@ -169,7 +169,7 @@ class SplitToy(Method):
         return parts.parts.sum(axis=1) + parts.rest
 
     def sensor_parts(self, data):
-        X, layout = select_modalities(data.features, self.modalities)
+        X, layout = data.features.select_modalities(self.modalities)
         depth = layout[0][2]
         X = np.asarray(X, dtype=np.float64)
         return SensorParts(["color", "depth"], np.column_stack([X[:, 0], X[:, depth]]), np.full(len(X), -0.3))

@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from peac.baselines.base import select_modalities
 from peac.baselines.registry import TABLE1_ORDER, get_method, load_method
 from peac.cache import CONTEXT_VARIABLES
 from peac.baselines.ropa_plus_cv import cross_validate_plus, extrapolation_folds, frame_accuracy
@@ -257,7 +256,7 @@ def best_fold_accuracy(grid, log):
 
 def test_cross_validation_equals_fitting_on_the_other_folds(split):
     fs = split[0].features
-    X, layout = select_modalities(fs, ("HOG", "LBP", "GIST", "HOG-D", "LBP-D", "GIST-D"))
+    X, layout = fs.select_modalities(("HOG", "LBP", "GIST", "HOG-D", "LBP-D", "GIST-D"))
     E = fs.context()
     inst = list(zip(fs.keys["scenario"], fs.keys["instance"]))
     grid = cross_validate_plus(X, fs.y, E, layout, list(CONTEXT_VARIABLES), fs.keys, inst, [0.1], [0.3], 3, 1e-8, 500)

@@ -41,7 +41,7 @@ import pandas as pd
 
 from peac.atomic import atomic_open, atomic_path, clean_stale, read_json, staged_folder, swappable, write_json, write_text
 from peac.baselines.registry import load_method
-from peac.cache import check_feature_config, load_features
+from peac.cache import cached_instances, check_feature_config, load_features, resolve_cache_dir
 from peac.errors import PeacError
 from peac.names import plain_component
 from peac.jsonable import jsonable
@@ -54,7 +54,7 @@ from peac.report.names import (FIG6_CONTEXT_CSV, FIG6_CSV, LIGHT_CSV, PER_INSTAN
                                SWEEP_FOLDS_CSV, SWEEP_JSON, TABLE1_CSV, TABLE1_MD, eval_owns)
 from peac.report.page import render_report
 from peac.report.tables import SCENARIOS, TABLE1_CAPTION, table1, table1_markdown, write_csv
-from peac.experiment.data import MethodInputs, cached_instances, resolve_cache_dir
+from peac.experiment.data import MethodInputs
 from peac.progress import progress_bar
 from peac.workers import core_slots, one_core_worker
 from peac.experiment.protocol import Protocol, Split

@@ -23,7 +23,6 @@ import numpy as np
 import pandas as pd
 
 from peac.atomic import write_json
-from peac.baselines.base import select_modalities
 from peac.baselines.linear import RuleFiveMethod
 from peac.baselines.registry import get_method
 from peac.decisions import assign_folds
@@ -33,7 +32,8 @@ from peac.report.figures import draw_sweep
 from peac.report.names import FIGURES_DIR, RESULTS_FILE, SWEEP_CSV, SWEEP_FOLDS_CSV, SWEEP_JSON
 from peac.report.page import render_report
 from peac.report.tables import write_csv
-from peac.experiment.data import MethodInputs, cached_instances, load_training_set, resolve_cache_dir, subset
+from peac.cache import cached_instances, resolve_cache_dir
+from peac.experiment.data import MethodInputs, load_training_set
 from peac.experiment.evaluation import ROW_COLUMNS
 from peac.progress import progress_bar
 from peac.experiment.protocol import Protocol, make_split, method_params
@@ -174,18 +174,18 @@ def _shared_statistics_scores(cls, params, features, fold_of_row, n_folds, grid,
     alphas, betas, scales = grid
     points = [(a, b, k) for a in alphas for b in betas for k in scales]
     bar.describe(f"sweep: {n_folds} folds x ({len(alphas)} W + {len(betas) * len(scales)} V solves)")
-    X, layout = select_modalities(features, cls.modalities)
+    X, layout = features.select_modalities(cls.modalities)
     margins = cv_margins(X, features.y, features.E, fold_of_row, [tuple(m) for m in layout], alphas, betas,
                          tol=float(params["tol"]), max_iter=int(params["max_iter"]), scales=scales)
     for f in range(n_folds):
-        yield subset(features, fold_of_row == f), ((point, margins[f][point]) for point in points)
+        yield features.select_rows(fold_of_row == f), ((point, margins[f][point]) for point in points)
 
 
 def _refit_scores(cls, base, features, fold_of_row, n_folds, points, inputs, bar):
     """Any other method: one fit on the other folds per fold and grid point."""
     for f in range(n_folds):
-        valid_part = subset(features, fold_of_row == f)
-        yield valid_part, _refit_fold(cls, base, subset(features, fold_of_row != f), valid_part, f, points, inputs, bar)
+        valid_part = features.select_rows(fold_of_row == f)
+        yield valid_part, _refit_fold(cls, base, features.select_rows(fold_of_row != f), valid_part, f, points, inputs, bar)
 
 
 def _refit_fold(cls, base, train_part, valid_part, f, points, inputs, bar):

@@ -32,13 +32,12 @@ from typing import Any, Iterable
 
 from peac.atomic import atomic_open, read_json, staged_folder, swappable, write_json
 from peac.baselines.registry import get_method, load_methods
-from peac.cache import check_feature_config
+from peac.cache import cached_instances, check_feature_config, resolve_cache_dir
 from peac.errors import PeacError
 from peac.lock import exclusive
 from peac.names import plain_component
 from peac.report.names import SWEEP_CSV, SWEEP_FOLDS_CSV, SWEEP_JSON
-from peac.experiment.data import (MethodInputs, cache_modalities, cached_instances, data_source, dataset_root,
-                                  load_training_set, resolve_cache_dir, training_keys)
+from peac.experiment.data import MethodInputs, load_training_set
 from peac.progress import progress_bar
 from peac.workers import core_slots, one_core_worker
 from peac.experiment.protocol import Protocol, make_split, method_params
@@ -151,7 +150,7 @@ def written_before(run_dir: Path) -> set[str]:
 def _train_into(stage: Path, run_dir: Path, previous: set[str], cache_dir, split, protocol, names, cfg, yolo_weights,
                 progress, sweep, jobs) -> TrainResult:
     # the key columns only: what run.json records; the features are read where they are fitted
-    features = training_keys(cache_dir, split.train, protocol.train_frames)
+    features = load_training_set(cache_dir, split.train, protocol.train_frames, modalities=[])
     n_frames = int(features.keys[["scenario", "instance", "frame"]].drop_duplicates().shape[0])
 
     choice = read_sweep_choice(sweep, features.config_hash, protocol) if sweep is not None else None
@@ -215,13 +214,14 @@ def _train_into(stage: Path, run_dir: Path, previous: set[str], cache_dir, split
     write_json(stage / CONFIG_FILE, cfg)
     write_json(stage / LOG_FILE, {"methods": logs})
     written = sorted({rel for rel, ino in _inodes(stage).items() if carried.get(rel) != ino} | set(RUN_OWNED))
+    origin = features.provenance
     write_json(stage / RUN_FILE, {
         "format": RUN_FORMAT,
         "feature_config_hash": features.config_hash,
-        "modalities": [list(m) for m in cache_modalities(features)],
+        "modalities": [list(m) for m in origin.modalities],
         "cache_dir": str(Path(cache_dir).resolve()),
-        "dataset_root": str(dataset_root(features) or ""),
-        "source": data_source(features),
+        "dataset_root": str(origin.dataset_root or ""),
+        "source": origin.dataset_source,
         "split": split.as_dict(),
         "train_frames": n_frames,
         "train_rows": int(len(features.y)),

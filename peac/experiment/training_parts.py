@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 
 from peac.cache import load_features
-from peac.experiment.data import MethodInputs, subset
+from peac.experiment.data import MethodInputs
 from peac.experiment.protocol import Protocol, Split, select_training_frames
 from peac.progress import progress_bar
 from peac.report.headroom import part_rows
@@ -33,7 +33,7 @@ def training_parts(methods: dict[str, Any], names: list[str], cache_dir: Path, s
     with progress_bar(progress, "headroom: training frames", total=len(instances)) as bar:
         for s, i in instances:
             mine = (scen == s) & (inst_no == i)
-            fs = subset(load_features(cache_dir, instances=[(s, i)]), mask[mine])
+            fs = load_features(cache_dir, instances=[(s, i)]).select_rows(mask[mine])
             rows = fs.keys[columns].reset_index(drop=True)
             for name in names:
                 method = methods[name]

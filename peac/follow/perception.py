@@ -21,10 +21,10 @@ import pandas as pd
 
 from peac.baselines.base import MethodData
 from peac.boxes import box_iou
-from peac.cache import FeatureSet, cache_hash, iou_threshold, load_feature_config, read_meta, resolve_feature_config
+from peac.cache import (FeatureSet, cache_hash, dataset_layout, iou_threshold, load_feature_config, read_meta,
+                        resolve_feature_config)
 from peac.dataset import Camera, read_dataset_info
 from peac.errors import PeacError
-from peac.experiment.data import dataset_layout
 from peac.experiment.train import read_run
 from peac.features import FeatureExtractor
 from peac.layout import Layout
