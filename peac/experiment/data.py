@@ -1,18 +1,23 @@
 """The training rows of a run, and handing features to methods.
 
-The cache finds and loads rows (``peac.cache``: ``resolve_cache_dir``, ``load_features``);
-the protocol chooses which (``select_training_frames``). ``load_training_set`` puts the two
-together, ``MethodInputs`` turns a FeatureSet into what a method consumes.
+The route from ``--cache`` to the rows, in one place: the cache names the folder and lists
+what it holds (``peac.cache.naming``, ``peac.cache.load``), the protocol splits it and
+chooses the training frames (``make_split``, ``select_training_frames``), the cache reads
+those rows. ``TrainingSet`` is that route; ``MethodInputs`` turns a FeatureSet into what a
+method consumes.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 from peac.baselines.base import MethodData
-from peac.cache import FeatureSet, load_features
+from peac.cache.feature_set import FeatureSet
+from peac.cache.load import cached_instances, load_features
+from peac.cache.naming import resolve_cache_dir
 from peac.errors import PeacError
-from peac.experiment.protocol import select_training_frames
+from peac.experiment.protocol import Protocol, Split, make_split, select_training_frames
 from peac.index import load_index
 from ropa.statistics import GramCache
 
@@ -26,6 +31,32 @@ def load_training_set(cache_dir: Path, instances, max_frames: int, modalities: l
     """
     return load_features(cache_dir, instances=instances, modalities=modalities,
                          rows=lambda keys: select_training_frames(keys, max_frames))
+
+
+@dataclass
+class TrainingSet:
+    """A run's training rows found from ``--cache``: the feature config's folder, the split of
+    what it holds, and the key columns of the training frames (no feature read yet)."""
+
+    cache_dir: Path
+    split: Split
+    max_frames: int
+    keys: FeatureSet  # key columns only: what a run records of its training set
+
+    @classmethod
+    def open(cls, cache: str | Path, protocol: Protocol, feature_config_path: str | Path | None = None) -> "TrainingSet":
+        cache_dir = resolve_cache_dir(cache, feature_config_path)
+        split = make_split(cached_instances(cache_dir), protocol, where=cache_dir)
+        keys = load_training_set(cache_dir, split.train, protocol.train_frames, modalities=[])
+        return cls(cache_dir, split, protocol.train_frames, keys)
+
+    @property
+    def frames(self) -> int:
+        return int(self.keys.keys[["scenario", "instance", "frame"]].drop_duplicates().shape[0])
+
+    def rows(self) -> FeatureSet:
+        """The training rows with every feature block."""
+        return load_training_set(self.cache_dir, self.split.train, self.max_frames)
 
 
 class MethodInputs:

@@ -41,7 +41,8 @@ import pandas as pd
 
 from peac.atomic import atomic_open, atomic_path, clean_stale, read_json, staged_folder, swappable, write_json, write_text
 from peac.baselines.registry import load_method
-from peac.cache import cached_instances, check_feature_config, load_features, resolve_cache_dir
+from peac.cache.load import cached_instances, load_features
+from peac.cache.naming import check_feature_config, resolve_cache_dir
 from peac.errors import PeacError
 from peac.names import plain_component
 from peac.jsonable import jsonable

@@ -32,15 +32,15 @@ from typing import Any, Iterable
 
 from peac.atomic import atomic_open, read_json, staged_folder, swappable, write_json
 from peac.baselines.registry import get_method, load_methods
-from peac.cache import cached_instances, check_feature_config, resolve_cache_dir
+from peac.cache.naming import check_feature_config
 from peac.errors import PeacError
 from peac.lock import exclusive
 from peac.names import plain_component
 from peac.report.names import SWEEP_CSV, SWEEP_FOLDS_CSV, SWEEP_JSON
-from peac.experiment.data import MethodInputs, load_training_set
+from peac.experiment.data import MethodInputs, TrainingSet, load_training_set
 from peac.progress import progress_bar
 from peac.workers import core_slots, one_core_worker
-from peac.experiment.protocol import Protocol, make_split, method_params
+from peac.experiment.protocol import Protocol, method_params
 from peac.experiment.runs import (  # noqa: F401  (read_run, read_run_config: readers of what train writes)
     CONFIG_FILE, LOG_FILE, MODELS_DIR, RUN_FILE, RUN_FORMAT, SWEEP_DIR, YOLO_PARAM, read_run, read_run_config)
 from peac.experiment.sweep import SWEEP_FORMAT
@@ -107,8 +107,7 @@ def train(
     if jobs < 1:
         raise PeacError(f"--jobs must be at least 1, not {jobs}")
     protocol = Protocol.from_config(cfg)
-    cache_dir = resolve_cache_dir(cache, feature_config_path)
-    split = make_split(cached_instances(cache_dir), protocol, where=cache_dir)
+    training = TrainingSet.open(cache, protocol, feature_config_path)
     names = choose_methods(methods)
     run_dir = Path(out)
 
@@ -118,7 +117,7 @@ def train(
         # the new run is built beside the old one and swapped in whole: until then RUN/ is the
         # previous complete run, and files train did not write are carried over, never deleted
         with staged_folder(run_dir, owned=lambda rel: rel in previous or rel in RUN_OWNED) as stage:
-            result = _train_into(Path(stage), run_dir, previous, cache_dir, split, protocol, names, cfg, yolo_weights,
+            result = _train_into(Path(stage), run_dir, previous, training, protocol, names, cfg, yolo_weights,
                                  progress, sweep, jobs)
     result.run_dir = run_dir
     return result
@@ -147,11 +146,10 @@ def written_before(run_dir: Path) -> set[str]:
             and any(fnmatch.fnmatchcase(p.relative_to(run_dir).as_posix(), pat) for pat in _LEGACY_OWNED)}
 
 
-def _train_into(stage: Path, run_dir: Path, previous: set[str], cache_dir, split, protocol, names, cfg, yolo_weights,
+def _train_into(stage: Path, run_dir: Path, previous: set[str], training: TrainingSet, protocol, names, cfg, yolo_weights,
                 progress, sweep, jobs) -> TrainResult:
-    # the key columns only: what run.json records; the features are read where they are fitted
-    features = load_training_set(cache_dir, split.train, protocol.train_frames, modalities=[])
-    n_frames = int(features.keys[["scenario", "instance", "frame"]].drop_duplicates().shape[0])
+    # run.json records the key columns only; the features are read where they are fitted
+    features, cache_dir, split, n_frames = training.keys, training.cache_dir, training.split, training.frames
 
     choice = read_sweep_choice(sweep, features.config_hash, protocol) if sweep is not None else None
 
@@ -177,7 +175,7 @@ def _train_into(stage: Path, run_dir: Path, previous: set[str], cache_dir, split
             status[name] = {"status": "trained", "reason": "", "display_name": method.display_name}
     with progress_bar(progress, "training", total=len(todo)) as bar:
         if jobs == 1 or len(todo) <= 1:
-            rows = load_training_set(cache_dir, split.train, protocol.train_frames) if todo else None
+            rows = training.rows() if todo else None
             inputs = MethodInputs(cache_root=Path(cache_dir).parent, statistics=GramCache())
             sharing = [n for n in todo if get_method(n).shares_gram]
             for name, params in todo.items():

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from peac.cache import load_features
+from peac.cache.load import load_features
 from peac.experiment.data import MethodInputs
 from peac.experiment.protocol import Protocol, Split, select_training_frames
 from peac.progress import progress_bar
