@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
@@ -26,6 +27,7 @@ from peac.cache import (
 )
 from peac.context import CONTEXT_COLUMNS
 from peac.errors import PeacError
+from peac.layout import Layout
 from tests.test_extract import TinyExtractor, file_bytes, run, write_config
 from tests.fakedata import write_fake_dataset
 from peac.features import FeatureExtractor
@@ -209,3 +211,68 @@ def test_context_columns_not_given_are_nan_and_context_refuses_them(tmp_path):
                               E=keys[["lux_norm"]].to_numpy(), keys=keys, modalities=[("HOG", "color", 1)], config_hash="x")
     with pytest.raises(PeacError, match="no context column"):
         fs.context()
+
+
+def test_rows_keeps_the_chosen_rows_reading_each_file_once(tmp_path, monkeypatch):
+    """``load_features(rows=...)``: the rows a mask of the whole selection's keys keeps, bit for
+    bit those of loading everything and selecting them; each file's digest checked once."""
+    root = write_fake_dataset(tmp_path / "data", instances={1: 3}, n_frames=4, size=(64, 48))
+    cache_dir = run(root, tmp_path / "cache", write_config(tmp_path / "f.toml", variant=0)).cache_dir
+    every = load_features(cache_dir)
+
+    def choose(keys):  # depends on every file's keys at once, as the training frames do
+        return ((keys["frame"] + keys["instance"]) % 3 == 0).to_numpy() & (keys.index < len(keys) - 5)
+
+    verified = []
+    real = cache_load.verify_digest
+    monkeypatch.setattr(cache_load, "verify_digest", lambda path: verified.append(path) or real(path))
+    kept = load_features(cache_dir, rows=choose)
+    assert sorted(verified) == sorted(set(verified)) and len(verified) == 3
+    expected = every.select_rows(choose(every.keys))
+    assert 0 < len(kept.y) < len(every.y)
+    np.testing.assert_array_equal(kept.X, expected.X)
+    np.testing.assert_array_equal(kept.y, expected.y)
+    np.testing.assert_array_equal(kept.E, expected.E)
+    pd.testing.assert_frame_equal(kept.keys, expected.keys)
+    assert kept.meta == every.meta and kept.modalities == every.modalities
+    keys_only = load_features(cache_dir, rows=choose, modalities=["HOG"])
+    np.testing.assert_array_equal(keys_only.X, kept.X[:, kept.columns("HOG")])
+    assert load_features(cache_dir, rows=choose, modalities=[]).X.shape == (len(kept.y), 0)
+    with pytest.raises(ValueError, match="mask of shape"):
+        load_features(cache_dir, rows=lambda keys: np.ones(3, bool))
+
+
+def test_provenance_is_what_the_cache_records_in_one_spelling(tmp_path):
+    root = write_fake_dataset(tmp_path / "data", instances={1: 1}, n_frames=2, size=(64, 48))
+    cache_dir = run(root, tmp_path / "cache", write_config(tmp_path / "f.toml", variant=0)).cache_dir
+    fs = load_features(cache_dir, modalities=["LBP-D"])
+    origin = fs.provenance
+    assert origin.cache_dir == cache_dir and origin.dataset_root == root.resolve()
+    assert origin.dataset_source == "recorded"
+    # every modality the cache holds, whatever was loaded
+    assert [m[0] for m in origin.modalities] == ["HOG", "LBP", "GIST", "HOG-D", "LBP-D", "GIST-D"]
+    assert origin.layout.scenario_dir(root, 1) == Layout.load().scenario_dir(root, 1)
+    # the keys of the metadata, and no other spelling of them
+    old = cache_mod.FeatureSet(X=fs.X, y=fs.y, E=fs.E, keys=fs.keys, modalities=fs.modalities, config_hash=fs.config_hash,
+                               meta={"root": str(root), "source": "recorded"})
+    assert (old.provenance.dataset_root, old.provenance.dataset_source) == (None, "unknown")
+    assert old.provenance.modalities == fs.modalities
+
+
+def test_feature_set_selects_its_modalities_in_the_order_asked(tmp_path):
+    layout = [("HOG", "color", 2), ("LBP", "color", 3), ("HOG-D", "depth", 1)]
+    X = np.arange(4 * 6, dtype=np.float32).reshape(4, 6)
+    keys = pd.DataFrame({"label": [0, 1, 0, 1]})
+    fs = cache_mod.FeatureSet(X=X, y=keys["label"].to_numpy(np.int64), E=np.zeros((4, 1)), keys=keys,
+                              modalities=layout, config_hash="c0ffee", meta={"cache_dir": str(tmp_path)})
+    block, got = fs.select_modalities(["HOG", "LBP"])
+    assert got == layout[:2] and np.shares_memory(block, X)  # a prefix: a view, no copy
+    block, got = fs.select_modalities(["HOG-D", "HOG"])
+    assert got == [layout[2], layout[0]]
+    np.testing.assert_array_equal(block, X[:, [5, 0, 1]])
+    with pytest.raises(PeacError, match="feature cache c0ffee holds modalities HOG, LBP, HOG-D; missing GIST") as err:
+        fs.select_modalities(["GIST"])
+    assert str(tmp_path) in str(err.value)
+    picked = fs.select_rows(np.array([False, True, False, True]))
+    np.testing.assert_array_equal(picked.X, X[[1, 3]])
+    assert picked.keys.index.tolist() == [0, 1] and picked.y.tolist() == [1, 1]
