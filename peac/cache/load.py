@@ -168,13 +168,13 @@ def load_features(
     paths = [p for _, _, p in files]
     counts = [pq.ParquetFile(str(p)).metadata.num_rows for p in paths]
     if rows is None:  # one read per file, keys and features together
-        keys, X = _read(paths, counts, chosen, widths)
+        keys, X = _read_keys_and_blocks(paths, counts, chosen, widths)
     else:
-        keys, _ = _read(paths, counts, [], [])
+        keys, _ = _read_keys_and_blocks(paths, counts, [], [])
         mask = np.asarray(rows(keys), dtype=bool)
         if mask.shape != (len(keys),):
             raise ValueError(f"rows() gave a mask of shape {mask.shape} for {len(keys)} rows")
-        _, X = _read(paths, counts, chosen, widths, keep=mask, keys=False)
+        X = _read_kept_blocks(paths, counts, chosen, widths, mask)
         keys = keys.loc[mask].reset_index(drop=True)
     meta = {k: v for k, v in first.items() if k not in ("sources", "scenario", "instance", "frames")}
     meta["cache_dir"] = str(cache_dir)
@@ -215,36 +215,67 @@ def _select_files(cache_dir: Path, scenarios, instances) -> list[tuple[int, int,
     return files
 
 
-def _read(paths: list[Path], counts: list[int], chosen: list[str], widths: list[int], keep: np.ndarray | None = None,
-          keys: bool = True) -> tuple[pd.DataFrame | None, np.ndarray]:
-    """The key columns (``keys``) and the feature blocks ``chosen`` of every file, one file at a
-    time; only the rows ``keep`` marks (over all files' rows) go into X."""
-    kept = [None] * len(paths) if keep is None else np.split(keep, np.cumsum(counts)[:-1])
-    X = np.empty((int(sum(counts)) if keep is None else int(keep.sum()), int(sum(widths))), dtype=np.float32)
-    key_parts, start = [], 0
-    for path, count, mine in zip(paths, counts, kept):
-        n = count if mine is None else int(mine.sum())
-        if not keys and not chosen:
-            start += n
-            continue
+def _read_keys_and_blocks(paths: list[Path], counts: list[int], chosen: list[str],
+                          widths: list[int]) -> tuple[pd.DataFrame, np.ndarray]:
+    """The key columns and the feature blocks ``chosen`` of every row, one read per file."""
+    X = np.empty((int(sum(counts)), int(sum(widths))), dtype=np.float32)
+    parts, start = [], 0
+    for path, count in zip(paths, counts):
         # a file of an older schema lacks the context columns: they read as NaN (not measured)
-        ctx = [c for c in CONTEXT_COLUMNS if c in pq.read_schema(str(path)).names] if keys else []
-        table = read_instance_table(path, (KEY_COLUMNS + ctx if keys else []) + chosen)
+        ctx = [c for c in CONTEXT_COLUMNS if c in pq.read_schema(str(path)).names]
+        table = read_instance_table(path, KEY_COLUMNS + ctx + chosen)
         if table.num_rows != count:
             raise PeacError(f"holds {table.num_rows} rows where its footer says {count}", path=path)
-        col = 0
-        for name, width in zip(chosen, widths):
-            block = table.column(name).combine_chunks().flatten().to_numpy().reshape(count, width)
-            X[start:start + n, col:col + width] = block if mine is None else block[mine]
-            col += width
-        if keys:
-            part = table.select(KEY_COLUMNS + ctx).to_pandas()
-            for c in CONTEXT_COLUMNS:
-                if c not in part.columns:
-                    part[c] = np.float32(np.nan)
-            key_parts.append(part)
-        start += n
-    return (pd.concat(key_parts, ignore_index=True) if keys else None), X
+        _put_blocks(X, start, table, chosen, widths)
+        part = table.select(KEY_COLUMNS + ctx).to_pandas()
+        for c in CONTEXT_COLUMNS:
+            if c not in part.columns:
+                part[c] = np.float32(np.nan)
+        parts.append(part)
+        start += count
+    return pd.concat(parts, ignore_index=True), X
+
+
+def _read_kept_blocks(paths: list[Path], counts: list[int], chosen: list[str], widths: list[int],
+                      keep: np.ndarray) -> np.ndarray:
+    """The feature blocks ``chosen`` of the rows ``keep`` marks (over every file's rows), read one
+    row group at a time: memory holds the kept rows and one row group, never a whole file."""
+    X = np.empty((int(keep.sum()), int(sum(widths))), dtype=np.float32)
+    start, first = 0, 0
+    for path, count in zip(paths, counts):
+        mine, first = keep[first:first + count], first + count
+        if not chosen or not mine.any():
+            start += int(mine.sum())
+            continue
+        at = 0
+        try:
+            groups = pq.ParquetFile(str(path))
+            for g in range(groups.num_row_groups):
+                table = groups.read_row_group(g, columns=chosen)
+                start += _put_blocks(X, start, table, chosen, widths, mine[at:at + table.num_rows])
+                at += table.num_rows
+        except (OSError, pa.ArrowException, ValueError, MemoryError) as exc:
+            raise damaged(path, exc) from None
+        if at != count:
+            raise PeacError(f"holds {at} rows where its footer says {count}", path=path)
+    return X
+
+
+def _put_blocks(X: np.ndarray, start: int, table: pa.Table, chosen: list[str], widths: list[int],
+                mine: np.ndarray | None = None) -> int:
+    """Copy the blocks ``chosen`` of ``table``'s rows (those ``mine`` marks; all without it) into X
+    from row ``start``, chunk by chunk, each a view of arrow's buffer; the number of rows put."""
+    col, n = 0, table.num_rows if mine is None else int(mine.sum())
+    for name, width in zip(chosen, widths):
+        at, put = 0, start
+        for chunk in table.column(name).chunks:
+            block = chunk.flatten().to_numpy().reshape(len(chunk), width)
+            if mine is not None:
+                block = block[mine[at:at + len(chunk)]]
+            X[put:put + len(block), col:col + width] = block
+            at, put = at + len(chunk), put + len(block)
+        col += width
+    return n
 
 
 def _looks_like_hash(name: str) -> bool:
