@@ -33,7 +33,7 @@ def training_parts(methods: dict[str, Any], names: list[str], cache_dir: Path, s
     with progress_bar(progress, "headroom: training frames", total=len(instances)) as bar:
         for s, i in instances:
             mine = (scen == s) & (inst_no == i)
-            fs = load_features(cache_dir, instances=[(s, i)]).select_rows(mask[mine])
+            fs = load_features(cache_dir, instances=[(s, i)], rows=lambda _, kept=mask[mine]: kept)
             rows = fs.keys[columns].reset_index(drop=True)
             for name in names:
                 method = methods[name]
