@@ -11,6 +11,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Iterator
+
+import numpy as np
 
 from peac.baselines.base import MethodData
 from peac.cache.feature_set import FeatureSet
@@ -42,13 +45,21 @@ class TrainingSet:
     split: Split
     max_frames: int
     keys: FeatureSet  # key columns only: what a run records of its training set
+    chosen: dict[tuple[int, int], np.ndarray]  # per training instance, over its rows: its training frames'
 
     @classmethod
     def open(cls, cache: str | Path, protocol: Protocol, feature_config_path: str | Path | None = None) -> "TrainingSet":
         cache_dir = resolve_cache_dir(cache, feature_config_path)
-        split = make_split(cached_instances(cache_dir), protocol, where=cache_dir)
-        keys = load_training_set(cache_dir, split.train, protocol.train_frames, modalities=[])
-        return cls(cache_dir, split, protocol.train_frames, keys)
+        return cls.of(cache_dir, make_split(cached_instances(cache_dir), protocol, where=cache_dir), protocol.train_frames)
+
+    @classmethod
+    def of(cls, cache_dir: Path, split: Split, max_frames: int) -> "TrainingSet":
+        """The training frames of ``split`` (a run's, as its run.json records it)."""
+        every = load_features(cache_dir, instances=split.train, modalities=[])
+        mask = select_training_frames(every.keys, max_frames)
+        rows = every.keys.groupby(["scenario", "instance"], sort=True).indices
+        chosen = {(int(s), int(i)): mask[at] for (s, i), at in rows.items()}
+        return cls(cache_dir, split, max_frames, every.select_rows(mask), chosen)
 
     @property
     def frames(self) -> int:
@@ -57,6 +68,12 @@ class TrainingSet:
     def rows(self) -> FeatureSet:
         """The training rows with every feature block."""
         return load_training_set(self.cache_dir, self.split.train, self.max_frames)
+
+    def by_instance(self) -> Iterator[FeatureSet]:
+        """Each training instance's training rows with every feature block, one instance at a
+        time, so memory holds one instance's, not the training set."""
+        for inst, kept in self.chosen.items():
+            yield load_features(self.cache_dir, instances=[inst], rows=lambda _, kept=kept: kept)
 
 
 class MethodInputs:

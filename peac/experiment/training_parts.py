@@ -1,8 +1,9 @@
 """The sensor parts of the split methods on the Scenario I training frames, for the report's
 headroom section (``peac.report.headroom``: the lux-bin weights a simple rule learns there).
 
-The frames are those the methods were fitted on (``protocol.select_training_frames``), read
-one training instance at a time, so memory holds one instance's features, not the training set.
+The frames are those the methods were fitted on (``TrainingSet``: the protocol's training
+frames), read one training instance at a time, so memory holds one instance's features, not
+the training set.
 """
 
 from __future__ import annotations
@@ -13,9 +14,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from peac.cache.load import load_features
-from peac.experiment.data import MethodInputs
-from peac.experiment.protocol import Protocol, Split, select_training_frames
+from peac.experiment.data import MethodInputs, TrainingSet
+from peac.experiment.protocol import Protocol, Split
 from peac.progress import progress_bar
 from peac.report.headroom import part_rows
 
@@ -25,15 +25,10 @@ def training_parts(methods: dict[str, Any], names: list[str], cache_dir: Path, s
     """Per method of ``names``: its training rows (``columns``), ``score`` and ``part_rows`` columns."""
     if not names or not split.train:
         return {}
-    keys = load_features(cache_dir, instances=split.train, modalities=[]).keys
-    mask = select_training_frames(keys, protocol.train_frames)
-    scen, inst_no = keys["scenario"].to_numpy(), keys["instance"].to_numpy()
+    training = TrainingSet.of(cache_dir, split, protocol.train_frames)
     parts: dict[str, list[pd.DataFrame]] = {name: [] for name in names}
-    instances = sorted({(int(s), int(i)) for s, i in split.train})
-    with progress_bar(progress, "headroom: training frames", total=len(instances)) as bar:
-        for s, i in instances:
-            mine = (scen == s) & (inst_no == i)
-            fs = load_features(cache_dir, instances=[(s, i)], rows=lambda _, kept=mask[mine]: kept)
+    with progress_bar(progress, "headroom: training frames", total=len(training.chosen)) as bar:
+        for fs in training.by_instance():
             rows = fs.keys[columns].reset_index(drop=True)
             for name in names:
                 method = methods[name]
