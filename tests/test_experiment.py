@@ -11,7 +11,7 @@ import pytest
 
 from peac.baselines import registry
 from peac.baselines.base import Method, SensorWeights
-from peac.cache import FeatureFileWriter, instance_path
+from peac.cache import FeatureFileWriter, instance_path, load_features
 from peac.errors import PeacError
 from peac.experiment.evaluation import evaluate
 from peac.experiment.protocol import (
@@ -515,6 +515,29 @@ def test_reproduce_finds_a_release_where_peac_fetch_puts_it(tmp_path, monkeypatc
     assert find_data(out, None, "small") == (out / "data" / "synthetic-small", True)
     root = write_fake_dataset(tmp_path / "dest" / "PEAC")
     assert find_data(out, None, "small") == (root, False)
+
+
+def test_training_set_is_one_route_from_the_cache_to_the_training_rows(tmp_path):
+    """``TrainingSet``: the split of what the cache holds, the protocol's training frames as keys
+    alone, the same rows with their features, and the same rows again instance by instance."""
+    from peac.experiment.data import TrainingSet
+
+    cache_dir = write_cache(tmp_path / "cache")
+    protocol = Protocol.from_config(load_experiment_config(overrides=["protocol.train_frames=30"]))
+    training = TrainingSet.open(cache_dir, protocol)  # --cache naming the hash folder itself
+    assert training.cache_dir == cache_dir
+    assert training.split == make_split([(1, i) for i in range(1, 5)] + [(2, 1), (3, 1)], protocol)
+    every = load_features(cache_dir, instances=training.split.train)
+    expected = every.select_rows(select_training_frames(every.keys, 30))
+    rows = training.rows()
+    assert training.keys.X.shape == (len(expected.y), 0) and training.frames == 30
+    pd.testing.assert_frame_equal(training.keys.keys, expected.keys)
+    np.testing.assert_array_equal(rows.X, expected.X)
+    pd.testing.assert_frame_equal(rows.keys, expected.keys)
+    parts = list(training.by_instance())
+    assert [tuple(p.keys[["scenario", "instance"]].iloc[0]) for p in parts] == sorted(training.split.train)
+    np.testing.assert_array_equal(np.concatenate([p.X for p in parts]), expected.X)
+    pd.testing.assert_frame_equal(pd.concat([p.keys for p in parts], ignore_index=True), expected.keys)
 
 
 def test_the_rows_sharing_x_t_x_compute_it_once_and_train_the_same_models(tmp_path, monkeypatch):
