@@ -27,7 +27,7 @@ def training_parts(methods: dict[str, Any], names: list[str], cache_dir: Path, s
         return {}
     training = TrainingSet.of(cache_dir, split, protocol.train_frames)
     parts: dict[str, list[pd.DataFrame]] = {name: [] for name in names}
-    with progress_bar(progress, "headroom: training frames", total=len(training.chosen)) as bar:
+    with progress_bar(progress, "headroom: training frames", total=len(set(split.train))) as bar:
         for fs in training.by_instance():
             rows = fs.keys[columns].reset_index(drop=True)
             for name in names:
