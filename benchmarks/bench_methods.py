@@ -27,9 +27,9 @@ import numpy as np
 
 from peac.baselines.base import MethodData
 from peac.baselines.registry import get_method, load_methods
-from peac.cache import FeatureSet, cached_instances, resolve_cache_dir
-from peac.experiment.data import MethodInputs, load_training_set
-from peac.experiment.protocol import Protocol, load_experiment_config, make_split
+from peac.cache import FeatureSet
+from peac.experiment.data import MethodInputs, TrainingSet
+from peac.experiment.protocol import Protocol, load_experiment_config
 from peac.index import build_index
 from tests.fakedata import write_fake_dataset
 from tests.methodfakes import rows_for_index
@@ -41,11 +41,9 @@ PROPOSALS = 30
 
 def _from_cache(cache: str):
     protocol = Protocol.from_config(load_experiment_config())
-    cache_dir = resolve_cache_dir(cache)
-    split = make_split(cached_instances(cache_dir), protocol, where=cache_dir)
-    fs = load_training_set(cache_dir, split.train, protocol.train_frames)
-    inputs = MethodInputs(cache_root=Path(cache_dir).parent)
-    return fs, inputs, f"cache {cache_dir}"
+    training = TrainingSet.open(cache, protocol)
+    inputs = MethodInputs(cache_root=training.cache_dir.parent)
+    return training.rows(), inputs, f"cache {training.cache_dir}"
 
 
 def _stand_in(folder: Path):
