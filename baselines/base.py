@@ -190,6 +190,15 @@ class Method:
     def _score(self, data: MethodData) -> np.ndarray:
         raise NotImplementedError
 
+    @classmethod
+    def cross_validation_scores(cls, params: dict[str, Any], features: "FeatureSet", fold_of_row: np.ndarray,
+                                grid: dict[str, list[float]]) -> dict[int, dict[tuple, np.ndarray]] | None:
+        """``peac sweep``'s scores of every grid point on every fold, from work shared across the
+        grid: fold -> {(alpha, beta, feature_scale): scores of that fold's rows, trained on the
+        other folds}, ``grid`` naming each key's values. None (the default): the sweep fits the
+        method once per fold and grid point instead."""
+        return None
+
     def training_log(self) -> dict:
         """JSON-able figures of the fit: time, iterations, objective per iteration, ..."""
         return dict(self.log_)

@@ -18,6 +18,7 @@ from peac.baselines.base import Method, MethodData, SensorParts, SensorWeights, 
 from peac.baselines.registry import register
 from peac.errors import PeacError
 from ropa import ROPA
+from ropa.cv import cv_margins
 from peac.features import MODALITY_NAMES as ALL_MODALITIES
 
 PERSON = 1
@@ -42,7 +43,7 @@ class RuleFiveMethod(Method):
     def _param_problem(cls, params) -> str | None:
         p = params
         try:  # ROPA's own rule, so the two never disagree
-            ROPA(alpha=float(p["alpha"]), beta=float(p["beta"]), tol=float(p["tol"]), max_iter=int(p["max_iter"]))._check_params()
+            ROPA(alpha=float(p["alpha"]), beta=float(p["beta"]), tol=float(p["tol"]), max_iter=int(p["max_iter"])).check_params()
         except ValueError as exc:
             return str(exc)
         return None
@@ -161,6 +162,16 @@ class ROPAMethod(RuleFiveMethod):
     def _fit(self, data: MethodData) -> None:
         super()._fit(data)
         self.log_["modality_calibration"] = self.modality_calibration()
+
+    @classmethod
+    def cross_validation_scores(cls, params, features, fold_of_row, grid):
+        """The margins of rule (5) from the statistics every grid point of a fold shares
+        (``ropa.cv.cv_margins``: one W solve per alpha and one V solve per (beta, feature_scale)
+        per fold), each equal to a fit on the other folds."""
+        X, layout = select_modalities(features, cls.modalities)
+        return cv_margins(X, features.y, features.E, fold_of_row, [tuple(m) for m in layout], grid["alpha"],
+                          grid["beta"], tol=float(params["tol"]), max_iter=int(params["max_iter"]),
+                          scales=grid["feature_scale"])
 
 
 @register

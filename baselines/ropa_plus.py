@@ -12,7 +12,9 @@ the training rows ``peac train`` gives it (Scenario I), so nothing of Scenarios 
 enters the choice. The grid's solves stop at ``cv_tol`` (looser than ``tol``: only their
 ranking matters). The per-fold data work is shared across the grid: X^T X once per
 instance, one context-free fit and one pass for the context terms per fold and alpha, one
-solve per (fold, alpha, gamma).
+solve per (fold, alpha, gamma). The refit takes the X^T X of all six blocks from
+``MethodData.statistics`` when ``peac train`` shares it (ROPA's and Fusion's, the same bits
+as its own pass), not from the instances' blocks, whose sum differs in the last bits.
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ import numpy as np
 from peac.baselines.base import Method, MethodData, SensorParts, SensorWeights, select_modalities
 from peac.baselines.linear import ALL_MODALITIES, PERSON, load_model_file, named, save_model_file
 from peac.baselines.registry import register
-from peac.baselines.ropa_plus_cv import cross_validate_plus, fit_plus
+from peac.baselines.ropa_plus_cv import cross_validate_plus
 from peac.cache import CONTEXT_VARIABLES
 from peac.errors import PeacError
 from ropa import ROPAPlus
@@ -78,7 +80,8 @@ class ROPAPlusMethod(Method):
             alpha, gamma = best["alpha"], best["gamma"]
         else:
             alpha, gamma = alphas[0], gammas[0]
-        self.model_ = fit_plus(X, fs.y, E, [tuple(m) for m in layout], list(CONTEXT_VARIABLES), alpha, gamma, tol, max_iter)
+        self.model_ = ROPAPlus(alpha=alpha, gamma=gamma, tol=tol, max_iter=max_iter).fit(
+            X, fs.y, E, [tuple(m) for m in layout], list(CONTEXT_VARIABLES), statistics=data.statistics)
         self.log_["alpha"], self.log_["gamma"] = alpha, gamma
         self.log_["n_iter"] = int(self.model_.n_iter_)
         self.log_["objective"] = [float(v) for v in self.model_.objective_]

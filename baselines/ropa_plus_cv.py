@@ -8,8 +8,9 @@ two, and so on. Fold 0's model
 is then scored on conditions beyond both ends of its own training range, as the test
 scenarios are beyond Scenario I's; the other folds score interpolation. Each record says
 how far each fold's held-out rows lie outside that fold's training range. X^T X, X^T Y
-and the row sums are formed once per instance (contiguous rows are read in place); a
-fold's training statistics are the total minus its own instances. Per fold, one
+and the row sums are formed once per instance (``ropa.statistics.row_block``; contiguous
+rows are read in place); a fold's training statistics pool the other instances' blocks
+(``ropa.statistics.pooled``). Per fold, one
 context-free path over the alphas (step 2 shared), per (fold, alpha) one pass for the
 context terms, and per (fold, alpha, gamma) one solve of the expanded problem; each grid
 point is scored by frame accuracy on the held-out instances, averaged per instance and
@@ -24,6 +25,7 @@ import pandas as pd
 from peac.decisions import frame_decisions
 from ropa import GroupLayout, ROPAPlus, solver
 from ropa.plus import context_problem, outside_range
+from ropa.statistics import pooled, row_block
 
 ORDER_VARIABLE = "lux_norm"     # the condition the folds rank instances by (column 0 when absent)
 
@@ -37,13 +39,6 @@ def _rows_of(instances) -> dict:
         s, i = (int(v) for v in key.split("/"))
         out[(s, i)] = slice(int(rows[0]), int(rows[-1]) + 1) if rows[-1] - rows[0] == len(rows) - 1 else rows
     return out
-
-
-def _block(X, Y, rows, layout):
-    Xb = X[rows]
-    ws, _ = solver.data_statistics(Xb, Y[rows], None, layout, "primal", False)
-    return {"A": ws.A, "XtY": ws.XtR, "Xt1": np.asarray(Xb, dtype=np.float64).sum(axis=0),
-            "ysum": Y[rows].sum(axis=0), "n": len(Y[rows])}
 
 
 def extrapolation_folds(level: dict, folds: int) -> list[list[tuple[int, int]]]:
@@ -90,17 +85,14 @@ def cross_validate_plus(X, y, E, modalities, context_names, keys, instances, alp
     order = context_names.index(ORDER_VARIABLE) if ORDER_VARIABLE in context_names else 0
     level = {inst: float(np.median(E[rows, order])) for inst, rows in rows_of.items()}
     parts = extrapolation_folds(level, folds)
-    blocks = {inst: _block(X, Y, rows, layout) for inst, rows in rows_of.items()}
+    blocks = {inst: row_block(X[rows], y[rows], layout) for inst, rows in rows_of.items()}
     n = len(y)
     index = np.arange(n)
     scores: dict[tuple[float, float], list[float]] = {(a, g): [] for a in alphas for g in gammas}
     per_fold: dict[tuple[float, float], list[float]] = {(a, g): [] for a in alphas for g in gammas}
     for held in parts:
         keep = [inst for inst in rows_of if inst not in held]
-        tot = {k: sum(blocks[i][k] for i in keep) for k in blocks[keep[0]]}
-        b = tot["ysum"] / tot["n"]
-        ws = solver.WStatistics("primal", tot["XtY"] - np.outer(tot["Xt1"], b),
-                                tot["ysum"] * (1 - 2 * b) + tot["n"] * b ** 2, A=tot["A"])
+        ws, _, b = pooled([blocks[i] for i in keep])
         train = np.concatenate([index[rows_of[i]] for i in keep])
         R = Y - b
         if fold_log is not None:
@@ -114,7 +106,7 @@ def cross_validate_plus(X, y, E, modalities, context_names, keys, instances, alp
         for alpha in alphas:
             problem = context_problem(X, E, R, ws, layout, context_names, first[float(alpha)].value, rows=train)
             for gamma in gammas:
-                model = ROPAPlus(alpha=alpha, gamma=gamma, tol=tol, max_iter=max_iter)._solve(problem, b)
+                model = ROPAPlus(alpha=alpha, gamma=gamma, tol=tol, max_iter=max_iter).fit_problem(problem, b)
                 accs = []
                 for inst in held:
                     rows = rows_of[inst]
@@ -128,7 +120,3 @@ def cross_validate_plus(X, y, E, modalities, context_names, keys, instances, alp
                     "std": float(np.std(accs, ddof=1)) if len(accs) > 1 else 0.0, "n_instances": len(accs),
                     "fold_accuracy": per_fold[(alpha, gamma)]})
     return out
-
-
-def fit_plus(X, y, E, modalities, context_names, alpha: float, gamma: float, tol: float, max_iter: int):
-    return ROPAPlus(alpha=alpha, gamma=gamma, tol=tol, max_iter=max_iter).fit(X, y, E, modalities, context_names)

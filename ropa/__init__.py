@@ -5,8 +5,9 @@
 >>> scores = model.decision_function(X_test, E_test)
 """
 
+from ropa.checks import NotFittedError
 from ropa.groups import GroupLayout
-from ropa.model import NotFittedError, ROPA
+from ropa.model import ROPA
 from ropa.plus import ROPAPlus
 
 __all__ = ["ROPA", "ROPAPlus", "GroupLayout", "NotFittedError"]

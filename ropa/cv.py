@@ -10,8 +10,9 @@ k comes from the statistics at k = 1 (``solver.scale_context``). So per fold W i
 once per alpha and V once per (beta, k) (s x s systems), and every grid point is scored
 from those: |alphas| + |betas| |scales| solves instead of |alphas| |betas| |scales| fits.
 In the primal form (training rows >= d) the statistics are sums over rows: each fold's
-block is formed once, and a fold's training statistics are the total minus its own block,
-so X^T X costs one pass over the data for the whole sweep. The margins are those ``ROPA(alpha, beta).fit`` gives (a parity test
+block is formed once, and a fold's training statistics are the sum of the other folds' blocks,
+so X^T X costs one pass over the data for the whole sweep (``ropa.statistics.row_block``,
+``pooled``). The margins are those ``ROPA(alpha, beta).fit`` gives (a parity test
 pins it).
 """
 
@@ -22,26 +23,7 @@ import numpy as np
 from ropa import solver
 from ropa.groups import GroupLayout
 from ropa.model import ROPA
-
-
-def _block_statistics(X, y, E, layout):
-    """Additive statistics of some rows: X^T X, X^T Y, X^T 1, Y^T 1, n, E^T E, E^T G, ||G||^2."""
-    Y, _ = solver.label_residuals(y, 2)
-    ws, vs = solver.data_statistics(X, Y, E, layout, "primal", True)  # Y uncentred: X^T Y, made exact below
-    return {"A": ws.A, "XtY": ws.XtR, "Xt1": np.asarray(X, dtype=np.float64).sum(axis=0), "ysum": Y.sum(axis=0),
-            "n": len(y), "EtE": vs.EtE, "EtG": vs.EtG, "gsq": vs.gsq}
-
-
-def _training_statistics(blocks: list[dict], skip: int):
-    """W and V statistics of every block but ``skip``, with the label means b of those rows."""
-    keep = [b for k, b in enumerate(blocks) if k != skip]
-    tot = {key: sum(b[key] for b in keep) for key in keep[0]}
-    b = tot["ysum"] / tot["n"]
-    XtR = tot["XtY"] - np.outer(tot["Xt1"], b)                 # X^T (Y - 1 b^T)
-    rtr = tot["ysum"] * (1 - 2 * b) + tot["n"] * b ** 2        # ||y_i - b_i||^2 for one-hot y
-    ws = solver.WStatistics("primal", XtR, rtr, A=tot["A"])
-    vs = solver.VStatistics(EtE=tot["EtE"], EtG=tot["EtG"], gsq=float(tot["gsq"]))
-    return ws, vs, b
+from ropa.statistics import pooled, row_block
 
 
 def cv_margins(X, y, E, fold_of_row, modalities, alphas, betas, tol: float, max_iter: int, progress=None,
@@ -59,14 +41,14 @@ def cv_margins(X, y, E, fold_of_row, modalities, alphas, betas, tol: float, max_
     folds = sorted(int(f) for f in np.unique(fold_of_row))
     rows = {f: np.flatnonzero(fold_of_row == f) for f in folds}
     primal = all(len(y) - len(rows[f]) >= d for f in folds)  # the form ROPA(solver="auto") picks
-    blocks = [_block_statistics(X[rows[f]], y[rows[f]], E[rows[f]], layout) for f in folds] if primal else None
+    blocks = [row_block(X[rows[f]], y[rows[f]], layout, E[rows[f]]) for f in folds] if primal else None
 
     out = {}
     for k, f in enumerate(folds):
         if progress is not None:
             progress(f)
         if primal:
-            ws, vs, b = _training_statistics(blocks, k)
+            ws, vs, b = pooled([block for j, block in enumerate(blocks) if j != k])
         else:
             train = np.flatnonzero(fold_of_row != f)
             Y, b = solver.label_residuals(y[train], 2)

@@ -98,3 +98,9 @@ class GroupLayout:
 
     def as_list(self) -> list[tuple[str, str, int]]:
         return list(zip(self.names, self.sensor_of, self.widths))
+
+
+def row_shares(M: np.ndarray) -> np.ndarray:
+    """Each row of M (group norms, one column per group) scaled to sum to one; a zero row stays zero."""
+    tot = M.sum(axis=1, keepdims=True)
+    return np.divide(M, tot, out=np.zeros_like(M), where=tot > 0)

@@ -7,20 +7,17 @@ import time
 import numpy as np
 
 from ropa import solver
-from ropa.groups import GroupLayout
+from ropa.checks import check_E, check_gram, check_label, require_fitted, training_data
+from ropa.groups import row_shares
 from ropa.io import load_model, save_model
 from ropa.kernels import row_dots
-from ropa.params import ParamsMixin
+from ropa.params import COUNT, NONNEGATIVE, POSITIVE, ParamsMixin
 from ropa.threads import single_thread_if
 
 SCORE_CHUNK_ROWS = 256     # rows per block when scoring: the block stays in L2 for every column
 SMALL_FIT_D = 1024         # below this many features the solver's products run on one BLAS thread
 SMALL_SCORE = 1 << 20      # below this many entries of X, scoring runs on one BLAS thread
 FUSED_ROWS = 4096          # from this many rows, scoring reads X once in the compiled kernel
-
-
-class NotFittedError(ValueError, AttributeError):
-    """The model is used before ``fit`` (or ``load``)."""
 
 
 class ROPA(ParamsMixin):
@@ -59,6 +56,9 @@ class ROPA(ParamsMixin):
         self.verbose = verbose
         self.feature_scale = feature_scale
 
+    param_rules = {"alpha": NONNEGATIVE, "beta": NONNEGATIVE, "tol": NONNEGATIVE, "eps": NONNEGATIVE,
+                   "feature_scale": POSITIVE, "max_iter": COUNT, "solver": ("auto", "primal", "dual")}
+
     # --- fit ------------------------------------------------------------------------------
     def fit(self, X, y, E=None, modalities=None, statistics=None) -> "ROPA":
         """Learn W, b and (with ``calibrate``) V from X (n, d), labels y (n,) and context E (n, s).
@@ -67,20 +67,12 @@ class ROPA(ParamsMixin):
         the primal form takes X^T X from it (computed there once), the dual form needs none.
         The model is bitwise the one fitted without it.
         """
-        self._check_params()
-        X = _check_X(X)
-        n, d = X.shape
-        layout = GroupLayout.from_modalities(modalities, d)
-        y, c = _check_y(y, n)
-        E = _check_E(E, n, required=self.calibrate, name="E")
+        self.check_params()
+        X, y, c, E, layout = training_data(X, y, E, modalities, context_required=self.calibrate)
         if self.calibrate:
             flat = [p for p in range(E.shape[1]) if np.ptp(E[:, p]) == 0]
             if flat:
                 raise ValueError(f"E: context column(s) {flat} are constant; calibration needs a varying context")
-        norms = _row_sq_norms(X)
-        if not np.any(norms > 0):
-            raise ValueError("X: every row is zero")
-
         return self._fit(X, y, c, E, layout, statistics)
 
     def _fit(self, X, y, c, E, layout, statistics=None) -> "ROPA":
@@ -91,7 +83,7 @@ class ROPA(ParamsMixin):
         gram = None
         if statistics is not None and form == "primal":
             gram = statistics.gram(X, progress=self.verbose)
-            _check_gram(gram, X)
+            check_gram(gram, X)
         ws, vs = solver.data_statistics(X, Y - b, E, layout, form, self.calibrate, progress=self.verbose, A=gram)
         if vs is not None:
             vs = solver.scale_context(vs, float(self.feature_scale))
@@ -132,19 +124,6 @@ class ROPA(ParamsMixin):
         self._prepare_scoring()
         return self
 
-    def _check_params(self) -> None:
-        for name in ("alpha", "beta", "tol", "eps"):
-            v = getattr(self, name)
-            if not np.isfinite(v) or v < 0:
-                raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
-        k = self.feature_scale
-        if isinstance(k, bool) or not isinstance(k, (int, float, np.floating, np.integer)) or not np.isfinite(k) or k <= 0:
-            raise ValueError(f"feature_scale must be a finite number > 0, got {k!r}")
-        if int(self.max_iter) < 0:
-            raise ValueError(f"max_iter must be >= 0, got {self.max_iter!r}")
-        if self.solver not in ("auto", "primal", "dual"):
-            raise ValueError(f"solver must be 'auto', 'primal' or 'dual', got {self.solver!r}")
-
     # --- rule (5) -----------------------------------------------------------------------
     def decision_function(self, X, E=None) -> np.ndarray:
         """(n, c) scores by rule (5): x^T ((1 + V^T e) * w_i) + b_i.
@@ -160,7 +139,7 @@ class ROPA(ParamsMixin):
             X = X.astype(np.float64)
         calibrated = self.calibrate and self.n_context_ > 0
         if calibrated:
-            E = _check_E(E, X.shape[0], required=True, name="E", finite=False)
+            E = check_E(E, X.shape[0], required=True, name="E", finite=False)
             if E.shape[1] != self.n_context_:
                 raise ValueError(f"E: expected {self.n_context_} context column(s), got {E.shape[1]}")
         with single_thread_if(X.size < SMALL_SCORE):
@@ -217,7 +196,7 @@ class ROPA(ParamsMixin):
         forming u for every row.
         """
         self._require_fitted()
-        E = _check_E(E, None, required=True, name="E")
+        E = check_E(E, None, required=True, name="E")
         s = self.V_.shape[0]
         if E.shape[1] != s and not (s == 0 or not self.calibrate):
             raise ValueError(f"E: expected {s} context column(s), got {E.shape[1]}")
@@ -232,7 +211,7 @@ class ROPA(ParamsMixin):
                 quad = (Vk * w2[cols]) @ Vk.T            # (s, s)
                 sq = sq + 2 * E @ lin + np.einsum("np,pq,nq->n", E, quad, E)
             out[:, k] = np.sqrt(np.maximum(sq, 0.0))
-        return _normalize_rows(out)
+        return row_shares(out)
 
     def calibration_factors(self, E) -> np.ndarray:
         """(n, d) the factor (1 + V^T e) by which rule (5) multiplies each feature weight, per context row.
@@ -240,7 +219,7 @@ class ROPA(ParamsMixin):
         All ones without calibration.
         """
         self._require_fitted()
-        E = _check_E(E, None, required=True, name="E")
+        E = check_E(E, None, required=True, name="E")
         if not self.calibrate or self.V_.shape[0] == 0:
             return np.ones((E.shape[0], self.n_features_in_))
         if E.shape[1] != self.V_.shape[0]:
@@ -250,7 +229,7 @@ class ROPA(ParamsMixin):
     def modality_importance(self, label: int = 1) -> np.ndarray:
         """(m,) ||w_label^j||_2 per modality, summing to one, aligned with ``modalities_`` (Fig. 6)."""
         self._require_fitted()
-        return _normalize_rows(np.sqrt(self.layout_.modality_sq_norms(self.W_[:, self._label(label)]))[None])[0]
+        return row_shares(np.sqrt(self.layout_.modality_sq_norms(self.W_[:, self._label(label)]))[None])[0]
 
     def modality_calibration(self) -> np.ndarray:
         """(m,) ||V[:, cols_j]||_F per modality, summing to one, aligned with ``modalities_`` (Fig. 6).
@@ -261,12 +240,10 @@ class ROPA(ParamsMixin):
         if self.V_.shape[0] == 0:
             return np.zeros(self.layout_.n_modalities)
         sq = self.layout_.modality_sq_norms(self.V_.T).sum(axis=1)
-        return _normalize_rows(np.sqrt(sq)[None])[0]
+        return row_shares(np.sqrt(sq)[None])[0]
 
     def _label(self, label: int) -> int:
-        if not 0 <= int(label) < self.n_classes_:
-            raise ValueError(f"label {label} is not a class of this model (0..{self.n_classes_ - 1})")
-        return int(label)
+        return check_label(label, self.n_classes_)
 
     # --- persistence --------------------------------------------------------------------
     def save(self, path, extra_meta: dict | None = None):
@@ -282,8 +259,7 @@ class ROPA(ParamsMixin):
         return load_model(cls, path)
 
     def _require_fitted(self) -> None:
-        if not hasattr(self, "W_"):
-            raise NotFittedError("this ROPA model is not fitted yet; call fit(X, y, E, modalities) or ROPA.load(path)")
+        require_fitted(self, "W_")
 
 
 # --- scoring ------------------------------------------------------------------------------
@@ -293,83 +269,6 @@ def _combine(P: np.ndarray, E: np.ndarray, k: int) -> np.ndarray:
     for p in range(E.shape[1]):
         S += E[:, p:p + 1] * P[:, k * (p + 1):k * (p + 2)]
     return S
-
-
-# --- input checks -----------------------------------------------------------------------
-def _check_X(X) -> np.ndarray:
-    X = np.asarray(X)
-    if X.ndim != 2:
-        raise ValueError(f"X: expected a 2-D array (n, d), got shape {X.shape}")
-    if X.shape[0] == 0 or X.shape[1] == 0:
-        raise ValueError(f"X: empty array of shape {X.shape}")
-    if X.dtype not in (np.float32, np.float64):
-        if not (np.issubdtype(X.dtype, np.number) or X.dtype == bool):
-            raise ValueError(f"X: expected numbers, got dtype {X.dtype}")
-        X = X.astype(np.float64)
-    for a in range(0, X.shape[0], solver.CHUNK_ROWS):
-        block = X[a:a + solver.CHUNK_ROWS]
-        if not np.isfinite(block).all():
-            row = a + int(np.nonzero(~np.isfinite(block).all(axis=1))[0][0])
-            raise ValueError(f"X: NaN or inf in row {row}")
-    return X
-
-
-def _check_y(y, n: int) -> tuple[np.ndarray, int]:
-    y = np.asarray(y)
-    if y.ndim != 1 or y.shape[0] != n:
-        raise ValueError(f"y: expected shape ({n},) to match X, got {y.shape}")
-    if y.dtype == bool:
-        y = y.astype(np.int64)
-    if not np.issubdtype(y.dtype, np.number) or not np.all(np.isfinite(y)) or np.any(y != np.round(y)):
-        raise ValueError("y: expected integer class labels 0..c-1")
-    y = y.astype(np.int64)
-    classes = np.unique(y)
-    if len(classes) < 2:
-        raise ValueError(f"y: a single class ({classes[0]}); need at least two")
-    if classes[0] != 0 or classes[-1] != len(classes) - 1:
-        raise ValueError(f"y: classes must be 0..c-1 with each present, got {classes.tolist()}")
-    return y, len(classes)
-
-
-def _check_E(E, n: int | None, required: bool, name: str, finite: bool = True):
-    if E is None:
-        if required:
-            raise ValueError(f"{name}: the context (n, s) is required when calibrate=True")
-        return None
-    E = np.asarray(E)
-    if E.ndim == 1:
-        E = E[:, None]
-    if E.ndim != 2 or (n is not None and E.shape[0] != n):
-        raise ValueError(f"{name}: expected shape ({n if n is not None else 'n'}, s), got {E.shape}")
-    if not np.issubdtype(E.dtype, np.number):
-        raise ValueError(f"{name}: expected numbers, got dtype {E.dtype}")
-    E = E.astype(np.float64, copy=False)
-    if finite and not np.isfinite(E).all():
-        row = int(np.nonzero(~np.isfinite(E).all(axis=1))[0][0])
-        raise ValueError(f"{name}: NaN or inf in row {row}")
-    return E
-
-
-def _check_gram(A, X) -> None:
-    """A precomputed X^T X must be (d, d) float64 with X's squared column norms on its diagonal."""
-    d = X.shape[1]
-    A = np.asarray(A)
-    if A.shape != (d, d) or A.dtype != np.float64:
-        raise ValueError(f"gram: expected X^T X of shape ({d}, {d}) in float64, got {A.shape} {A.dtype}")
-    cols = np.zeros(d)
-    for a in range(0, X.shape[0], solver.CHUNK_ROWS):
-        Xc = np.asarray(X[a:a + solver.CHUNK_ROWS], dtype=np.float64)
-        cols += np.einsum("ij,ij->j", Xc, Xc)
-    if not np.allclose(np.diag(A), cols, rtol=1e-9, atol=1e-9 * max(1.0, float(cols.max(initial=0.0)))):
-        raise ValueError("gram: its diagonal is not the squared column norms of X (X^T X of other rows?)")
-
-
-def _row_sq_norms(X) -> np.ndarray:
-    out = np.empty(X.shape[0])
-    for a in range(0, X.shape[0], solver.CHUNK_ROWS):
-        block = np.asarray(X[a:a + solver.CHUNK_ROWS], dtype=np.float64)
-        out[a:a + len(block)] = np.einsum("ij,ij->i", block, block)
-    return out
 
 
 def _total_objective(obj_w: np.ndarray, obj_v: np.ndarray, n_iter: int) -> np.ndarray:
@@ -389,8 +288,3 @@ def _finish(S: np.ndarray, b: np.ndarray, antisym: bool) -> np.ndarray:
         np.add(S, b[1], out=out[:, 1])
         return out
     return S + b
-
-
-def _normalize_rows(M: np.ndarray) -> np.ndarray:
-    tot = M.sum(axis=1, keepdims=True)
-    return np.divide(M, tot, out=np.zeros_like(M), where=tot > 0)

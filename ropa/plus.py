@@ -48,8 +48,9 @@ from ropa import solver
 from ropa.groups import GroupLayout
 from ropa.io import BadFile, load_arrays, save_arrays
 from ropa.kernels import block_dots
-from ropa.model import NotFittedError, _check_E, _check_X, _check_y, _normalize_rows, _row_sq_norms
-from ropa.params import ParamsMixin
+from ropa.checks import check_E, check_gram, check_label, require_fitted, training_data
+from ropa.groups import row_shares
+from ropa.params import COUNT, NONNEGATIVE, POSITIVE, ParamsMixin
 from ropa.threads import single_thread_if
 
 FUSED_ROWS = 4096          # from this many rows, scoring reads X once in the compiled kernel
@@ -145,11 +146,11 @@ class ROPAPlus(ParamsMixin):
     ----------
     alpha : weight of the modality and sensor norms on w_0 (and of the first, context-free fit).
     gamma : weight of the (modality, basis) and (sensor, basis) norms of the context terms.
-    tol, max_iter, eps : as ``ROPA``.
-    verbose : a progress wrapper ``verbose(items, label, total)`` the data passes and the
-        iterations go through (``ropa.solver.Progress``; peac's is ``peac.progress.track``);
-        False shows nothing.
+    tol, max_iter, eps, verbose : as ``ROPA`` (the solver and its progress are ROPA's).
     """
+
+    param_rules = {"alpha": NONNEGATIVE, "gamma": POSITIVE, "tol": NONNEGATIVE, "eps": NONNEGATIVE,
+                   "max_iter": COUNT}
 
     def __init__(self, alpha: float = 0.1, gamma: float = 0.1, tol: float = 1e-8, max_iter: int = 500,
                  eps: float = 1e-12, verbose: bool = False):
@@ -161,35 +162,34 @@ class ROPAPlus(ParamsMixin):
         self.verbose = verbose
 
     # --- fit --------------------------------------------------------------------------------
-    def fit(self, X, y, E, modalities, context_names=None) -> "ROPAPlus":
-        """Learn w_0, the context gains and the context intercepts from X (n, d), y (n,), E (n, s)."""
-        for name in ("alpha", "gamma", "tol", "eps"):
-            v = getattr(self, name)
-            if not np.isfinite(v) or v < 0:
-                raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
-        if not self.gamma > 0:
-            raise ValueError(f"gamma must be > 0, got {self.gamma!r}")
-        X = _check_X(X)
-        n, d = X.shape
-        layout = GroupLayout.from_modalities(modalities, d)
-        y, c = _check_y(y, n)
-        E = _check_E(E, n, required=True, name="E")
+    def fit(self, X, y, E, modalities, context_names=None, statistics=None) -> "ROPAPlus":
+        """Learn w_0 and the context gains from X (n, d), y (n,), E (n, s).
+
+        ``statistics``: a ``ropa.statistics.GramCache`` shared between fits on the same rows
+        (ROPA's among them); X^T X is taken from it (computed there once). The model is
+        bitwise the one fitted without it.
+        """
+        self.check_params()
+        X, y, c, E, layout = training_data(X, y, E, modalities, context_required=True)
+        d = X.shape[1]
         names = list(context_names) if context_names is not None else [f"e{p}" for p in range(E.shape[1])]
         if len(names) != E.shape[1]:
             raise ValueError(f"context_names: {len(names)} names for {E.shape[1]} context columns")
-        if not np.any(_row_sq_norms(X) > 0):
-            raise ValueError("X: every row is zero")
         start = time.perf_counter()
         Y, b = solver.label_residuals(y, c)
         R = Y - b
-        ws, _ = solver.data_statistics(X, R, None, layout, "primal", False, progress=self.verbose)
+        gram = None
+        if statistics is not None:
+            gram = statistics.gram(X, progress=self.verbose)
+            check_gram(gram, X)
+        ws, _ = solver.data_statistics(X, R, None, layout, "primal", False, progress=self.verbose, A=gram)
         t_stats = time.perf_counter()
         with single_thread_if(d < SMALL_FIT_D):
             first = solver.solve_w(ws, layout, float(self.alpha), float(self.tol), int(self.max_iter), float(self.eps)).value
         t_first = time.perf_counter()
         problem = context_problem(X, E, R, ws, layout, names, first, progress=self.verbose)
         t_context = time.perf_counter()
-        self._solve(problem, b)
+        self.fit_problem(problem, b)
         end = time.perf_counter()
         # where the time goes: the X^T X pass (as ROPA's), the context-free fit, the pass for
         # the context terms, the solve of the expanded problem
@@ -198,8 +198,12 @@ class ROPAPlus(ParamsMixin):
                           "total_s": end - start}
         return self
 
-    def _solve(self, problem: "ContextProblem", b: np.ndarray) -> "ROPAPlus":
-        """The penalized least squares on the expanded design at this model's alpha and gamma."""
+    def fit_problem(self, problem: "ContextProblem", b: np.ndarray) -> "ROPAPlus":
+        """Fit from the gamma-free part of a fit (``context_problem``) and the label means b of
+        its rows: the penalized least squares on the expanded design at this model's alpha and
+        gamma, the last step of ``fit``. A cross-validation solves every gamma of a fold from
+        one problem this way."""
+        self.check_params()
         pr = problem
         d = pr.ws.A.shape[0]
         # standardize every context column to unit RMS, then scale by alpha / gamma
@@ -301,7 +305,7 @@ class ROPAPlus(ParamsMixin):
             raise ValueError(f"X: expected shape (n, {self.n_features_in_}), got {X.shape}")
         if X.dtype not in (np.float32, np.float64):
             X = X.astype(np.float64)
-        E = _check_E(E, X.shape[0], required=True, name="E", finite=False)
+        E = check_E(E, X.shape[0], required=True, name="E", finite=False)
         if E.shape[1] != self.n_context_:
             raise ValueError(f"E: expected {self.n_context_} context column(s), got {E.shape[1]}")
         Phi = self.basis_(E)                                            # (n, P)
@@ -328,7 +332,7 @@ class ROPAPlus(ParamsMixin):
         """(n, m) g_j(e): how far modality j's weights move along u_j at e, the scored gain
         (sum_p phi_p(e) g_pj, floored so that the modality's weight along u_j keeps its sign)."""
         self._require_fitted()
-        E = _check_E(E, None, required=True, name="E")
+        E = check_E(E, None, required=True, name="E")
         lab = self._label(label)
         raw = self.basis_(E) @ self.gains_[:, :, lab]
         a = self.along_directions()[:, lab]
@@ -350,7 +354,7 @@ class ROPAPlus(ParamsMixin):
         X = np.asarray(X, dtype=np.float64)
         if X.ndim != 2 or X.shape[1] != self.n_features_in_:
             raise ValueError(f"X: expected shape (n, {self.n_features_in_}), got {X.shape}")
-        g = self.modality_gains(_check_E(E, X.shape[0], required=True, name="E", finite=False), label)
+        g = self.modality_gains(check_E(E, X.shape[0], required=True, name="E", finite=False), label)
         w0 = self.W0_[:, self._label(label)]
         out = np.empty((len(X), self.layout_.n_modalities))
         for j, sl in enumerate(self.layout_.slices()):
@@ -369,7 +373,7 @@ class ROPAPlus(ParamsMixin):
         below and above it and the largest distance beyond it in units of its width
         (``outside_range``). The model clips there; this says how often it has to."""
         self._require_fitted()
-        E = _check_E(E, None, required=True, name="E", finite=False)
+        E = check_E(E, None, required=True, name="E", finite=False)
         out = outside_range(E, self.basis_.ranges)
         return {name: {k: float(v[i]) for k, v in out.items()} for i, name in enumerate(self.context_names_)}
 
@@ -386,13 +390,13 @@ class ROPAPlus(ParamsMixin):
         usq = self.layout_.modality_sq_norms(self.U_)               # (m,) 1 or 0
         sq = w0sq[None] + 2 * g * cross[None] + g ** 2 * usq[None]  # (n, m)
         per_sensor = np.maximum(sq, 0.0) @ self.layout_.membership.T
-        return _normalize_rows(np.sqrt(per_sensor))
+        return row_shares(np.sqrt(per_sensor))
 
     def modality_importance(self, label: int = 1) -> np.ndarray:
         """(m,) ||w_0^j||_2 per modality, summing to one (Fig. 6)."""
         self._require_fitted()
         w0 = self.W0_[:, self._label(label)]
-        return _normalize_rows(np.sqrt(self.layout_.modality_sq_norms(w0))[None])[0]
+        return row_shares(np.sqrt(self.layout_.modality_sq_norms(w0))[None])[0]
 
     def context_calibration(self, label: int = 1) -> np.ndarray:
         """(m, s) how strongly each context variable moves each modality: the norm over that
@@ -413,13 +417,10 @@ class ROPAPlus(ParamsMixin):
         return self.context_calibration().sum(axis=1)
 
     def _label(self, label: int) -> int:
-        if not 0 <= int(label) < self.n_classes_:
-            raise ValueError(f"label {label} is not a class of this model (0..{self.n_classes_ - 1})")
-        return int(label)
+        return check_label(label, self.n_classes_)
 
     def _require_fitted(self) -> None:
-        if not hasattr(self, "W0_"):
-            raise NotFittedError("this ROPAPlus model is not fitted yet; call fit(X, y, E, modalities) or ROPAPlus.load(path)")
+        require_fitted(self, "W0_")
 
     # --- persistence --------------------------------------------------------------------------
     def save(self, path, extra_meta: dict | None = None):

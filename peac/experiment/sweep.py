@@ -23,8 +23,6 @@ import numpy as np
 import pandas as pd
 
 from peac.atomic import write_json
-from peac.baselines.base import select_modalities
-from peac.baselines.linear import RuleFiveMethod
 from peac.baselines.registry import get_method
 from peac.decisions import assign_folds
 from peac.errors import PeacError
@@ -37,7 +35,6 @@ from peac.experiment.data import MethodInputs, cached_instances, load_training_s
 from peac.experiment.evaluation import ROW_COLUMNS
 from peac.progress import progress_bar
 from peac.experiment.protocol import Protocol, make_split, method_params
-from ropa.cv import cv_margins
 
 
 @dataclass
@@ -108,9 +105,11 @@ def sweep(
     points = [(a, b, k) for a in alphas for b in betas for k in scales]
     records = []
     with progress_bar(progress, f"sweep {name}", total=len(points) * len(folds)) as bar:
-        if shares_statistics(cls):
-            scored = _shared_statistics_scores(cls, {**cls.defaults, **base}, features, fold_of_row, len(folds),
-                                               (alphas, betas, scales), bar)
+        bar.describe(f"sweep {name}: {len(folds)} folds")
+        shared = cls.cross_validation_scores({**cls.defaults, **base}, features, fold_of_row,
+                                             dict(zip(GRID_KEYS, (alphas, betas, scales))))
+        if shared is not None:
+            scored = ((subset(features, fold_of_row == f), ((p, shared[f][p]) for p in points)) for f in range(len(folds)))
         else:
             scored = _refit_scores(cls, base, features, fold_of_row, len(folds), points, inputs, bar)
         for f, (valid_part, fold_scores) in enumerate(scored):
@@ -162,25 +161,8 @@ def choose(grid: pd.DataFrame) -> dict[str, float]:
             "frame_accuracy": float(top["frame_accuracy"])}
 
 
-def shares_statistics(cls) -> bool:
-    """Whether ``cls`` is ROPA itself (rule (5) with calibration on its modality blocks), whose
-    grid can share one data pass per fold (``ropa.cv``)."""
-    return issubclass(cls, RuleFiveMethod) and cls.calibrate and bool(cls.modalities) and cls.consumes == "features"
-
-
-# Both paths yield, per fold, its validation rows and an iterator of (grid point, their scores).
-def _shared_statistics_scores(cls, params, features, fold_of_row, n_folds, grid, bar):
-    """ROPA's grid from the statistics shared by every grid point of a fold (``ropa.cv.cv_margins``)."""
-    alphas, betas, scales = grid
-    points = [(a, b, k) for a in alphas for b in betas for k in scales]
-    bar.describe(f"sweep: {n_folds} folds x ({len(alphas)} W + {len(betas) * len(scales)} V solves)")
-    X, layout = select_modalities(features, cls.modalities)
-    margins = cv_margins(X, features.y, features.E, fold_of_row, [tuple(m) for m in layout], alphas, betas,
-                         tol=float(params["tol"]), max_iter=int(params["max_iter"]), scales=scales)
-    for f in range(n_folds):
-        yield subset(features, fold_of_row == f), ((point, margins[f][point]) for point in points)
-
-
+# Without the method's own path (``Method.cross_validation_scores``): per fold, its validation
+# rows and an iterator of (grid point, their scores).
 def _refit_scores(cls, base, features, fold_of_row, n_folds, points, inputs, bar):
     """Any other method: one fit on the other folds per fold and grid point."""
     for f in range(n_folds):

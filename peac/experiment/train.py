@@ -25,6 +25,7 @@ import fnmatch
 import json
 import multiprocessing as mp
 import os
+import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -176,16 +177,19 @@ def _train_into(stage: Path, run_dir: Path, previous: set[str], cache_dir, split
         else:
             todo[name] = params
             status[name] = {"status": "trained", "reason": "", "display_name": method.display_name}
-    with progress_bar(progress, "training", total=len(todo)) as bar:
+    # X^T X of the training rows, computed by the first fit that needs it, read by the others:
+    # in memory within a process, and as a file in a folder of this train's for other processes
+    with progress_bar(progress, "training", total=len(todo)) as bar, \
+            tempfile.TemporaryDirectory(prefix="peac-statistics-") as shared:
         if jobs == 1 or len(todo) <= 1:
             rows = load_training_set(cache_dir, split.train, protocol.train_frames) if todo else None
-            inputs = MethodInputs(cache_root=Path(cache_dir).parent, statistics=GramCache())
+            inputs = MethodInputs(cache_root=Path(cache_dir).parent, statistics=GramCache(shared))
             sharing = [n for n in todo if get_method(n).shares_gram]
             for name, params in todo.items():
                 bar.describe(f"training {name}")
                 logs[name] = fit_and_save(name, params, str(models / name), rows, inputs)
                 if sharing and name == sharing[-1]:
-                    inputs.statistics = GramCache()  # its last reader is done: the (d, d) matrix goes
+                    inputs.statistics = GramCache(shared)  # the group is done: the (d, d) matrix leaves memory
                 bar.advance()
         else:
             # the methods that share X^T X in one task; the costliest task first, so the longest
@@ -194,7 +198,7 @@ def _train_into(stage: Path, run_dir: Path, previous: set[str], cache_dir, split
             ctx = mp.get_context("spawn")  # a clean interpreter per worker: no inherited threads or locks
             workers = min(jobs, len(order))
             loader = (core_slots(ctx, workers), os.getpid(), str(cache_dir), [tuple(x) for x in split.train],
-                      protocol.train_frames)
+                      protocol.train_frames, shared)
             with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_trainer,
                                         initargs=loader) as pool:
                 futures = {pool.submit(fit_group, [(n, todo[n], str(models / n)) for n in group]): group
@@ -237,15 +241,17 @@ def _train_into(stage: Path, run_dir: Path, previous: set[str], cache_dir, split
 _WORKER: dict[str, Any] = {}  # a training worker's rows, loaded once by _init_trainer
 
 
-def _init_trainer(slots, parent_pid: int, cache_dir: str, instances: list, train_frames: int) -> None:
+def _init_trainer(slots, parent_pid: int, cache_dir: str, instances: list, train_frames: int, shared: str) -> None:
     one_core_worker(slots, parent_pid)
     features = load_training_set(Path(cache_dir), instances, train_frames)
-    _WORKER.update(features=features, inputs=MethodInputs(cache_root=Path(cache_dir).parent, statistics=GramCache()))
+    _WORKER.update(features=features, inputs=MethodInputs(cache_root=Path(cache_dir).parent, statistics=GramCache(shared)))
 
 
 def share_groups(names: Iterable[str]) -> list[list[str]]:
     """The methods in tasks: those that share X^T X (``Method.shares_gram``) together, so it is
-    computed once for them; every other method alone. Table-1 order within and across."""
+    computed once for them and held in memory; every other method alone (one that reads the
+    matrix too, as ROPA+'s refit does, finds it in the run's statistics folder). Table-1 order
+    within and across."""
     names = list(names)
     shared = [n for n in names if get_method(n).shares_gram]
     return [shared if shared and n == shared[0] else [n] for n in names if n not in shared[1:]]
@@ -253,11 +259,11 @@ def share_groups(names: Iterable[str]) -> list[list[str]]:
 
 def fit_group(group: list[tuple[str, dict[str, Any], str]]) -> dict[str, dict[str, Any]]:
     """``fit_and_save`` for each (name, params, target) in turn in this worker, their X^T X
-    computed once (the worker's ``GramCache``, dropped after the group)."""
+    computed once (the worker's ``GramCache``, dropped from memory after the group)."""
     try:
         return {name: fit_and_save(name, params, target) for name, params, target in group}
     finally:
-        _WORKER["inputs"].statistics = GramCache()
+        _WORKER["inputs"].statistics = GramCache(_WORKER["inputs"].statistics.folder)
 
 
 def fit_and_save(name: str, params: dict[str, Any], target: str, features=None, inputs=None) -> dict[str, Any]:
