@@ -54,3 +54,26 @@ def test_cv_margins_over_feature_scales_match_separate_fits():
                 np.testing.assert_allclose(grid[f][(0.1, beta, k)], method.score(MethodData(valid)), rtol=1e-4, atol=1e-5)
         # the scale matters: at k = 0.001 the calibration moves the margins
         assert np.abs(grid[f][(0.1, 0.1, 0.001)] - grid[f][(0.1, 0.1, 1.0)]).max() > 1e-3
+
+
+def test_the_sweep_takes_the_method_s_own_path_and_it_equals_refitting(tmp_path, monkeypatch):
+    """`peac sweep` asks the method class for its cross-validation path
+    (``Method.cross_validation_scores``), without knowing the class: ROPA's shared statistics
+    give the grid that one fit per fold and grid point gives (the path of every other method)."""
+    from peac.experiment.sweep import sweep
+    from tests.test_experiment import SIX, ropa_config, write_cache
+
+    cache_dir = write_cache(tmp_path / "cache", instances={1: 4, 2: 1, 3: 1}, layout=SIX)
+    cfg = ropa_config("sweep.feature_scales=[1.0, 0.01]")
+    calls = []
+    own = ROPAMethod.cross_validation_scores.__func__
+    monkeypatch.setattr(ROPAMethod, "cross_validation_scores",
+                        classmethod(lambda cls, *a: calls.append(cls.name) or own(cls, *a)))
+    shared = sweep(cache_dir, tmp_path / "shared", cfg, progress=False)
+    assert calls == ["ROPA"]
+    monkeypatch.setattr(ROPAMethod, "cross_validation_scores", classmethod(lambda cls, *a: None))
+    refit = sweep(cache_dir, tmp_path / "refit", cfg, progress=False)
+    keys = ["alpha", "beta", "feature_scale"]
+    pd.testing.assert_frame_equal(shared.grid[keys], refit.grid[keys])
+    np.testing.assert_allclose(shared.grid["frame_accuracy"], refit.grid["frame_accuracy"], atol=1e-12)
+    assert shared.best == refit.best

@@ -175,6 +175,30 @@ def test_params():
         ROPA(alpha=-1).fit(*data(), MODS)
 
 
+@pytest.mark.parametrize("params, message", [
+    (dict(alpha=-1), "alpha must be a finite number >= 0, got -1"),
+    (dict(tol=float("nan")), "tol must be a finite number >= 0, got nan"),
+    (dict(max_iter=-2), "max_iter must be >= 0, got -2"),
+    (dict(eps=float("inf")), "eps must be a finite number >= 0, got inf"),
+])
+def test_both_estimators_refuse_a_bad_shared_parameter_in_the_same_words(params, message):
+    """ROPA and ROPA+ check the parameters they share by one rule each (ropa.params.param_rules),
+    before any work, so a caller validating a configuration gets the same message from either."""
+    X, y, E = data()
+    for model, fit in ((ROPA(**params), lambda m: m.fit(X, y, E, MODS)),
+                       (ROPAPlus(**params), lambda m: m.fit(X, y, E, MODS, ["lux"]))):
+        with pytest.raises(ValueError, match=f"^{message}$"):
+            model.check_params()
+        with pytest.raises(ValueError, match=f"^{message}$"):
+            fit(model)
+    with pytest.raises(ValueError, match=r"^feature_scale must be a finite number > 0, got True$"):
+        ROPA(feature_scale=True).check_params()
+    with pytest.raises(ValueError, match=r"^gamma must be a finite number > 0, got 0$"):
+        ROPAPlus(gamma=0).check_params()
+    with pytest.raises(ValueError, match=r"^solver must be 'auto', 'primal' or 'dual', got 'qr'$"):
+        ROPA(solver="qr").check_params()
+
+
 def test_save_load_roundtrip(fitted, tmp_path):
     m, X, y, E = fitted
     path = m.save(tmp_path / "model", extra_meta={"feature_config_hash": "abc123"})

@@ -268,3 +268,22 @@ def test_cross_validation_equals_fitting_on_the_other_folds(split):
         S = m.decision_function(X[out], E[out])
         accs += frame_accuracy(fs.keys[out].reset_index(drop=True), S[:, 1] - S[:, 0]).tolist()
     assert grid[0]["frame_accuracy"] == pytest.approx(np.mean(accs), abs=1e-9)
+
+
+def test_the_method_refits_on_the_x_t_x_that_rows_share(split, tmp_path):
+    """`peac train` hands ROPA+ the rows' shared X^T X (MethodData.statistics): its refit reads it
+    from there (one pass for it and ROPA), and the saved model is the bytes of a fit without it."""
+    from dataclasses import replace
+
+    from ropa.statistics import GramCache
+
+    train = split[0]
+    cache = GramCache()
+    shared = get_method("ROPA+")(gammas=[100.0]).fit(replace(train, statistics=cache))
+    assert cache.computed == 1
+    get_method("ROPA")().fit(replace(train, statistics=cache))
+    assert cache.computed == 1  # ROPA read the matrix ROPA+ computed
+    alone = get_method("ROPA+")(gammas=[100.0]).fit(train)
+    shared.save(tmp_path / "shared")
+    alone.save(tmp_path / "alone")
+    assert (tmp_path / "shared" / "ropa.npz").read_bytes() == (tmp_path / "alone" / "ropa.npz").read_bytes()
