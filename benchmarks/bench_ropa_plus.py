@@ -5,6 +5,9 @@ Figures (each printed with the ratio it is held to):
   d = 5,308, five context variables per proposal): one ROPA+ fit at fixed alpha, gamma
   <= 3x one ROPA fit (alpha = beta = 0.1) on the same rows; the two alternate, twice, and
   the medians are compared (timings drift on a shared machine);
+- the same ROPA+ fit given the X^T X that ROPA's fit left in a shared
+  ``ropa.statistics.GramCache`` (as ``peac train`` hands it to ROPA+'s refit): the same
+  model to the last bit, faster by its X^T X pass;
 - one frame's 32 proposals on one core, and batched scoring >= 1e6 proposals/s next to
   the memory floor (one matrix-vector pass over the same float32 rows).
 PEAC_BENCH_ROPA_ROWS reduces the training rows for a quick look.
@@ -20,6 +23,7 @@ import numpy as np
 
 from benchmarks.ropa_common import PROPOSALS, WIDTHS, bench_scoring, features, line
 from ropa import ROPA, ROPAPlus
+from ropa.statistics import GramCache
 
 CONTEXT = ["lux_norm", "depth_valid", "grey_mean", "grey_std", "saturated"]
 
@@ -53,7 +57,27 @@ def bench_training(n_rows: int, repeats: int = 2) -> dict:
           f"ROPA+ {', '.join(f'{v:.1f}' for v in plus_s)} s (alternating)", flush=True)
     line("ROPA fit (median)", f"{r:.1f} s", "reference", True)
     line("ROPA+ fit (median)", f"{p:.1f} s = {p / r:.2f}x", "<= 3x ROPA", p <= 3 * r)
+    bench_shared_gram(X, y, E, C)
     return {"model": plus, "X": X, "E": C}
+
+
+def bench_shared_gram(X, y, E, C) -> None:
+    """ROPA+ after ROPA on one GramCache: the refit reads ROPA's X^T X instead of its own pass.
+    CPU times (a shared machine's wall clock includes waiting for a core)."""
+    cache = GramCache()
+    ROPA(alpha=0.1, beta=0.1).fit(X, y, E, modalities=WIDTHS, statistics=cache)
+    cpu, fits = {}, {}
+    for key, stats in (("alone", None), ("shared", cache)):
+        c = time.process_time()
+        fits[key] = ROPAPlus(alpha=0.1, gamma=0.1).fit(X, y, C, WIDTHS, CONTEXT, statistics=stats)
+        cpu[key] = time.process_time() - c
+    same = all(np.array_equal(getattr(fits["shared"], a), getattr(fits["alone"], a))
+               for a in ("W0_", "U_", "gains_", "b_", "centers_", "objective_"))
+    print(f"  ROPA+ data pass: {fits['alone'].fit_time_['statistics_s']:.1f} s alone, "
+          f"{fits['shared'].fit_time_['statistics_s']:.1f} s on ROPA's X^T X (passes over X: {cache.computed}); "
+          f"fit CPU time {cpu['alone']:.1f} s alone, {cpu['shared']:.1f} s shared", flush=True)
+    line("ROPA+ fit on ROPA's X^T X, CPU", f"{cpu['shared']:.1f} s, {cpu['alone'] - cpu['shared']:.1f} s less",
+         "same model, less CPU", same and cpu["shared"] < cpu["alone"])
 
 
 def bench_inference(model, X, E, repeats: int = 9) -> None:
