@@ -1,5 +1,6 @@
-"""The methods decided by rule (5) of the paper: ROPA, the six single-modality
-baselines, and Fusion (all six blocks, no calibration; the ablation the paper lacks).
+"""The methods decided by rule (5) of the paper: ROPA, the single-modality baselines
+(one per modality: Table 1's six), and Fusion (all blocks, no calibration; the ablation
+the paper lacks).
 
 All wrap ``ropa.ROPA`` and expose the fitted model as ``model_`` so reports can draw
 its sensor and modality weights. The score of a row is the margin of rule (5):
@@ -17,8 +18,8 @@ from peac.atomic import atomic_open
 from peac.baselines.base import Method, MethodData, SensorParts, SensorWeights, select_modalities
 from peac.baselines.registry import register
 from peac.errors import PeacError
+from peac.features import MODALITY_NAMES
 from ropa import ROPA
-from peac.features import MODALITY_NAMES as ALL_MODALITIES
 
 PERSON = 1
 MODEL_STEM = "ropa"
@@ -136,7 +137,7 @@ def named(values, names: tuple[str, ...]) -> dict[str, float]:
 @register
 class ROPAMethod(RuleFiveMethod):
     name = "ROPA"
-    modalities = ALL_MODALITIES
+    modalities = MODALITY_NAMES
     calibrate = True
     shares_gram = True
     defaults = {**RuleFiveMethod.defaults, "feature_scale": 1.0}
@@ -193,10 +194,12 @@ def _single(modality: str) -> type[RuleFiveMethod]:
         },
     )
     cls.__qualname__ = cls.__name__
+    globals()[cls.__name__] = cls  # importable by its name (pickle finds SingleHOG here)
     return register(cls)
 
 
-SingleHOG, SingleLBP, SingleGIST, SingleHOGD, SingleLBPD, SingleGISTD = (_single(m) for m in ALL_MODALITIES)
+#: one baseline per modality of the descriptor table (SingleHOG, SingleLBP, ..., SingleGISTD)
+SINGLE_MODALITY_METHODS: tuple[type[RuleFiveMethod], ...] = tuple(_single(m) for m in MODALITY_NAMES)
 
 
 @register
@@ -204,6 +207,6 @@ class FusionMethod(RuleFiveMethod):
     """All six blocks by objective (4) without the calibration term."""
 
     name = "Fusion"
-    modalities = ALL_MODALITIES
+    modalities = MODALITY_NAMES
     shares_gram = True
     summary = "all six blocks, objective (4) and rule (5) without calibration"

@@ -21,9 +21,10 @@ from pathlib import Path
 from peac.baselines.base import CONSUMES, METHOD_FILE, Method, read_method_json
 from peac.cache import check_feature_config
 from peac.errors import PeacError
+from peac.features import MODALITY_NAMES
 
-#: The order of the rows of Table 1 (and of ``peac methods``).
-TABLE1_ORDER = ("ROPA", "ROPA (CV)", "ROPA+", "HOG", "LBP", "GIST", "HOG-D", "LBP-D", "GIST-D", "Fusion", "SRAL", "mCNN", "YOLO", "SSDLite", "HOG-SVM")
+#: The order of the rows of Table 1 (and of ``peac methods``); the single-modality rows in column order.
+TABLE1_ORDER = ("ROPA", "ROPA (CV)", "ROPA+", *MODALITY_NAMES, "Fusion", "SRAL", "mCNN", "YOLO", "SSDLite", "HOG-SVM")
 BUILTIN_MODULES = ("peac.baselines.linear", "peac.baselines.ropa_plus", "peac.baselines.sral", "peac.baselines.mcnn", "peac.baselines.yolo", "peac.baselines.ssdlite", "peac.baselines.hog_svm")
 ENV_VAR = "PEAC_METHODS"
 ENTRY_POINT_GROUP = "peac.methods"

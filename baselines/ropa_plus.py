@@ -22,11 +22,12 @@ from pathlib import Path
 import numpy as np
 
 from peac.baselines.base import Method, MethodData, SensorParts, SensorWeights, select_modalities
-from peac.baselines.linear import ALL_MODALITIES, PERSON, load_model_file, named, save_model_file
+from peac.baselines.linear import PERSON, load_model_file, named, save_model_file
 from peac.baselines.registry import register
 from peac.baselines.ropa_plus_cv import cross_validate_plus, fit_plus
 from peac.cache import CONTEXT_VARIABLES
 from peac.errors import PeacError
+from peac.features import MODALITY_NAMES
 from ropa import ROPAPlus
 
 
@@ -35,7 +36,7 @@ class ROPAPlusMethod(Method):
     name = "ROPA+"
     train_cost = 6.0  # its own cross-validation: about 110 s on small on one core, a linear fit about 18 s
     consumes = "features"
-    modalities = ALL_MODALITIES
+    modalities = MODALITY_NAMES
     summary = "all six blocks, weights that move with the sensors' context, learned from labels (cross-validated)"
     defaults = {"alphas": [0.1], "gammas": [10.0, 100.0, 1000.0], "folds": 3, "tol": 1e-8, "cv_tol": 1e-6,
                 "max_iter": 500}

@@ -36,21 +36,21 @@ import numpy as np
 import pandas as pd
 
 from peac.baselines.base import METHOD_FILE, Method, MethodData, read_method_json
-from peac.baselines.linear import ALL_MODALITIES
 from peac.baselines.registry import load_method
 from peac.cache import FeatureSet
 from peac.context import CONTEXT_COLUMNS
 from peac.errors import PeacError
+from peac.features import MODALITIES, MODALITY_NAMES
 
 #: attributes the base class sets in ``__init__`` (bookkeeping, not learned from data)
 BASE_ATTRIBUTES = frozenset({"params", "config_hash_", "modalities_", "log_", "fitted_"})
-#: the sensor of each standard modality
-SENSORS = {"HOG": "color", "LBP": "color", "GIST": "color", "HOG-D": "depth", "LBP-D": "depth", "GIST-D": "depth"}
+#: the sensor of each modality of the descriptor table (a made-up modality is a color one)
+SENSOR_OF = dict(MODALITIES)
 FOREIGN_HASH = "0000foreign0000"
 
 
 def feature_data(n_frames: int = 40, proposals: int = 4, width: int = 6, seed: int = 0,
-                 config_hash: str = "c0ffee00c0ffee00", modalities=ALL_MODALITIES) -> MethodData:
+                 config_hash: str = "c0ffee00c0ffee00", modalities=MODALITY_NAMES) -> MethodData:
     """Proposal rows of ``n_frames`` frames, every block of ``modalities`` ``width`` wide, in the
     cache's layout (keys, labels, lux, context columns), the person rows shifted along one
     direction so there is something to learn. For methods that consume ``"features"``."""
@@ -69,7 +69,7 @@ def feature_data(n_frames: int = 40, proposals: int = 4, width: int = 6, seed: i
         "lux": 10 ** (lux_norm * 4.6 - 1), "lux_norm": lux_norm,
         **{c: rng.uniform(0, 1, n).astype(np.float32) for c in CONTEXT_COLUMNS},
     })
-    layout = [(m, SENSORS.get(m, "color"), width) for m in modalities]
+    layout = [(m, SENSOR_OF.get(m, "color"), width) for m in modalities]
     d = width * len(layout)
     direction = np.random.default_rng(7).normal(0, 1.5, d)
     X = (rng.normal(size=(n, d)) + label[:, None] * direction).astype(np.float32)

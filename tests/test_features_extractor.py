@@ -11,9 +11,13 @@ from peac.config import load_config
 from peac.dataset import Camera
 from peac.errors import PeacError
 from peac.features import MODALITIES, FeatureExtractor
+from peac.features.specs import DESCRIPTORS, config_sections
 from tests.reference_descriptors import reference_features
 
 TOLERANCE = {"HOG": 1e-6, "LBP": 1e-6, "GIST": 1e-4}  # on L2-normalized rows; LBP bits are exact
+#: Table 1's six modalities and their widths with the shipped parameters
+TABLE1 = [("HOG", "color", 756), ("LBP", "color", 1386), ("GIST", "color", 512),
+          ("HOG-D", "depth", 756), ("LBP-D", "depth", 1386), ("GIST-D", "depth", 512)]
 
 
 def scene(seed=0, size=(160, 120)):
@@ -35,10 +39,11 @@ BOXES = np.array(
 
 def test_contract_layout_and_types():
     fx = FeatureExtractor.from_config_file()
-    assert [m[:2] for m in fx.modalities] == MODALITIES == [
-        ("HOG", "color"), ("LBP", "color"), ("GIST", "color"), ("HOG-D", "depth"), ("LBP-D", "depth"), ("GIST-D", "depth"),
-    ]
-    assert [m[2] for m in fx.modalities] == [756, 1386, 512, 756, 1386, 512]
+    assert [m[:2] for m in fx.modalities] == MODALITIES
+    # the paper's six in Table 1's order, whatever other descriptors the table holds
+    assert [m for m in fx.modalities if m[0] in {t[0] for t in TABLE1}] == TABLE1
+    # the blocks come sensor by sensor, the descriptors in table order within each
+    assert MODALITIES == [(spec.modality(s), s) for s in ("color", "depth") for spec in DESCRIPTORS if s in spec.sensors]
     assert isinstance(fx.version, str) and fx.version
     color, depth = scene()
     feats = fx.compute(color, depth, BOXES, Camera(width=160, height=120))
@@ -60,8 +65,9 @@ def test_fast_path_matches_the_per_crop_reference():
     camera = Camera(width=160, height=120)
     fast = FeatureExtractor().compute(color, depth, BOXES, camera)
     ref = reference_features(color, depth, BOXES, camera)
-    for name, block in fast.items():
-        np.testing.assert_allclose(block, ref[name], rtol=0, atol=TOLERANCE[name.removesuffix("-D")], err_msg=name)
+    assert set(ref) == {t[0] for t in TABLE1} and set(ref) <= set(fast)
+    for name, block in ref.items():
+        np.testing.assert_allclose(fast[name], block, rtol=0, atol=TOLERANCE[name.removesuffix("-D")], err_msg=name)
 
 
 def test_fast_path_matches_the_reference_with_other_parameters():
@@ -72,13 +78,14 @@ def test_fast_path_matches_the_reference_with_other_parameters():
         "depth": {"near_m": 1.0, "far_m": 4.0, "fill_radius": 3},
     }
     fx = FeatureExtractor(config)
-    assert [m[2] for m in fx.modalities] == [3 * 6 * 4 * 12, 100, 3 * 6 * 4] * 2
+    widths = dict(zip([t[0] for t in TABLE1], [3 * 6 * 4 * 12, 100, 3 * 6 * 4] * 2))
+    assert {n: w for n, _, w in fx.modalities if n in widths} == widths
     color, depth = scene(seed=2)
     camera = Camera(width=160, height=120)
     fast = fx.compute(color, depth, BOXES[:3], camera)
     ref = reference_features(color, depth, BOXES[:3], camera, config)
-    for name, block in fast.items():
-        np.testing.assert_allclose(block, ref[name], rtol=0, atol=TOLERANCE[name.removesuffix("-D")], err_msg=name)
+    for name, block in ref.items():
+        np.testing.assert_allclose(fast[name], block, rtol=0, atol=TOLERANCE[name.removesuffix("-D")], err_msg=name)
 
 
 def test_blank_or_failed_sensors_give_zero_vectors_not_nan():
@@ -87,9 +94,9 @@ def test_blank_or_failed_sensors_give_zero_vectors_not_nan():
     camera = Camera(width=160, height=120)
     dark = fx.compute(np.zeros_like(color), depth, BOXES, camera)
     blind = fx.compute(color, np.zeros_like(depth), BOXES, camera)
-    for name in ("HOG", "LBP", "GIST"):
-        assert not dark[name].any() and dark[name + "-D"].any()
-        assert not blind[name + "-D"].any() and blind[name].any()
+    for name, sensor in MODALITIES:
+        failed, working = (dark, blind) if sensor == "color" else (blind, dark)
+        assert not failed[name].any() and working[name].any(), name
     for feats in (dark, blind):
         assert all(np.isfinite(b).all() for b in feats.values())
 
@@ -138,10 +145,8 @@ def test_shipped_config_is_read_and_recorded_in_full():
     table = load_config("features")["descriptors"]
     fx = FeatureExtractor(table)
     assert fx.config == FeatureExtractor().config  # the shipped values are the defaults
-    assert set(fx.config) == {"hog", "ldb", "gist", "depth"}
+    assert set(fx.config) == set(config_sections()) >= {"hog", "ldb", "gist", "depth"}
     assert fx.config["hog"]["window"] == [32, 64] and fx.config["gist"]["scales"] == 4
-    desc = fx.describe()
-    assert desc["extractor_version"] == fx.version and desc["modalities"][0] == ["HOG", "color", 756]
     # every parameter matters: a changed depth range changes the depth modalities only
     color, depth = scene()
     other = FeatureExtractor({"depth": {"far_m": 6.0}}).compute(color, depth, BOXES, Camera())

@@ -18,10 +18,10 @@ def methods(
 ):
     """List every registered method (Table-1 order, then plug-ins) and why any cannot run."""
     from rich.table import Table
-    from peac.baselines.linear import ALL_MODALITIES
     from peac.baselines.registry import load_methods, method_table
     from peac.experiment.protocol import load_experiment_config
     from peac.experiment.train import params_for
+    from peac.features import MODALITY_NAMES
 
     cfg = load_experiment_config(config)
     params = {name: params_for(cfg, name, yolo_weights) for name in load_methods()}
@@ -35,7 +35,7 @@ def methods(
     for r in rows:
         table.add_row(
             r["name"], r["display_name"], r["consumes"],
-            "all six" if tuple(r["modalities"]) == ALL_MODALITIES else ", ".join(r["modalities"]) or "-",
+            "all" if tuple(r["modalities"]) == MODALITY_NAMES else ", ".join(r["modalities"]) or "-",
             "yes" if r["available"] else f"no: {r['reason']}",
         )
     console.print(table)

@@ -9,87 +9,64 @@ gist = describe("GIST", grey)  # (n, 24, 24) uint8 grey                         
 
 The rows are the raw descriptors (before the per-modality L2 normalization), float32.
 The depth modalities (``"HOG-D"``, ``"LBP-D"``, ``"GIST-D"``) are the same functions on
-patches of the depth image. ``params`` is the descriptor's own parameter set
-(``HogParams``, ``LdbParams``, ``GistParams``), its defaults when omitted; the tables each
-set needs (OpenCV's HOG object, the LDB index arrays, the GIST filter bank) are built on
-first use and kept per thread. ``FeatureExtractor`` computes every modality through this.
+patches of the depth image. ``params`` is the descriptor's own parameter set (its spec's
+``params`` class: ``HogParams``, ``LdbParams``, ``GistParams``), its defaults when omitted;
+the tables each set needs (OpenCV's HOG object, the LDB index arrays, the GIST filter
+bank: the spec's ``build``) are built on first use and kept per thread.
+``FeatureExtractor`` computes every modality through this.
 """
 
 from __future__ import annotations
 
 import threading
-from typing import Union
+from typing import Any
 
 import numpy as np
 
 from peac.errors import PeacError
-from peac.features.gist import GistBank, GistParams, gist_batch
-from peac.features.hog import HogParams, hog_batch
-from peac.features.ldb import LdbLayout, LdbParams, ldb_batch
+from peac.features.specs import DescriptorSpec, find_modality, modality_layout
 
-DescriptorParamsT = Union[HogParams, LdbParams, GistParams]
-KINDS: dict[str, type] = {"HOG": HogParams, "LBP": LdbParams, "GIST": GistParams}
 _KEPT_PER_THREAD = 16  # parameter sets whose tables one thread keeps (a process uses one or two)
 _local = threading.local()
 
 
-def describe(modality: str, patches: np.ndarray, params: DescriptorParamsT | None = None) -> np.ndarray:
+def describe(modality: str, patches: np.ndarray, params: Any | None = None) -> np.ndarray:
     """``(n, width)`` float32 raw descriptor rows of ``modality`` for ``patches`` at its input size."""
-    kind = modality.removesuffix("-D")
-    if kind not in KINDS:
-        raise PeacError(f"unknown modality {modality!r}; known: HOG, LBP, GIST (and -D)")
+    found = find_modality(modality)
+    if found is None:
+        known = ", ".join(name for name, _, _ in modality_layout())
+        raise PeacError(f"unknown modality {modality!r}; known: {known}")
+    spec = found[0]
     if params is None:
-        params = KINDS[kind]()
-    elif not isinstance(params, KINDS[kind]):
-        raise PeacError(f"{modality} takes {KINDS[kind].__name__}, not {type(params).__name__}")
+        params = spec.params()
+    elif not isinstance(params, spec.params):
+        raise PeacError(f"{modality} takes {spec.params.__name__}, not {type(params).__name__}")
     patches = np.asarray(patches)
-    _check(kind, patches, params)
-    built = _built(params)
-    if kind == "HOG":
-        return hog_batch(built, patches, params.width)
-    if kind == "LBP":
-        return ldb_batch(built, patches)
-    return gist_batch(built, patches)
+    _check(spec, patches, params)
+    return spec.batch(_built(spec, params), patches, params)
 
 
-def input_shape(kind: str, params: DescriptorParamsT) -> tuple[int, int]:
-    """``(height, width)`` of one patch of descriptor ``kind``."""
-    if kind == "HOG":
-        return params.window[1], params.window[0]
-    if kind == "LBP":
-        return params.patch, params.patch
-    return params.patch[1], params.patch[0]
-
-
-def _check(kind: str, patches: np.ndarray, params: DescriptorParamsT) -> None:
-    h, w = input_shape(kind, params)
-    colour = kind == "HOG" and patches.ndim == 4 and patches.shape[3] == 3
+def _check(spec: DescriptorSpec, patches: np.ndarray, params: Any) -> None:
+    w, h = spec.patch_size(params)
+    bgr = spec.source == "bgr"
+    colour = bgr and patches.ndim == 4 and patches.shape[3] == 3
     if patches.dtype != np.uint8 or not (patches.ndim == 3 or colour) or patches.shape[1:3] != (h, w):
-        want = f"(n, {h}, {w}) uint8" + (f" or (n, {h}, {w}, 3) uint8 BGR" if kind == "HOG" else " grey")
-        raise PeacError(f"{kind} patches must be {want}, not {patches.dtype} array of shape {patches.shape}")
+        want = f"(n, {h}, {w}) uint8" + (f" or (n, {h}, {w}, 3) uint8 BGR" if bgr else " grey")
+        raise PeacError(f"{spec.name} patches must be {want}, not {patches.dtype} array of shape {patches.shape}")
 
 
-def _built(params: DescriptorParamsT):
+def _built(spec: DescriptorSpec, params: Any):
     """The tables for ``params``, built once per thread (the GIST bank keeps scratch arrays)."""
     kept = getattr(_local, "kept", None)
     if kept is None:
         kept = _local.kept = {}
-    table = kept.get(params)
+    key = (spec.section, params)
+    table = kept.get(key)
     if table is None:
         problems = params.problems()
         if problems:
             raise PeacError(f"bad descriptor parameters: {'; '.join(problems)}")
         if len(kept) >= _KEPT_PER_THREAD:
             kept.clear()
-        table = kept[params] = _build(params)
+        table = kept[key] = spec.build(params)
     return table
-
-
-def _build(params: DescriptorParamsT):
-    if isinstance(params, HogParams):
-        return params.descriptor()
-    if isinstance(params, LdbParams):
-        return LdbLayout.build(params)
-    return GistBank.build(params)
-
-

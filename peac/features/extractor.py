@@ -1,10 +1,11 @@
-"""``FeatureExtractor``: the six modalities for the k proposal boxes of one frame.
+"""``FeatureExtractor``: every modality of the descriptor table for the k proposal boxes of one frame.
 
 Per frame the shared work is done once (grey image, the depth image, one lazily built
 pyramid per image); each descriptor then resamples the k boxes to its patch size and
 computes all k descriptors in one batch. Each modality block is finally L2-normalized
-per row (see ``normalize_rows``), so all six share one value range without any
-training-set statistics.
+per row (see ``normalize_rows``), so all share one value range without any
+training-set statistics. Which descriptors there are, and what each reads, is
+``peac.features.specs.DESCRIPTORS``.
 """
 
 from __future__ import annotations
@@ -22,57 +23,59 @@ from peac.config import default_config_path, from_table, load_config
 from peac.dataset import Camera
 from peac.errors import PeacError
 from peac.features.crops import Pyramid, sample_patches
-from peac.features.depth_image import DepthParams, depth_to_image
+from peac.features.depth_image import depth_to_image
 from peac.features.describe import describe
-from peac.features.gist import GistParams
-from peac.features.hog import HogParams
-from peac.features.ldb import LdbParams
+from peac.features.specs import DESCRIPTORS, config_sections, find_modality, modality_layout
 
 # Bump whenever any descriptor's output values change.
 # 2: GIST as LMgist.m, LDB as OpenABLE's Ldb.cpp (tests/data/golden).
 # 3: GIST's products stacked per crop (a crop's GIST no longer depends on its batch; up to 3e-8).
 EXTRACTOR_VERSION = "3"
 
-MODALITIES: list[tuple[str, str]] = [
-    ("HOG", "color"), ("LBP", "color"), ("GIST", "color"),
-    ("HOG-D", "depth"), ("LBP-D", "depth"), ("GIST-D", "depth"),
-]
+#: (modality, sensor) in column order: Table 1's HOG, LBP, GIST, HOG-D, LBP-D, GIST-D
+MODALITIES: list[tuple[str, str]] = [(name, sensor) for name, sensor, _ in modality_layout()]
 #: the modality names in column order, and the sensors in the order their blocks come
 MODALITY_NAMES: tuple[str, ...] = tuple(name for name, _ in MODALITIES)
 SENSORS: tuple[str, ...] = tuple(dict.fromkeys(sensor for _, sensor in MODALITIES))
 
-_SECTIONS: dict[str, type] = {"hog": HogParams, "ldb": LdbParams, "gist": GistParams, "depth": DepthParams}
 # Rows whose norm is below this are treated as the zero vector (and stay zero).
 MIN_NORM = 1e-12
 
 
-@dataclass(frozen=True)
 class DescriptorParams:
-    hog: HogParams
-    ldb: LdbParams
-    gist: GistParams
-    depth: DepthParams
+    """The parameter set of every section of a ``[descriptors]`` table (``specs.config_sections``):
+    ``params["ldb"]``, or ``params.ldb``."""
+
+    def __init__(self, sections: dict[str, Any]):
+        self.sections = dict(sections)
+
+    def __getitem__(self, section: str) -> Any:
+        return self.sections[section]
+
+    def __getattr__(self, name: str) -> Any:
+        sections = self.__dict__.get("sections", {})
+        if name in sections:
+            return sections[name]
+        raise AttributeError(f"no [descriptors.{name}] section")
 
     @classmethod
     def from_config(cls, config: dict[str, Any], source: object | None = None) -> "DescriptorParams":
-        """Parse a ``[descriptors]`` table; anything unknown or unusable is a one-line PeacError."""
+        """Parse a ``[descriptors]`` table, a section left out taking its defaults; anything
+        unknown or unusable is a one-line PeacError."""
         if not isinstance(config, dict):
             raise PeacError("[descriptors] must be a table", path=source)
-        unknown = sorted(set(config) - set(_SECTIONS))
+        known = config_sections()
+        unknown = sorted(set(config) - set(known))
         if unknown:
-            raise PeacError(f"unknown table(s) {', '.join(unknown)} in [descriptors] (known: {', '.join(sorted(_SECTIONS))})",
+            raise PeacError(f"unknown table(s) {', '.join(unknown)} in [descriptors] (known: {', '.join(sorted(known))})",
                             path=source)
-        parsed = {name: from_table(kind, config.get(name, {}), source, f"descriptors.{name}", whole_floats=True)
-                  for name, kind in _SECTIONS.items()}
-        return cls(**parsed)
+        return cls({name: from_table(kind, config.get(name, {}), source, f"descriptors.{name}", whole_floats=True)
+                    for name, kind in known.items()})
 
     def to_config(self) -> dict[str, Any]:
         """The complete table, defaults filled in: what the cache records and hashes."""
-        out = {}
-        for name in _SECTIONS:
-            section = getattr(self, name)
-            out[name] = {f.name: _plain(getattr(section, f.name)) for f in fields(section)}
-        return out
+        return {name: {f.name: _plain(getattr(section, f.name)) for f in fields(section)}
+                for name, section in self.sections.items()}
 
 
 def _plain(value: Any) -> Any:
@@ -96,9 +99,15 @@ class Frame:
     grey: Pyramid
     depth: Pyramid
 
+    def image(self, sensor: str, source: str) -> Pyramid:
+        """What a descriptor whose spec reads ``source`` of the color frame reads on ``sensor``."""
+        if sensor == "depth":
+            return self.depth
+        return self.color if source == "bgr" else self.grey
+
 
 class FeatureExtractor:
-    """The six descriptors with the parameters of one ``[descriptors]`` table.
+    """Every descriptor of the table with the parameters of one ``[descriptors]`` table.
 
     ``compute`` is the one call a caller needs; ``prepare`` and ``modality`` are its two
     steps, public so that a benchmark can time each descriptor on its own.
@@ -108,9 +117,8 @@ class FeatureExtractor:
         self.params = DescriptorParams.from_config(config or {}, source)
         self.config = self.params.to_config()
         self.version = EXTRACTOR_VERSION
-        widths = {"HOG": self.params.hog.width, "LBP": self.params.ldb.width, "GIST": self.params.gist.width}
         self.modalities: list[tuple[str, str, int]] = [
-            (name, sensor, widths[name.removesuffix("-D")]) for name, sensor in MODALITIES
+            (name, sensor, self.params[spec.section].width) for name, sensor, spec in modality_layout()
         ]
 
     def __reduce__(self):
@@ -144,22 +152,16 @@ class FeatureExtractor:
     # -- one modality, all boxes ----------------------------------------------------------
     def modality(self, name: str, frame: Frame, boxes: np.ndarray) -> np.ndarray:
         """The raw (not yet normalized) ``(k, width)`` block of modality ``name``."""
-        depth = name.endswith("-D")
-        kind = name.removesuffix("-D")
-        if kind == "HOG":
-            source = frame.depth if depth else frame.color
-            return describe(kind, sample_patches(source, boxes, self.params.hog.window), self.params.hog)
-        source = frame.depth if depth else frame.grey
-        if kind == "LBP":
-            p = self.params.ldb.patch
-            return describe(kind, sample_patches(source, boxes, (p, p)), self.params.ldb)
-        if kind == "GIST":
-            return describe(kind, sample_patches(source, boxes, self.params.gist.patch), self.params.gist)
-        raise KeyError(f"unknown modality {name!r}")
+        found = find_modality(name)
+        if found is None:
+            raise KeyError(f"unknown modality {name!r}")
+        spec, sensor = found
+        params = self.params[spec.section]
+        return describe(name, sample_patches(frame.image(sensor, spec.source), boxes, spec.patch_size(params)), params)
 
     def compute(self, color: np.ndarray, depth: np.ndarray, boxes: np.ndarray, camera: Camera,
                 modalities: Iterable[str] | None = None) -> dict[str, np.ndarray]:
-        """All six modalities (or those named in ``modalities``, in this extractor's order) for
+        """Every modality (or those named in ``modalities``, in this extractor's order) for
         ``boxes`` ``(k, 4)`` x, y, w, h: ``{name: (k, width) float32}``, L2-normalized rows.
 
         A modality's values do not depend on which others are computed beside it."""
@@ -167,27 +169,25 @@ class FeatureExtractor:
         wanted = [name for name, _, _ in self.modalities if modalities is None or name in set(modalities)]
         with one_blas_thread():
             frame = self.prepare(color, depth, camera)
-            raw = self._gist_both_sensors(frame, boxes, wanted)
+            raw = self._stacked_sensors(frame, boxes, wanted)
             return {name: normalize_rows(raw[name] if name in raw else self.modality(name, frame, boxes))
                     for name in wanted}
 
-    def _gist_both_sensors(self, frame: Frame, boxes: np.ndarray, wanted: list[str]) -> dict[str, np.ndarray]:
-        """GIST and GIST-D as one batch: one call of each vectorized step for both sensors
-        (each crop's result is the same bits as in a batch of its own, see ``gist.py``)."""
-        if not {"GIST", "GIST-D"} <= set(wanted):
-            return {}
-        patch, k = self.params.gist.patch, len(boxes)
-        both = np.concatenate([sample_patches(frame.grey, boxes, patch), sample_patches(frame.depth, boxes, patch)])
-        out = describe("GIST", both, self.params.gist)
-        return {"GIST": out[:k], "GIST-D": out[k:]}
-
-    def describe(self) -> dict[str, Any]:
-        """What a cache records about the features: the config, the dims, the version."""
-        return {
-            "extractor_version": self.version,
-            "descriptors": self.config,
-            "modalities": [list(m) for m in self.modalities],
-        }
+    def _stacked_sensors(self, frame: Frame, boxes: np.ndarray, wanted: list[str]) -> dict[str, np.ndarray]:
+        """The modalities of a ``stack_sensors`` descriptor (GIST and GIST-D) as one batch: one
+        call of each vectorized step for all its sensors (a row depends on its own patch only)."""
+        out: dict[str, np.ndarray] = {}
+        k = len(boxes)
+        for spec in DESCRIPTORS:
+            names = [spec.modality(sensor) for sensor in spec.sensors]
+            if not spec.stack_sensors or len(names) < 2 or not set(names) <= set(wanted):
+                continue
+            params = self.params[spec.section]
+            size = spec.patch_size(params)
+            rows = describe(names[0], np.concatenate([sample_patches(frame.image(sensor, spec.source), boxes, size)
+                                                      for sensor in spec.sensors]), params)
+            out.update((name, rows[i * k:(i + 1) * k]) for i, name in enumerate(names))
+        return out
 
 
 @lru_cache(maxsize=1)
