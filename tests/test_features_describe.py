@@ -66,7 +66,7 @@ def test_the_extractor_computes_every_modality_through_describe():
         "LBP": sample_patches(frame.grey, BOXES, (64, 64)), "LBP-D": sample_patches(frame.depth, BOXES, (64, 64)),
         "GIST": sample_patches(frame.grey, BOXES, p.gist.patch), "GIST-D": sample_patches(frame.depth, BOXES, p.gist.patch),
     }
-    for name, _, _ in fx.modalities:
+    for name in cut:
         params = {"HOG": p.hog, "LBP": p.ldb, "GIST": p.gist}[name.removesuffix("-D")]
         np.testing.assert_array_equal(fx.modality(name, frame, BOXES), describe(name, cut[name], params), err_msg=name)
 
