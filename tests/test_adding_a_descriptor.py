@@ -1,14 +1,16 @@
-"""Adding a descriptor is its module and one entry in ``peac/features/specs.py`` (docs/adding-a-descriptor.md).
+"""docs/adding-a-descriptor.md, run: a descriptor is its module and one entry in ``peac/features/specs.py``.
 
-A fresh interpreter loads ``specs.py`` with exactly the entry that doc prescribes
-appended (the module is ``tests/extra_descriptor.py``, a real descriptor), and nothing
-else edited. Then the modality list, ``describe``, the ``[descriptors]`` config, the
-extractor and the cache it writes, Table 1's order, the registry's single-modality
-baselines, ROPA's blocks and the fake method data of ``peac.baselines.testing`` all hold
-the new modalities; the cached rows equal the descriptor computed here by hand.
+A fresh interpreter loads the page's module as ``peac.features.cells`` and ``specs.py``
+with the page's entry added after it, and nothing else edited. Then the modality list,
+``describe``, the ``[descriptors]`` config, the extractor and the cache it writes, Table
+1's order, the registry's single-modality baselines, ROPA's blocks and the fake method
+data of ``peac.baselines.testing`` all hold the new modalities; the cached rows equal
+the descriptor computed here by hand, and ``tests/test_features_specs.py`` passes with
+the new entry in the table.
 """
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -24,41 +26,36 @@ from peac.layout import Layout
 from tests.fakedata import write_fake_dataset
 
 REPO = Path(__file__).resolve().parents[1]
+DOC = REPO / "docs" / "adding-a-descriptor.md"
 
-# The one entry, as docs/adding-a-descriptor.md writes it (here appended to the table).
-ENTRY = '''
-from tests.extra_descriptor import CellParams, cell_area, cell_contrast
-
-CELLS = DescriptorSpec(
-    name="CELLS", section="cells", params=CellParams,
-    patch_size=lambda p: p.patch,
-    build=cell_area,
-    batch=cell_contrast,
-)
-DESCRIPTORS = (*DESCRIPTORS, CELLS)
-'''
-
-# Runs in a fresh interpreter: load specs.py plus ENTRY, then ask every consumer.
+# Runs in a fresh interpreter: serve the page's module and the table with its entry, then
+# ask every consumer.
 PROBE = '''
 import importlib.abc, importlib.machinery, importlib.util, json, sys
 from pathlib import Path
 
-ENTRY, ROOT, CACHE = sys.argv[1], sys.argv[2], sys.argv[3]
+MODULE, ENTRY, ROOT, CACHE = sys.argv[1:5]
 
-class WithEntry(importlib.abc.MetaPathFinder, importlib.abc.Loader):
+class FromThePage(importlib.abc.MetaPathFinder, importlib.abc.Loader):
     def find_spec(self, name, path, target=None):
-        if name != "peac.features.specs":
-            return None
-        self.origin = importlib.machinery.PathFinder.find_spec(name, path).origin
-        return importlib.util.spec_from_file_location(name, self.origin, loader=self)
+        if name == "peac.features.cells":
+            return importlib.util.spec_from_loader(name, self)
+        if name == "peac.features.specs":
+            self.specs = importlib.machinery.PathFinder.find_spec(name, path).origin
+            return importlib.util.spec_from_file_location(name, self.specs, loader=self)
+        return None
 
     def create_module(self, spec):
         return None
 
     def exec_module(self, module):
-        exec(compile(Path(self.origin).read_text() + ENTRY, self.origin, "exec"), module.__dict__)
+        if module.__name__ == "peac.features.cells":
+            source, origin = MODULE, "docs/adding-a-descriptor.md"
+        else:
+            source, origin = Path(self.specs).read_text() + "\\n" + ENTRY, self.specs
+        exec(compile(source, origin, "exec"), module.__dict__)
 
-sys.meta_path.insert(0, WithEntry())
+sys.meta_path.insert(0, FromThePage())
 
 import numpy as np
 from peac.baselines.registry import TABLE1_ORDER, get_method, load_methods
@@ -83,8 +80,19 @@ single = get_method("CELLS-D")().fit(data)
 facts["single"] = [list(single.modalities), list(single.score(data).shape)]
 facts["ropa"] = sorted(get_method("ROPA")().fit(data).modality_weights())
 facts["cache"] = str(extract_dataset(ROOT, CACHE, progress=False).cache_dir)
+import pytest
+contract = ["-q", "-p", "no:cacheprovider", "tests/test_features_specs.py"]
+facts["contract"] = [int(pytest.main(contract)), int(pytest.main(contract + ["-k", "CELLS"]))]  # 5: none collected
 print(json.dumps(facts))
 '''
+
+
+def page_block(first_line: str) -> str:
+    """The python block of the page that starts with the comment ``first_line``."""
+    blocks = re.findall(r"```python\n(.*?)```", DOC.read_text(), flags=re.S)
+    found = [b for b in blocks if b.startswith(first_line + "\n")]
+    assert len(found) == 1, f"{DOC.name} has no single block starting {first_line!r}"
+    return found[0]
 
 
 def cell_contrast_by_hand(patch: np.ndarray, cells=(2, 4)) -> np.ndarray:
@@ -99,7 +107,8 @@ def cell_contrast_by_hand(patch: np.ndarray, cells=(2, 4)) -> np.ndarray:
 
 def test_a_new_descriptor_is_its_module_and_one_entry(tmp_path):
     root = write_fake_dataset(tmp_path / "data", instances={1: 1}, n_frames=3, size=(64, 48))
-    proc = subprocess.run([sys.executable, "-c", PROBE, ENTRY, str(root), str(tmp_path / "cache")],
+    module, entry = page_block("# peac/features/cells.py"), page_block("# peac/features/specs.py")
+    proc = subprocess.run([sys.executable, "-c", PROBE, module, entry, str(root), str(tmp_path / "cache")],
                           cwd=REPO, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
     facts = json.loads(proc.stdout.strip().splitlines()[-1])
@@ -121,6 +130,8 @@ def test_a_new_descriptor_is_its_module_and_one_entry(tmp_path):
     assert facts["single"] == [["CELLS-D"], [24 * 4]]
     assert facts["ropa"] == sorted(name for name, _ in layout)
     assert facts["fake_layout"] == layout
+    # the descriptor contract ran on the new entry too, and it keeps it
+    assert facts["contract"] == [0, 0]
 
     # the cache holds the new columns, and a cache of its own (the config names the folder)
     cache_dir = Path(facts["cache"])
