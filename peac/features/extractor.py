@@ -138,9 +138,9 @@ class FeatureExtractor:
     def prepare(self, color: np.ndarray, depth: np.ndarray, camera: Camera) -> Frame:
         """Check the two images and build what every descriptor of this frame reads."""
         if not (isinstance(color, np.ndarray) and color.dtype == np.uint8 and color.ndim == 3 and color.shape[2] == 3):
-            raise PeacError(f"color image must be (H, W, 3) uint8, not {_describe(color)}")
+            raise PeacError(f"color image must be (H, W, 3) uint8, not {_shape_text(color)}")
         if not (isinstance(depth, np.ndarray) and depth.dtype == np.uint16 and depth.ndim == 2):
-            raise PeacError(f"depth image must be (H, W) uint16, not {_describe(depth)}")
+            raise PeacError(f"depth image must be (H, W) uint16, not {_shape_text(depth)}")
         if color.shape[:2] != depth.shape:
             raise PeacError(f"color is {color.shape[1]}x{color.shape[0]} but depth is {depth.shape[1]}x{depth.shape[0]}")
         if not camera.depth_unit_m > 0:
@@ -213,7 +213,7 @@ def check_boxes(boxes: Any) -> np.ndarray:
     return arr
 
 
-def _describe(a: Any) -> str:
+def _shape_text(a: Any) -> str:
     if isinstance(a, np.ndarray):
         return f"{a.dtype} array of shape {a.shape}"
     return type(a).__name__

@@ -15,6 +15,7 @@ two differ once: Table 1 says "LBP" for what is LDB (Arroyo et al. 2015), so the
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Any, Callable
 
 import numpy as np
@@ -94,10 +95,13 @@ def modality_layout() -> list[tuple[str, str, DescriptorSpec]]:
 
 def find_modality(name: str) -> tuple[DescriptorSpec, str] | None:
     """The spec and sensor of modality ``name``, or None when no descriptor makes it."""
-    for modality, sensor, spec in modality_layout():
-        if modality == name:
-            return spec, sensor
-    return None
+    return _by_modality().get(name)
+
+
+@lru_cache(maxsize=1)
+def _by_modality() -> dict[str, tuple[DescriptorSpec, str]]:
+    # built on first use: the extractor asks twice per modality and frame
+    return {modality: (spec, sensor) for modality, sensor, spec in modality_layout()}
 
 
 def config_sections() -> dict[str, type]:
