@@ -29,13 +29,13 @@ import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
 
+from peac.features import MODALITY_NAMES
 from peac.index import read_color, read_depth
 from peac.synth.camera import NATIVE_FX
 from peac.synth.depth_sensor import DepthSensor
 from peac.synth.realism import labelled_frames
 
 LUX_BINS = (0.0, 1.0, 10.0, 100.0, 1000.0, 10000.0, 30000.0, np.inf)
-DESCRIPTORS = ("HOG", "LBP", "GIST", "HOG-D", "LBP-D", "GIST-D")
 _IMMERKAER = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], np.float32)
 
 
@@ -144,7 +144,7 @@ def descriptor_table(cache: Path, person_lux: pd.DataFrame, stride: int = 2) -> 
     y = keys.label.to_numpy() > 0
     groups = pd.Series(np.arange(len(keys))).groupby(bins.to_numpy(), observed=True).indices
     rows = []
-    for name in DESCRIPTORS:
+    for name in MODALITY_NAMES:
         x = np.concatenate([_column(p, name, stride) for p in paths])
         score = np.zeros(len(x))
         for f in (0, 1):
@@ -154,7 +154,7 @@ def descriptor_table(cache: Path, person_lux: pd.DataFrame, stride: int = 2) -> 
         for b, idx in groups.items():
             rows.append({"bin": b, "descriptor": name, "auc": _auc(score[idx], y[idx])})
         del x
-    out = pd.DataFrame(rows).pivot(index="bin", columns="descriptor", values="auc")[list(DESCRIPTORS)]
+    out = pd.DataFrame(rows).pivot(index="bin", columns="descriptor", values="auc")[list(MODALITY_NAMES)]
     out.insert(0, "rows", pd.Series({b: len(i) for b, i in groups.items()}))
     return out.reindex([b for b in _labels() if b in out.index])
 
