@@ -14,10 +14,12 @@ from peac.baselines.base import MethodData
 from peac.baselines.matching import iou_matrix
 from peac.cache import FeatureSet
 from peac.context import proposal_context
+from peac.features import MODALITIES
 from peac.index import build_index, read_color, read_depth
 
-LAYOUT = [("HOG", "color", 6), ("LBP", "color", 5), ("GIST", "color", 4),
-          ("HOG-D", "depth", 5), ("LBP-D", "depth", 4), ("GIST-D", "depth", 3)]
+# small blocks of unequal widths, one per modality of the descriptor table
+_WIDTHS = {"HOG": 6, "LBP": 5, "GIST": 4, "HOG-D": 5, "LBP-D": 4, "GIST-D": 3}
+LAYOUT = [(name, sensor, _WIDTHS.get(name, 4)) for name, sensor in MODALITIES]
 PROPOSALS = 4
 
 

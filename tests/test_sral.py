@@ -9,6 +9,7 @@ import pytest
 import peac.baselines.sral as sral
 from peac.baselines.registry import get_method, load_method
 from peac.baselines.sral import one_hot_centred, solve_sral, sral_objective
+from peac.features import MODALITY_NAMES
 from tests.fakedata import write_fake_dataset
 from tests.methodfakes import method_data
 
@@ -95,7 +96,7 @@ def test_method_fits_scores_and_round_trips(tmp_path):
     method = get_method("SRAL")().fit(train)
     assert method.log_["n_iter"] <= 50
     weights = method.modality_weights()
-    assert list(weights) == ["HOG", "LBP", "GIST", "HOG-D", "LBP-D", "GIST-D"]
+    assert list(weights) == list(MODALITY_NAMES)  # every block, in column order
     assert sum(weights.values()) == pytest.approx(1.0)
     scores = method.score(test)
     assert scores.shape == (len(test.features.y),) and scores.dtype == np.float64
