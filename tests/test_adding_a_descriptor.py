@@ -81,8 +81,13 @@ facts["single"] = [list(single.modalities), list(single.score(data).shape)]
 facts["ropa"] = sorted(get_method("ROPA")().fit(data).modality_weights())
 facts["cache"] = str(extract_dataset(ROOT, CACHE, progress=False).cache_dir)
 import pytest
-contract = ["-q", "-p", "no:cacheprovider", "tests/test_features_specs.py"]
-facts["contract"] = [int(pytest.main(contract)), int(pytest.main(contract + ["-k", "CELLS"]))]  # 5: none collected
+class Passed:
+    ids = []
+    def pytest_runtest_logreport(self, report):
+        if report.when == "call" and report.passed:
+            self.ids.append(report.nodeid.split("::")[-1])
+facts["contract"] = int(pytest.main(["-q", "-p", "no:cacheprovider", "tests/test_features_specs.py"], plugins=[Passed()]))
+facts["contract_cells"] = sorted(i for i in Passed.ids if "[CELLS]" in i)
 print(json.dumps(facts))
 '''
 
@@ -131,7 +136,7 @@ def test_a_new_descriptor_is_its_module_and_one_entry(tmp_path):
     assert facts["ropa"] == sorted(name for name, _ in layout)
     assert facts["fake_layout"] == layout
     # the descriptor contract ran on the new entry too, and it keeps it
-    assert facts["contract"] == [0, 0]
+    assert facts["contract"] == 0 and len(facts["contract_cells"]) >= 6, facts["contract_cells"]
 
     # the cache holds the new columns, and a cache of its own (the config names the folder)
     cache_dir = Path(facts["cache"])
