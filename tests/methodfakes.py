@@ -17,9 +17,14 @@ from peac.context import proposal_context
 from peac.features import MODALITIES
 from peac.index import build_index, read_color, read_depth
 
-# small blocks of unequal widths, one per modality of the descriptor table
-_WIDTHS = {"HOG": 6, "LBP": 5, "GIST": 4, "HOG-D": 5, "LBP-D": 4, "GIST-D": 3}
-LAYOUT = [(name, sensor, _WIDTHS.get(name, 4)) for name, sensor in MODALITIES]
+
+
+def fake_layout(widths: dict[str, int], other: int) -> list[tuple[str, str, int]]:
+    """A cache layout of small blocks, one per modality of the descriptor table: ``widths[name]`` wide, else ``other``."""
+    return [(name, sensor, widths.get(name, other)) for name, sensor in MODALITIES]
+
+
+LAYOUT = fake_layout({"HOG": 6, "LBP": 5, "GIST": 4, "HOG-D": 5, "LBP-D": 4, "GIST-D": 3}, other=4)
 PROPOSALS = 4
 
 

@@ -121,8 +121,10 @@ def test_saving_twice_gives_the_same_bytes(split, tmp_path):
 def test_missing_modality_is_one_line(split):
     train, _ = split
     keys = train.features.keys
-    only_color = features_for(keys, layout=LAYOUT[:3])
-    with pytest.raises(PeacError, match="holds modalities HOG, LBP, GIST; missing HOG-D, LBP-D, GIST-D") as err:
+    color = [m for m in LAYOUT if m[1] == "color"]
+    only_color = features_for(keys, layout=color)
+    held, missing = ", ".join(m[0] for m in color), ", ".join(m[0] for m in LAYOUT if m[1] != "color")
+    with pytest.raises(PeacError, match=f"holds modalities {held}; missing {missing}") as err:
         get_method("Fusion")().fit(MethodData(only_color))
     assert "\n" not in str(err.value)
     get_method("GIST")().fit(MethodData(only_color))  # what a single-modality method needs is there

@@ -11,9 +11,9 @@ from peac.baselines.linear import ROPAMethod
 from peac.cache import FeatureSet
 from peac.experiment.data import subset
 from ropa.cv import cv_margins
+from tests.methodfakes import fake_layout
 
-LAYOUT = [("HOG", "color", 5), ("LBP", "color", 4), ("GIST", "color", 3),
-          ("HOG-D", "depth", 4), ("LBP-D", "depth", 3), ("GIST-D", "depth", 2)]
+LAYOUT = fake_layout({"HOG": 5, "LBP": 4, "GIST": 3, "HOG-D": 4, "LBP-D": 3, "GIST-D": 2}, other=2)
 
 
 def feature_set(n, seed):
