@@ -18,7 +18,6 @@ from peac.features import MODALITIES
 from peac.index import build_index, read_color, read_depth
 
 
-
 def fake_layout(widths: dict[str, int], other: int) -> list[tuple[str, str, int]]:
     """A cache layout of small blocks, one per modality of the descriptor table: ``widths[name]`` wide, else ``other``."""
     return [(name, sensor, widths.get(name, other)) for name, sensor in MODALITIES]
