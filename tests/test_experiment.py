@@ -29,6 +29,7 @@ from peac.decisions import assign_folds
 from peac.experiment.sweep import sweep
 from peac.experiment.train import train
 from tests.fakedata import write_fake_dataset
+from tests.methodfakes import fake_layout
 
 HASH = "0123456789ab"
 LAYOUT = [("HOG", "color", 3), ("HOG-D", "depth", 2)]
@@ -369,8 +370,8 @@ def test_sweep_writes_the_grid_and_its_folds(tmp_path, toys):
     assert result.best["alpha"] == 0.1  # the toy's cut moves away from the midpoint as alpha grows
 
 
-SIX = [("HOG", "color", 3), ("LBP", "color", 2), ("GIST", "color", 2),
-       ("HOG-D", "depth", 3), ("LBP-D", "depth", 2), ("GIST-D", "depth", 2)]
+#: a block per modality (Table 1's six), as ROPA and Fusion read them
+EVERY_MODALITY = fake_layout({"HOG": 3, "LBP": 2, "GIST": 2, "HOG-D": 3, "LBP-D": 2, "GIST-D": 2}, other=2)
 
 
 def ropa_config(*extra):
@@ -381,7 +382,7 @@ def ropa_config(*extra):
 
 @pytest.mark.slow
 def test_sweep_chooses_feature_scale_and_trains_the_cv_row(tmp_path):
-    cache_dir = write_cache(tmp_path / "cache", instances={1: 6, 2: 1, 3: 1}, layout=SIX)
+    cache_dir = write_cache(tmp_path / "cache", instances={1: 6, 2: 1, 3: 1}, layout=EVERY_MODALITY)
     cfg = ropa_config()
     result = sweep(cache_dir, tmp_path / "sweep", cfg, progress=False)
     grid = pd.read_csv(tmp_path / "sweep" / "fig7_sweep.csv")
@@ -424,7 +425,7 @@ def test_sweep_chooses_feature_scale_and_trains_the_cv_row(tmp_path):
 
 @pytest.mark.slow
 def test_train_refuses_a_sweep_of_other_features(tmp_path):
-    cache_dir = write_cache(tmp_path / "cache", instances={1: 6, 2: 1, 3: 1}, layout=SIX)
+    cache_dir = write_cache(tmp_path / "cache", instances={1: 6, 2: 1, 3: 1}, layout=EVERY_MODALITY)
     cfg = ropa_config()
     sweep(cache_dir, tmp_path / "sweep", cfg, progress=False)
     info = json.loads((tmp_path / "sweep" / "sweep.json").read_text())
@@ -439,7 +440,7 @@ def test_train_refuses_a_sweep_of_other_features(tmp_path):
 def test_training_and_scoring_in_parallel_give_the_same_files(tmp_path, monkeypatch):
     """--jobs 2 fits each method alone in a worker (the costliest first) and scores the test
     instances two at a time, joined in split order: the same model files and report bytes."""
-    cache_dir = write_cache(tmp_path / "cache", instances={1: 6, 2: 2, 3: 2}, layout=SIX)
+    cache_dir = write_cache(tmp_path / "cache", instances={1: 6, 2: 2, 3: 2}, layout=EVERY_MODALITY)
     cfg = ropa_config()
     methods = ["HOG", "Fusion", "ROPA"]
     one = train(cache_dir, tmp_path / "one", cfg, methods=methods, progress=False)
@@ -526,7 +527,7 @@ def test_the_rows_sharing_x_t_x_compute_it_once_and_train_the_same_models(tmp_pa
     from peac.experiment.train import params_for
     from ropa import solver
 
-    cache_dir = write_cache(tmp_path / "cache", instances={1: 4, 2: 1, 3: 1}, layout=SIX)
+    cache_dir = write_cache(tmp_path / "cache", instances={1: 4, 2: 1, 3: 1}, layout=EVERY_MODALITY)
     cfg = ropa_config()
     passes = []
     real_gram = solver.gram

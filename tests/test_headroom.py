@@ -43,6 +43,7 @@ def test_rule5_split_on_a_hand_example():
     data = one_row([1, 2, 0.5, 3, 1, 2], 0.4)
     rng = np.random.default_rng(0)
     method = get_method("ROPA")()
+    method.modalities = tuple(name for name, _, _ in SIX)  # the hand example's six blocks, whatever the table holds
     method.model_ = ROPA().fit(rng.normal(size=(40, 6)), np.arange(40) % 2, rng.uniform(size=(40, 1)), modalities=SIX)
     w = np.array([1, 2, 4, 0.5, 3, -1.0])
     method.model_.W_ = np.column_stack([-w, w])

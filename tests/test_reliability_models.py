@@ -17,11 +17,10 @@ from peac.cli.main import app
 from peac.errors import PeacError
 from peac.experiment.train import train
 from tests.fakedata import write_fake_dataset
-from tests.methodfakes import method_data
+from tests.methodfakes import fake_layout, method_data
 from tests.test_experiment import small_config, write_cache
 
-SIX = [("HOG", "color", 6), ("LBP", "color", 4), ("GIST", "color", 5), ("HOG-D", "depth", 3), ("LBP-D", "depth", 2),
-       ("GIST-D", "depth", 3)]
+EVERY_MODALITY = fake_layout({"HOG": 6, "LBP": 4, "GIST": 5, "HOG-D": 3, "LBP-D": 2, "GIST-D": 3}, other=2)
 
 
 @pytest.fixture(scope="module")
@@ -137,7 +136,7 @@ def test_a_degenerate_training_set_is_a_peac_error(saved, tmp_path):
 
 
 def test_eval_of_a_run_with_an_empty_model_file_is_one_line(tmp_path, monkeypatch):
-    cache_dir = write_cache(tmp_path / "cache", layout=SIX)
+    cache_dir = write_cache(tmp_path / "cache", layout=EVERY_MODALITY)
     train(cache_dir, tmp_path / "run", small_config("report.weights_method='ROPA'"), methods=["ROPA"], progress=False)
     model = tmp_path / "run" / "models" / "ROPA" / "ropa.npz"
     model.write_bytes(b"")

@@ -23,7 +23,7 @@ from peac.experiment.runs import read_run
 from peac.experiment.sweep import sweep
 from peac.experiment.train import train
 from peac.interrupts import Terminated
-from tests.test_experiment import SIX, small_config, toys, write_cache  # noqa: F401  (toys: a fixture)
+from tests.test_experiment import EVERY_MODALITY, small_config, toys, write_cache  # noqa: F401  (toys: a fixture)
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -75,7 +75,7 @@ def test_retrain_keeps_files_it_did_not_write(tmp_path, cache):
 @pytest.mark.slow
 def test_train_with_the_sweep_inside_its_own_run_keeps_the_sweep(tmp_path):
     cfg = small_config("protocol.train_frames=60", "sweep.method='ROPA'", "sweep.alphas=[0.1]", "sweep.betas=[0.1]")
-    cache_dir = write_cache(tmp_path / "cache", layout=SIX)
+    cache_dir = write_cache(tmp_path / "cache", layout=EVERY_MODALITY)
     run = tmp_path / "run"
     sweep(cache_dir, run / "sweep", cfg, progress=False)
     given = _snapshot(run / "sweep")
@@ -322,7 +322,7 @@ def test_a_folder_name_of_250_characters_gets_a_staging_name_that_fits(tmp_path,
 def test_reevaluating_another_run_drops_the_old_runs_sweep(tmp_path):
     cfg = small_config("protocol.train_frames=60", "sweep.method='ROPA'", "sweep.alphas=[0.1]", "sweep.betas=[0.1]",
                        "report.weights_method='ROPA'")
-    cache_dir = write_cache(tmp_path / "cache", layout=SIX)
+    cache_dir = write_cache(tmp_path / "cache", layout=EVERY_MODALITY)
     sweep(cache_dir, tmp_path / "sweep", cfg, progress=False)
     train(cache_dir, tmp_path / "a", cfg, methods=["ROPA (CV)"], sweep=tmp_path / "sweep", progress=False)
     train(cache_dir, tmp_path / "b", cfg, methods=["ROPA"], progress=False)
