@@ -17,10 +17,11 @@ from typer.testing import CliRunner
 
 import peac.cli.main  # noqa: F401  (registers every command)
 from peac.baselines import ssdlite, yolo
+from peac.baselines.registry import TABLE1_ORDER
 from peac.cli.app import app
 
 # every registered method, in Table-1 order (a detector without its weights package keeps its row)
-METHODS = ["ROPA", "ROPA (CV)", "ROPA+", "HOG", "LBP", "GIST", "HOG-D", "LBP-D", "GIST-D", "Fusion", "SRAL", "mCNN", "YOLO", "SSDLite", "HOG-SVM"]
+METHODS = list(TABLE1_ORDER)  # every built-in method: the single-modality rows follow the descriptor table
 TABLE1_COLUMNS = ["method", "display_name", "status", "reason"] + [
     f"scenario{s}_{k}" for s in (1, 2, 3) for k in ("mean_pct", "ci_low_pct", "ci_high_pct", "instances")
 ] + ["paper_scenario1_pct", "paper_scenario2_pct", "paper_scenario3_pct"]
