@@ -10,9 +10,9 @@ from peac.baselines.base import MethodData
 from peac.baselines.linear import ROPAMethod
 from peac.cache import FeatureSet
 from ropa.cv import cv_margins
+from tests.methodfakes import fake_layout
 
-LAYOUT = [("HOG", "color", 5), ("LBP", "color", 4), ("GIST", "color", 3),
-          ("HOG-D", "depth", 4), ("LBP-D", "depth", 3), ("GIST-D", "depth", 2)]
+LAYOUT = fake_layout({"HOG": 5, "LBP": 4, "GIST": 3, "HOG-D": 4, "LBP-D": 3, "GIST-D": 2}, other=2)
 
 
 def feature_set(n, seed):
@@ -60,9 +60,9 @@ def test_the_sweep_takes_the_method_s_own_path_and_it_equals_refitting(tmp_path,
     (``Method.cross_validation_scores``), without knowing the class: ROPA's shared statistics
     give the grid that one fit per fold and grid point gives (the path of every other method)."""
     from peac.experiment.sweep import sweep
-    from tests.test_experiment import SIX, ropa_config, write_cache
+    from tests.test_experiment import EVERY_MODALITY, ropa_config, write_cache
 
-    cache_dir = write_cache(tmp_path / "cache", instances={1: 4, 2: 1, 3: 1}, layout=SIX)
+    cache_dir = write_cache(tmp_path / "cache", instances={1: 4, 2: 1, 3: 1}, layout=EVERY_MODALITY)
     cfg = ropa_config("sweep.feature_scales=[1.0, 0.01]")
     calls = []
     own = ROPAMethod.cross_validation_scores.__func__
