@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from peac.features.extractor import normalize_rows
-from peac.features.gist import CHUNK, GistBank, GistParams, gist_batch, prefilter_circulant, prefilter_factor
+from peac.features.gist import CHUNK, GistBank, GistParams, _pad_symmetric, gist_batch, prefilter_circulant, prefilter_factor
 from tests.reference_descriptors import reference_gist, reference_normalize
 
 GOLDEN = Path(__file__).parent / "data" / "golden"
@@ -154,3 +154,12 @@ def test_the_prefilter_circulant_is_prefilts_frequency_domain_lowpass():
     by_fft = np.real(np.fft.ifft2(np.fft.fft2(x) * np.outer(g, g)))
     c = prefilter_circulant(n, fc)
     np.testing.assert_allclose(c @ x @ c, by_fft, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("shape", [(3, 24, 24), (2, 7, 9), (1, 1, 1)])
+@pytest.mark.parametrize("pad", [0, 1, 4, 5, 9, 30])
+def test_symmetric_pad_is_numpys(shape, pad):
+    x = np.random.default_rng(pad).random(shape).astype(np.float32)
+    got = _pad_symmetric(x, pad)
+    assert got.dtype == np.float32
+    np.testing.assert_array_equal(got, np.pad(x, [(0, 0), (pad, pad), (pad, pad)], mode="symmetric"))

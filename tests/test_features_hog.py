@@ -4,7 +4,7 @@ import cv2
 import numpy as np
 import pytest
 
-from peac.features.hog import HogParams, hog_batch
+from peac.features.hog import HogParams, _reflect_101, hog_batch
 from tests.reference_descriptors import reference_hog
 
 
@@ -53,3 +53,11 @@ def test_blank_window_is_zero_and_empty_batch():
     params = HogParams()
     assert not hog_batch(params.descriptor(), np.zeros((2, 64, 32, 3), np.uint8), params.width).any()
     assert hog_batch(params.descriptor(), np.zeros((0, 64, 32, 3), np.uint8), params.width).shape == (0, 756)
+
+
+@pytest.mark.parametrize("shape", [(4, 64, 32, 3), (3, 64, 32), (2, 5, 4)])
+@pytest.mark.parametrize("border", [1, 2, 3])
+def test_tile_border_is_numpys_reflect_pad(shape, border):
+    patches = np.random.default_rng(border).integers(0, 256, shape, dtype=np.uint8)
+    want = np.pad(patches, [(0, 0), (border, border), (border, border)] + [(0, 0)] * (len(shape) - 3), mode="reflect")
+    np.testing.assert_array_equal(_reflect_101(patches, border), want)

@@ -94,14 +94,17 @@ def sample_patches(pyramid: Pyramid, boxes: np.ndarray, patch: tuple[int, int]) 
     matrices[:, 0, 2] = (x + 0.5 * sx - 0.5) * scale
     matrices[:, 1, 1] = sy * scale
     matrices[:, 1, 2] = (y + 0.5 * sy - 0.5) * scale
-    flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
-    kept = [pyramid._kept(level) for level in levels.tolist()]
-    if not kept:
+    if not len(boxes):
         return out
+    order = levels.tolist()
+    kept = {level: pyramid._kept(level) for level in set(order)}
     # warped straight into the output (with the level's spare channel, if it has one)
-    into = out if kept[0].shape[2:] == out.shape[3:] else np.empty((len(boxes), ph, pw) + kept[0].shape[2:], out.dtype)
-    for i, level in enumerate(kept):
-        cv2.warpAffine(level, matrices[i], patch, dst=into[i], flags=flags, borderMode=cv2.BORDER_REPLICATE)
+    spare = kept[order[0]].shape[2:]
+    into = out if spare == out.shape[3:] else np.empty((len(boxes), ph, pw) + spare, out.dtype)
+    # positional arguments: the binding parses keywords at a cost comparable to a small warp
+    warp, flags, border = cv2.warpAffine, cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, cv2.BORDER_REPLICATE
+    for level, matrix, dst in zip(order, matrices, into):
+        warp(kept[level], matrix, patch, dst, flags, border)
     if into is not out:
         out[...] = into[..., : out.shape[3]]
     return out

@@ -232,12 +232,27 @@ def _prefilter(images: np.ndarray, circulant: np.ndarray, patch: tuple[int, int]
     """
     w, h = patch
     n, p = circulant.shape[0], PREFILTER_PAD
-    x = np.pad(images, [(0, 0), (p, p), (p, p)], mode="symmetric")
+    x = _pad_symmetric(images, p)
     if (h, w) != (n - 2 * p, n - 2 * p):  # then to the square, mirroring the padded image
         x = np.pad(x, [(0, 0), (0, n - h - 2 * p), (0, n - w - 2 * p)], mode="symmetric")
     x -= np.matmul(circulant, x @ circulant)  # whitened
     local = np.matmul(circulant[p : p + h], (x * x) @ circulant[:, p : p + w])
     return x[:, p : p + h, p : p + w] / (np.float32(0.2) + np.sqrt(np.abs(local)))
+
+
+def _pad_symmetric(x: np.ndarray, p: int) -> np.ndarray:
+    """``np.pad(x, [(0, 0), (p, p), (p, p)], mode="symmetric")`` (the edge pixel repeated), by
+    slice copies where the pad is no wider than the image: the same array at a third of the cost."""
+    k, h, w = x.shape
+    if p > min(h, w):  # the reflection wraps more than once: numpy's general rule
+        return np.pad(x, [(0, 0), (p, p), (p, p)], mode="symmetric")
+    out = np.empty((k, h + 2 * p, w + 2 * p), x.dtype)
+    out[:, p : p + h, p : p + w] = x
+    out[:, :p, p : p + w] = x[:, :p][:, ::-1]
+    out[:, p + h :, p : p + w] = x[:, h - p :][:, ::-1]
+    out[:, :, :p] = out[:, :, p : 2 * p][:, :, ::-1]
+    out[:, :, p + w :] = out[:, :, w : p + w][:, :, ::-1]
+    return out
 
 
 def gist_batch(bank: GistBank, patches: np.ndarray) -> np.ndarray:
@@ -282,7 +297,7 @@ def _gabor_energy(bank: GistBank, patches: np.ndarray) -> np.ndarray:
     prm = bank.params
     n, (w, h), b = len(patches), prm.patch, prm.boundary
     x = _prefilter(_rescale_log(patches), bank.prefilter, prm.patch)
-    spectrum = np.fft.fftshift(scipy.fft.fft2(np.pad(x, [(0, 0), (b, b), (b, b)], mode="symmetric")), axes=(1, 2))
+    spectrum = np.fft.fftshift(scipy.fft.fft2(_pad_symmetric(x, b)), axes=(1, 2))
     # The inverse FFT of each filter as two small matrix products over the filter's support
     # only, evaluated on the patch pixels only (the boundary is never formed).
     work = bank.scratch()

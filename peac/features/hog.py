@@ -65,9 +65,24 @@ def hog_batch(hog: cv2.HOGDescriptor, patches: np.ndarray, width: int) -> np.nda
     b = _TILE_BORDER
     h, w = patches.shape[1:3]
     # (k, h, w, c) -> tiles of (h + 2b, w + 2b) with a reflect-101 border, stacked top to bottom
-    padded = np.pad(patches, [(0, 0), (b, b), (b, b)] + [(0, 0)] * (patches.ndim - 3), mode="reflect")
+    padded = _reflect_101(patches, b)
     th = h + 2 * b
     mosaic = padded.reshape((k * th,) + padded.shape[2:])
     locations = [(b, i * th + b) for i in range(k)]
     values = hog.compute(mosaic, winStride=(w + 2 * b, th), padding=(0, 0), locations=locations)
     return np.asarray(values, np.float32).reshape(k, width)
+
+
+def _reflect_101(patches: np.ndarray, b: int) -> np.ndarray:
+    """``np.pad(patches, b, mode="reflect")`` over axes 1 and 2 (rows, then columns, as
+    ``np.pad`` pads), by slice copies: the same array at a third of ``np.pad``'s cost."""
+    k, h, w = patches.shape[:3]
+    out = np.empty((k, h + 2 * b, w + 2 * b) + patches.shape[3:], patches.dtype)
+    out[:, b : b + h, b : b + w] = patches
+    for j in range(1, b + 1):
+        out[:, b - j, b : b + w] = patches[:, j]
+        out[:, b + h - 1 + j, b : b + w] = patches[:, h - 1 - j]
+    for j in range(1, b + 1):
+        out[:, :, b - j] = out[:, :, b + j]
+        out[:, :, b + w - 1 + j] = out[:, :, b + w - 1 - j]
+    return out
