@@ -10,7 +10,9 @@ synthetic content while the set-up stays short. Figures, each measured in a fres
   proposals, the shared per-frame work of the descriptors, each of the six descriptors,
   the labels and context columns, parquet write;
 - the whole pipeline (``peac.extract.extract``: read, propose, describe, label, write) on
-  four instances, on one core and with ``jobs=2`` (the ratio is held to >= 1.8), the two
+  four instances, on one core and with ``jobs=2``; the targets: one core at 1.35x main's
+  speed of 9656950 on the same machine (45 frames/s where that was 33.5) and ``jobs=2`` at
+  >= 1.8x one job; the two
   alternating ``PEAC_BENCH_REPEATS`` (3) times, the best run of each reported; the clock
   starts after the modules are imported, as in a long extraction (worker processes import
   theirs inside it). Its CPU time per frame beside the stage sum shows what the driver adds
@@ -36,6 +38,8 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 SIZE = (640, 480)
+#: one-core frames/s of main at 9656950 on the machine of the last quiet measurement, and the targets
+BASELINE_FPS, TARGET_GAIN, TARGET_JOBS2 = 33.5, 1.35, 1.8
 
 
 # --- data ------------------------------------------------------------------------------------
@@ -119,6 +123,7 @@ def _child_stages(root: str) -> dict:
     from peac.features import FeatureExtractor
     from peac.features.extractor import normalize_rows
     from peac.index import build_index, read_color, read_depth
+    from peac.png_decode import decoder
     from peac.proposals import ProposalGenerator
 
     _pin_one_core()
@@ -128,19 +133,26 @@ def _child_stages(root: str) -> dict:
     index = build_index(root)
     index = index[index.instance == 1]
     gen = ProposalGenerator(cfg["proposals"], cam)
-    t = {k: 0.0 for k in ["decode", "proposals", "prepare", *[m for m, _, _ in fx.modalities], "context", "write"]}
+    t = {k: 0.0 for k in ["decode color", "decode depth", "proposals", "prepare", *[m for m, _, _ in fx.modalities], "context", "write"]}
     job = InstanceJob(1, 1, "", index, cam, cfg, {})
     clock = time.process_time  # CPU time of this process: the machine may be shared
+    # the decoder's one-time cost (numba's import and the kernel's load), apart from the per-frame figures
+    start = clock()
+    read_color(index.color_path.iloc[0], cam), read_depth(index.depth_path.iloc[0], cam)
+    first_read = clock() - start
     tmp = Path(tempfile.mkdtemp()) / "bench.parquet"
     writer = InstanceWriter(tmp, fx.modalities, {"bench": True})
     for row in index.itertuples(index=False):
         t0 = clock()
-        color, depth = read_color(row.color_path, cam), read_depth(row.depth_path, cam)
+        color = read_color(row.color_path, cam)
+        tc = clock()
+        depth = read_depth(row.depth_path, cam)
         t1 = clock()
         boxes = gen(color, depth)
         t2 = clock()
         frame = fx.prepare(color, depth, cam)
-        t["decode"] += t1 - t0
+        t["decode color"] += tc - t0
+        t["decode depth"] += t1 - tc
         t["proposals"] += t2 - t1
         t["prepare"] += clock() - t2
         feats = {}
@@ -161,7 +173,7 @@ def _child_stages(root: str) -> dict:
     shutil.rmtree(tmp.parent, ignore_errors=True)
     n = len(index)
     return {"frames": n, "ms_per_frame": {k: 1000 * v / n for k, v in t.items()}, "boxes": int(len(boxes)),
-            "widths": {m: w for m, _, w in fx.modalities}}
+            "widths": {m: w for m, _, w in fx.modalities}, "decoder": decoder(), "first_read_s": first_read}
 
 
 def _child_extract(root: str, cache: str, jobs: int, one_core: bool, reference: bool) -> dict:
@@ -221,6 +233,8 @@ def run() -> None:
         ms = stages["ms_per_frame"]
         total_ms = sum(ms.values())
         print(f"\none core (CPU time), {stages['boxes']} proposals per 640x480 frame, {stages['frames']} frames; widths {stages['widths']}")
+        print(f"PNG decoder: {stages['decoder']} (once per process: {stages['first_read_s']:.2f} s CPU for the first frame); "
+              "GIST and GIST-D timed apart here (extraction batches them together)")
         print(f"{'stage':<12}{'ms/frame':>10}{'frames/s':>12}")
         for name, value in ms.items():
             print(f"{name:<12}{value:>10.2f}{1000 / value if value > 0 else float('inf'):>12.1f}")
@@ -235,13 +249,16 @@ def run() -> None:
         one, two = (min(runs, key=lambda x: x["seconds"]) for runs in (ones, twos))
         ref = _spawn("extract", naive, work / "c3", 1, 1, 1)
         fps1, fps2, fps_ref = (r["frames"] / r["seconds"] for r in (one, two, ref))
-        cpu1, cpu_ref = (r["frames"] / r["cpu_seconds"] for r in (one, ref))
+        cpu1, cpu2, cpu_ref = (r["frames"] / r["cpu_seconds"] for r in (one, two, ref))
+        target = TARGET_GAIN * BASELINE_FPS
         runs1, runs2 = (", ".join(f"{x['frames'] / x['seconds']:.1f}" for x in runs) for runs in (ones, twos))
         print("\nwhole pipeline (peac.extract: planning and validation, PNG decode, proposals, six descriptors, labels, context columns, parquet write)")
         print(f"  {one['frames']} frames in four instances; best of {repeats} runs each (frames/s of every run: "
               f"one core {runs1}; jobs=2 {runs2})")
-        print(f"  one core:        {fps1:7.1f} frames/s wall, {cpu1:.1f} per CPU second   (target >= 30, aim 60)")
-        print(f"  jobs=2:          {fps2:7.1f} frames/s   ({fps2 / fps1:.2f}x one core; target >= 1.8x)")
+        print(f"  one core:        {fps1:7.1f} frames/s wall, {cpu1:.1f} per CPU second   "
+              f"(target >= {target:.0f}: {TARGET_GAIN}x main's {BASELINE_FPS} on the machine that measured it)")
+        print(f"  jobs=2:          {fps2:7.1f} frames/s   ({fps2 / fps1:.2f}x one core; target >= {TARGET_JOBS2}x); "
+              f"{cpu2:.1f} frames per CPU second of the parent and both workers")
         print(f"  naive per-crop:  {fps_ref:7.2f} frames/s wall, {cpu_ref:.2f} per CPU second   "
               f"(fast pipeline is {fps1 / fps_ref:.0f}x faster wall, {cpu1 / cpu_ref:.0f}x per CPU second)")
         print(f"  one core, CPU per frame: {1000 / cpu1:.2f} ms whole pipeline vs {total_ms:.2f} ms stage sum "
@@ -252,9 +269,10 @@ def run() -> None:
         print("\npeak resident memory, one core")
         print(f"  {m1['frames']:5d} frames: {m1['peak_rss_mib']:7.1f} MiB")
         print(f"  {m4['frames']:5d} frames: {m4['peak_rss_mib']:7.1f} MiB   ({m4['peak_rss_mib'] - m1['peak_rss_mib']:+.1f} MiB for 4x the data)")
-        verdict = "meets" if fps1 >= 30 else "BELOW"
-        print(f"\nwhole pipeline on one core: {fps1:.1f} frames/s ({verdict} the target of >= 30); "
-              f"jobs=2 {fps2 / fps1:.2f}x one core ({'meets' if fps2 / fps1 >= 1.8 else 'BELOW'} >= 1.8x)")
+        verdict = "meets" if fps1 >= target else "BELOW"
+        print(f"\nwhole pipeline on one core: {fps1:.1f} frames/s ({verdict} >= {target:.0f}, on a machine as fast as the one "
+              f"where main made {BASELINE_FPS}); jobs=2 {fps2 / fps1:.2f}x one core "
+              f"({'meets' if fps2 / fps1 >= TARGET_JOBS2 else 'BELOW'} >= {TARGET_JOBS2}x)")
         print("(shared machine: figures are noisy)")
     finally:
         shutil.rmtree(work, ignore_errors=True)

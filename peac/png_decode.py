@@ -59,6 +59,17 @@ def decode_frame(data: bytes, kind: str) -> np.ndarray | None:
     return out
 
 
+def decoder() -> str:
+    """Which decoder reads the frames here, for benchmarks and reports."""
+    if _compiled() is None:
+        return "OpenCV (numba missing)"
+    try:
+        import isal  # noqa: F401
+    except ImportError:
+        return "zlib inflate + compiled unfilter (ISA-L missing)"
+    return "ISA-L inflate + compiled unfilter"
+
+
 def _image_stream(data: bytes, bit_depth: int, color_type: int) -> tuple[int, int, bytes] | None:
     """Width, height and the concatenated IDAT data of a PNG of the given pixel layout, or None."""
     if not data.startswith(PNG_SIGNATURE) or len(data) < 45 or data[12:16] != b"IHDR":
