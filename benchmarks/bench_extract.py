@@ -123,7 +123,7 @@ def _child_stages(root: str) -> dict:
     from peac.features import FeatureExtractor
     from peac.features.extractor import normalize_rows
     from peac.index import build_index, read_color, read_depth
-    from peac.png_decode import decoder
+    from peac.png_decode import decoder, warm_up
     from peac.proposals import ProposalGenerator
 
     _pin_one_core()
@@ -138,7 +138,7 @@ def _child_stages(root: str) -> dict:
     clock = time.process_time  # CPU time of this process: the machine may be shared
     # the decoder's one-time cost (numba's import and the kernel's load), apart from the per-frame figures
     start = clock()
-    read_color(index.color_path.iloc[0], cam), read_depth(index.depth_path.iloc[0], cam)
+    warm_up()
     first_read = clock() - start
     tmp = Path(tempfile.mkdtemp()) / "bench.parquet"
     writer = InstanceWriter(tmp, fx.modalities, {"bench": True})
@@ -233,7 +233,7 @@ def run() -> None:
         ms = stages["ms_per_frame"]
         total_ms = sum(ms.values())
         print(f"\none core (CPU time), {stages['boxes']} proposals per 640x480 frame, {stages['frames']} frames; widths {stages['widths']}")
-        print(f"PNG decoder: {stages['decoder']} (once per process: {stages['first_read_s']:.2f} s CPU for the first frame); "
+        print(f"PNG decoder: {stages['decoder']} (once per process, after its first 200 frames: {stages['first_read_s']:.2f} s CPU to load the kernel); "
               "GIST and GIST-D timed apart here (extraction batches them together)")
         print(f"{'stage':<12}{'ms/frame':>10}{'frames/s':>12}")
         for name, value in ms.items():

@@ -20,7 +20,7 @@ from peac.atomic import atomic_path
 from peac.errors import PeacError
 from peac.layout import Layout
 from peac.lux import normalize_lux
-from peac.png_decode import decode_frame
+from peac.png_decode import read_frame
 from peac.validate import PNG_SIGNATURE, ImageProblem, camera_size_problem, not_a_file_problem, png_info_bytes
 
 INDEX_COLUMNS = [
@@ -197,7 +197,7 @@ def _decode(path: str | Path, flags: int, what: str, camera) -> np.ndarray:
             png_info_bytes(data, full=True, inflate=False)
         except ImageProblem as exc:
             raise PeacError(str(exc), path=path) from None
-        img = decode_frame(data, what)  # the same pixels as OpenCV's, in a third of the time; None: OpenCV decodes
+        img = read_frame(data, what)  # OpenCV's pixels in two thirds of its time; None: OpenCV decodes
         if img is not None:
             return img
     try:

@@ -14,7 +14,10 @@ an unknown filter byte, inflate refusing it), returns None and the caller decode
 OpenCV exactly as before, so what is accepted or refused, and how, does not change.
 
 Both numba and ISA-L are optional (``peac[numba]``, ``peac[ros]``): without numba every frame
-goes through OpenCV; without ISA-L the standard zlib inflates.
+goes through OpenCV; without ISA-L the standard zlib inflates. numba's import and the kernel's
+load cost about half a CPU second and 100 MB once per process, which only a few hundred frames
+pay back, so ``read_frame`` leaves a process's first ``WARM_UP`` images to OpenCV (a follow
+episode or a test reads a handful; an extraction worker thousands).
 """
 
 from __future__ import annotations
@@ -33,8 +36,31 @@ _PLAIN_CHUNKS = frozenset({b"IHDR", b"IDAT", b"IEND", b"tEXt", b"zTXt", b"iTXt",
 #: (bit depth, colour type, bytes per pixel) of each kind of frame this module decodes
 _LAYOUTS = {"color": (8, 2, 3), "depth": (16, 0, 2)}
 
+#: images a process decodes through OpenCV before ``read_frame`` loads the compiled kernel
+WARM_UP = 400
+
 _lock = threading.Lock()
+_decoded = 0  # images this process has asked ``read_frame`` for
 _kernel = None  # the compiled unfilter; False once numba turned out to be missing
+
+
+def read_frame(data: bytes, kind: str) -> np.ndarray | None:
+    """``decode_frame`` once this process has read ``WARM_UP`` images; None before (OpenCV
+    decodes those): the same pixels either way."""
+    global _decoded
+    if _decoded < WARM_UP:
+        _decoded += 1
+        return None
+    return decode_frame(data, kind)
+
+
+def warm_up() -> None:
+    """Load the kernel now and end the warm-up: for a process about to read many frames."""
+    global _decoded
+    _decoded = WARM_UP
+    kernel = _compiled()
+    if kernel is not None:  # the first call loads the machine code
+        kernel(np.frombuffer(bytes(4), np.uint8), 1, 3, 3, np.zeros((1, 3), np.uint8))  # as decode_frame calls it
 
 
 def decode_frame(data: bytes, kind: str) -> np.ndarray | None:

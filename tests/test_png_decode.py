@@ -145,6 +145,7 @@ def test_frames_read_the_same_with_and_without_the_fast_path(tmp_path, monkeypat
     color_path, depth_path = tmp_path / "c.png", tmp_path / "d.png"
     cv2.imwrite(str(color_path), bgr)
     cv2.imwrite(str(depth_path), depth)
+    monkeypatch.setattr(png_decode, "_decoded", png_decode.WARM_UP)  # past the warm-up
     fast = read_color(color_path), read_depth(depth_path)
     monkeypatch.setattr(png_decode, "_kernel", False)  # as without numba
     assert decode_frame(color_path.read_bytes(), "color") is None
@@ -152,3 +153,14 @@ def test_frames_read_the_same_with_and_without_the_fast_path(tmp_path, monkeypat
     for a, b in zip(fast, slow):
         assert a.dtype == b.dtype and a.shape == b.shape
         np.testing.assert_array_equal(a, b)
+
+
+def test_a_process_reads_its_first_images_through_opencv(tmp_path, monkeypatch):
+    path = tmp_path / "c.png"
+    cv2.imwrite(str(path), np.random.default_rng(1).integers(0, 256, (6, 8, 3), dtype=np.uint8))
+    calls = []
+    monkeypatch.setattr(png_decode, "_decoded", 0)
+    monkeypatch.setattr(png_decode, "decode_frame", lambda data, kind: calls.append(kind))
+    images = [read_color(path) for _ in range(png_decode.WARM_UP + 2)]
+    assert calls == ["color", "color"]  # the kernel only from the image after the warm-up on
+    assert all(np.array_equal(img, images[0]) for img in images)
