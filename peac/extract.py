@@ -26,7 +26,7 @@ from typing import Any, Callable
 import numpy as np
 import pandas as pd
 
-from peac import proposals
+from peac import png_decode, proposals
 from peac.atomic import atomic_path
 from peac.cache import (
     SCHEMA_VERSION,
@@ -360,6 +360,8 @@ def run_job(job: InstanceJob, report: Callable[[int], None] | None = None) -> In
         fx = _extractor_for(job)
         gen = ProposalGenerator(job.feature_config["proposals"], job.camera)
         modalities = [(str(n), str(s), int(w)) for n, s, w in fx.modalities]
+        if 2 * len(job.index) >= png_decode.WARM_UP:  # images enough to pay for the fast decoder's load at once
+            png_decode.warm_up()
         _remove_stale_temporaries(target)
         recall_keys = []
         with atomic_path(target) as tmp:
