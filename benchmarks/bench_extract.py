@@ -19,7 +19,8 @@ synthetic content while the set-up stays short. Figures, each measured in a fres
   (planning, validation, fingerprints, checks of the descriptor output);
 - the naive per-crop pipeline (``tests/reference_descriptors.py``) through the same driver
   on one core, on a few frames, and the ratio to the fast one;
-- peak resident memory of a one-core run on a dataset 1x and 4x the frames per instance:
+- peak resident memory of a one-core run on a dataset 1x and 4x the frames per instance,
+  both with the fast PNG decoder loaded (numba adds about 100 MB to a process that loads it):
   flat memory means the two peaks differ by a bounded buffer, not by the data.
 
 The machine may be shared: treat the figures as noisy.
@@ -176,15 +177,18 @@ def _child_stages(root: str) -> dict:
             "widths": {m: w for m, _, w in fx.modalities}, "decoder": decoder(), "first_read_s": first_read}
 
 
-def _child_extract(root: str, cache: str, jobs: int, one_core: bool, reference: bool) -> dict:
+def _child_extract(root: str, cache: str, jobs: int, one_core: bool, reference: bool, warm: bool = False) -> dict:
     import resource
 
+    from peac import png_decode
     from peac.extract import extract_dataset
 
     import peac.features  # noqa: F401  (imported on first use: a one-time cost, not a per-frame one)
 
     if one_core:
         _pin_one_core()
+    if warm:  # the decoder loaded whatever the instances' length, so that two peaks compare like with like
+        png_decode.warm_up()
     factory = ReferenceExtractor if reference else None
     cpu0 = _cpu_seconds()
     summary = extract_dataset(root, cache, jobs=jobs, progress=False, extractor_factory=factory)
@@ -264,8 +268,8 @@ def run() -> None:
         print(f"  one core, CPU per frame: {1000 / cpu1:.2f} ms whole pipeline vs {total_ms:.2f} ms stage sum "
               f"({1000 / cpu1 - total_ms:+.2f} ms: planning, validation, fingerprints, output checks)")
 
-        m1 = _spawn("extract", small, work / "m1", 1, 1, 0)
-        m4 = _spawn("extract", large, work / "m4", 1, 1, 0)
+        m1 = _spawn("extract", small, work / "m1", 1, 1, 0, 1)
+        m4 = _spawn("extract", large, work / "m4", 1, 1, 0, 1)
         print("\npeak resident memory, one core")
         print(f"  {m1['frames']:5d} frames: {m1['peak_rss_mib']:7.1f} MiB")
         print(f"  {m4['frames']:5d} frames: {m4['peak_rss_mib']:7.1f} MiB   ({m4['peak_rss_mib'] - m1['peak_rss_mib']:+.1f} MiB for 4x the data)")
@@ -283,7 +287,7 @@ def _main(argv: list[str]) -> None:
     if kind == "stages":
         result = _child_stages(argv[1])
     elif kind == "extract":
-        result = _child_extract(argv[1], argv[2], int(argv[3]), bool(int(argv[4])), bool(int(argv[5])))
+        result = _child_extract(argv[1], argv[2], int(argv[3]), bool(int(argv[4])), bool(int(argv[5])), len(argv) > 6 and bool(int(argv[6])))
     else:
         raise SystemExit(f"unknown child {kind}")
     print(json.dumps(result))
