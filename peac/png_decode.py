@@ -3,8 +3,10 @@
 Decoding a 640x480 color frame through OpenCV costs about 7.3 ms on one core, a quarter of
 extraction: zlib's inflate about 4.3 ms, libpng's row unfiltering most of the rest (the
 synthetic frames use the Paeth and Average filters, which are sequential along a row).
-ISA-L's inflate produces the same bytes in about 1.9 ms and the unfilter below, compiled by
-numba and writing BGR (or native-order 16-bit) straight into the output, about 1.5 ms.
+ISA-L's inflate produces the same bytes in about 2 ms and the unfilter below, compiled by
+numba and writing BGR (or native-order 16-bit) straight into the output, in about 2 ms more:
+4.9 ms a color frame against OpenCV's 6.3-6.9, 0.8 ms a depth frame against 1.0-1.1 (one
+core of an AMD EPYC, CPU time, busy machine).
 
 PNG is lossless, so any correct decoder returns the same pixels; this one takes only the two
 layouts the sensors write (8-bit RGB color read as BGR, 16-bit grey depth), non-interlaced,
