@@ -6,13 +6,12 @@ frames per instance; tests then damage single files to pin each error path.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from peac.dataset import Camera, DatasetInfo, write_dataset_info
+from peac.instance_writer import opencv_png, write_instance
 from peac.layout import Layout
 
 
@@ -26,30 +25,25 @@ def write_fake_instance(
     seed: int = 0,
     lux: list[float] | None = None,
     boxes: dict[int, tuple[float, float, float, float]] | None = None,
+    lux_sensor: bool = True,
 ) -> Path:
-    """One instance: noisy color and 16-bit depth PNGs, lux.csv, boxes.csv, meta.json."""
+    """One instance: noisy color and 16-bit depth PNGs, lux.csv, boxes.csv, meta.json, written by
+    the producers' writer (``peac.instance_writer``); ``lux_sensor=False``: recorded without lux."""
     layout = layout or Layout()
     w, h = size
     rng = np.random.default_rng(seed * 1000 + scenario * 100 + instance)
     inst = layout.instance_dir(root, scenario, instance)
-    for f in range(n_frames):
-        color = rng.integers(0, 255, size=(h, w, 3), dtype=np.uint8)
-        depth = rng.integers(500, 6000, size=(h, w), dtype=np.uint16)
-        for path, img in ((layout.color_path(inst, f), color), (layout.depth_path(inst, f), depth)):
-            path.parent.mkdir(parents=True, exist_ok=True)
-            assert cv2.imwrite(str(path), img)
-    lux = lux if lux is not None else [float(10 ** rng.uniform(-1, 4.5)) for _ in range(n_frames)]
-    with open(inst / layout.lux_file, "w") as fh:
-        fh.write("frame,timestamp_s,lux\n")
-        for f in range(n_frames):
-            fh.write(f"{f},{f / 30:.6f},{lux[f]:.4f}\n")
-    if boxes is None:
-        boxes = {f: (w * 0.3, h * 0.2, w * 0.25, h * 0.6) for f in range(n_frames) if f % 4 != 3}
-    with open(inst / layout.boxes_file, "w") as fh:
-        fh.write("frame,x,y,w,h\n")
-        for f, (x, y, bw, bh) in sorted(boxes.items()):
-            fh.write(f"{f},{x:.2f},{y:.2f},{bw:.2f},{bh:.2f}\n")
-    (inst / layout.meta_file).write_text(json.dumps({"robot": "husky", "time_of_day": "12:00"}))
+    with write_instance(inst, layout, png=opencv_png(None)) as files:
+        for _ in range(n_frames):
+            color = rng.integers(0, 255, size=(h, w, 3), dtype=np.uint8)
+            depth = rng.integers(500, 6000, size=(h, w), dtype=np.uint16)
+            files.add(color, depth)
+        lux = lux if lux is not None else [float(10 ** rng.uniform(-1, 4.5)) for _ in range(n_frames)]
+        if boxes is None:
+            boxes = {f: (w * 0.3, h * 0.2, w * 0.25, h * 0.6) for f in range(n_frames) if f % 4 != 3}
+        files.finish([f / 30 for f in range(n_frames)], lux if lux_sensor else None,
+                     {f: tuple(float(v) for v in box) for f, box in boxes.items()},
+                     {"robot": "husky", "time_of_day": "12:00"})
     return inst
 
 

@@ -8,6 +8,7 @@ import fcntl
 import math
 import os
 import struct
+import subprocess
 import zlib
 
 import numpy as np
@@ -31,6 +32,19 @@ def _inst(root, i=1):
     return root / "scenario1" / f"instance_{i:02d}"
 
 
+def _dead_pid() -> int:
+    proc = subprocess.Popen(["true"])
+    proc.wait()
+    return proc.pid
+
+
+def _held(folder):
+    """An open descriptor holding ``folder`` as a live writer does (peac.atomic.staged_folder)."""
+    fd = os.open(folder, os.O_RDONLY)
+    fcntl.flock(fd, fcntl.LOCK_EX)
+    return fd
+
+
 def test_another_recording_of_the_same_name_and_size_is_not_skipped(tmp_path):
     (tmp_path / "a").mkdir()
     (tmp_path / "b").mkdir()
@@ -50,9 +64,11 @@ def test_a_second_import_of_the_same_instance_is_refused_while_the_first_runs(tm
     root = tmp_path / "root"
     scen = root / "scenario1"
     scen.mkdir(parents=True)
-    # the first import, mid-way: it holds the instance's lock and is writing its partial folder
-    partial = scen / f".instance_01.partial-{os.getpid() + 1}"
+    # the first import, mid-way: it holds the instance's lock and the folder it builds the instance in
+    # (its pid seen from another PID namespace, a container's, looks dead)
+    partial = scen / f".instance_01.new-{_dead_pid()}.abcd1234"
     partial.mkdir()
+    held = _held(partial)
     fd = os.open(scen / ".instance_01.lock", os.O_RDWR | os.O_CREAT)
     fcntl.flock(fd, fcntl.LOCK_EX)
     os.write(fd, b"4242")
@@ -61,9 +77,11 @@ def test_a_second_import_of_the_same_instance_is_refused_while_the_first_runs(tm
             import_bag([rec.path], root, 1, 1)
         assert partial.is_dir()  # the running import's work is left alone
         assert import_bag([rec.path], root, 1, 2).frames == 6  # another instance is not blocked
+        assert partial.is_dir()
     finally:
         os.close(fd)
-    # once it has gone, its partial folder is a dead import's and the next import clears it
+        os.close(held)
+    # once it has gone, its folder is a dead import's and the next import clears it
     assert import_bag([rec.path], root, 1, 1).frames == 6
     assert not partial.exists() and not list(scen.glob(".instance_01.*"))
 
@@ -73,7 +91,7 @@ def test_an_interrupted_import_leaves_no_partial_folder_and_no_lock(tmp_path, mo
     root = tmp_path / "root"
     import_bag([rec.path], root, 1, 1)
     calls = []
-    real_add = bagmod._InstanceWriter.add
+    real_add = bagmod._PairDecoder.add
 
     def add(self, pair):
         calls.append(1)
@@ -81,7 +99,7 @@ def test_an_interrupted_import_leaves_no_partial_folder_and_no_lock(tmp_path, mo
             raise KeyboardInterrupt  # what Ctrl-C (and SIGTERM, turned into the same interruption) raises
         return real_add(self, pair)
 
-    monkeypatch.setattr(bagmod._InstanceWriter, "add", add)
+    monkeypatch.setattr(bagmod._PairDecoder, "add", add)
     with pytest.raises(KeyboardInterrupt):
         import_bag([rec.path], root, 1, 2)
     assert sorted(p.name for p in (root / "scenario1").iterdir()) == ["instance_01"]
@@ -177,14 +195,16 @@ def test_an_import_clears_the_partial_folders_of_dead_imports_of_other_instances
     root = tmp_path / "root"
     scen = root / "scenario1"
     scen.mkdir(parents=True)
-    dead = scen / ".instance_05.partial-999999"  # killed with kill -9: nothing removed it
+    dead_pid = _dead_pid()
+    dead = scen / f".instance_05.new-{dead_pid}.abcd1234"  # killed with kill -9: nothing removed it
     (dead / "color").mkdir(parents=True)
-    alive = scen / ".instance_06.partial-999998"  # running: it holds its lock
+    older = scen / f".instance_07.partial-{dead_pid}"  # the staging name of earlier versions
+    older.mkdir()
+    alive = scen / f".instance_06.new-{dead_pid}.efgh5678"  # running, in another PID namespace: it holds its folder
     alive.mkdir()
-    fd = os.open(scen / ".instance_06.lock", os.O_RDWR | os.O_CREAT)
-    fcntl.flock(fd, fcntl.LOCK_EX)
+    fd = _held(alive)
     try:
         import_bag([rec.path], root, 1, 1)
-        assert not dead.exists() and alive.is_dir()
+        assert not dead.exists() and not older.exists() and alive.is_dir()
     finally:
         os.close(fd)

@@ -120,21 +120,38 @@ def test_list_shows_why_and_ambiguity_is_an_error_naming_the_candidates(tmp_path
 
 
 # --- point 7: no lux sensor -------------------------------------------------------------
-def test_a_recording_without_lux_imports_with_a_constant_and_says_so(tmp_path):
-    rec = rf.write_recording(tmp_path / "dark.bag", frames=6, lux=False)
-    text = _one_line_error(_import(tmp_path, rec.path), "no lux topic", "--lux-constant")
-    assert "has no readings" not in text
-    done = _import(tmp_path, rec.path, "--lux-constant", 250)
-    assert done.exit_code == 0, done.output
-    inst = tmp_path / "root" / "scenario1" / "instance_01"
+def test_a_recording_without_lux_imports_without_it_or_with_a_constant_and_says_so(tmp_path):
     import json
 
     import pandas as pd
 
+    from peac.check import check_dataset
+    from peac.importers.bag import NO_LUX
+    from peac.index import build_index
+
+    rec = rf.write_recording(tmp_path / "dark.bag", frames=6, lux=False)
+    out = _import(tmp_path, rec.path)  # no lux topic at all: imported without lux, said, recorded
+    assert out.exit_code == 0, out.output
+    assert "the bag has no lux topic" in out.output and "1 instance(s) recorded without lux" in out.output
+    root = tmp_path / "root"
+    inst = root / "scenario1" / "instance_01"
+    lux = pd.read_csv(inst / "lux.csv")
+    assert lux["frame"].tolist() == list(range(6)) and lux["lux"].isna().all()
+    meta = json.loads((inst / "meta.json").read_text())["import"]
+    assert meta["lux_source"] == NO_LUX and meta["topics"]["lux"] is None
+    report = check_dataset(root)
+    assert report.ok and len(report.notes) == 1 and "scenario1/instance_01" in report.notes[0]
+    index = build_index(root)
+    assert len(index) == 6 and index["lux"].isna().all() and index["lux_norm"].isna().all()
+    done = _import(tmp_path, rec.path, "--lux-constant", 250, instance=2)
+    assert done.exit_code == 0, done.output
+    inst = root / "scenario1" / "instance_02"
     assert pd.read_csv(inst / "lux.csv")["lux"].tolist() == [250.0] * 6
     meta = json.loads((inst / "meta.json").read_text())["import"]
     assert meta["lux_source"] == "constant 250 lux (--lux-constant: no lux sensor)" and meta["topics"]["lux"] is None
-    _one_line_error(_import(tmp_path, rec.path, "--lux-constant", -1, instance=2), "--lux-constant")
+    _one_line_error(_import(tmp_path, rec.path, "--lux-constant", -1, instance=3), "--lux-constant")
+    # a lux topic the user names and the bag lacks is still an error: nothing is guessed
+    _one_line_error(_import(tmp_path, rec.path, "--lux-topic", "/lux", instance=3), "no lux topic /lux")
 
 
 # --- point 10: distortion, the depth camera, a later bag's camera --------------------------
@@ -176,8 +193,9 @@ def test_import_bag_needs_out_scenario_and_instance_unless_listing(tmp_path):
         list_bag([])
     with pytest.raises(PeacError, match="--tolerance: the pairing tolerance must be a positive"):
         ImportConfig().override(tolerance_s=0.0)
-    with pytest.raises(PeacError, match="no lux topic"):
-        import_bag([rf.write_recording(tmp_path / "n.bag", frames=4, lux=False).path], tmp_path / "root", 1, 1)
+    with pytest.raises(PeacError, match="no lux topic /lux"):
+        import_bag([rf.write_recording(tmp_path / "n.bag", frames=4, lux=False).path], tmp_path / "root", 1, 1,
+                   ImportConfig.load().override(lux="/lux"))
 
 
 # --- point 3: the import and `peac check` apply one rule -----------------------------------

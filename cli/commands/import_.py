@@ -55,7 +55,7 @@ def import_bag_command(
     else:
         t = r.topics
         _say(f"{r.instance_dir}: {r.frames} frames in {r.seconds:.1f} s ({r.frames_per_second:.1f} frames/s), {r.fps:g} fps")
-        lux = f"lux {t['lux']}: {r.lux_readings} readings" if t.get("lux") else f"lux: {lux_constant:g} (--lux-constant)"
+        lux = f"lux {t['lux']}: {r.lux_readings} readings" if t.get("lux") else f"lux: {r.lux_source}"
         _say(f"  color {t['color']}: {r.color_messages} messages; depth {t['depth']}: {r.depth_messages} messages; {lux}")
         _say(f"  dropped: {r.unpaired_color} color without depth, {r.unpaired_depth} depth without color, "
              f"{r.out_of_order} out of order, {r.every_dropped} by --every, {r.lux_dropped} outside the lux readings"
@@ -92,6 +92,8 @@ def _report_check(report) -> None:
         console.print(summary_table(report))
     for problem in report.problems:
         _say(str(problem))
+    for note in report.notes:
+        _say(note)
     if not report.ok:
         raise fail(f"{report.root}: {len(report.problems)} problem(s), the dataset is not usable", 2)
     _say(f"ok: {report.images_checked} images checked, the dataset is usable for {report.stages}")

@@ -23,6 +23,7 @@ With ``record``, RECORD/<method>/ becomes a dataset root of the closed-loop fram
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
 import json
 import multiprocessing as mp
 import os
@@ -34,7 +35,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from peac.atomic import atomic_open, read_json, remove_stale, swap_folder, write_json, write_text
+from peac.atomic import atomic_open, read_json, remove_stale, write_json, write_text
 from peac.baselines.registry import load_method
 from peac.boxes import box_iou
 from peac.dataset import DatasetInfo, write_dataset_info
@@ -46,13 +47,14 @@ from peac.follow.perception import Perception, RunInputs, open_run
 from peac.follow.plot import draw_episode
 from peac.follow.tracker import Mount, Tracker, TrackerParams
 from peac.follow.world import World
+from peac.instance_writer import remove_dead_stagings, staged_instance
 from peac.progress import progress_bar
 from peac.workers import core_slots, one_core_worker
 from peac.report.following import FOLLOW_CSV, TRAJ_DIR, scenario_means
 from peac.report.tables import scenario_label
 from peac.synth.camera import intrinsics
 from peac.synth.render import Renderer
-from peac.synth.writer import SYNTH_VERSION, InstanceFiles, instance_scene
+from peac.synth.writer import SYNTH_VERSION, TRUTH_FILE, InstanceFiles, instance_scene
 
 FOLLOW_VERSION = "2"
 FOLLOW_MD = "follow.md"
@@ -226,18 +228,15 @@ def run_task(task: Task) -> Episode:
     folder = Path(task.out) / TRAJ_DIR / ep.method
     folder.mkdir(parents=True, exist_ok=True)
     scratch = Path(task.out) / TRAJ_DIR / f".scratch-{os.getpid()}"
-    record_tmp = final = None
-    if task.record:
-        final = Path(task.record) / ep.method / f"scenario{ep.scenario}" / f"instance_{ep.instance:02d}"
-        final.parent.mkdir(parents=True, exist_ok=True)
-        record_tmp = final.parent / f".{final.name}.partial-{os.getpid()}"
-        shutil.rmtree(record_tmp, ignore_errors=True)
-    try:
-        traj = run_episode(inputs, ep, _method(inputs, ep.method), task.seed, scratch, task.tracker, task.controller, record_tmp)
-    finally:
-        shutil.rmtree(scratch, ignore_errors=True)
-    if record_tmp is not None:
-        swap_folder(record_tmp, final)  # the earlier recording goes only once this one is in place
+    # the recording is built beside its place; an earlier one goes only once this one is in place
+    staging = (staged_instance(_recorded_instance(Path(task.record), ep), tables=(TRUTH_FILE,)) if task.record
+               else contextlib.nullcontext(None))
+    with staging as record_tmp:
+        try:
+            traj = run_episode(inputs, ep, _method(inputs, ep.method), task.seed, scratch, task.tracker, task.controller,
+                               record_tmp)
+        finally:
+            shutil.rmtree(scratch, ignore_errors=True)
     write_trajectory(folder / f"{ep.stem}.csv", traj)
     draw_episode(inputs, ep, read_trajectory(folder / f"{ep.stem}.csv"), folder / f"{ep.stem}.png")
     write_json(folder / f"{ep.stem}.json", task.settings)  # last: the episode is complete
@@ -255,7 +254,11 @@ def _done(out: Path, ep: Episode, want: dict, record: Path | None) -> bool:
         return False
     if have != want:
         return False
-    return record is None or (record / ep.method / f"scenario{ep.scenario}" / f"instance_{ep.instance:02d}").is_dir()
+    return record is None or _recorded_instance(record, ep).is_dir()
+
+
+def _recorded_instance(record: Path, ep: Episode) -> Path:
+    return record / ep.method / f"scenario{ep.scenario}" / f"instance_{ep.instance:02d}"
 
 
 # --- the whole command --------------------------------------------------------------------------
@@ -350,7 +353,7 @@ def _remove_leftovers(out: Path, record: Path | None) -> None:
     remove_stale(out / TRAJ_DIR, ".scratch-")
     if record is not None and record.is_dir():
         for folder in record.glob("*/scenario*"):
-            remove_stale(folder, ".instance_*.partial-", wildcard=True)
+            remove_dead_stagings(folder)
 
 
 def follow_table(out: Path, episodes: list[Episode], controller: ControllerParams) -> pd.DataFrame:

@@ -11,10 +11,14 @@ Each role's topic is the first one of ``configs/import.toml`` the bag holds, els
 candidate of the right type and name (``pick_topics``; ``list_bag`` shows the choice for
 ``--list``). Only the messages of the chosen topics are deserialized.
 
-The instance is written into a hidden folder beside its final place and renamed into
-place when complete (an existing one, with ``force``, is swapped out only then), so an
-instance folder is always whole; an interrupted import removes that hidden folder, and
-one killed outright leaves it for the next import into that scenario to remove. One import
+Lux is optional: a bag without a lux topic is imported with empty lux cells (or every
+frame given ``--lux-constant``), as ``meta.json`` records; the stages that need lux then
+say that the context is missing.
+
+The instance is written by ``peac.instance_writer`` into a hidden folder beside its final
+place and swapped in whole when complete (an existing one, with ``force``, goes only then),
+so an instance folder is always whole; an interrupted import removes that hidden folder, and
+one killed outright leaves it for the next write into that scenario to remove. One import
 of an instance runs at a time (``_instance_lock``). Rerunning an import that is already
 done (same bags, by name, size and content fingerprint, same topics and options) skips
 it: importing a set of recordings is resumable one instance at a time.
@@ -36,18 +40,18 @@ from pathlib import Path
 
 import numpy as np
 
-from peac.atomic import fsync_tree
 from peac.check import check_dataset
 from peac.dataset import Camera, DatasetInfo, dataset_toml, read_dataset_info, write_dataset_info
 from peac.errors import PeacError
 from peac.importers import images
 from peac.importers.config import ImportConfig
 from peac.importers.sync import Pair, Pairer
+from peac.instance_writer import InstanceFolderWriter, staged_instance
 from peac.layout import Layout
 from peac.progress import progress_bar
 
 IMPORT_VERSION = "1"  # bump when the same bag would give other files
-PARTIAL = ".partial"
+NO_LUX = "none: the bag has no lux topic (stages that need lux report the context missing)"
 ROS_MISSING = "importing ROS bags needs the rosbags and isal packages: install them with pip install 'peac[ros]'"
 
 IMAGE = "sensor_msgs/msg/Image"
@@ -85,6 +89,7 @@ class ImportResult:
     lux_dropped: int = 0
     topics: dict[str, str | None] = field(default_factory=dict)
     camera: dict | None = None
+    lux_source: str = ""
     intrinsics: str = ""
     fps: float = float("nan")
     seconds: float = 0.0
@@ -251,8 +256,10 @@ class TopicChoice:
 
 def pick_topics(topics: dict, cfg: ImportConfig, label: str, *, strict: bool = True) -> dict[str, TopicChoice]:
     """The topic of each role and why: the first configured one the bag holds, else the one
-    candidate of the right type and name. camera_info and lux are optional (lux: see
-    ``cfg.lux_constant``). With ``strict`` a role without a topic is a one-line error."""
+    candidate of the right type and name. camera_info and lux are optional (a bag without a
+    lux topic is imported without lux, or with ``cfg.lux_constant``). With ``strict`` a color or
+    depth role without a topic, a named topic the bag lacks, or several candidates for a role
+    are a one-line error."""
     chosen: dict[str, TopicChoice] = {}
     for role in ("color", "depth", "lux", "camera_info", "depth_info"):
         if role == "lux" and cfg.lux_constant is not None:
@@ -283,8 +290,11 @@ def pick_topics(topics: dict, cfg: ImportConfig, label: str, *, strict: bool = T
         if len(found) == 1:
             chosen[role] = TopicChoice(found[0], f"found by type and name: {why}")
             continue
+        if role == "lux" and not found:
+            chosen[role] = TopicChoice(None, "no candidate: imported without lux (--lux-constant LUX gives a light level)")
+            continue
         chosen[role] = TopicChoice(None, "no candidate" if not found else f"{len(found)} candidates: {', '.join(found[:MAX_LISTED])}")
-        if not strict or role == "lux" and not found:
+        if not strict:
             continue
         looked = ", ".join(configured) or "none configured"
         if found:
@@ -293,12 +303,6 @@ def pick_topics(topics: dict, cfg: ImportConfig, label: str, *, strict: bool = T
                             "(`peac import bag BAG --list` shows them all)", path=label)
         raise PeacError(f"no {role} topic: looked for {looked}; the bag has {_topic_list(topics, ROLE_TYPES[role])}. "
                         f"Name it with {OPTION[role]} or in a --topics file", path=label)
-    if strict and chosen["lux"].topic is None and cfg.lux_constant is None:
-        found = _candidates(topics, "lux")
-        more = f" ({len(found)} candidates: {', '.join(found[:MAX_LISTED])})" if found else ""
-        raise PeacError(f"no lux topic{more}: looked for {', '.join(cfg.lux) or 'none configured'}. Name it with "
-                        "--lux-topic, or give the scene's light level with --lux-constant LUX if the robot had no "
-                        "lux sensor", path=label)
     if strict and chosen["color"].topic == chosen["depth"].topic:
         raise PeacError(f"the color and depth topics are the same ({chosen['color'].topic})", path=label)
     return chosen
@@ -463,11 +467,12 @@ def _same_camera(a: Camera, b: Camera) -> bool:
     return all(math.isclose(getattr(a, k), getattr(b, k), rel_tol=5e-3, abs_tol=0.5) for k in ("fx", "fy", "cx", "cy"))
 
 
-class _InstanceWriter:
-    """Decodes and writes kept pairs as numbered PNGs into the temporary instance folder."""
+class _PairDecoder:
+    """Decodes the kept pairs into frames, checks their sizes, and hands them to the instance's writer."""
 
-    def __init__(self, tmp: Path, layout: Layout, topics: dict, types: dict, label: str, root_info: DatasetInfo | None, every: int):
-        self.tmp, self.layout, self.topics, self.types, self.label = tmp, layout, topics, types, label
+    def __init__(self, files: InstanceFolderWriter, topics: dict, types: dict, label: str, root_info: DatasetInfo | None,
+                 every: int):
+        self.files, self.topics, self.types, self.label = files, topics, types, label
         self.root_info, self.every = root_info, every
         self.stamps: list[int] = []
         self.recvs: list[int] = []
@@ -475,8 +480,6 @@ class _InstanceWriter:
         self.seen = 0
         self.every_dropped = 0
         self.lux_clock: str | None = None  # "header" or "receive": the clock the lux readings carry
-        for sub in ("color", "depth"):
-            (tmp / sub).mkdir(parents=True, exist_ok=True)
 
     def _decode(self, role: str, msg) -> np.ndarray:
         try:
@@ -506,19 +509,12 @@ class _InstanceWriter:
                                 "(dataset.toml); import it into another root", path=self.label)
         elif self.size != (cw, ch):
             raise PeacError(f"image size changes mid-recording, from {self.size[0]}x{self.size[1]} to {cw}x{ch}", path=self.label)
-        n = len(self.stamps)
-        for path, img in ((self.layout.color_path(self.tmp, n), color), (self.layout.depth_path(self.tmp, n), depth)):
-            try:
-                data = images.encode_png(img)
-            except images.ImageError as exc:
-                raise PeacError(str(exc), path=path) from None
-            with open(path, "wb") as fh:
-                fh.write(data)
+        self.files.add(color, depth)
         self.stamps.append(pair.stamp)
         self.recvs.append(pair.recv)
 
 
-def _interpolate_lux(writer: _InstanceWriter, lux_t: list[int], lux_v: list[float], hold_ns: int, label: str, lux_topic: str):
+def _interpolate_lux(writer: _PairDecoder, lux_t: list[int], lux_v: list[float], hold_ns: int, label: str, lux_topic: str):
     """(first kept frame, last kept frame, lux at each kept frame)."""
     t = np.asarray(lux_t, dtype=np.int64)
     v = np.asarray(lux_v, dtype=np.float64)
@@ -538,26 +534,13 @@ def _interpolate_lux(writer: _InstanceWriter, lux_t: list[int], lux_v: list[floa
     return first, last, lux
 
 
-def _renumber(tmp: Path, layout: Layout, n: int, first: int, last: int) -> None:
-    """Keep frames first..last as 0..last-first (frames outside the lux readings go)."""
-    for k in list(range(first)) + list(range(last + 1, n)):
-        layout.color_path(tmp, k).unlink()
-        layout.depth_path(tmp, k).unlink()
-    if first:
-        for k in range(first, last + 1):  # ascending: each target was freed before
-            os.replace(layout.color_path(tmp, k), layout.color_path(tmp, k - first))
-            os.replace(layout.depth_path(tmp, k), layout.depth_path(tmp, k - first))
-
-
-
 @contextlib.contextmanager
 def _instance_lock(final: Path):
     """Hold ``.instance_NN.lock`` beside the instance: one import of an instance at a time.
 
     An advisory ``flock``, dropped by the kernel however its owner dies, so a lock file
     left behind (``kill -9``) is never stale; a finished import removes its file before
-    releasing it. While it is held, any ``.instance_NN.partial-*`` folder is a dead
-    import's and can go.
+    releasing it.
     """
     import fcntl
 
@@ -581,43 +564,6 @@ def _instance_lock(final: Path):
                 path.unlink()  # still ours: another import that opened it meanwhile was refused
     finally:
         os.close(fd)
-
-
-def _clear_dead_partials(scenario_dir: Path, mine: str) -> None:
-    """Remove other instances' partial folders whose import is dead (``kill -9``): their lock is free."""
-    import fcntl
-
-    for stale in scenario_dir.glob(f".*{PARTIAL}-*"):
-        name = stale.name[1:].split(PARTIAL)[0]
-        if name == mine or not stale.is_dir():
-            continue
-        lock = scenario_dir / f".{name}.lock"
-        try:
-            fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o666)
-        except OSError:
-            continue
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            os.close(fd)  # held: that import is running
-            continue
-        try:
-            shutil.rmtree(stale, ignore_errors=True)
-            with contextlib.suppress(OSError):
-                lock.unlink()
-        finally:
-            os.close(fd)
-
-
-def _place(tmp: Path, final: Path) -> None:
-    """Rename the finished instance into place; an old one is swapped out only now."""
-    if final.exists():
-        old = final.parent / f".{final.name}.old-{os.getpid()}"
-        os.replace(final, old)
-        os.replace(tmp, final)
-        shutil.rmtree(old, ignore_errors=True)
-    else:
-        os.replace(tmp, final)
 
 
 # --- the import ------------------------------------------------------------------------
@@ -692,27 +638,22 @@ def _import_locked(paths, root, root_info, final, label, identity, kinds, cfg, l
             what = _describe_record(record, identity)
             raise PeacError(f"instance already exists ({what}); choose another --instance, or --force to replace it", path=final)
 
-    for stale in final.parent.glob(f".{final.name}{PARTIAL}-*"):  # a dead import's: the lock is ours
-        shutil.rmtree(stale, ignore_errors=True)
-    _clear_dead_partials(final.parent, final.name)
-    tmp = final.parent / f".{final.name}{PARTIAL}-{os.getpid()}"
-    try:  # an interruption (Ctrl-C, SIGTERM) or an error leaves no partial folder
-        record = _stream(paths, label, kinds[paths[0]], cfg, layout, tmp, root_info, every, progress, result)
+    # an interruption (Ctrl-C, SIGTERM) or an error leaves no half-built instance
+    with staged_instance(final, layout) as stage:
+        files = InstanceFolderWriter(stage, layout, png=images.encode_png, lux_decimals=4)
+        title = f"import {final.parent.name}/{final.name}"
+        record = _stream(paths, label, kinds[paths[0]], cfg, files, title, root_info, every, progress, result)
         record["identity"] = identity
-        _write_tables(tmp, layout, record, final.name)
+        times, lux = record.pop("_timestamps"), record.pop("_lux")
+        files.finish(times, lux, {}, {"import": record})  # `peac import labels` fills boxes.csv
         if final.exists():
-            result.notes += _carry_labels(final, tmp, layout)
-        fsync_tree(tmp)
+            result.notes += _carry_labels(final, stage, layout)
         if root_info is None:
             _write_root_info(root, record)
         elif not _same_camera(root_info.camera, Camera(**record["camera"])):
             result.notes.append("this recording's camera differs from the root's dataset.toml "
                                 f"({_camera_text(Camera(**record['camera']))} here, {_camera_text(root_info.camera)} "
                                 "there); the root's intrinsics are kept")
-        _place(tmp, final)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     result.seconds = time.perf_counter() - start
     result.check = _check(root, layout, progress) if check else None
     return result
@@ -730,8 +671,8 @@ def _open_reader(paths: list[Path], kind: str, label: str):
     return reader
 
 
-def _stream(paths, label, kind, cfg, layout, tmp, root_info, every, progress, result) -> dict:
-    """Read the bag once; write the frames; return the import record (without identity)."""
+def _stream(paths, label, kind, cfg, files, title, root_info, every, progress, result) -> dict:
+    """Read the bag once; write the frames into ``files``; return the import record (without identity)."""
     errors = read_errors()
     reader = _open_reader(paths, kind, label)
     try:
@@ -748,13 +689,12 @@ def _stream(paths, label, kind, cfg, layout, tmp, root_info, every, progress, re
         conns = [c for c in reader.connections if c.topic in role_of]
         total = sum(c.msgcount for c in conns if c.topic == topics["color"] and c.msgcount > 0) or None
         pairer = Pairer(round(cfg.tolerance_s * 1e9), round(cfg.window_s * 1e9))
-        writer = _InstanceWriter(tmp, layout, topics, types, label, root_info, every)
+        writer = _PairDecoder(files, topics, types, label, root_info, every)
         lux_t: list[int] = []
         lux_v: list[float] = []
         infos: dict[str, object] = {}
         lux_field = LUX_FIELDS[types["lux"]] if topics["lux"] else None
-        bar = progress_bar(progress, f"import {tmp.parent.name}/{tmp.name.split(PARTIAL)[0].lstrip('.')}", total,
-                           unit="frames", transient=True)
+        bar = progress_bar(progress, title, total, unit="frames", transient=True)
         try:
             for conn, recv, raw in reader.messages(connections=conns):
                 roles = role_of[conn.topic]
@@ -806,6 +746,11 @@ def _stream(paths, label, kind, cfg, layout, tmp, root_info, every, progress, re
     if cfg.lux_constant is not None:
         first, last, lux = 0, n - 1, np.full(n, cfg.lux_constant)
         lux_source = f"constant {cfg.lux_constant:g} lux (--lux-constant: no lux sensor)"
+    elif topics["lux"] is None:
+        first, last, lux = 0, n - 1, None
+        lux_source = NO_LUX
+        result.notes.append("the bag has no lux topic: imported without lux, so ROPA's light context is missing for "
+                            "this instance (--lux-topic names one, --lux-constant LUX gives a light level)")
     else:
         if not lux_t:
             bad = f" ({result.lux_invalid} invalid: negative or not a number)" if result.lux_invalid else ""
@@ -813,7 +758,7 @@ def _stream(paths, label, kind, cfg, layout, tmp, root_info, every, progress, re
         hold = round(cfg.lux_hold_s * 1e9)
         first, last, lux = _interpolate_lux(writer, lux_t, lux_v, hold, label, topics["lux"])
         lux_source = f"topic {topics['lux']}"
-    _renumber(tmp, layout, n, first, last)
+    files.keep(first, last)
     result.lux_dropped = n - (last - first + 1)
     stamps = np.asarray(writer.stamps[first : last + 1], dtype=np.int64)
     result.frames = len(stamps)
@@ -841,7 +786,7 @@ def _stream(paths, label, kind, cfg, layout, tmp, root_info, every, progress, re
             if not _same_camera(camera, Camera(**{k: depth_camera[k] for k in ("width", "height", "fx", "fy", "cx", "cy")})):
                 result.notes.append(f"the depth camera's intrinsics ({topics['depth_info']}) differ from the color "
                                     "camera's: is the depth registered to color? Boxes cut from unregistered depth do not line up")
-    result.camera, result.intrinsics, result.fps = asdict(camera), intrinsics, fps
+    result.camera, result.intrinsics, result.fps, result.lux_source = asdict(camera), intrinsics, fps, lux_source
     return {
         "topics": topics,
         "types": types,
@@ -861,7 +806,7 @@ def _stream(paths, label, kind, cfg, layout, tmp, root_info, every, progress, re
             "lux_readings": result.lux_readings, "lux_invalid": result.lux_invalid, "lux_dropped": result.lux_dropped,
         },
         "_timestamps": ((stamps - stamps[0]) / 1e9).tolist(),
-        "_lux": lux.tolist(),
+        "_lux": None if lux is None else lux.tolist(),
     }
 
 
@@ -920,15 +865,6 @@ def _first_encoding(reader, info) -> str:
     return ""
 
 
-def _write_tables(tmp: Path, layout: Layout, record: dict, name: str) -> None:
-    ts, lux = record.pop("_timestamps"), record.pop("_lux")
-    rows = ["frame,timestamp_s,lux"] + [f"{k},{t:.6f},{v:.4f}" for k, (t, v) in enumerate(zip(ts, lux))]
-    (tmp / layout.lux_file).write_text("\n".join(rows) + "\n", encoding="utf-8")
-    (tmp / layout.boxes_file).write_text("frame,x,y,w,h\n", encoding="utf-8")  # `peac import labels` fills it
-    meta = {"import": record}
-    (tmp / layout.meta_file).write_text(json.dumps(meta, indent=2, sort_keys=True, allow_nan=False) + "\n", encoding="utf-8")
-
-
 def _frame_times(path: Path) -> list[str]:
     """The frame and timestamp cells of a lux.csv, to tell whether two instances hold the same frames."""
     try:
@@ -974,6 +910,7 @@ def _fill_from_record(result: ImportResult, record: dict) -> None:
     result.frames = int(record.get("frames", 0))
     result.topics = dict(record.get("topics", {}))
     result.camera, result.intrinsics, result.fps = record.get("camera"), record.get("intrinsics", ""), record.get("fps", float("nan"))
+    result.lux_source = record.get("lux_source", "")
 
 
 def _check(root: Path, layout: Layout, progress: bool):

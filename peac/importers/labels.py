@@ -48,10 +48,10 @@ import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from peac.atomic import write_text
 from peac.check import ImageProblem, image_info
 from peac.errors import PeacError
 from peac.index import read_lux_table
+from peac.instance_writer import write_boxes
 from peac.layout import Layout
 
 FORMATS = ("coco", "cvat", "yolo", "mot")
@@ -430,7 +430,8 @@ def import_labels(
             raise PeacError(f"no track {track} (tracks: {', '.join(tracks[:40])}{' ...' if len(tracks) > 40 else ''})", path=path)
         boxes = [b for b in boxes if b.track == track]
 
-    rows, outside, clipped, hidden = ["frame,x,y,w,h"], [], 0, 0
+    out: dict[int, tuple[float, float, float, float]] = {}
+    outside, clipped, hidden = [], 0, 0
     kept: dict[int, list[tuple[Box, tuple[float, float, float, float]]]] = {}
     for b in boxes:
         width, height = size_of(b.frame, required=True)
@@ -469,16 +470,16 @@ def import_labels(
         if w <= 0 or h <= 0:
             hidden += 1
             continue
-        rows.append(f"{f},{x1:.2f},{y1:.2f},{w:.2f},{h:.2f}")
+        out[f] = (float(x1), float(y1), float(w), float(h))
     target = inst / layout.boxes_file
-    labelled = len(rows) - 1
+    labelled = len(out)
     if labelled == 0 and not force:
         have = _box_rows(target)
         if have:
             raise PeacError(f"no {label} box matched ({len(boxes)} read, {hidden} mostly outside the image); "
                             f"{target} holds {have} box(es) and is kept: check --label, --track and the format, "
                             "or --force to replace it with no boxes", path=path)
-    write_text(target, "\n".join(rows) + "\n")
+    write_boxes(inst, out, layout)
     result = LabelsResult(target, len(frames), labelled, len(boxes), tracks, clipped=clipped, hidden=hidden)
     if clipped:
         result.notes.append(f"{clipped} box(es) ran past the image edge and were clipped to it")

@@ -1,8 +1,8 @@
 """Writing a synthetic dataset root: per instance, in parallel, resumable, deterministic.
 
 Each instance is rendered into a hidden temporary folder beside its final place and
-renamed into place when complete, so a folder with an instance's final name is always
-whole; an interrupted run resumes with the instances not yet written. Every instance
+renamed into place when complete (``peac.instance_writer``), so a folder with an instance's
+final name is always whole; an interrupted run resumes with the instances not yet written. Every instance
 draws from its own random stream, seeded by (seed, scenario, instance), so the bytes
 do not depend on the number of processes or the order they finish in.
 """
@@ -11,9 +11,7 @@ from __future__ import annotations
 
 import json
 import multiprocessing as mp
-import os
 import queue
-import shutil
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,9 +19,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from peac.atomic import fsync_tree, remove_stale, write_json
+from peac.atomic import write_json
 from peac.dataset import DatasetInfo, dataset_toml, read_dataset_info, write_dataset_info
 from peac.errors import PeacError
+from peac.instance_writer import InstanceFolderWriter, opencv_png, remove_dead_stagings, staged_instance
 from peac.layout import Layout
 from peac.progress import progress_bar
 from peac.synth.camera import intrinsics
@@ -33,8 +32,10 @@ from peac.synth.scenes import Scene, build_scene
 
 SYNTH_VERSION = "3"
 MARKER = ".peac-synth.json"  # what a partly written root is being synthesized as
-PARTIAL = ".partial"
 TRUTH_FILE = "truth.csv"
+TRUTH_HEADER = "frame,distance_m,lateral_m,visible_fraction,person_lux,true_lux,inside"
+PNG_LEVEL = 3  # deflate level of the frames
+LUX_DECIMALS = 3
 
 
 @dataclass(frozen=True)
@@ -66,47 +67,43 @@ def instance_scene(preset: Preset, seed: int, scenario: int, instance: int) -> t
 
 
 def render_instance(root: Path, preset: Preset, seed: int, job: Job, on_frame=None) -> Path:
-    """Render one instance into a temporary folder, then rename it into place."""
+    """Render one instance into a hidden folder, then swap it into place (``staged_instance``)."""
     layout = Layout()
     final = layout.instance_dir(root, job.scenario, job.instance)
-    tmp = final.parent / f".{final.name}{PARTIAL}-{os.getpid()}"
-    if tmp.exists():
-        shutil.rmtree(tmp)
     scene, rng = instance_scene(preset, seed, job.scenario, job.instance)
     n_frames = len(scene.traj.t)
     assert n_frames == job.n_frames
     camera = intrinsics(preset.width, preset.height)
     renderer = Renderer(scene, camera)
-    files = InstanceFiles(tmp, preset.fps, layout)
-    for k in range(n_frames):
-        files.add(k, renderer.frame(k, rng))
-        if on_frame is not None:
-            on_frame()
-    files.finish(dict(scene.meta, frames=n_frames, fps=preset.fps, preset=preset.name, seed=int(seed)))
-    os.replace(tmp, final)  # the instance appears whole or not at all
+    with staged_instance(final, layout, tables=(TRUTH_FILE,)) as stage:  # the instance appears whole or not at all
+        files = InstanceFiles(stage, preset.fps, layout)
+        for k in range(n_frames):
+            files.add(k, renderer.frame(k, rng))
+            if on_frame is not None:
+                on_frame()
+        files.finish(dict(scene.meta, frames=n_frames, fps=preset.fps, preset=preset.name, seed=int(seed)))
     return final
 
 
 class InstanceFiles:
-    """One instance's files, written frame by frame into a fresh folder ``tmp``: color and
-    depth PNGs, lux.csv, boxes.csv, truth.csv and meta.json (``finish``). The caller renames
-    the folder into place once ``finish`` has returned."""
+    """A rendered instance's files in the folder being built (``staged_instance``): the frames,
+    lux and boxes through ``InstanceFolderWriter``, and the renderer's ground truth as
+    ``truth.csv`` (``finish``)."""
 
-    def __init__(self, tmp: Path, fps: float, layout: Layout | None = None):
-        self.tmp, self.fps, self.layout = Path(tmp), float(fps), layout or Layout()
-        for sub in ("color", "depth"):
-            (self.tmp / sub).mkdir(parents=True)
-        self.lux_rows, self.box_rows = ["frame,timestamp_s,lux"], ["frame,x,y,w,h"]
-        self.truth_rows = ["frame,distance_m,lateral_m,visible_fraction,person_lux,true_lux,inside"]
+    def __init__(self, folder: Path, fps: float, layout: Layout | None = None):
+        self.fps = float(fps)
+        self.writer = InstanceFolderWriter(folder, layout, opencv_png(PNG_LEVEL), LUX_DECIMALS)
+        self.lux: list[float] = []
+        self.boxes: dict[int, tuple[int, int, int, int]] = {}
+        self.truth_rows = [TRUTH_HEADER]
 
     def add(self, k: int, f) -> None:
-        """Frame ``k`` (a ``peac.synth.render.Frame``)."""
-        layout = self.layout
-        _write_png(layout.color_path(self.tmp, k), f.color)
-        _write_png(layout.depth_path(self.tmp, k), f.depth)
-        self.lux_rows.append(f"{k},{k / self.fps:.6f},{f.lux:.3f}")
+        """Frame ``k`` (a ``peac.synth.render.Frame``), the next one."""
+        if self.writer.add(f.color, f.depth) != k:
+            raise ValueError(f"frame {k} is not the next frame ({self.writer.frames - 1})")
+        self.lux.append(f.lux)
         if f.box is not None:
-            self.box_rows.append(f"{k},{f.box[0]},{f.box[1]},{f.box[2]},{f.box[3]}")
+            self.boxes[k] = f.box
         t = f.truth
         self.truth_rows.append(
             f"{k},{t['distance_m']:.3f},{t['lateral_m']:.3f},{t['visible_fraction']:.4f},"
@@ -115,19 +112,8 @@ class InstanceFiles:
 
     def finish(self, meta: dict) -> None:
         """The tables and ``meta.json``, then every file flushed to disk."""
-        layout, tmp = self.layout, self.tmp
-        for name, rows in ((layout.lux_file, self.lux_rows), (layout.boxes_file, self.box_rows), (TRUTH_FILE, self.truth_rows)):
-            (tmp / name).write_text("\n".join(rows) + "\n", encoding="utf-8")
-        (tmp / layout.meta_file).write_text(json.dumps(meta, indent=2, sort_keys=True, allow_nan=False) + "\n", encoding="utf-8")
-        fsync_tree(tmp)
-
-
-def _write_png(path: Path, img: np.ndarray) -> None:
-    ok, buf = cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, 3])
-    if not ok:
-        raise PeacError("cannot encode PNG", path=path)
-    with open(path, "wb") as fh:
-        fh.write(buf.tobytes())
+        times = [k / self.fps for k in range(len(self.lux))]
+        self.writer.finish(times, self.lux, self.boxes, meta, {TRUTH_FILE: "\n".join(self.truth_rows) + "\n"})
 
 
 
@@ -177,9 +163,7 @@ def synthesize(out: Path, preset: str = "small", seed: int = 0, jobs: int = 1, p
     if not (root / MARKER).is_file():
         write_json(root / MARKER, {"preset": p.name, "seed": int(seed), "synth_version": SYNTH_VERSION})
     for s in p.instances:
-        sdir = layout.scenario_dir(root, s)
-        if sdir.is_dir():
-            remove_stale(sdir, f".*{PARTIAL}-", wildcard=True)  # a dead run's, never a running one's
+        remove_dead_stagings(layout.scenario_dir(root, s))  # a dead run's, never a running one's
     total = sum(j.n_frames for j in todo)
     with progress_bar(progress and total > 0, f"synth {p.name}", total, unit="frames") as bar:
         if jobs == 1 or len(todo) <= 1:
