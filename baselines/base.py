@@ -107,6 +107,9 @@ class Method:
     #: fits on the X^T X of all six blocks, which methods with this flag compute once between
     #: them (``MethodData.statistics``); ``peac train --jobs`` fits them in one worker
     shares_gram: ClassVar[bool] = False
+    #: reads the light level (normalized lux) as its context (ROPA's calibration, ROPA+): not run
+    #: where an instance was recorded without lux, which train and eval say in one line
+    needs_lux: ClassVar[bool] = False
 
     def __init__(self, **params):
         unknown = sorted(set(params) - set(self.defaults))

@@ -51,7 +51,10 @@ class RuleFiveMethod(Method):
         X, layout = select_modalities(data.features, self.modalities)
         fs = data.features
         shared = data.statistics if self.shares_gram else None
-        self.model_ = self._model().fit(X, fs.y, fs.E, modalities=[tuple(m) for m in layout], statistics=shared)
+        # without calibration the context is never read (only its width is kept): rows recorded
+        # without lux (NaN) train these methods as any other
+        E = fs.E if self.calibrate else np.nan_to_num(fs.E, nan=0.0)
+        self.model_ = self._model().fit(X, fs.y, E, modalities=[tuple(m) for m in layout], statistics=shared)
         self.log_["n_iter"] = int(self.model_.n_iter_)
         self.log_["objective"] = [float(v) for v in np.asarray(self.model_.objective_, dtype=np.float64)]
         weights = self.modality_weights()
@@ -138,6 +141,7 @@ class ROPAMethod(RuleFiveMethod):
     name = "ROPA"
     modalities = ALL_MODALITIES
     calibrate = True
+    needs_lux = True
     shares_gram = True
     defaults = {**RuleFiveMethod.defaults, "feature_scale": 1.0}
     summary = "objective (4), Algorithm 1, rule (5) with the lux calibration V"

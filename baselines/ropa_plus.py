@@ -33,6 +33,7 @@ from ropa import ROPAPlus
 @register
 class ROPAPlusMethod(Method):
     name = "ROPA+"
+    needs_lux = True  # the context's first column is normalized lux
     train_cost = 6.0  # its own cross-validation: about 110 s on small on one core, a linear fit about 18 s
     consumes = "features"
     modalities = ALL_MODALITIES

@@ -24,7 +24,7 @@ from rich.table import Table
 
 from peac.dataset import read_dataset_info
 from peac.errors import PeacError
-from peac.index import read_boxes_table, read_lux_table
+from peac.index import has_lux, read_boxes_table, read_lux_table
 from peac.layout import Layout
 from peac.progress import track
 from peac.validate import (  # noqa: F401  (ImageInfo, png_info: part of this module's interface)
@@ -91,6 +91,7 @@ class CheckReport:
     images_checked: int = 0
     absent: list[int] = field(default_factory=list)  # scenarios the layout names that the root does not hold
     expected: list[int] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)  # what is usable but limited (instances without lux)
 
     @property
     def ok(self) -> bool:
@@ -118,6 +119,7 @@ class InstanceCheck:
     unreadable: int = 0
     images: int = 0
     problems: list[Problem] = field(default_factory=list)
+    without_lux: bool = False
 
 
 def _table(reader, path: Path, layout: Layout, res: InstanceCheck, what: str) -> pd.DataFrame | None:
@@ -158,8 +160,9 @@ def check_instance(root: Path, scenario: int, instance: int, layout: Layout, ful
     for first, last in _gaps(all_frames):
         span = f"frame {first} is" if first == last else f"frames {first}-{last} are"
         res.problems.append(Problem(inst, f"frame numbers have a gap: {span} missing"))
-    if lux is not None and len(lux):
+    if lux is not None and has_lux(lux):
         res.lux_min, res.lux_max = float(lux["lux"].min()), float(lux["lux"].max())
+    res.without_lux = lux is not None and len(lux) > 0 and not has_lux(lux)
 
     # images against lux rows
     sizes: dict[int, tuple[int, int]] = {}
@@ -279,13 +282,22 @@ def check_dataset(
         })
     for r in results:
         problems.extend(r.problems)
+    dark = [layout.instance_dir(root, s, i) for (s, i), r in zip(jobs, results) if r.without_lux]
+    notes = [without_lux_note(dark, root)] if dark else []
     summary = pd.DataFrame(rows, columns=SUMMARY_COLUMNS).astype(
         {"scenario": np.int64, "instances": np.int64, "frames": np.int64, "labelled_frames": np.int64,
          "lux_min": np.float64, "lux_max": np.float64, "missing_files": np.int64, "unreadable_files": np.int64,
          "problems": np.int64}
     )
     return CheckReport(root, full, problems, summary, images_checked=sum(r.images for r in results), absent=absent,
-                       expected=expected)
+                       expected=expected, notes=notes)
+
+
+def without_lux_note(instances: list[Path], root: Path) -> str:
+    """One line naming the instances recorded without lux and what that means for the stages."""
+    names = ", ".join(str(Path(p).relative_to(root)) if Path(p).is_relative_to(root) else str(p) for p in instances)
+    return (f"note: {len(instances)} instance(s) recorded without lux ({names}): usable, but ROPA's light context "
+            "and the light-split report sections say the context is missing for them")
 
 
 def _run(root, jobs, layout, full, progress, workers, camera) -> list[InstanceCheck]:

@@ -30,7 +30,11 @@ INDEX_VERSION = "1"
 
 
 def read_lux_table(path: Path, layout: Layout) -> pd.DataFrame:
-    """``lux.csv`` -> frame, timestamp_s, lux (raw). Raises PeacError naming the file."""
+    """``lux.csv`` -> frame, timestamp_s, lux (raw). Raises PeacError naming the file.
+
+    An instance recorded without a lux sensor leaves every lux cell empty: its lux is NaN
+    (``has_lux``), never 0, which would be darkness. Some cells empty is an error.
+    """
     df = _read_csv(path)
     cols = {layout.lux_frame_column: "frame", layout.lux_time_column: "timestamp_s", layout.lux_column: "lux"}
     missing = [c for c in cols if c not in df.columns]
@@ -39,10 +43,14 @@ def read_lux_table(path: Path, layout: Layout) -> pd.DataFrame:
     df = df[list(cols)].rename(columns=cols)
     for col in ("frame", "timestamp_s", "lux"):
         values = pd.to_numeric(df[col], errors="coerce")
+        if col == "lux" and df[col].isna().all():  # recorded without lux
+            df[col] = values.astype(np.float64)
+            continue
         bad = values.isna() & df[col].notna() | df[col].isna()
         if bad.any():
             row = int(np.flatnonzero(bad.to_numpy())[0]) + 2
-            raise PeacError(f"line {row}: {col} is missing or not a number", path=path)
+            empty = " (a recording without lux leaves every lux cell empty)" if col == "lux" and df[col].isna().any() else ""
+            raise PeacError(f"line {row}: {col} is missing or not a number{empty}", path=path)
         _require_finite(values, col, path)
         df[col] = values
     if (df["lux"] < 0).any():
@@ -54,6 +62,11 @@ def read_lux_table(path: Path, layout: Layout) -> pd.DataFrame:
         dup = int(df.loc[df["frame"].duplicated(), "frame"].iloc[0])
         raise PeacError(f"frame {dup} appears twice", path=path)
     return df.sort_values("frame", kind="stable").reset_index(drop=True)
+
+
+def has_lux(lux: pd.DataFrame) -> bool:
+    """Whether a lux table (``read_lux_table``) holds readings: False for an instance recorded without lux."""
+    return bool(len(lux)) and not lux["lux"].isna().all()
 
 
 def read_boxes_table(path: Path, layout: Layout) -> pd.DataFrame:

@@ -67,7 +67,7 @@ BREAKS = [
     ("lux not a number", lambda r: _set_csv_cell(r / INST / "lux.csv", 3, "lux", "bright"),
      f"{INST}/lux.csv", "line 3: lux is missing or not a number"),
     ("lux missing", lambda r: _set_csv_cell(r / INST / "lux.csv", 4, "lux", ""),
-     f"{INST}/lux.csv", "line 4: lux is missing or not a number"),
+     f"{INST}/lux.csv", "line 4: lux is missing or not a number (a recording without lux leaves every lux cell empty)"),
     ("lux negative", lambda r: _set_csv_cell(r / INST / "lux.csv", 2, "lux", "-3.5"),
      f"{INST}/lux.csv", "line 2: lux is negative"),
     ("no lux file", lambda r: (r / INST / "lux.csv").unlink(),

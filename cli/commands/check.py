@@ -24,6 +24,8 @@ def check(
         console.print(summary_table(report))
     for problem in report.problems:
         console.print(one_line(str(problem)), markup=False, highlight=False, soft_wrap=True)
+    for note in report.notes:
+        console.print(one_line(note), markup=False, highlight=False, soft_wrap=True)
     if not report.ok:
         raise fail(f"{root}: {len(report.problems)} problem(s), the dataset is not usable", 2)
     console.print(f"ok: {report.images_checked} images checked, the dataset is usable for {report.stages}", markup=False, highlight=False)

@@ -40,11 +40,12 @@ import numpy as np
 import pandas as pd
 
 from peac.atomic import atomic_open, atomic_path, clean_stale, read_json, staged_folder, swappable, write_json, write_text
-from peac.baselines.registry import load_method
+from peac.baselines.registry import get_method, load_method
 from peac.cache import check_feature_config, load_features
 from peac.errors import PeacError
 from peac.names import plain_component
 from peac.jsonable import jsonable
+from peac.lux import context_missing, instances_without_lux
 from peac.report import metrics
 from peac.report.adaptation import REFERENCE, Adaptation, frame_weights, sensor_rows, summarize_adaptation, write_adaptation
 from peac.report.figures import redraw
@@ -225,6 +226,9 @@ def score(
         raise PeacError(f"lacks test instance scenario {s} instance {i} of the run's split ({len(lacking)} missing); "
                         "extract the whole dataset", path=cache_dir)
 
+    dark = instances_without_lux(load_features(cache_dir, instances=split.test, modalities=[]).keys)
+    info = without_lux_methods(info, dark)
+
     parallel = jobs > 1 and len(split.test) > 1
     # in parallel each worker loads the models; the parent then loads none (it asks a worker
     # what the report shows of them)
@@ -259,7 +263,7 @@ def score(
             workers = min(jobs, len(split.test))
             with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_scorer,
                                         initargs=(core_slots(ctx, workers), os.getpid(), str(run_dir), str(cache_dir),
-                                                  yolo_weights and str(yolo_weights))) as pool:
+                                                  yolo_weights and str(yolo_weights), dark)) as pool:
                 futures = [pool.submit(score_instance, s, i) for s, i in split.test]
                 described = pool.submit(describe_methods, None, cfg)
                 bar.describe(f"evaluating {len(futures)} test instances, {workers} at a time")
@@ -305,6 +309,19 @@ def describe_methods(methods: dict[str, Any] | None, cfg: dict) -> dict[str, Any
     }
 
 
+def without_lux_methods(info: dict[str, Any], dark: list[tuple[int, int]]) -> dict[str, Any]:
+    """``info`` (run.json) with the trained methods that need lux marked not run when test instances
+    ``dark`` were recorded without it (the reason names them); ``info`` itself when none were."""
+    if not dark:
+        return info
+    methods = dict(info["methods"])
+    for name in trained_names(info):
+        if get_method(name).needs_lux:
+            methods[name] = {**methods[name], "status": "not run",
+                             "reason": f"{context_missing(dark)} (test), which it needs"}
+    return {**info, "methods": methods, "context_missing": context_missing(dark)}
+
+
 def trained_names(info: dict[str, Any]) -> list[str]:
     """The run's trained methods, in Table-1 order."""
     order = info.get("method_order") or list(info["methods"])
@@ -324,9 +341,10 @@ def load_trained(run_dir: Path, info: dict[str, Any], yolo_weights: str | Path |
 _WORKER: dict[str, Any] = {}  # a scoring worker's methods and cache, loaded once by _init_scorer
 
 
-def _init_scorer(slots, parent_pid: int, run_dir: str, cache_dir: str, yolo_weights: str | None) -> None:
+def _init_scorer(slots, parent_pid: int, run_dir: str, cache_dir: str, yolo_weights: str | None,
+                 dark: list[tuple[int, int]]) -> None:
     one_core_worker(slots, parent_pid)
-    info = read_run(Path(run_dir))
+    info = without_lux_methods(read_run(Path(run_dir)), dark)
     _WORKER.update(methods=load_trained(Path(run_dir), info, yolo_weights), cache_dir=Path(cache_dir), info=info,
                    inputs=MethodInputs(cache_root=Path(cache_dir).parent))
 
@@ -419,6 +437,7 @@ def summarize(scores: Scores, protocol: Protocol | None = None) -> Summary:
         "weights_method": scores.weights_method if scores.fig6 is not None else None,
         "adaptation": adaptation.info,
         "sweep": _sweep_info(sweep_dir),
+        **({"context_missing": info["context_missing"]} if info.get("context_missing") else {}),
         "method_order": list(status),
         "methods": {
             name: {

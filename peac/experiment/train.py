@@ -35,6 +35,7 @@ from peac.baselines.registry import get_method, load_methods
 from peac.cache import check_feature_config
 from peac.errors import PeacError
 from peac.lock import exclusive
+from peac.lux import context_missing, instances_without_lux
 from peac.names import plain_component
 from peac.report.names import SWEEP_CSV, SWEEP_FOLDS_CSV, SWEEP_JSON
 from peac.experiment.data import (MethodInputs, cache_modalities, cached_instances, data_source, dataset_root,
@@ -155,6 +156,7 @@ def _train_into(stage: Path, run_dir: Path, previous: set[str], cache_dir, split
     n_frames = int(features.keys[["scenario", "instance", "frame"]].drop_duplicates().shape[0])
 
     choice = read_sweep_choice(sweep, features.config_hash, protocol) if sweep is not None else None
+    dark = instances_without_lux(features.keys)  # training instances recorded without lux
 
     carried = _inodes(stage)
     models = stage / MODELS_DIR
@@ -170,6 +172,8 @@ def _train_into(stage: Path, run_dir: Path, previous: set[str], cache_dir, split
             params.update(choice["params"])
         method = cls(**params)
         reason = cls.availability({**cls.defaults, **params})
+        if not reason and cls.needs_lux and dark:
+            reason = f"{context_missing(dark)} (training), which it needs"
         if reason:
             result.not_run[name] = reason
             status[name] = {"status": "not run", "reason": reason, "display_name": method.display_name}

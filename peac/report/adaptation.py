@@ -131,7 +131,8 @@ def by_light(tables: dict[str, pd.DataFrame], reference: pd.DataFrame | None, bi
     for name, table in tables.items():
         t = _with_reference(table, reference)
         for scope, g in _scopes(t):
-            which = np.clip(np.floor(g["lux_norm"].to_numpy(dtype=np.float64) * bins).astype(np.int64), 0, bins - 1)
+            lux = g["lux_norm"].to_numpy(dtype=np.float64)  # NaN: recorded without lux, in no bin
+            which = np.where(np.isnan(lux), -1, np.clip(np.floor(np.nan_to_num(lux) * bins).astype(np.int64), 0, bins - 1))
             for b in range(bins):
                 part = g[which == b]
                 rec = {"method": name, "scope": scope, "lux_low": edges[b], "lux_high": edges[b + 1], "n_frames": len(part)}

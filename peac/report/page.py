@@ -42,6 +42,10 @@ def render_report(report_dir: str | Path) -> Path:
         "",
     ]
     parts += _protocol(results)
+    if results.get("context_missing"):  # instances recorded without lux
+        parts += [f"**{results['context_missing'].capitalize()}**: the methods that need lux are not run, and the "
+                  "sections split by light (accuracy against light, the claims, adaptation, headroom) leave these "
+                  "instances out.", ""]
     parts += ["## Table 1: frame accuracy", "", (report_dir / TABLE1_MD).read_text(encoding="utf-8").rstrip(), ""]
     parts += _not_run(results)
     parts += _cv_choice(results)
