@@ -35,9 +35,10 @@ LAYOUT = [("HOG", "color", 3), ("HOG-D", "depth", 2)]
 FRAMES, PROPOSALS = 24, 3
 
 
-def write_cache(cache_root, instances=None, config_hash=HASH, layout=LAYOUT, source="synthetic"):
+def write_cache(cache_root, instances=None, config_hash=HASH, layout=LAYOUT, source="synthetic", dark=()):
     """A cache folder CACHE/<hash>/ of fake proposal rows: proposal 0 lies on the person, the
-    others do not; the first feature column tells them apart, more so in bright frames."""
+    others do not; the first feature column tells them apart, more so in bright frames.
+    ``dark``: the (scenario, instance) recorded without lux (NaN lux)."""
     instances = instances or {1: 4, 2: 1, 3: 1}
     cache_dir = cache_root / config_hash
     for s, count in instances.items():
@@ -57,6 +58,8 @@ def write_cache(cache_root, instances=None, config_hash=HASH, layout=LAYOUT, sou
                 "iou": iou, "label": label, "has_person": has_person,
                 "lux": 10 ** (lux_norm * 5.6 - 1), "lux_norm": lux_norm,
             }
+            if (s, i) in dark:
+                keys["lux"] = keys["lux_norm"] = np.full(len(f), np.nan)
             feats = {}
             for name, _, width in layout:
                 block = rng.normal(0, 0.3, (len(f), width)).astype(np.float32)

@@ -180,3 +180,48 @@ def test_the_follow_recorder_makes_a_root_check_passes_indexes_as_made_and_rerun
         return Made(base / "record" / "Oracle", expected, lux_atol=1e-3)  # lux.csv keeps 3 decimals, the trajectory 4
 
     _contract(make, tmp_path)
+
+
+def test_the_importer_of_docs_adding_an_importer_runs_as_written(tmp_path, monkeypatch):
+    import re
+    import sys
+    import types
+
+    import cv2
+    from typer.testing import CliRunner
+
+    import peac.cli.main  # noqa: F401  (registers every command)
+    from peac.cli.app import app
+    from peac.cli.commands import import_ as commands
+
+    doc = (Path(__file__).parents[1] / "docs" / "adding-an-importer.md").read_text(encoding="utf-8")
+    module_code, command_code = re.findall(r"```python\n(.*?)```", doc, flags=re.S)
+    module = types.ModuleType("peac.importers.folders")
+    exec(compile(module_code, "peac/importers/folders.py", "exec"), module.__dict__)
+    monkeypatch.setitem(sys.modules, "peac.importers.folders", module)
+    monkeypatch.setattr(commands.import_app, "registered_commands", list(commands.import_app.registered_commands))
+    exec(compile(command_code, "cli/commands/import_.py", "exec"), dict(vars(commands)))
+
+    rng = np.random.default_rng(0)
+    for k in range(4):
+        for sub, img in (("color", rng.integers(0, 255, (24, 32, 3), dtype=np.uint8)),
+                         ("depth", rng.integers(0, 5000, (24, 32), dtype=np.uint16))):
+            (tmp_path / sub).mkdir(exist_ok=True)
+            assert cv2.imwrite(str(tmp_path / sub / f"{k:06d}.png"), img)
+
+    def run(root: Path):
+        return CliRunner().invoke(app, ["import", "folders", str(tmp_path / "color"), str(tmp_path / "depth"),
+                                        "--out", str(root), "--scenario", "1", "--instance", "1"])
+
+    out = run(tmp_path / "root")
+    assert out.exit_code == 0, out.output
+    report = check_dataset(tmp_path / "root", full=True)
+    assert report.ok and len(report.notes) == 1, (report.problems, report.notes)  # noted: recorded without lux
+    index = build_index(tmp_path / "root")
+    assert index["frame"].tolist() == [0, 1, 2, 3] and index["lux"].isna().all() and not index["has_box"].any()
+    before = tree(tmp_path / "root")
+    assert run(tmp_path / "root").exit_code == 0 and tree(tmp_path / "root") == before
+    (tmp_path / "depth" / "000003.png").unlink()
+    bad = run(tmp_path / "root")
+    assert bad.exit_code == 2 and "4 color and 3 depth images" in bad.output and len(bad.output.strip().splitlines()) == 1
+    assert tree(tmp_path / "root") == before
