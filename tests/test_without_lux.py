@@ -7,11 +7,18 @@ from __future__ import annotations
 import json
 
 import pandas as pd
+import pytest
 
+from peac.cache import load_features
+from peac.errors import PeacError
 from peac.experiment.evaluation import evaluate
+from peac.experiment.sweep import sweep
 from peac.experiment.train import train
+from peac.extract import extract_dataset
 from peac.lux import context_missing, instances_without_lux
+from tests.fakedata import write_fake_dataset, write_fake_instance
 from tests.test_experiment import SIX, ropa_config, write_cache
+from tests.test_extract import TinyExtractor, write_config
 
 METHODS = ["ROPA", "Fusion", "HOG"]
 
@@ -54,3 +61,21 @@ def test_a_test_instance_without_lux_is_named_once_and_left_out_of_the_light_sec
     evaluate(tmp_path / "run", cache_dir, tmp_path / "report2", progress=False, jobs=2)
     for name in ("results.json", "report.md", "table1.csv", "accuracy_vs_light.csv"):
         assert (tmp_path / "report" / name).read_bytes() == (tmp_path / "report2" / name).read_bytes(), name
+
+
+def test_extract_keeps_an_instance_without_lux_with_nan_lux(tmp_path):
+    root = write_fake_dataset(tmp_path / "data", instances={1: 2, 2: 1}, n_frames=4, size=(64, 48))
+    write_fake_instance(root, 2, 1, n_frames=4, size=(64, 48), lux_sensor=False)
+    summary = extract_dataset(root, tmp_path / "cache", feature_config_path=write_config(tmp_path / "f.toml", variant=0),
+                              extractor_factory=TinyExtractor, progress=False)
+    keys = load_features(summary.cache_dir, modalities=[]).keys
+    assert instances_without_lux(keys) == [(2, 1)]
+    lit = keys[keys["scenario"] == 1]
+    assert lit["lux"].notna().all() and lit["lux_norm"].between(0, 1).all()
+
+
+def test_the_sweep_refuses_training_instances_without_lux_in_one_line(tmp_path):
+    cache_dir = write_cache(tmp_path / "cache", instances={1: 4, 2: 1, 3: 1}, layout=SIX, dark={(1, 1)})
+    with pytest.raises(PeacError, match=r"context missing: no lux recorded for scenario 1 instance 1 \(training\): "
+                                        r"the sweep cross-validates ROPA, which needs lux"):
+        sweep(cache_dir, tmp_path / "sweep", ropa_config(), progress=False)

@@ -28,6 +28,7 @@ from peac.baselines.linear import RuleFiveMethod
 from peac.baselines.registry import get_method
 from peac.decisions import assign_folds
 from peac.errors import PeacError
+from peac.lux import context_missing, instances_without_lux
 from peac.report import metrics
 from peac.report.figures import draw_sweep
 from peac.report.names import FIGURES_DIR, RESULTS_FILE, SWEEP_CSV, SWEEP_FOLDS_CSV, SWEEP_JSON
@@ -99,6 +100,10 @@ def sweep(
     # a method without the parameter is swept over alpha x beta alone
     scales = settings.feature_scales if "feature_scale" in cls.defaults else [float(base.get("feature_scale", 1.0))]
     features = load_training_set(cache_dir, split.train, protocol.train_frames)
+    dark = instances_without_lux(features.keys)
+    if dark and cls.needs_lux:
+        raise PeacError(f"{context_missing(dark)} (training): the sweep cross-validates {name}, which needs lux",
+                        path=cache_dir)
     inst_of_row = list(zip(features.keys["scenario"].to_numpy(), features.keys["instance"].to_numpy()))
     fold_of_row = np.empty(len(inst_of_row), dtype=np.int64)
     lookup = {inst: f for f, members in enumerate(folds) for inst in members}
