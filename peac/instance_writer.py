@@ -9,7 +9,8 @@ tables' headers and number formats, the PNG frames and ``meta.json`` are written
   the hidden folder, a run killed outright leaves it to ``remove_dead_stagings``, which every
   producer calls for the scenario folders it writes into (one rule: its pid no longer runs
   and no live writer holds it).
-- ``InstanceFolderWriter``: the frames, one at a time, then the tables and ``meta.json``.
+- ``InstanceFolderWriter``: the frames, one at a time, then the tables and ``meta.json``, into
+  a folder (the staging folder; the tests' fake data writes in place).
 - ``write_boxes``: ``boxes.csv`` alone, replaced atomically (``peac import labels``).
 
 An instance recorded without a lux sensor has empty lux cells (``lux_column`` left blank on
@@ -146,7 +147,7 @@ class InstanceFolderWriter:
     def finish(self, times_s: Sequence[float], lux: Sequence[float] | None, boxes: Mapping[int, Box],
                meta: Mapping, tables: Mapping[str, str] | None = None) -> None:
         """``lux.csv`` (``lux`` None: recorded without lux), ``boxes.csv``, any producer's own
-        ``tables`` (name -> text) and ``meta.json``, then every file flushed to disk."""
+        ``tables`` (name -> text) and ``meta.json`` (``staged_instance`` flushes them to disk)."""
         if len(times_s) != self.frames:
             raise ValueError(f"{len(times_s)} frame times for {self.frames} frames")
         layout, folder = self.layout, self.folder
@@ -154,7 +155,6 @@ class InstanceFolderWriter:
                  layout.boxes_file: boxes_text(boxes, layout), **(tables or {}), layout.meta_file: meta_text(meta)}
         for name, text in files.items():
             (folder / name).write_text(text, encoding="utf-8")
-        fsync_tree(folder)
         self.finished = True
 
 

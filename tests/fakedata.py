@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from peac.dataset import Camera, DatasetInfo, write_dataset_info
-from peac.instance_writer import opencv_png, write_instance
+from peac.instance_writer import InstanceFolderWriter, opencv_png
 from peac.layout import Layout
 
 
@@ -33,17 +33,17 @@ def write_fake_instance(
     w, h = size
     rng = np.random.default_rng(seed * 1000 + scenario * 100 + instance)
     inst = layout.instance_dir(root, scenario, instance)
-    with write_instance(inst, layout, png=opencv_png(None)) as files:
-        for _ in range(n_frames):
-            color = rng.integers(0, 255, size=(h, w, 3), dtype=np.uint8)
-            depth = rng.integers(500, 6000, size=(h, w), dtype=np.uint16)
-            files.add(color, depth)
-        lux = lux if lux is not None else [float(10 ** rng.uniform(-1, 4.5)) for _ in range(n_frames)]
-        if boxes is None:
-            boxes = {f: (w * 0.3, h * 0.2, w * 0.25, h * 0.6) for f in range(n_frames) if f % 4 != 3}
-        files.finish([f / 30 for f in range(n_frames)], lux if lux_sensor else None,
-                     {f: tuple(float(v) for v in box) for f, box in boxes.items()},
-                     {"robot": "husky", "time_of_day": "12:00"})
+    files = InstanceFolderWriter(inst, layout, png=opencv_png(None))  # in place: tests damage it next
+    for _ in range(n_frames):
+        color = rng.integers(0, 255, size=(h, w, 3), dtype=np.uint8)
+        depth = rng.integers(500, 6000, size=(h, w), dtype=np.uint16)
+        files.add(color, depth)
+    lux = lux if lux is not None else [float(10 ** rng.uniform(-1, 4.5)) for _ in range(n_frames)]
+    if boxes is None:
+        boxes = {f: (w * 0.3, h * 0.2, w * 0.25, h * 0.6) for f in range(n_frames) if f % 4 != 3}
+    files.finish([f / 30 for f in range(n_frames)], lux if lux_sensor else None,
+                 {f: tuple(float(v) for v in box) for f, box in boxes.items()},
+                 {"robot": "husky", "time_of_day": "12:00"})
     return inst
 
 

@@ -111,7 +111,7 @@ class InstanceFiles:
         )
 
     def finish(self, meta: dict) -> None:
-        """The tables and ``meta.json``, then every file flushed to disk."""
+        """The tables and ``meta.json``."""
         times = [k / self.fps for k in range(len(self.lux))]
         self.writer.finish(times, self.lux, self.boxes, meta, {TRUTH_FILE: "\n".join(self.truth_rows) + "\n"})
 
