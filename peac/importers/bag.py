@@ -46,7 +46,7 @@ from peac.errors import PeacError
 from peac.importers import images
 from peac.importers.config import ImportConfig
 from peac.importers.sync import Pair, Pairer
-from peac.instance_writer import InstanceFolderWriter, staged_instance
+from peac.instance_writer import InstanceFolderWriter, write_instance
 from peac.layout import Layout
 from peac.progress import progress_bar
 
@@ -639,15 +639,14 @@ def _import_locked(paths, root, root_info, final, label, identity, kinds, cfg, l
             raise PeacError(f"instance already exists ({what}); choose another --instance, or --force to replace it", path=final)
 
     # an interruption (Ctrl-C, SIGTERM) or an error leaves no half-built instance
-    with staged_instance(final, layout) as stage:
-        files = InstanceFolderWriter(stage, layout, png=images.encode_png, lux_decimals=4)
+    with write_instance(final, layout, png=images.encode_png, lux_decimals=4) as files:
         title = f"import {final.parent.name}/{final.name}"
         record = _stream(paths, label, kinds[paths[0]], cfg, files, title, root_info, every, progress, result)
         record["identity"] = identity
         times, lux = record.pop("_timestamps"), record.pop("_lux")
         files.finish(times, lux, {}, {"import": record})  # `peac import labels` fills boxes.csv
         if final.exists():
-            result.notes += _carry_labels(final, stage, layout)
+            result.notes += _carry_labels(final, files.folder, layout)
         if root_info is None:
             _write_root_info(root, record)
         elif not _same_camera(root_info.camera, Camera(**record["camera"])):
