@@ -225,3 +225,28 @@ def test_the_importer_of_docs_adding_an_importer_runs_as_written(tmp_path, monke
     bad = run(tmp_path / "root")
     assert bad.exit_code == 2 and "4 color and 3 depth images" in bad.output and len(bad.output.strip().splitlines()) == 1
     assert tree(tmp_path / "root") == before
+
+
+@pytest.mark.slow  # a command line in a new interpreter, signalled mid-way
+def test_sigterm_while_synth_writes_an_instance_leaves_no_half_written_one(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "root"
+    proc = subprocess.Popen([sys.executable, "-m", "peac.cli.main", "synth", str(out), "--preset", "mini", "--no-progress"],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    deadline = time.monotonic() + 60
+    while not list(out.glob("scenario*/.instance_*.new-*")):  # an instance being built
+        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()[0]
+        time.sleep(0.02)
+    os.kill(proc.pid, signal.SIGTERM)
+    output = proc.communicate(timeout=60)[0]
+    assert proc.returncode == 143 and output.strip().splitlines() == ["error: terminated; rerun the same command to resume"], output
+    assert not [p for p in out.rglob(".*") if p.name != ".peac-synth.json"]  # nothing half-written is left
+    for inst in out.glob("scenario*/instance_*"):  # what is there is whole
+        assert len(pd.read_csv(inst / "lux.csv")) == len(list((inst / "color").iterdir())) > 0
+    synthesize(out, preset="mini", progress=False)  # the rerun resumes
+    assert check_dataset(out).ok
