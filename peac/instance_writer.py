@@ -30,6 +30,7 @@ import cv2
 import numpy as np
 
 from peac.atomic import clean_stale, fsync_tree, remove_stale, staged_folder, write_text
+from peac.diskfull import full_disk_error, is_full
 from peac.errors import PeacError
 from peac.layout import Layout
 
@@ -126,8 +127,13 @@ class InstanceFolderWriter:
                 data = self.png(img)
             except ValueError as exc:  # an image the encoder cannot write (its shape or type)
                 raise PeacError(str(exc), path=path) from None
-            with open(path, "wb") as fh:
-                fh.write(data)
+            try:
+                with open(path, "wb") as fh:
+                    fh.write(data)
+            except OSError as exc:
+                if is_full(exc):  # named by where it goes (staged_folder: the instance, not its staging)
+                    raise full_disk_error(exc, path) from None
+                raise
         self.frames += 1
         return k
 

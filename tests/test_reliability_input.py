@@ -23,8 +23,7 @@ import pytest
 from typer.testing import CliRunner
 
 import peac.cache
-import peac.importers.bag
-import peac.synth.writer
+import peac.instance_writer
 from peac.check import check_dataset
 from peac.cli.main import app
 from peac.dataset import Camera, DatasetInfo, read_dataset_info, write_dataset_info
@@ -295,10 +294,10 @@ def _full_disk_open(real_open):
 
 
 def test_synth_on_a_full_disk_names_the_file(tmp_path, monkeypatch):
-    monkeypatch.setattr(peac.synth.writer, "open", _full_disk_open(open), raising=False)
+    monkeypatch.setattr(peac.instance_writer, "open", _full_disk_open(open), raising=False)
     result = CliRunner().invoke(app, ["synth", str(tmp_path / "s"), "--preset", "mini", "--no-progress"])
     errors = _errors(result)
-    assert len(errors) == 1 and errors[0].startswith(f"error: {tmp_path / 's'}/"), errors
+    assert len(errors) == 1 and errors[0].startswith(f"error: {tmp_path / 's'}/scenario1/instance_"), errors
     assert errors[0].endswith(".png: cannot write it: no space left on the device")
 
 
@@ -306,11 +305,11 @@ def test_import_on_a_full_disk_names_the_file(tmp_path, monkeypatch):
     pytest.importorskip("rosbags")
     bag = tmp_path / "a.bag"
     rosbagfakes.write_recording(bag, kind="ros1", frames=6, lux_hz=4)
-    monkeypatch.setattr(peac.importers.bag, "open", _full_disk_open(open), raising=False)
+    monkeypatch.setattr(peac.instance_writer, "open", _full_disk_open(open), raising=False)
     result = CliRunner().invoke(app, ["import", "bag", str(bag), "--out", str(tmp_path / "root"), "--scenario", "1",
                                       "--instance", "1", "--no-progress"])
     errors = _errors(result)
-    assert len(errors) == 1 and errors[0].startswith(f"error: {tmp_path / 'root' / 'scenario1'}/"), errors
+    assert len(errors) == 1 and errors[0].startswith(f"error: {tmp_path / 'root' / 'scenario1' / 'instance_01'}/color/"), errors
     assert errors[0].endswith(".png: cannot write it: no space left on the device")
 
 
