@@ -4,8 +4,11 @@ A method is a small class registered under its Table-1 name (``peac.baselines.re
 It declares what it consumes:
 
 - ``"features"``: cached descriptor blocks of a ``FeatureSet`` (``modalities`` names them);
-- ``"crops"``: color and depth crops of the proposal rows, read from the dataset root;
-- ``"frames"``: whole color frames, read from the dataset root.
+- ``"crops"``: color and depth crops of the proposal rows, cut from their frames;
+- ``"frames"``: whole color frames.
+
+Both read the frames through ``MethodData.frames`` (``peac.frames.FrameReader``): a dataset
+root's files, or frames held in memory (the closed loop's), the same pixels either way.
 
 Whatever it consumes, it returns one score per proposal row of the ``FeatureSet`` it is
 given (``score``: > 0 means "person"), so evaluation turns every method's scores into
@@ -25,12 +28,12 @@ from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
-import pandas as pd
 
 from peac.atomic import read_json, write_json
 from peac.cache import FeatureSet, check_feature_config
 from peac.config import value_type_problem
 from peac.errors import PeacError
+from peac.frames import FrameReader
 from peac.jsonable import jsonable
 from peac.npz import check_arrays, read_npz, write_npz  # noqa: F401  (also for methods' own files)
 from ropa.statistics import GramCache
@@ -47,15 +50,14 @@ class MethodData:
 
     ``features`` has one row per proposal (``keys`` columns: scenario, instance, frame,
     proposal, x, y, w, h, iou, label, has_person, lux, lux_norm, timestamp_s). Methods that
-    read crops or frames also get the dataset ``root`` and its frame ``index``
-    (``peac.index``: color_path, depth_path per (scenario, instance, frame)).
+    read crops or frames also get the ``frames`` of those rows (``peac.frames.FrameReader``:
+    a root's files, ``FileFrames``, or frames in memory, ``ArrayFrames``).
     ``statistics``: when several methods are fitted on these rows, the X^T X they share
     (``ropa.statistics.GramCache``; a method with ``shares_gram`` reads it from there).
     """
 
     features: "FeatureSet"
-    root: Path | None = None
-    index: pd.DataFrame | None = None
+    frames: FrameReader | None = None
     statistics: "GramCache | None" = None
 
 

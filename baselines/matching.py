@@ -73,7 +73,7 @@ class FrameDetector(Method):
 
     def _score(self, data: MethodData) -> np.ndarray:
         out = np.empty(len(data.features.y))
-        for fr, image in iter_frames(data.features.keys, data.index, desc=f"{self.name} frames", root=data.root):
+        for fr, image in iter_frames(data.features.keys, data.frames, desc=f"{self.name} frames"):
             boxes, conf = self.detect(image)
             out[fr.rows] = match_scores(fr.boxes, boxes, conf, self.threshold, self.floor)
         return out

@@ -36,7 +36,6 @@ import numpy as np
 
 from peac.baselines.base import ARRAYS_FILE, Method, MethodData, check_arrays
 from peac.baselines.registry import register
-from peac.dataset import read_dataset_info
 from peac.errors import PeacError
 from peac.features.crops import read_crops
 from peac.features.depth_image import DepthParams
@@ -140,16 +139,13 @@ def _deterministic(threads: int):
 
 
 def depth_image_setting(data: MethodData) -> tuple[float, DepthParams]:
-    """The camera's depth unit (the features' ``depth_unit_m``, else the root's dataset.toml)
-    and the depth-image parameters the cache's descriptors used (their defaults where the
-    features record no table)."""
+    """The camera's depth unit (the frames' reader knows it) and the depth-image parameters
+    the cache's descriptors used (their defaults where the features record no table)."""
     meta = data.features.meta if isinstance(data.features.meta, dict) else {}
     table = meta.get("feature_config", {}).get("descriptors", {}).get("depth", {})
-    if "depth_unit_m" in meta:
-        return float(meta["depth_unit_m"]), DepthParams(**table)
-    if data.root is None:
-        raise PeacError("this method reads images: it needs the dataset root and its frame index")
-    return read_dataset_info(data.root).camera.depth_unit_m, DepthParams(**table)
+    if data.frames is None:
+        raise PeacError("this method reads images: it needs the frames (a dataset root and its frame index)")
+    return data.frames.depth_unit_m, DepthParams(**table)
 
 
 @register
@@ -198,8 +194,7 @@ class MCNNMethod(Method):
 
     def _inputs(self, data: MethodData, rows: np.ndarray | None, progress: bool = True):
         unit, params = depth_image_setting(data)
-        color, depth = read_crops(data.features.keys, data.index, self._size, unit, params, rows=rows,
-                                  progress=progress, root=data.root)
+        color, depth = read_crops(data.features.keys, data.frames, self._size, unit, params, rows=rows, progress=progress)
         return to_tensor_input(color), to_tensor_input(render_depth_jet(depth))
 
     def validation_mask(self, keys, rows: np.ndarray) -> np.ndarray:

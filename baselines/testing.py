@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import hashlib
 import tempfile
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -177,7 +178,7 @@ def _check(cls, name: str, train: MethodData, test: MethodData, params: dict, fo
             pass
         else:
             raise AssertionError(f"check_method({name}): a model trained on another feature config loads without error")
-        foreign = MethodData(_with_hash(test.features, FOREIGN_HASH), root=test.root, index=test.index)
+        foreign = replace(test, features=_with_hash(test.features, FOREIGN_HASH))
         try:
             loaded.score(foreign)
         except PeacError:

@@ -30,6 +30,7 @@ from peac.baselines.registry import get_method, load_methods
 from peac.cache import FeatureSet, load_features
 from peac.experiment.data import MethodInputs, cached_instances, resolve_cache_dir, subset
 from peac.experiment.protocol import Protocol, load_experiment_config, make_split, select_training_frames
+from peac.frames import FileFrames
 from peac.index import build_index
 from tests.fakedata import write_fake_dataset
 from tests.methodfakes import rows_for_index
@@ -64,7 +65,7 @@ def _stand_in(folder: Path):
                     modalities=list(WIDTHS), config_hash="stand-in", meta={"root": str(root)})
 
     def inputs(features, consumes):
-        return MethodData(features) if consumes == "features" else MethodData(features, root=root, index=index)
+        return MethodData(features) if consumes == "features" else MethodData(features, frames=FileFrames(root, index))
 
     return fs, inputs, f"stand-in: {frames} noise frames of 320x240, {len(keys)} rows, d={fs.X.shape[1]}"
 

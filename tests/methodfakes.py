@@ -14,6 +14,7 @@ from peac.baselines.base import MethodData
 from peac.baselines.matching import iou_matrix
 from peac.cache import FeatureSet
 from peac.context import proposal_context
+from peac.frames import FileFrames
 from peac.index import build_index, read_color, read_depth
 
 LAYOUT = [("HOG", "color", 6), ("LBP", "color", 5), ("GIST", "color", 4),
@@ -66,4 +67,4 @@ def method_data(root, seed: int = 0, scenarios=None, **kw) -> MethodData:
     index = build_index(root)
     sub = index if scenarios is None else index[index["scenario"].isin(scenarios)]
     keys = rows_for_index(sub, seed=seed)
-    return MethodData(features_for(keys, seed=seed, root=root, **kw), root=root, index=index)
+    return MethodData(features_for(keys, seed=seed, root=root, **kw), frames=FileFrames(root, index))

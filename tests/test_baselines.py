@@ -224,6 +224,6 @@ def test_peac_methods_table(monkeypatch, tmp_path):
 
 def test_keys_of_fake_rows_match_the_cache_contract(split):
     keys = split[0].features.keys
-    assert list(keys.columns) == list(rows_for_index(split[0].index.head(1)).columns)
+    assert list(keys.columns) == list(rows_for_index(split[0].frames.index.head(1)).columns)
     assert {"scenario", "instance", "frame", "proposal", "x", "y", "w", "h", "iou", "label",
             "has_person", "lux", "lux_norm", "timestamp_s", *CONTEXT_COLUMNS} == set(keys.columns)

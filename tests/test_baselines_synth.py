@@ -11,6 +11,7 @@ from peac.baselines.base import MethodData
 from peac.baselines.registry import TABLE1_ORDER, get_method, load_method, load_methods
 from peac.cache import load_features
 from peac.extract import extract_dataset
+from peac.frames import FileFrames
 from peac.index import build_index
 from peac.synth import PRESETS, Preset, synthesize
 from peac.synth.presets import get_preset
@@ -35,10 +36,10 @@ def pipeline(tmp_path_factory, request):
     assert get_preset(tiny.name) is tiny
     root = synthesize(tmp / "root", preset=tiny.name, seed=3, jobs=1, progress=False)
     summary = extract_dataset(root, tmp / "cache", progress=False)
-    index = build_index(root)
     train = load_features(summary.cache_dir, scenarios=[1])
     test = load_features(summary.cache_dir, scenarios=[2])
-    return MethodData(train, root=root, index=index), MethodData(test, root=root, index=index), tmp
+    frames = FileFrames(root, build_index(root))
+    return MethodData(train, frames=frames), MethodData(test, frames=frames), tmp
 
 
 @pytest.mark.parametrize("name", [n for n in TABLE1_ORDER if n in load_methods()])

@@ -19,11 +19,11 @@ from peac.extract import extract_dataset
 from peac.follow import follow
 from peac.follow.controller import Controller, ControllerParams
 from peac.follow.metrics import loss_events, run_metrics
-from peac.follow.runner import FOLLOW_CSV, TRAJ_DIR
+from peac.follow.runner import FOLLOW_CSV, TRAJ_DIR, Episode, tasks_for
 from peac.follow.tracker import HELD, LOST, TRACKING, Estimate, Mount, Tracker
 from peac.follow.world import FloorPlan, World
 from peac.index import build_index
-from peac.report.following import follow_section
+from peac.report.closed_loop_report import follow_section
 from peac.synth import PRESETS, Preset, synthesize
 from peac.synth import geometry as g
 from peac.synth.trajectory import RobotPose
@@ -77,6 +77,26 @@ def test_follow_writes_the_table_and_plots_and_same_inputs_give_the_same_bytes(r
     oa = pd.read_csv(tmp_path / "a" / TRAJ_DIR / "Oracle" / "scenario2_instance01.csv")
     assert np.array_equal(ha["person_z"], oa["person_z"])  # the same person walk
     assert not np.allclose(ha[["robot_x", "robot_z"]].to_numpy(), oa[["robot_x", "robot_z"]].to_numpy())
+
+
+def test_a_method_runs_the_same_alone_as_beside_the_others(run_dir, tmp_path, tiny_preset):
+    # side by side the methods share the frames their robots see alike, until their robots part;
+    # each run must still be the run it has alone, bit for bit (a worker given a share of an
+    # instance's methods, ``tasks_for``, runs them as here)
+    follow(run_dir, tmp_path / "both", methods=["HOG", "Oracle"], seed=3, progress=False)
+    for m in ("HOG", "Oracle"):
+        follow(run_dir, tmp_path / m, methods=[m], seed=3, progress=False)
+        for stem in ("scenario1_instance02", "scenario2_instance01", "scenario3_instance01"):
+            alone = (tmp_path / m / TRAJ_DIR / m / f"{stem}.csv").read_bytes()
+            assert (tmp_path / "both" / TRAJ_DIR / m / f"{stem}.csv").read_bytes() == alone
+
+
+def test_episodes_run_side_by_side_per_instance_and_split_for_idle_workers():
+    eps = [Episode(m, s, i) for s, i in ((1, 1), (2, 1)) for m in ("A", "B", "C")]
+    assert tasks_for(eps, 1) == [eps[:3], eps[3:]]
+    assert tasks_for(eps, 2) == [eps[:3], eps[3:]]
+    assert tasks_for(eps, 3) == [eps[:2], eps[2:3], eps[3:]]
+    assert tasks_for(eps[:3], 8) == [[e] for e in eps[:3]]  # never fewer than one episode a task
 
 
 def test_an_interrupted_follow_reruns_only_what_is_missing(run_dir, tmp_path, tiny_preset):

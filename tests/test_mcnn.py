@@ -58,14 +58,14 @@ def test_render_depth_jet():
 def test_read_crops_in_row_order(tiny):
     train, _ = tiny
     keys = train.features.keys
-    color, depth = read_crops(keys, train.index, (8, 16), 0.001, DepthParams(), progress=False)
+    color, depth = read_crops(keys, train.frames, (8, 16), 0.001, DepthParams(), progress=False)
     assert color.shape == (len(keys), 16, 8, 3) and depth.shape == (len(keys), 16, 8)
     assert color.dtype == np.uint8 and depth.dtype == np.uint8
     person = (keys["proposal"] == 0).to_numpy() & keys["has_person"].to_numpy()
     # the painted person is 0.3 m away, nearer than near_m: the depth image's brightest value
     assert color[person].mean() > 200 and np.median(depth[person]) == NEAR_VALUE
     rows = np.array([5, 1])
-    c2, d2 = read_crops(keys, train.index, (8, 16), 0.001, DepthParams(), rows=rows, progress=False)
+    c2, d2 = read_crops(keys, train.frames, (8, 16), 0.001, DepthParams(), rows=rows, progress=False)
     np.testing.assert_array_equal(c2, color[rows])
     np.testing.assert_array_equal(d2, depth[rows])
 
@@ -74,11 +74,11 @@ def test_read_crops_are_the_descriptors_pixels(tiny):
     """A box of exactly the crop size on whole pixels is the image's own pixels: the color
     frame, and the depth image the depth descriptors read (metric range, holes filled)."""
     train, _ = tiny
-    fr = train.index.iloc[0]
+    fr = train.frames.index.iloc[0]
     keys = pd.DataFrame({"scenario": [fr.scenario], "instance": [fr.instance], "frame": [fr.frame],
                          "x": [5.0], "y": [3.0], "w": [8.0], "h": [16.0]})
     params = DepthParams(near_m=0.2, far_m=4.0, fill_radius=2)
-    color, depth = read_crops(keys, train.index, (8, 16), 0.001, params, progress=False)
+    color, depth = read_crops(keys, train.frames, (8, 16), 0.001, params, progress=False)
     np.testing.assert_array_equal(color[0], cv2.imread(fr.color_path)[3:19, 5:13])
     image = depth_to_image(cv2.imread(fr.depth_path, cv2.IMREAD_UNCHANGED), 0.001, params)
     np.testing.assert_array_equal(depth[0], image[3:19, 5:13])

@@ -347,7 +347,7 @@ def test_an_archive_name_in_the_fetch_lock_file_that_is_a_path_is_refused(tmp_pa
 
 def test_follow_removes_the_leftovers_of_dead_workers_only(tmp_path):
     from peac.follow.runner import _remove_leftovers
-    from peac.report.following import TRAJ_DIR
+    from peac.report.closed_loop_report import TRAJ_DIR
 
     dead, alive = _dead_pid(), os.getpid()
     out, record = tmp_path / "out", tmp_path / "record"

@@ -18,6 +18,7 @@ from peac.baselines.base import MethodData
 from peac.cache import cache_instances, feature_cache_dir, load_features
 from peac.errors import PeacError
 from peac.experiment.protocol import select_training_frames
+from peac.frames import FileFrames
 from peac.index import load_index
 from peac.layout import Layout
 from ropa.statistics import GramCache
@@ -141,7 +142,7 @@ class MethodInputs:
     def __init__(self, cache_root: Path | None = None, statistics: GramCache | None = None):
         self.cache_root = cache_root
         self.statistics = statistics  # training: the X^T X the fits on these rows share
-        self._index = {}
+        self._frames = {}
 
     def __call__(self, features, consumes: str):
         if consumes == "features":
@@ -149,6 +150,6 @@ class MethodInputs:
         root = dataset_root(features)
         if root is None or not root.is_dir():
             raise PeacError(f"the cache does not name a dataset root that exists here (needed for {consumes})", path=root)
-        if root not in self._index:
-            self._index[root] = load_index(root, dataset_layout(features), cache_dir=self.cache_root)
-        return MethodData(features, root=root, index=self._index[root], statistics=self.statistics)
+        if root not in self._frames:
+            self._frames[root] = FileFrames(root, load_index(root, dataset_layout(features), cache_dir=self.cache_root))
+        return MethodData(features, frames=self._frames[root], statistics=self.statistics)

@@ -3,7 +3,7 @@
 Stages: synthesize (only when no data is given or found), check, extract, sweep, train,
 eval, follow. The sweep runs before training because ``ROPA (CV)`` is trained with its choice
 (Scenario I training instances only); follow is closed-loop following, on synthetic data only
-(``peac.follow.report``). Under the output folder (default: the current directory):
+(``peac.follow.stage``). Under the output folder (default: the current directory):
 
     data/synthetic-<preset>/     the synthetic dataset, when one is made
     cache/<name>/                feature cache of dataset <name> (one folder per feature config)
@@ -35,7 +35,7 @@ from peac.dataset import read_dataset_info
 from peac.errors import PeacError
 from peac.extract import extract_dataset
 from peac.fetch import default_root
-from peac.follow.report import follow_stage
+from peac.follow.stage import follow_stage
 from peac.index import root_fingerprint
 from peac.layout import Layout
 from peac.report.names import RESULTS_FILE, SWEEP_CSV, SWEEP_JSON, TABLE1_CSV
@@ -143,7 +143,7 @@ class Context:
         return self._cache_dir
 
     def follow(self) -> Stage:
-        """The closed-loop stage, which ``peac.follow.report`` defines."""
+        """The closed-loop stage, which ``peac.follow.stage`` defines."""
         if self._follow is None:
             self._follow = follow_stage(self.run_dir, self.report_dir, self.jobs, self.progress, lambda: run_fp(self))
         return self._follow
@@ -261,7 +261,7 @@ STAGES: tuple[StageSpec, ...] = (
     StageSpec("train", "the cache, the config, the sweep, YOLO weights", "runs/<name>/", train_inputs, run_fp, run_train),
     StageSpec("eval", "the cache, the run, YOLO weights", "reports/<name>/", eval_inputs, report_fp, run_eval),
     # closed-loop following re-renders the synthetic scenes: synthetic data only
-    StageSpec("follow", "the run (its stamp: peac.follow.report)", "reports/<name>/follow/",
+    StageSpec("follow", "the run (its stamp: peac.follow.stage)", "reports/<name>/follow/",
               lambda c: c.follow().inputs(), lambda c: c.follow().outputs(), lambda c: c.follow().run(),
               applies=lambda c: c.synthesize or _synthetic(c.root)),
 )

@@ -11,9 +11,10 @@ per-crop reference alike, so the two differ only in how they compute the descrip
   sampled bilinearly; pixels outside the frame take the nearest border pixel
   (border replication), so boxes may reach outside the image, or lie wholly outside it.
 
-``read_crops`` cuts the proposal rows of a ``FeatureSet`` out of their frames by this same
-rule, for methods that learn from pixels (mCNN): they see the pixels the descriptors see,
-the color frame and the descriptors' depth image (``peac.features.depth_image``).
+``read_crops`` cuts the proposal rows of a ``FeatureSet`` out of their frames (a
+``peac.frames.FrameReader``) by this same rule, for methods that learn from pixels (mCNN):
+they see the pixels the descriptors see, the color frame and the descriptors' depth image
+(``peac.features.depth_image``).
 """
 
 from __future__ import annotations
@@ -25,8 +26,7 @@ import numpy as np
 import pandas as pd
 
 from peac.features.depth_image import DepthParams, depth_to_image
-from peac.frames import frames_of
-from peac.index import read_color, read_depth
+from peac.frames import FrameReader, frames_of
 from peac.progress import track
 
 # Pyramid levels stop once the smaller side would drop below this many pixels.
@@ -114,13 +114,12 @@ def sample_patch(pyramid: Pyramid, box, patch: tuple[int, int]) -> np.ndarray:
 
 def read_crops(
     keys: pd.DataFrame,
-    index: pd.DataFrame,
+    frames: FrameReader,
     size: tuple[int, int],
     depth_unit_m: float,
     depth_params: DepthParams,
     rows: np.ndarray | None = None,
     progress: bool = True,
-    root=None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Crops of the proposal rows (all, or the positions ``rows``), in row order, ``size = (w, h)``.
 
@@ -133,8 +132,8 @@ def read_crops(
     w, h = size
     color = np.zeros((len(sub), h, w, 3), np.uint8)
     depth = np.zeros((len(sub), h, w), np.uint8)
-    for fr in track(frames_of(sub, index, root), "reading crops", enabled=progress, unit="frames"):
-        color[fr.rows] = sample_patches(Pyramid(read_color(fr.color_path)), fr.boxes, size)
-        image = depth_to_image(read_depth(fr.depth_path), depth_unit_m, depth_params)
+    for fr in track(frames_of(sub, frames), "reading crops", enabled=progress, unit="frames"):
+        color[fr.rows] = sample_patches(Pyramid(frames.color(fr.key)), fr.boxes, size)
+        image = depth_to_image(frames.depth(fr.key), depth_unit_m, depth_params)
         depth[fr.rows] = sample_patches(Pyramid(image), fr.boxes, size)
     return color, depth

@@ -1,21 +1,24 @@
-"""One control step's perception: proposals, the six descriptors and the method's score,
+"""One control step's perception: proposals, the six descriptors and the methods' scores,
 with exactly the code and the feature config ``peac extract`` used for the run's cache.
 
 ``open_run`` reads what a closed-loop run needs from a trained run: its feature config
 (verified against the hash the models were trained on), the synthetic preset and seed of
 its dataset (to rebuild the scenes), the test split and the lux mapping. ``Perception``
-then turns a rendered frame into scored proposals. Methods that consume cached features
-get a one-frame ``FeatureSet``; methods that read crops or frames (mCNN, the pretrained
-detectors) get the frame written as lossless PNGs into a scratch folder and a one-frame
-index pointing at them, so every method runs its own unchanged scoring code.
+then turns a rendered frame into scored proposals, for every method that sees that frame
+(the runner hands one frame to all the methods whose robots stand in the same place):
+the proposals once, the descriptor blocks any of them reads once (a block's values do not
+depend on the blocks computed beside it), then each method's own unchanged ``score``.
+Methods that consume cached features get a one-frame ``FeatureSet``; methods that read
+crops or frames (mCNN, the pretrained detectors) get the frame itself through an
+in-memory ``peac.frames.ArrayFrames``, the same pixels the dataset's PNG files would give.
 """
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
 import numpy as np
 import pandas as pd
 
@@ -27,6 +30,7 @@ from peac.errors import PeacError
 from peac.experiment.data import dataset_layout
 from peac.experiment.train import read_run
 from peac.features import FeatureExtractor
+from peac.frames import ArrayFrames
 from peac.layout import Layout
 from peac.lux import normalize_lux
 from peac.proposals import ProposalGenerator
@@ -100,32 +104,38 @@ def _layout(recorded) -> Layout | None:
 
 
 class Perception:
-    """Proposals -> features -> scores for one method, frame after frame of one run."""
+    """Proposals -> features -> scores, frame after frame of one run, for the methods that
+    see the same frames (their robots have stood in the same places so far)."""
 
-    def __init__(self, inputs: RunInputs, method, scratch: Path, scenario: int, instance: int):
-        self.inputs, self.method = inputs, method
+    def __init__(self, inputs: RunInputs, methods: list, scenario: int, instance: int):
+        self.inputs, self.methods = inputs, list(methods)
         self.camera = inputs.camera
         self.proposals = ProposalGenerator(inputs.feature_config["proposals"], self.camera)  # keeps its ground fit
         self.extractor = FeatureExtractor(inputs.feature_config["descriptors"])
-        # only the blocks the method reads (a single-modality baseline skips the other five;
-        # each block's values are the same computed alone): all of them if it names none
-        named = set(getattr(method, "modalities", ()) or ())
-        self.modalities = [tuple(m) for m in inputs.info["modalities"] if not named or m[0] in named]
         self.scenario, self.instance = int(scenario), int(instance)
-        self.scratch = Path(scratch)
-        self.needs = method.consumes
-        self.truth_box = None  # the frame's true box: read only by the oracle ("truth")
 
-    def __call__(self, k: int, t: float, color: np.ndarray, depth: np.ndarray, lux: float) -> tuple[np.ndarray, np.ndarray]:
-        """The frame's proposal boxes (k, 4) and the method's score of each."""
+    def fork(self, methods: list) -> "Perception":
+        """The same perception for some of the methods, from here on on frames of their own:
+        the proposals' ground fit is copied (the descriptors keep no state)."""
+        other = copy.copy(self)
+        other.methods = list(methods)
+        other.proposals = copy.deepcopy(self.proposals)
+        return other
+
+    def blocks(self, method) -> list[tuple[str, str, int]]:
+        """The feature blocks ``method`` reads: those it names (a single-modality baseline skips
+        the other five), or all of them if it names none."""
+        named = set(getattr(method, "modalities", ()) or ())
+        return [tuple(m) for m in self.inputs.info["modalities"] if not named or m[0] in named]
+
+    def __call__(self, k: int, t: float, color: np.ndarray, depth: np.ndarray, lux: float,
+                 truth_box: np.ndarray | None = None) -> tuple[np.ndarray, list[np.ndarray]]:
+        """The frame's proposal boxes (k, 4) and each method's score of each (in ``methods`` order);
+        ``truth_box``: the frame's true box, read only by the oracle (consumes ``"truth"``)."""
         boxes = np.asarray(self.proposals(color, depth), np.float64).reshape(-1, 4)
         n = len(boxes)
         if n == 0:
-            return boxes, np.zeros(0)
-        if self.needs == "truth":
-            if self.truth_box is None:
-                return boxes, np.full(n, -1.0)
-            return boxes, box_iou(boxes, self.truth_box) - self.method.threshold
+            return boxes, [np.zeros(0) for _ in self.methods]
         lux_norm = float(normalize_lux(lux, self.inputs.layout))
         keys = pd.DataFrame({
             "scenario": np.full(n, self.scenario, np.int64), "instance": np.full(n, self.instance, np.int64),
@@ -135,31 +145,21 @@ class Perception:
             "iou": np.zeros(n, np.float32), "label": np.zeros(n, np.int8), "has_person": np.zeros(n, bool),
             "lux": np.full(n, float(lux)), "lux_norm": np.full(n, lux_norm),
         })
-        if self.needs == "features":
-            feats = self.extractor.compute(color, depth, boxes, self.camera, [name for name, _, _ in self.modalities])
-            X = np.concatenate([np.asarray(feats[name], np.float32) for name, _, _ in self.modalities], axis=1)
-        else:
-            X = np.zeros((n, 0), np.float32)
-        fs = FeatureSet(X=X, y=np.zeros(n, np.int64), E=np.full((n, 1), lux_norm), keys=keys,
-                        modalities=self.modalities if self.needs == "features" else [],
-                        config_hash=self.inputs.info["feature_config_hash"], meta={"feature_config": self.inputs.feature_config, "depth_unit_m": self.camera.depth_unit_m})
-        if self.needs == "features":
-            data = MethodData(fs)
-        else:
-            data = MethodData(fs, root=self.scratch, index=self._index(k, t, color, depth, lux, lux_norm))
-        return boxes, np.asarray(self.method.score(data), np.float64)
-
-    def _index(self, k, t, color, depth, lux, lux_norm) -> pd.DataFrame:
-        """The frame as PNG files (lossless: the method reads back exactly these pixels)."""
-        self.scratch.mkdir(parents=True, exist_ok=True)
-        cpath, dpath = self.scratch / "color.png", self.scratch / "depth.png"
-        for path, img in ((cpath, color), (dpath, depth)):
-            ok, buf = cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, 0])
-            if not ok:
-                raise PeacError("cannot encode PNG", path=path)
-            path.write_bytes(buf.tobytes())
-        return pd.DataFrame({
-            "scenario": [self.scenario], "instance": [self.instance], "frame": [int(k)], "timestamp_s": [float(t)],
-            "color_path": [str(cpath)], "depth_path": [str(dpath)], "lux": [float(lux)], "lux_norm": [lux_norm],
-            "has_box": [False], "box_x": [np.nan], "box_y": [np.nan], "box_w": [np.nan], "box_h": [np.nan],
-        })
+        wanted = {name for m in self.methods if m.consumes == "features" for name, _, _ in self.blocks(m)}
+        feats = self.extractor.compute(color, depth, boxes, self.camera, sorted(wanted)) if wanted else {}
+        frames = ArrayFrames({(self.scenario, self.instance, int(k)): (color, depth)}, self.camera.depth_unit_m)
+        scores = []
+        for method in self.methods:
+            if method.consumes == "truth":
+                s = np.full(n, -1.0) if truth_box is None else box_iou(boxes, truth_box) - method.threshold
+                scores.append(np.asarray(s, np.float64))
+                continue
+            blocks = self.blocks(method) if method.consumes == "features" else []
+            X = (np.concatenate([np.asarray(feats[name], np.float32) for name, _, _ in blocks], axis=1) if blocks
+                 else np.zeros((n, 0), np.float32))
+            fs = FeatureSet(X=X, y=np.zeros(n, np.int64), E=np.full((n, 1), lux_norm), keys=keys, modalities=blocks,
+                            config_hash=self.inputs.info["feature_config_hash"],
+                            meta={"feature_config": self.inputs.feature_config})
+            data = MethodData(fs) if method.consumes == "features" else MethodData(fs, frames=frames)
+            scores.append(np.asarray(method.score(data), np.float64))
+        return boxes, scores

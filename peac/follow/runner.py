@@ -8,6 +8,11 @@ scene's solids may stop. Every method sees the same scene, the same person and t
 sensor-noise stream (seeded by (seed, scenario, instance)), so runs differ only by what
 the method's decisions did to the robot's view.
 
+The methods of one instance run side by side, step by step (``run_episodes``): while their
+robots stand in the same place they see the same frame, which is rendered, proposed and
+described once for all of them; where their decisions part the robots, each goes on with
+its own frames. A method's run is the same, bit for bit, alone or beside others.
+
 OUT/ receives
 - ``follow_trajectories/<method>/scenarioK_instanceNN.csv``: one row per step;
 - ``.../scenarioK_instanceNN.json``: what the episode was run with (for resuming);
@@ -23,6 +28,7 @@ With ``record``, RECORD/<method>/ becomes a dataset root of the closed-loop fram
 from __future__ import annotations
 
 import concurrent.futures as cf
+import copy
 import json
 import multiprocessing as mp
 import os
@@ -48,7 +54,7 @@ from peac.follow.tracker import Mount, Tracker, TrackerParams
 from peac.follow.world import World
 from peac.progress import progress_bar
 from peac.workers import core_slots, one_core_worker
-from peac.report.following import FOLLOW_CSV, TRAJ_DIR, scenario_means
+from peac.report.closed_loop_report import FOLLOW_CSV, TRAJ_DIR, scenario_means
 from peac.report.tables import scenario_label
 from peac.synth.camera import intrinsics
 from peac.synth.render import Renderer
@@ -88,54 +94,98 @@ def episode_rng(seed: int, scenario: int, instance: int) -> np.random.Generator:
     return np.random.default_rng([int(seed), 7919, int(scenario), int(instance)])
 
 
-def run_episode(inputs: RunInputs, ep: Episode, method, seed: int, scratch: Path, tracker_p: TrackerParams,
-                controller_p: ControllerParams, record_tmp: Path | None = None, steps: int | None = None,
-                timings: dict[str, float] | None = None) -> pd.DataFrame:
-    """One closed-loop run; returns its trajectory table (and writes the recording, if asked).
-    ``steps`` cuts the run short; ``timings`` collects CPU seconds per part (render, perception, control)."""
+class _Follower:
+    """One method's side of a closed-loop run: its robot (a copy of the world, which shares the
+    scene and floor plan), tracker, controller, trajectory rows and recording."""
+
+    def __init__(self, name: str, method, world: World, tracker: Tracker, controller: Controller, files):
+        self.name, self.method, self.world, self.tracker, self.controller, self.files = name, method, world, tracker, controller, files
+        self.rows: list[tuple] = []
+
+
+class _Branch:
+    """The methods whose robots have stood in the same places at every step so far: they see the
+    same frames (the same pose, the same noise stream), so each frame is rendered, proposed and
+    described once for all of them. When their robots part, so does the branch, each part with
+    a copy of the noise stream and of the proposals' state, so every method's run is bit for bit
+    the run it would have alone."""
+
+    def __init__(self, followers: list[_Follower], rng: np.random.Generator, perception: Perception):
+        self.followers, self.rng, self.perception = followers, rng, perception
+
+    def split(self) -> list["_Branch"]:
+        """The branch itself while every robot is where the first one is, else one branch per pose."""
+        parts: dict[bytes, list[_Follower]] = {}
+        for f in self.followers:
+            r = f.world.robot  # compared bit for bit (0.0 and -0.0 are two poses here)
+            parts.setdefault(np.array([r.x, r.z, r.yaw], np.float64).tobytes(), []).append(f)
+        if len(parts) == 1:
+            return [self]
+        return [_Branch(group, copy.deepcopy(self.rng), self.perception.fork([f.method for f in group]))
+                for group in parts.values()]
+
+
+def run_episodes(inputs: RunInputs, scenario: int, instance: int, methods: dict, seed: int, tracker_p: TrackerParams,
+                 controller_p: ControllerParams, record_tmp: dict[str, Path] | None = None, steps: int | None = None,
+                 timings: dict[str, float] | None = None) -> dict[str, pd.DataFrame]:
+    """The closed-loop runs of ``methods`` (name -> method) in one test instance, side by side;
+    returns each one's trajectory table (and writes its recording into ``record_tmp[name]``, if
+    asked). ``steps`` cuts the runs short; ``timings`` collects CPU seconds per part (render,
+    perception, control)."""
     preset = inputs.preset
-    scene, _ = instance_scene(preset, inputs.dataset_seed, ep.scenario, ep.instance)
+    scene, _ = instance_scene(preset, inputs.dataset_seed, scenario, instance)
     renderer = Renderer(scene, intrinsics(preset.width, preset.height))
     world = World(scene, preset.fps)
     cam = inputs.camera
-    tracker = Tracker(Mount(cam.fx, cam.fy, cam.cx, cam.cy, cam.width, cam.height, scene.camera_height, scene.pitch), tracker_p)
+    mount = Mount(cam.fx, cam.fy, cam.cx, cam.cy, cam.width, cam.height, scene.camera_height, scene.pitch)
     start = world.person(0)
-    tracker.designate(start.x, start.z, 0.0)
-    controller = Controller(world.dt, controller_p)
-    perception = Perception(inputs, method, scratch, ep.scenario, ep.instance)
-    rng = episode_rng(seed, ep.scenario, ep.instance)
-    files = InstanceFiles(record_tmp, preset.fps) if record_tmp is not None else None
-    rows = []
+    followers = []
+    for name, method in methods.items():
+        tracker = Tracker(mount, tracker_p)
+        tracker.designate(start.x, start.z, 0.0)
+        tmp = (record_tmp or {}).get(name)
+        files = InstanceFiles(tmp, preset.fps) if tmp is not None else None
+        followers.append(_Follower(name, method, copy.copy(world), tracker, Controller(world.dt, controller_p), files))
+    branches = [_Branch(followers, episode_rng(seed, scenario, instance),
+                        Perception(inputs, [f.method for f in followers], scenario, instance))]
     clock = _Clock(timings)
     for k in range(world.steps if steps is None else min(steps, world.steps)):
         t = k * world.dt
-        robot, person = world.robot, world.person(k)
-        frame = renderer.render(robot, person, rng)
-        clock("render")
-        if files is not None:
-            files.add(k, frame)
-        perception.truth_box = frame.box
-        boxes, scores = perception(k, t, frame.color, frame.depth, frame.lux)
-        clock("perception")
-        chosen, est = tracker.update(t, boxes, scores, frame.depth.astype(np.float64) * cam.depth_unit_m, robot)
-        iou = float(box_iou(boxes[chosen], frame.box)[0]) if chosen is not None and frame.box is not None else 0.0
-        v, w = controller.command(robot, est, tracker.vel)
-        hit = world.drive(v, w)
-        if hit:
-            controller.stopped()
-        clock("control")
-        rows.append((
-            k, t, robot.x, robot.z, robot.yaw, person.x, person.z, frame.truth["distance_m"], frame.box is not None,
-            len(boxes), -1 if chosen is None else chosen, iou, iou >= inputs.iou_threshold, est.status if est else "lost",
-            est.x if est else np.nan, est.z if est else np.nan, v, w, hit, frame.lux,
-        ))
-    if files is not None:
-        files.finish(dict(scene.meta, frames=world.steps, fps=preset.fps, preset=preset.name, seed=inputs.dataset_seed,
-                          follow_method=ep.method, follow_seed=int(seed)))
-    traj = pd.DataFrame(rows, columns=TRAJECTORY_COLUMNS)
-    for col in ("person_visible", "correct", "collision"):
-        traj[col] = traj[col].astype(int)
-    return traj
+        person = world.person(k)
+        for branch in branches:
+            robot = branch.followers[0].world.robot
+            frame = renderer.render(robot, person, branch.rng)
+            clock("render")
+            for f in branch.followers:
+                if f.files is not None:
+                    f.files.add(k, frame)
+            boxes, scores = branch.perception(k, t, frame.color, frame.depth, frame.lux, frame.box)
+            clock("perception")
+            depth_m = frame.depth.astype(np.float64) * cam.depth_unit_m
+            for f, score in zip(branch.followers, scores):
+                chosen, est = f.tracker.update(t, boxes, score, depth_m, robot)
+                iou = float(box_iou(boxes[chosen], frame.box)[0]) if chosen is not None and frame.box is not None else 0.0
+                v, w = f.controller.command(robot, est, f.tracker.vel)
+                hit = f.world.drive(v, w)
+                if hit:
+                    f.controller.stopped()
+                f.rows.append((
+                    k, t, robot.x, robot.z, robot.yaw, person.x, person.z, frame.truth["distance_m"], frame.box is not None,
+                    len(boxes), -1 if chosen is None else chosen, iou, iou >= inputs.iou_threshold,
+                    est.status if est else "lost", est.x if est else np.nan, est.z if est else np.nan, v, w, hit, frame.lux,
+                ))
+            clock("control")
+        branches = [part for branch in branches for part in branch.split()]
+    out = {}
+    for f in followers:
+        if f.files is not None:
+            f.files.finish(dict(scene.meta, frames=world.steps, fps=preset.fps, preset=preset.name, seed=inputs.dataset_seed,
+                                follow_method=f.name, follow_seed=int(seed)))
+        traj = pd.DataFrame(f.rows, columns=TRAJECTORY_COLUMNS)
+        for col in ("person_visible", "correct", "collision"):
+            traj[col] = traj[col].astype(int)
+        out[f.name] = traj
+    return out
 
 
 class _Clock:
@@ -209,39 +259,55 @@ def _method(inputs: RunInputs, name: str):
 
 @dataclass(frozen=True)
 class Task:
+    """The episodes of one test instance that a worker runs side by side (``run_episodes``)."""
+
     run_dir: str
     out: str
-    episode: Episode
+    episodes: tuple[Episode, ...]
     seed: int
     tracker: TrackerParams
     controller: ControllerParams
     record: str | None
-    settings: dict
+    settings: tuple[dict, ...]  # of each episode
 
 
-def run_task(task: Task) -> Episode:
-    """Run one episode and write its files (trajectory, settings, plot, recording)."""
+def run_task(task: Task) -> list[Episode]:
+    """Run the task's episodes and write each one's files (trajectory, settings, plot, recording)."""
     inputs = open_run(task.run_dir)
-    ep = task.episode
-    folder = Path(task.out) / TRAJ_DIR / ep.method
-    folder.mkdir(parents=True, exist_ok=True)
-    scratch = Path(task.out) / TRAJ_DIR / f".scratch-{os.getpid()}"
-    record_tmp = final = None
+    first = task.episodes[0]
+    finals, record_tmp = {}, {}
     if task.record:
-        final = Path(task.record) / ep.method / f"scenario{ep.scenario}" / f"instance_{ep.instance:02d}"
-        final.parent.mkdir(parents=True, exist_ok=True)
-        record_tmp = final.parent / f".{final.name}.partial-{os.getpid()}"
-        shutil.rmtree(record_tmp, ignore_errors=True)
-    try:
-        traj = run_episode(inputs, ep, _method(inputs, ep.method), task.seed, scratch, task.tracker, task.controller, record_tmp)
-    finally:
-        shutil.rmtree(scratch, ignore_errors=True)
-    if record_tmp is not None:
-        swap_folder(record_tmp, final)  # the earlier recording goes only once this one is in place
-    write_trajectory(folder / f"{ep.stem}.csv", traj)
-    draw_episode(inputs, ep, read_trajectory(folder / f"{ep.stem}.csv"), folder / f"{ep.stem}.png")
-    write_json(folder / f"{ep.stem}.json", task.settings)  # last: the episode is complete
-    return ep
+        for ep in task.episodes:
+            final = Path(task.record) / ep.method / f"scenario{ep.scenario}" / f"instance_{ep.instance:02d}"
+            final.parent.mkdir(parents=True, exist_ok=True)
+            finals[ep.method], record_tmp[ep.method] = final, final.parent / f".{final.name}.partial-{os.getpid()}"
+            shutil.rmtree(record_tmp[ep.method], ignore_errors=True)
+    methods = {ep.method: _method(inputs, ep.method) for ep in task.episodes}
+    trajs = run_episodes(inputs, first.scenario, first.instance, methods, task.seed, task.tracker, task.controller, record_tmp)
+    for ep, want in zip(task.episodes, task.settings):
+        if ep.method in record_tmp:
+            swap_folder(record_tmp[ep.method], finals[ep.method])  # the earlier recording goes only once this one is in place
+        folder = Path(task.out) / TRAJ_DIR / ep.method
+        folder.mkdir(parents=True, exist_ok=True)
+        write_trajectory(folder / f"{ep.stem}.csv", trajs[ep.method])
+        draw_episode(inputs, ep, read_trajectory(folder / f"{ep.stem}.csv"), folder / f"{ep.stem}.png")
+        write_json(folder / f"{ep.stem}.json", want)  # last: the episode is complete
+    return list(task.episodes)
+
+
+def tasks_for(episodes: list[Episode], jobs: int) -> list[list[Episode]]:
+    """The episodes to run side by side: those of one instance together (they share the frames
+    their robots see alike), in the order given; with fewer instances than ``jobs``, the largest
+    groups are halved until every worker has one (sharing is worth less than an idle core)."""
+    groups: dict[tuple[int, int], list[Episode]] = {}
+    for ep in episodes:
+        groups.setdefault((ep.scenario, ep.instance), []).append(ep)
+    out = list(groups.values())
+    while len(out) < jobs and max(map(len, out), default=0) > 1:
+        big = max(range(len(out)), key=lambda i: len(out[i]))
+        half = (len(out[big]) + 1) // 2
+        out[big:big + 1] = [out[big][:half], out[big][half:]]
+    return out
 
 
 def _done(out: Path, ep: Episode, want: dict, record: Path | None) -> bool:
@@ -320,14 +386,15 @@ def follow(
     # instance by instance, every method in turn: a partial run already compares the methods
     rank = {m: k for k, m in enumerate(chosen)}
     todo.sort(key=lambda e: (e.scenario, e.instance, rank[e.method]))
-    tasks = [Task(str(inputs.run_dir), str(out), ep, int(seed), tracker, controller,
-                  str(record_dir) if record_dir else None, want[ep.method]) for ep in todo]
-    with progress_bar(progress, "following", total=len(tasks)) as bar:
+    tasks = [Task(str(inputs.run_dir), str(out), tuple(group), int(seed), tracker, controller,
+                  str(record_dir) if record_dir else None, tuple(want[ep.method] for ep in group))
+             for group in tasks_for(todo, jobs)]
+    with progress_bar(progress, "following", total=len(todo)) as bar:
         if jobs == 1 or len(tasks) <= 1:
             for task in tasks:
-                bar.describe(f"following: {task.episode.method} {task.episode.stem}")
+                bar.describe(f"following: {task.episodes[0].stem} ({', '.join(e.method for e in task.episodes)})")
                 run_task(task)
-                bar.advance()
+                bar.advance(len(task.episodes))
         else:
             ctx = mp.get_context("spawn")
             workers = min(jobs, len(tasks))
@@ -335,8 +402,7 @@ def follow(
                                         initargs=(core_slots(ctx, workers), os.getpid())) as pool:
                 futures = [pool.submit(run_task, t) for t in tasks]
                 for fut in cf.as_completed(futures):
-                    fut.result()
-                    bar.advance()
+                    bar.advance(len(fut.result()))
     if record_dir is not None:
         _write_record_roots(inputs, record_dir, chosen, seed)
     table = follow_table(out, episodes, controller)
@@ -345,9 +411,8 @@ def follow(
 
 
 def _remove_leftovers(out: Path, record: Path | None) -> None:
-    """Scratch folders and half-written recordings a killed run left behind (never read); those
-    of a follow still running (its pid alive) are left alone."""
-    remove_stale(out / TRAJ_DIR, ".scratch-")
+    """Half-written recordings a killed run left behind (never read); those of a follow still
+    running (its pid alive) are left alone."""
     if record is not None and record.is_dir():
         for folder in record.glob("*/scenario*"):
             remove_stale(folder, ".instance_*.partial-", wildcard=True)

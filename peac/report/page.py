@@ -16,7 +16,7 @@ from peac.report.adaptation_report import adaptation_lines
 from peac.report.claims_report import claims_lines
 from peac.report.headroom_report import headroom_lines
 from peac.report.metrics import registered_metrics
-from peac.report.following import follow_section
+from peac.report.closed_loop_report import follow_section
 from peac.report.names import FIGURES_DIR, REPORT_MD, SWEEP_CSV, TABLE1_MD, read_results
 from peac.report.tables import ROMAN
 

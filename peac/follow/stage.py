@@ -1,7 +1,7 @@
 """The ``follow`` stage of ``peac reproduce``: closed-loop runs into ``REPORT/follow/``.
 
 The stage runs ``peac follow`` on the run ``peac reproduce`` trained, for a few methods and
-two test instances per scenario; the report's section on it (``peac.report.following``)
+two test instances per scenario; the report's section on it (``peac.report.closed_loop_report``)
 reads what it wrote.
 """
 
@@ -12,7 +12,7 @@ from pathlib import Path
 from peac.experiment.stamps import Stage, content_fingerprint
 from peac.experiment.train import read_run
 from peac.follow.runner import FOLLOW_CSV, follow
-from peac.report.following import FOLLOW_SUBDIR
+from peac.report.closed_loop_report import FOLLOW_SUBDIR
 from peac.report.page import render_report
 
 STAGE_METHODS = ("ROPA", "Fusion", "mCNN", "HOG")
