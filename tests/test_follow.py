@@ -18,12 +18,13 @@ from peac.experiment.train import train
 from peac.extract import extract_dataset
 from peac.follow import follow
 from peac.follow.controller import Controller, ControllerParams
-from peac.follow.metrics import loss_events, run_metrics
+from peac.follow.metrics import run_losses, run_metrics
 from peac.follow.runner import FOLLOW_CSV, TRAJ_DIR, Episode, tasks_for
 from peac.follow.tracker import HELD, LOST, TRACKING, Estimate, Mount, Tracker
 from peac.follow.world import FloorPlan, World
 from peac.index import build_index
 from peac.report.closed_loop_report import follow_section
+from peac.report.metrics import following
 from peac.synth import PRESETS, Preset, synthesize
 from peac.synth import geometry as g
 from peac.synth.trajectory import RobotPose
@@ -225,18 +226,35 @@ def test_controller_keeps_its_limits_faces_the_person_and_searches_when_lost():
     assert v == 0.0 and w != 0.0
 
 
-def test_losses_and_reacquisitions_follow_the_two_second_rule():
+def test_losses_and_reacquisitions_follow_the_max_gap_rule():
     t = np.arange(20) * 0.5
     correct = np.array([1, 1, 0, 0, 0, 0, 0, 1, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0], bool)
-    lost, back = loss_events(t, correct)
+    lost, back = run_losses(t, correct, 2.0)
     # the gap since step 1 first exceeds 2 s at step 6; the one of steps 9-12 stays at 2 s (no loss);
     # the last one exceeds it at step 18
     assert np.flatnonzero(lost).tolist() == [6, 18] and np.flatnonzero(back).tolist() == [7]
     traj = pd.DataFrame({"t": t, "distance_m": np.linspace(1.0, 4.0, 20), "correct": correct, "collision": np.zeros(20, int),
                          "robot_x": 0.0, "robot_z": np.linspace(0, 9.5, 20), "person_x": 0.0, "person_z": np.linspace(2, 21, 20)})
-    m = run_metrics(traj, 1.5, 3.0)
+    m = run_metrics(traj, 1.5, 3.0, 2.0)
     assert m["time_to_first_loss_s"] == 3.0 and m["losses"] == 2 and m["reacquisitions"] == 1 and m["ever_lost"]
     assert m["path_ratio"] == pytest.approx(0.5) and m["completes"]
+    # the open-loop report's setting, 1 s: the gap of steps 9-12 is a loss too
+    lost, back = run_losses(t, correct, 1.0)
+    assert np.flatnonzero(lost).tolist() == [4, 11, 16] and np.flatnonzero(back).tolist() == [7, 13]
+    assert run_metrics(traj, 1.5, 3.0, 1.0)["time_to_first_loss_s"] == 2.0
+
+
+def test_closed_loop_losses_are_the_open_loop_ones_on_the_same_steps():
+    # one definition: on steps that are all labelled, starting with a hit (the designation),
+    # the closed loop counts the losses and the longest gap the open-loop report counts
+    rng = np.random.default_rng(5)
+    for _ in range(50):
+        correct = rng.random(60) < rng.uniform(0.3, 0.9)
+        correct[0] = True
+        t = np.arange(60) * 0.2
+        frames = pd.DataFrame({"timestamp_s": t, "has_person": True, "hit": correct})
+        for max_gap in (0.5, 1.0, 2.0):
+            assert int(run_losses(t, correct, max_gap)[0].sum()) == following(frames, max_gap)[0]
 
 
 def test_report_section_puts_the_closed_loop_beside_open_loop_accuracy(run_dir, tmp_path, tiny_preset):

@@ -112,6 +112,26 @@ def test_following_uses_timestamps_not_frame_counts():
     assert longest == pytest.approx(0.1 + 2.0 + 0.1 + 0.1)
 
 
+def test_a_gap_of_exactly_max_gap_s_is_no_loss_whatever_the_rounding_of_its_durations():
+    # frames 6-10 of a 5 Hz instance are missed: 1 s exactly, but the five steps of the
+    # timestamps k / 5 sum to 1.0000000000000002
+    frames = pd.DataFrame({"timestamp_s": np.arange(16) / 5, "has_person": True, "hit": [k not in range(6, 11) for k in range(16)]})
+    assert metrics.frame_durations(frames["timestamp_s"].to_numpy())[6:11].sum() > 1.0
+    assert metrics.following(frames, 1.0) == (0, pytest.approx(1.0))
+    frames.loc[11, "hit"] = False  # one frame more is a loss
+    assert metrics.following(frames, 1.0)[0] == 1
+
+
+def test_loss_events_mark_where_a_gap_first_exceeds_the_setting_and_the_hit_that_ends_it():
+    hit = np.array([c == "H" for c in "HMMMMMMHHMMH"])
+    lost, back, gaps = metrics.loss_events(np.arange(12) * 0.25, hit, 1.0)
+    assert np.flatnonzero(lost).tolist() == [5] and np.flatnonzero(back).tolist() == [7]  # 1.25 s at frame 5
+    np.testing.assert_allclose(gaps, [1.5, 0.5])
+    counted = np.array([c != "." for c in "HMM..MMMH"])  # uncounted frames neither end a gap nor add to it
+    lost, back, gaps = metrics.loss_events(np.arange(9) * 0.25, np.array([c == "H" for c in "HMM..MMMH"]), 1.0, counted)
+    assert np.flatnonzero(lost).tolist() == [7] and np.flatnonzero(back).tolist() == [8] and gaps.tolist() == [1.25]
+
+
 def test_bootstrap_interval_by_hand():
     rng = np.random.default_rng(0)
     # two instances, 0 and 1: resampled means are 0, 0.5, 1 with probability 1/4, 1/2, 1/4,

@@ -18,6 +18,7 @@ from typer.testing import CliRunner
 import peac.cli.main  # noqa: F401  (registers every command)
 from peac.baselines import ssdlite, yolo
 from peac.cli.app import app
+from peac.report.metrics import instance_columns
 
 # every registered method, in Table-1 order (a detector without its weights package keeps its row)
 METHODS = ["ROPA", "ROPA (CV)", "ROPA+", "HOG", "LBP", "GIST", "HOG-D", "LBP-D", "GIST-D", "Fusion", "SRAL", "mCNN", "YOLO", "SSDLite", "HOG-SVM"]
@@ -50,8 +51,9 @@ def test_reproduce_mini_end_to_end(tmp_path, monkeypatch):
         assert 0 <= ropa[f"scenario{s}_ci_low_pct"] <= ropa[f"scenario{s}_mean_pct"] <= ropa[f"scenario{s}_ci_high_pct"] <= 100
 
     per = pd.read_csv(rep / "per_instance.csv")
-    assert list(per.columns) == ["method", "scenario", "instance", "n_frames", "n_person_frames", "n_proposals",
-                                 "frame_accuracy", "proposal_accuracy", "balanced_accuracy", "losses", "longest_gap_s"]
+    assert list(per.columns) == ["method", *instance_columns()]  # every registered metric, in registration order
+    assert list(per.columns)[:11] == ["method", "scenario", "instance", "n_frames", "n_person_frames", "n_proposals",
+                                      "frame_accuracy", "proposal_accuracy", "balanced_accuracy", "losses", "longest_gap_s"]
     not_run = {name for name, installed in (("YOLO", yolo.packaged_files()), ("SSDLite", ssdlite.graph_path())) if installed is None}
     assert set(per["method"]) == set(METHODS) - not_run
     ssd = table.set_index("method").loc["SSDLite"]

@@ -11,12 +11,23 @@ from peac.atomic import write_json, write_text
 from peac.baselines.registry import TABLE1_ORDER
 from peac.errors import PeacError
 from peac.experiment.evaluation import _context_map
-from peac.report import adaptation
+from peac.report import adaptation, metrics
 from peac.report.adaptation import method_slug
 from peac.report.figures import redraw
 from peac.report.page import render_report
 from peac.report.tables import table1, table1_markdown, write_csv
 from ropa import ROPAPlus
+
+
+BUILT_IN_METRICS = ("frame_accuracy", "proposal_accuracy", "balanced_accuracy", "losses", "longest_gap_s")
+
+
+@pytest.fixture(autouse=True)
+def built_in_metrics_only(monkeypatch):
+    """These tests pin the bytes the built-in metrics give on hand-made results; a metric
+    registered after them is one more column (tests/test_report_metrics.py follows one through
+    every table), so adding a metric changes nothing here (docs/adding-a-metric.md)."""
+    monkeypatch.setattr(metrics, "_REGISTRY", {n: m for n, m in metrics._REGISTRY.items() if n in BUILT_IN_METRICS})
 
 
 def summary(mean, lo, hi, n=5):

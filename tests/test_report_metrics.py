@@ -70,14 +70,16 @@ def test_a_registered_metric_appears_in_every_table_and_leaves_when_unregistered
 
 
 def test_registering_a_taken_name_or_unregistering_an_unknown_one_is_refused():
+    before = [m.name for m in metrics.registered_metrics()]
     with pytest.raises(ValueError, match="is taken"):
         metrics.register_metric("frame_accuracy", "again")(_median_chosen_iou)
     with pytest.raises(ValueError, match="is taken"):
         metrics.register_metric("n_frames", "a count")(_median_chosen_iou)
     with pytest.raises(ValueError, match="no metric named"):
         metrics.unregister_metric("not_a_metric")
-    assert [m.name for m in metrics.registered_metrics()] == ["frame_accuracy", "proposal_accuracy", "balanced_accuracy",
-                                                             "losses", "longest_gap_s"]
+    assert [m.name for m in metrics.registered_metrics()] == before  # nothing refused was half-registered
+    # the built-ins first, in this order (a metric added later comes after them: docs/adding-a-metric.md)
+    assert before[:5] == ["frame_accuracy", "proposal_accuracy", "balanced_accuracy", "losses", "longest_gap_s"]
 
 
 def test_score_summarize_write_are_evaluate(tmp_path, toys):  # noqa: F811

@@ -1,9 +1,14 @@
 """The figures of one closed-loop run, computed from its trajectory table alone.
 
 A step has a *correct detection* when the proposal the tracker chose overlaps the
-person's true box with IoU >= the labels' threshold. The person is *lost* once more than
-``loss_after_s`` pass without a correct detection (the designation at the start counts as
-one); the next correct detection *re-acquires* them. See docs/follow.md.
+person's true box with IoU >= the labels' threshold. Losses and re-acquisitions are those
+of the open-loop report, one definition (``peac.report.metrics.loss_events``) and one
+setting (``metrics.max_gap_s`` of the run's experiment config): the person is *lost* once
+more than ``max_gap_s`` pass without a correct detection; the next correct detection
+*re-acquires* them. Two things differ by nature: every step counts, a step where the
+person is out of view included (in the closed loop the robot's own driving took the view
+away), and the operator's designation at the start counts as a correct detection. See
+docs/follow.md.
 """
 
 from __future__ import annotations
@@ -11,7 +16,8 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-LOSS_AFTER_S = 2.0
+from peac.report.metrics import loss_events
+
 COMPLETE_WITHIN_M = 8.0
 
 METRIC_COLUMNS = [
@@ -20,29 +26,22 @@ METRIC_COLUMNS = [
 ]
 
 
-def loss_events(t: np.ndarray, correct: np.ndarray, after_s: float = LOSS_AFTER_S) -> tuple[np.ndarray, np.ndarray]:
-    """Boolean per step: a loss happens here (the gap since the last correct detection
-    first exceeds ``after_s``), a re-acquisition happens here (the first correct detection
-    after a loss)."""
-    lost = np.zeros(len(t), bool)
-    back = np.zeros(len(t), bool)
-    last, is_lost = float(t[0]) if len(t) else 0.0, False
-    for k in range(len(t)):
-        if correct[k]:
-            if is_lost:
-                back[k] = True
-            last, is_lost = float(t[k]), False
-        elif not is_lost and t[k] - last > after_s + 1e-9:
-            lost[k], is_lost = True, True
+def run_losses(t: np.ndarray, correct: np.ndarray, max_gap_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Boolean per step of a run: a loss happens here, a re-acquisition happens here
+    (``peac.report.metrics.loss_events`` over every step, the first one counted as a correct
+    detection: the designation)."""
+    hit = np.asarray(correct, bool).copy()
+    hit[:1] = True
+    lost, back, _ = loss_events(t, hit, max_gap_s)
     return lost, back
 
 
-def run_metrics(traj: pd.DataFrame, near_m: float, far_m: float, after_s: float = LOSS_AFTER_S) -> dict:
+def run_metrics(traj: pd.DataFrame, near_m: float, far_m: float, max_gap_s: float) -> dict:
     """One row of follow.csv from a trajectory table (``runner.TRAJECTORY_COLUMNS``)."""
     t = traj["t"].to_numpy(float)
     d = traj["distance_m"].to_numpy(float)
     correct = traj["correct"].to_numpy(bool)
-    lost, back = loss_events(t, correct, after_s)
+    lost, back = run_losses(t, correct, max_gap_s)
     dt = float(t[1] - t[0]) if len(t) > 1 else 0.0
     duration = float(t[-1] - t[0] + dt) if len(t) else 0.0
     hit = traj["collision"].to_numpy(bool)

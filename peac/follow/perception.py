@@ -3,7 +3,8 @@ with exactly the code and the feature config ``peac extract`` used for the run's
 
 ``open_run`` reads what a closed-loop run needs from a trained run: its feature config
 (verified against the hash the models were trained on), the synthetic preset and seed of
-its dataset (to rebuild the scenes), the test split and the lux mapping. ``Perception``
+its dataset (to rebuild the scenes), the test split, the lux mapping and the protocol's
+``metrics.max_gap_s`` (what a loss is, in the open-loop report as here). ``Perception``
 then turns a rendered frame into scored proposals, for every method that sees that frame
 (the runner hands one frame to all the methods whose robots stand in the same place):
 the proposals once, the descriptor blocks any of them reads once (a block's values do not
@@ -28,7 +29,8 @@ from peac.cache import FeatureSet, cache_hash, iou_threshold, load_feature_confi
 from peac.dataset import Camera, read_dataset_info
 from peac.errors import PeacError
 from peac.experiment.data import dataset_layout
-from peac.experiment.train import read_run
+from peac.experiment.protocol import Protocol
+from peac.experiment.runs import CONFIG_FILE, read_run, read_run_config
 from peac.features import FeatureExtractor
 from peac.frames import ArrayFrames
 from peac.layout import Layout
@@ -48,6 +50,7 @@ class RunInputs:
     dataset_seed: int
     camera: Camera
     iou_threshold: float
+    max_gap_s: float  # metrics.max_gap_s of the run's config: a loss, as in the open-loop report
 
     @property
     def test(self) -> list[tuple[int, int]]:
@@ -62,6 +65,7 @@ def open_run(run_dir: str | Path) -> RunInputs:
     """What ``peac follow`` reads from RUN/: a PeacError names what is missing or mismatched."""
     run_dir = Path(run_dir)
     info = read_run(run_dir)
+    protocol = Protocol.from_config(read_run_config(run_dir), source=str(run_dir / CONFIG_FILE))
     want = info["feature_config_hash"]
     feature_config, layout = None, None
     cache_dir = Path(info.get("cache_dir") or "")
@@ -90,7 +94,7 @@ def open_run(run_dir: str | Path) -> RunInputs:
         raise PeacError("peac follow needs a run trained on a synthetic dataset (it re-renders its scenes)", path=root / "dataset.toml")
     preset = get_preset(str(ds.extra["preset"]))
     return RunInputs(run_dir, info, feature_config, layout or Layout.load(), root, preset, int(ds.extra["seed"]), ds.camera,
-                     iou_threshold(feature_config))
+                     iou_threshold(feature_config), protocol.max_gap_s)
 
 
 def _layout(recorded) -> Layout | None:

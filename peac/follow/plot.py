@@ -13,7 +13,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Rectangle
 
 from peac.atomic import atomic_path
-from peac.follow.metrics import loss_events, run_metrics
+from peac.follow.metrics import run_losses, run_metrics
 from peac.follow.world import FloorPlan
 from peac.report.tables import scenario_label
 from peac.synth.writer import instance_scene
@@ -21,12 +21,13 @@ from peac.synth.writer import instance_scene
 PERSON_COLOR, ROBOT_COLOR, PLAN_COLOR = "#1b6ac9", "#d95f02", "#9a9a9a"
 
 
-def draw_trajectory(traj: pd.DataFrame, plan, png: Path, title: str, near_m: float = 1.5, far_m: float = 3.0) -> Path:
+def draw_trajectory(traj: pd.DataFrame, plan, png: Path, title: str, max_gap_s: float, near_m: float = 1.5,
+                    far_m: float = 3.0) -> Path:
     """The path runs along +z: z is drawn left to right, x (across the path) upward."""
     t = traj["t"].to_numpy(float)
     px, pz = traj["person_x"].to_numpy(float), traj["person_z"].to_numpy(float)
     rx, rz = traj["robot_x"].to_numpy(float), traj["robot_z"].to_numpy(float)
-    lost, back = loss_events(t, traj["correct"].to_numpy(bool))
+    lost, back = run_losses(t, traj["correct"].to_numpy(bool), max_gap_s)
     hit = traj["collision"].to_numpy(bool)
     z0, z1 = min(pz.min(), rz.min()) - 3, max(pz.max(), rz.max()) + 3
     x0, x1 = min(px.min(), rx.min(), -3.0) - 1.5, max(px.max(), rx.max(), 3.0) + 1.5
@@ -50,7 +51,7 @@ def draw_trajectory(traj: pd.DataFrame, plan, png: Path, title: str, near_m: flo
     ax.scatter(rz[:1], rx[:1], marker="s", s=30, color=ROBOT_COLOR, zorder=5)
     ax.scatter(pz[:1], px[:1], marker="s", s=30, color=PERSON_COLOR, zorder=5)
     if lost.any():
-        ax.scatter(pz[lost], px[lost], marker="x", s=60, color="#c00000", lw=2, label="person lost (no correct detection > 2 s)", zorder=6)
+        ax.scatter(pz[lost], px[lost], marker="x", s=60, color="#c00000", lw=2, label=f"person lost (no correct detection > {max_gap_s:g} s)", zorder=6)
     if back.any():
         ax.scatter(pz[back], px[back], marker="o", s=50, facecolors="none", edgecolors="#1a9641", lw=1.6, label="re-acquired", zorder=6)
     if hit.any():
@@ -71,8 +72,8 @@ def draw_trajectory(traj: pd.DataFrame, plan, png: Path, title: str, near_m: flo
 
 def draw_episode(inputs, ep, traj: pd.DataFrame, png: Path) -> Path:
     scene, _ = instance_scene(inputs.preset, inputs.dataset_seed, ep.scenario, ep.instance)
-    m = run_metrics(traj, 1.5, 3.0)
+    m = run_metrics(traj, 1.5, 3.0, inputs.max_gap_s)
     title = (f"{ep.method}: {scenario_label(ep.scenario)} instance {ep.instance} ({scene.variant}); "
              f"in band {100 * m['in_band']:.0f} %, {m['losses']} loss(es), {m['collisions']} collision(s), "
              f"{'completes' if m['completes'] else 'does not complete'} ({m['final_distance_m']:.1f} m at the end)")
-    return draw_trajectory(traj, FloorPlan.of(scene.prims), png, title)
+    return draw_trajectory(traj, FloorPlan.of(scene.prims), png, title, inputs.max_gap_s)

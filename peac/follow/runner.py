@@ -225,6 +225,7 @@ def settings(inputs: RunInputs, method: str, seed: int, tracker_p: TrackerParams
         "model": content_fingerprint(model, run_dir) if model else "",
         "dataset": {"preset": inputs.preset.name, "seed": inputs.dataset_seed},
         "tracker": asdict(tracker_p), "controller": asdict(controller_p), "record": bool(record),
+        "max_gap_s": inputs.max_gap_s,  # the plot marks the losses
     })
 
 
@@ -405,7 +406,7 @@ def follow(
                     bar.advance(len(fut.result()))
     if record_dir is not None:
         _write_record_roots(inputs, record_dir, chosen, seed)
-    table = follow_table(out, episodes, controller)
+    table = follow_table(out, episodes, controller, inputs.max_gap_s)
     _write_outputs(out, table, chosen, not_run, inputs, seed)
     return FollowResult(out, table, ran=todo, skipped=skipped, not_run=not_run)
 
@@ -418,13 +419,13 @@ def _remove_leftovers(out: Path, record: Path | None) -> None:
             remove_stale(folder, ".instance_*.partial-", wildcard=True)
 
 
-def follow_table(out: Path, episodes: list[Episode], controller: ControllerParams) -> pd.DataFrame:
+def follow_table(out: Path, episodes: list[Episode], controller: ControllerParams, max_gap_s: float) -> pd.DataFrame:
     """follow.csv's rows, from the trajectory files."""
     rows = []
     for ep in episodes:
         traj = read_trajectory(out / TRAJ_DIR / ep.method / f"{ep.stem}.csv")
         rows.append({"method": ep.method, "scenario": ep.scenario, "instance": ep.instance,
-                     **run_metrics(traj, controller.near_m, controller.far_m)})
+                     **run_metrics(traj, controller.near_m, controller.far_m, max_gap_s)})
     return pd.DataFrame(rows, columns=["method", "scenario", "instance", *METRIC_COLUMNS])
 
 
@@ -451,7 +452,8 @@ def _write_outputs(out: Path, table: pd.DataFrame, chosen, not_run, inputs: RunI
         "# Following, closed loop\n\n"
         f"Run `{inputs.run_dir.name}` (feature config {inputs.info['feature_config_hash']}), synthetic preset "
         f"`{inputs.preset.name}` (dataset seed {inputs.dataset_seed}), sensor-noise seed {int(seed)}. "
-        "Means over the runs of each scenario; definitions in docs/follow.md.\n\n"
+        f"Lost: no correct detection for more than {inputs.max_gap_s:g} s (`metrics.max_gap_s` of the run's config, the "
+        "open-loop report's losses). Means over the runs of each scenario; definitions in docs/follow.md.\n\n"
         + follow_markdown(means, not_run)
     )
     write_text(out / FOLLOW_MD, text)

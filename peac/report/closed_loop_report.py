@@ -2,8 +2,10 @@
 
 ``REPORT/follow/follow.csv`` (one row per run: method, scenario, instance, then the figures of
 ``peac.follow.metrics``) and the trajectory plots beside it; ``follow_section`` puts their means
-beside the open-loop frame accuracy of ``results.json``. The follow stage writes those files
-(``peac.follow``), this module only reads them, so the report needs nothing of the loop.
+beside the open-loop frame accuracy of ``results.json``, and names the protocol's
+``metrics.max_gap_s`` (recorded there), which defines a loss in both loops. The follow stage
+writes those files (``peac.follow``), this module only reads them, so the report needs
+nothing of the loop.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from peac.report.metrics import Settings
 from peac.report.names import read_results
 from peac.report.tables import ROMAN
 
@@ -46,12 +49,15 @@ def follow_section(report_dir: str | Path) -> list[str]:
         return []
     means = scenario_means(table)
     results = read_results(report_dir) or {}
+    # the follow stage and eval read the one setting from the same run's config
+    max_gap_s = float(results.get("protocol", {}).get("metrics", {}).get("max_gap_s", Settings.max_gap_s))
     lines = [
         "## Following, closed loop", "",
         "Each method drives the robot (`peac follow`): every step the frame is rendered from where the robot's own "
         "decisions took it, so a miss costs the next frames their view. Open-loop frame accuracy (Table 1) is beside. "
         "Correct detections: steps where the tracked proposal is the person (IoU >= the labels' threshold). Lost: no "
-        "correct detection for more than 2 s; in band: 1.5-3 m from the person; completes: within 8 m at the end. "
+        f"correct detection for more than {max_gap_s:g} s (`metrics.max_gap_s`, as the open-loop losses); in band: "
+        "1.5-3 m from the person; completes: within 8 m at the end. "
         f"Means over {int(means['runs'].max())} test instance(s) per scenario; definitions in docs/follow.md; "
         f"per run: `{FOLLOW_SUBDIR}/{FOLLOW_CSV}`.", "",
         "| Method | Scenario | Frame acc., open loop (%) | Correct detections, closed loop (%) | Time to first loss (s) "

@@ -121,24 +121,50 @@ def frame_durations(timestamps: np.ndarray) -> np.ndarray:
     return np.append(step, np.median(step))
 
 
-def following(frames: pd.DataFrame, max_gap_s: float = 1.0) -> tuple[int, float]:
-    """(losses, longest gap in s) of one instance's frame decisions.
+LOSS_TOLERANCE_S = 1e-9  # a gap of exactly max_gap_s is no loss, whatever the rounding of its summed durations
 
-    Over the labelled frames in time order, a gap is a maximal run without a hit; its
-    length is the summed duration of its frames (unlabelled frames in between neither end
-    the run nor add to it). A loss is a gap longer than ``max_gap_s``.
-    """
+
+def loss_events(timestamps: np.ndarray, hit: np.ndarray, max_gap_s: float,
+                counted: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The one definition of losing the person (docs/metrics.md, "Following"), for the open loop
+    (``following``) and the closed loop (``peac.follow.metrics``).
+
+    Over the ``counted`` frames (default: all) in the given (time) order, a *gap* is a maximal
+    run of frames without a hit; its length is the summed duration of its frames
+    (``frame_durations``: each lasts until the next frame, uncounted frames in between neither
+    end the run nor add to it). A *loss* happens at the frame where a gap's length first
+    exceeds ``max_gap_s``; a *re-acquisition* at the first hit after a loss. Returns the two
+    as boolean arrays per frame, and the length of every gap in order."""
+    t = np.asarray(timestamps, dtype=np.float64)
+    hit = np.asarray(hit, dtype=bool)
+    counted = np.ones(len(t), bool) if counted is None else np.asarray(counted, dtype=bool)
+    dur = frame_durations(t)
+    lost, back = np.zeros(len(t), bool), np.zeros(len(t), bool)
+    gaps: list[float] = []
+    length, in_gap, is_lost = 0.0, False, False
+    for k in np.flatnonzero(counted):
+        if hit[k]:
+            if in_gap:
+                gaps.append(length)
+            back[k] = is_lost
+            length, in_gap, is_lost = 0.0, False, False
+            continue
+        length += float(dur[k])
+        in_gap = True
+        if not is_lost and length > max_gap_s + LOSS_TOLERANCE_S:
+            lost[k] = is_lost = True
+    if in_gap:
+        gaps.append(length)
+    return lost, back, np.asarray(gaps, dtype=np.float64)
+
+
+def following(frames: pd.DataFrame, max_gap_s: float = 1.0) -> tuple[int, float]:
+    """(losses, longest gap in s) of one instance's frame decisions (``loss_events`` over its
+    labelled frames in time order: frames without a person neither end a gap nor add to it)."""
     f = frames.sort_values("timestamp_s", kind="stable")
-    dur = frame_durations(f["timestamp_s"].to_numpy())
-    labelled = f["has_person"].to_numpy(dtype=bool)
-    hit = f["hit"].to_numpy(dtype=bool)[labelled]
-    dur = dur[labelled]
-    if not np.any(~hit):
-        return 0, 0.0
-    run = np.cumsum(hit)  # misses between two hits share a run number
-    gaps = np.bincount(run[~hit], weights=dur[~hit])
-    gaps = gaps[np.bincount(run[~hit]) > 0]
-    return int(np.sum(gaps > max_gap_s)), float(gaps.max())
+    lost, _, gaps = loss_events(f["timestamp_s"].to_numpy(), f["hit"].to_numpy(dtype=bool), max_gap_s,
+                                counted=f["has_person"].to_numpy(dtype=bool))
+    return int(lost.sum()), float(gaps.max()) if len(gaps) else 0.0
 
 
 def instance_metrics(rows: pd.DataFrame, frames: pd.DataFrame, max_gap_s: float = 1.0,
