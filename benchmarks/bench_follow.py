@@ -60,7 +60,8 @@ def _measure() -> None:
 
     from peac.follow.controller import ControllerParams
     from peac.follow.perception import open_run
-    from peac.follow.runner import ORACLE, _method, run_episodes
+    from peac.follow.episodes import ORACLE, run_episodes
+    from peac.follow.runner import _method
     from peac.follow.stage import STAGE_METHODS
     from peac.follow.tracker import TrackerParams
     from peac.workers import pin_threads

@@ -19,7 +19,8 @@ from peac.extract import extract_dataset
 from peac.follow import follow
 from peac.follow.controller import Controller, ControllerParams
 from peac.follow.metrics import run_losses, run_metrics
-from peac.follow.runner import FOLLOW_CSV, TRAJ_DIR, Episode, tasks_for
+from peac.follow.episodes import Episode
+from peac.follow.runner import FOLLOW_CSV, TRAJ_DIR, tasks_for
 from peac.follow.tracker import HELD, LOST, TRACKING, Estimate, Mount, Tracker
 from peac.follow.world import FloorPlan, World
 from peac.index import build_index

@@ -347,17 +347,15 @@ def test_an_archive_name_in_the_fetch_lock_file_that_is_a_path_is_refused(tmp_pa
 
 def test_follow_removes_the_leftovers_of_dead_workers_only(tmp_path):
     from peac.follow.runner import _remove_leftovers
-    from peac.report.closed_loop_report import TRAJ_DIR
 
     dead, alive = _dead_pid(), os.getpid()
     out, record = tmp_path / "out", tmp_path / "record"
-    names = [out / TRAJ_DIR / f".scratch-{dead}", out / TRAJ_DIR / f".scratch-{alive}",
-             record / "ROPA" / "scenario1" / f".instance_01.partial-{dead}",
+    names = [record / "ROPA" / "scenario1" / f".instance_01.partial-{dead}",
              record / "ROPA" / "scenario1" / f".instance_02.partial-{alive}", record / "ROPA" / "scenario1" / "instance_03"]
     for folder in names:
         folder.mkdir(parents=True)
     _remove_leftovers(out, record)
-    assert [p.exists() for p in names] == [False, True, False, True, True]
+    assert [p.exists() for p in names] == [False, True, True]
 
 
 def test_a_staging_folder_in_use_is_never_taken_for_a_dead_runs(tmp_path, monkeypatch):

@@ -37,7 +37,7 @@ def run_losses(t: np.ndarray, correct: np.ndarray, max_gap_s: float) -> tuple[np
 
 
 def run_metrics(traj: pd.DataFrame, near_m: float, far_m: float, max_gap_s: float) -> dict:
-    """One row of follow.csv from a trajectory table (``runner.TRAJECTORY_COLUMNS``)."""
+    """One row of follow.csv from a trajectory table (``episodes.TRAJECTORY_COLUMNS``)."""
     t = traj["t"].to_numpy(float)
     d = traj["distance_m"].to_numpy(float)
     correct = traj["correct"].to_numpy(bool)
