@@ -94,6 +94,8 @@ def _measure() -> None:
                         parts[k] = parts.get(k, 0.0) + v
             return spent, steps
 
+        s, i = instances[0]  # one step of each first: a method's first call (torch's) is not a step's cost
+        run_episodes(inputs, s, i, methods, 0, TrackerParams(), ControllerParams(), steps=1)
         alone: dict[str, float] = {}
         for m in names:
             parts: dict[str, float] = {}
