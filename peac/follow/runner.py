@@ -92,7 +92,7 @@ def read_trajectory(path: Path) -> pd.DataFrame:
         raise PeacError(f"unreadable trajectory ({exc})", path=path) from None
 
 
-# --- one episode in a worker ------------------------------------------------------------------
+# --- one instance's episodes in a worker --------------------------------------------------------
 _METHODS: dict = {}
 
 
