@@ -15,6 +15,7 @@ from peac.baselines.matching import iou_matrix
 from peac.cache import FeatureSet
 from peac.context import proposal_context
 from peac.features import MODALITIES
+from peac.frames import FileFrames
 from peac.index import build_index, read_color, read_depth
 
 
@@ -72,4 +73,4 @@ def method_data(root, seed: int = 0, scenarios=None, **kw) -> MethodData:
     index = build_index(root)
     sub = index if scenarios is None else index[index["scenario"].isin(scenarios)]
     keys = rows_for_index(sub, seed=seed)
-    return MethodData(features_for(keys, seed=seed, root=root, **kw), root=root, index=index)
+    return MethodData(features_for(keys, seed=seed, root=root, **kw), frames=FileFrames(root, index))

@@ -18,12 +18,14 @@ from peac.experiment.train import train
 from peac.extract import extract_dataset
 from peac.follow import follow
 from peac.follow.controller import Controller, ControllerParams
-from peac.follow.metrics import loss_events, run_metrics
-from peac.follow.runner import FOLLOW_CSV, TRAJ_DIR
+from peac.follow.metrics import run_losses, run_metrics
+from peac.follow.episodes import Episode
+from peac.follow.runner import FOLLOW_CSV, TRAJ_DIR, tasks_for
 from peac.follow.tracker import HELD, LOST, TRACKING, Estimate, Mount, Tracker
 from peac.follow.world import FloorPlan, World
 from peac.index import build_index
-from peac.report.following import follow_section
+from peac.report.closed_loop_report import follow_section
+from peac.report.metrics import following
 from peac.synth import PRESETS, Preset, synthesize
 from peac.synth import geometry as g
 from peac.synth.trajectory import RobotPose
@@ -77,6 +79,26 @@ def test_follow_writes_the_table_and_plots_and_same_inputs_give_the_same_bytes(r
     oa = pd.read_csv(tmp_path / "a" / TRAJ_DIR / "Oracle" / "scenario2_instance01.csv")
     assert np.array_equal(ha["person_z"], oa["person_z"])  # the same person walk
     assert not np.allclose(ha[["robot_x", "robot_z"]].to_numpy(), oa[["robot_x", "robot_z"]].to_numpy())
+
+
+def test_a_method_runs_the_same_alone_as_beside_the_others(run_dir, tmp_path, tiny_preset):
+    # side by side the methods share the frames their robots see alike, until their robots part;
+    # each run must still be the run it has alone, bit for bit (a worker given a share of an
+    # instance's methods, ``tasks_for``, runs them as here)
+    follow(run_dir, tmp_path / "both", methods=["HOG", "Oracle"], seed=3, progress=False)
+    for m in ("HOG", "Oracle"):
+        follow(run_dir, tmp_path / m, methods=[m], seed=3, progress=False)
+        for stem in ("scenario1_instance02", "scenario2_instance01", "scenario3_instance01"):
+            alone = (tmp_path / m / TRAJ_DIR / m / f"{stem}.csv").read_bytes()
+            assert (tmp_path / "both" / TRAJ_DIR / m / f"{stem}.csv").read_bytes() == alone
+
+
+def test_episodes_run_side_by_side_per_instance_and_split_for_idle_workers():
+    eps = [Episode(m, s, i) for s, i in ((1, 1), (2, 1)) for m in ("A", "B", "C")]
+    assert tasks_for(eps, 1) == [eps[:3], eps[3:]]
+    assert tasks_for(eps, 2) == [eps[:3], eps[3:]]
+    assert tasks_for(eps, 3) == [eps[:2], eps[2:3], eps[3:]]
+    assert tasks_for(eps[:3], 8) == [[e] for e in eps[:3]]  # never fewer than one episode a task
 
 
 def test_an_interrupted_follow_reruns_only_what_is_missing(run_dir, tmp_path, tiny_preset):
@@ -205,18 +227,35 @@ def test_controller_keeps_its_limits_faces_the_person_and_searches_when_lost():
     assert v == 0.0 and w != 0.0
 
 
-def test_losses_and_reacquisitions_follow_the_two_second_rule():
+def test_losses_and_reacquisitions_follow_the_max_gap_rule():
     t = np.arange(20) * 0.5
     correct = np.array([1, 1, 0, 0, 0, 0, 0, 1, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0], bool)
-    lost, back = loss_events(t, correct)
+    lost, back = run_losses(t, correct, 2.0)
     # the gap since step 1 first exceeds 2 s at step 6; the one of steps 9-12 stays at 2 s (no loss);
     # the last one exceeds it at step 18
     assert np.flatnonzero(lost).tolist() == [6, 18] and np.flatnonzero(back).tolist() == [7]
     traj = pd.DataFrame({"t": t, "distance_m": np.linspace(1.0, 4.0, 20), "correct": correct, "collision": np.zeros(20, int),
                          "robot_x": 0.0, "robot_z": np.linspace(0, 9.5, 20), "person_x": 0.0, "person_z": np.linspace(2, 21, 20)})
-    m = run_metrics(traj, 1.5, 3.0)
+    m = run_metrics(traj, 1.5, 3.0, 2.0)
     assert m["time_to_first_loss_s"] == 3.0 and m["losses"] == 2 and m["reacquisitions"] == 1 and m["ever_lost"]
     assert m["path_ratio"] == pytest.approx(0.5) and m["completes"]
+    # the open-loop report's setting, 1 s: the gap of steps 9-12 is a loss too
+    lost, back = run_losses(t, correct, 1.0)
+    assert np.flatnonzero(lost).tolist() == [4, 11, 16] and np.flatnonzero(back).tolist() == [7, 13]
+    assert run_metrics(traj, 1.5, 3.0, 1.0)["time_to_first_loss_s"] == 2.0
+
+
+def test_closed_loop_losses_are_the_open_loop_ones_on_the_same_steps():
+    # one definition: on steps that are all labelled, starting with a hit (the designation),
+    # the closed loop counts the losses and the longest gap the open-loop report counts
+    rng = np.random.default_rng(5)
+    for _ in range(50):
+        correct = rng.random(60) < rng.uniform(0.3, 0.9)
+        correct[0] = True
+        t = np.arange(60) * 0.2
+        frames = pd.DataFrame({"timestamp_s": t, "has_person": True, "hit": correct})
+        for max_gap in (0.5, 1.0, 2.0):
+            assert int(run_losses(t, correct, max_gap)[0].sum()) == following(frames, max_gap)[0]
 
 
 def test_report_section_puts_the_closed_loop_beside_open_loop_accuracy(run_dir, tmp_path, tiny_preset):

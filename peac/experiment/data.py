@@ -21,6 +21,7 @@ from peac.cache.load import cached_instances, load_features
 from peac.cache.naming import resolve_cache_dir
 from peac.errors import PeacError
 from peac.experiment.protocol import Protocol, Split, make_split, select_training_frames
+from peac.frames import FileFrames
 from peac.index import load_index
 from ropa.statistics import GramCache
 
@@ -83,7 +84,7 @@ class MethodInputs:
     def __init__(self, cache_root: Path | None = None, statistics: GramCache | None = None):
         self.cache_root = cache_root
         self.statistics = statistics  # training: the X^T X the fits on these rows share
-        self._index = {}
+        self._frames = {}
 
     def __call__(self, features: FeatureSet, consumes: str):
         if consumes == "features":
@@ -92,6 +93,6 @@ class MethodInputs:
         root = origin.dataset_root
         if root is None or not root.is_dir():
             raise PeacError(f"the cache does not name a dataset root that exists here (needed for {consumes})", path=root)
-        if root not in self._index:
-            self._index[root] = load_index(root, origin.layout, cache_dir=self.cache_root)
-        return MethodData(features, root=root, index=self._index[root], statistics=self.statistics)
+        if root not in self._frames:
+            self._frames[root] = FileFrames(root, load_index(root, origin.layout, cache_dir=self.cache_root))
+        return MethodData(features, frames=self._frames[root], statistics=self.statistics)

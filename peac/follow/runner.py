@@ -1,12 +1,9 @@
 """``peac follow``: every chosen method follows the person through every chosen test instance.
 
-One closed-loop run (an *episode*) per (method, scenario, instance). Per control step (the
-dataset's frame rate): the renderer draws color, depth and lux from the robot's current
-pose; proposals, descriptors and the method's score run exactly as in ``peac extract`` and
-``peac eval``; the tracker picks the teammate; the controller drives the robot, which the
-scene's solids may stop. Every method sees the same scene, the same person and the same
-sensor-noise stream (seeded by (seed, scenario, instance)), so runs differ only by what
-the method's decisions did to the robot's view.
+One closed-loop run (an *episode*) per (method, scenario, instance), run by
+``peac.follow.episodes``: the methods of one instance side by side, in one worker (``--jobs``
+runs instances in parallel processes). This module chooses the episodes, skips those already
+done, hands out the work and writes the files.
 
 OUT/ receives
 - ``follow_trajectories/<method>/scenarioK_instanceNN.csv``: one row per step;
@@ -27,53 +24,32 @@ import contextlib
 import json
 import multiprocessing as mp
 import os
-import shutil
-import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
-from peac.atomic import atomic_open, read_json, remove_stale, write_json, write_text
+from peac.atomic import atomic_open, read_json, write_json, write_text
 from peac.baselines.registry import load_method
-from peac.boxes import box_iou
 from peac.dataset import DatasetInfo, write_dataset_info
 from peac.errors import PeacError
 from peac.experiment.stamps import content_fingerprint, files_under
-from peac.follow.controller import Controller, ControllerParams
+from peac.follow.controller import ControllerParams
+from peac.follow.episodes import ORACLE, Episode, OracleMethod, run_episodes
 from peac.follow.metrics import METRIC_COLUMNS, run_metrics
-from peac.follow.perception import Perception, RunInputs, open_run
+from peac.follow.perception import RunInputs, open_run
 from peac.follow.plot import draw_episode
-from peac.follow.tracker import Mount, Tracker, TrackerParams
-from peac.follow.world import World
+from peac.follow.tracker import TrackerParams
 from peac.instance_writer import remove_dead_stagings, staged_instance
 from peac.progress import progress_bar
 from peac.workers import core_slots, one_core_worker
-from peac.report.following import FOLLOW_CSV, TRAJ_DIR, scenario_means
+from peac.report.closed_loop_report import FOLLOW_CSV, TRAJ_DIR, scenario_means
 from peac.report.tables import scenario_label
 from peac.synth.camera import intrinsics
-from peac.synth.render import Renderer
-from peac.synth.writer import SYNTH_VERSION, TRUTH_FILE, InstanceFiles, instance_scene
+from peac.synth.writer import SYNTH_VERSION, TRUTH_FILE
 
 FOLLOW_VERSION = "2"
 FOLLOW_MD = "follow.md"
-ORACLE = "Oracle"  # the true box as the score: what the loop does with a perfect detector
-TRAJECTORY_COLUMNS = [
-    "step", "t", "robot_x", "robot_z", "robot_yaw", "person_x", "person_z", "distance_m", "person_visible",
-    "proposals", "chosen", "chosen_iou", "correct", "status", "est_x", "est_z", "v", "w", "collision", "lux",
-]
-
-
-@dataclass(frozen=True)
-class Episode:
-    method: str
-    scenario: int
-    instance: int
-
-    @property
-    def stem(self) -> str:
-        return f"scenario{self.scenario}_instance{self.instance:02d}"
 
 
 @dataclass
@@ -83,86 +59,6 @@ class FollowResult:
     ran: list[Episode] = field(default_factory=list)
     skipped: list[Episode] = field(default_factory=list)
     not_run: dict[str, str] = field(default_factory=dict)
-
-
-def episode_rng(seed: int, scenario: int, instance: int) -> np.random.Generator:
-    """The sensor noise of a closed-loop run: the same stream for every method."""
-    return np.random.default_rng([int(seed), 7919, int(scenario), int(instance)])
-
-
-def run_episode(inputs: RunInputs, ep: Episode, method, seed: int, scratch: Path, tracker_p: TrackerParams,
-                controller_p: ControllerParams, record_tmp: Path | None = None, steps: int | None = None,
-                timings: dict[str, float] | None = None) -> pd.DataFrame:
-    """One closed-loop run; returns its trajectory table (and writes the recording, if asked).
-    ``steps`` cuts the run short; ``timings`` collects CPU seconds per part (render, perception, control)."""
-    preset = inputs.preset
-    scene, _ = instance_scene(preset, inputs.dataset_seed, ep.scenario, ep.instance)
-    renderer = Renderer(scene, intrinsics(preset.width, preset.height))
-    world = World(scene, preset.fps)
-    cam = inputs.camera
-    tracker = Tracker(Mount(cam.fx, cam.fy, cam.cx, cam.cy, cam.width, cam.height, scene.camera_height, scene.pitch), tracker_p)
-    start = world.person(0)
-    tracker.designate(start.x, start.z, 0.0)
-    controller = Controller(world.dt, controller_p)
-    perception = Perception(inputs, method, scratch, ep.scenario, ep.instance)
-    rng = episode_rng(seed, ep.scenario, ep.instance)
-    files = InstanceFiles(record_tmp, preset.fps) if record_tmp is not None else None
-    rows = []
-    clock = _Clock(timings)
-    for k in range(world.steps if steps is None else min(steps, world.steps)):
-        t = k * world.dt
-        robot, person = world.robot, world.person(k)
-        frame = renderer.render(robot, person, rng)
-        clock("render")
-        if files is not None:
-            files.add(k, frame)
-        perception.truth_box = frame.box
-        boxes, scores = perception(k, t, frame.color, frame.depth, frame.lux)
-        clock("perception")
-        chosen, est = tracker.update(t, boxes, scores, frame.depth.astype(np.float64) * cam.depth_unit_m, robot)
-        iou = float(box_iou(boxes[chosen], frame.box)[0]) if chosen is not None and frame.box is not None else 0.0
-        v, w = controller.command(robot, est, tracker.vel)
-        hit = world.drive(v, w)
-        if hit:
-            controller.stopped()
-        clock("control")
-        rows.append((
-            k, t, robot.x, robot.z, robot.yaw, person.x, person.z, frame.truth["distance_m"], frame.box is not None,
-            len(boxes), -1 if chosen is None else chosen, iou, iou >= inputs.iou_threshold, est.status if est else "lost",
-            est.x if est else np.nan, est.z if est else np.nan, v, w, hit, frame.lux,
-        ))
-    if files is not None:
-        files.finish(dict(scene.meta, frames=world.steps, fps=preset.fps, preset=preset.name, seed=inputs.dataset_seed,
-                          follow_method=ep.method, follow_seed=int(seed)))
-    traj = pd.DataFrame(rows, columns=TRAJECTORY_COLUMNS)
-    for col in ("person_visible", "correct", "collision"):
-        traj[col] = traj[col].astype(int)
-    return traj
-
-
-class _Clock:
-    """CPU seconds since the last call, added to ``timings[part]`` (nothing when timings is None)."""
-
-    def __init__(self, timings: dict[str, float] | None):
-        self.timings, self._now = timings, time.process_time
-        self.last = self._now()
-
-    def __call__(self, part: str) -> None:
-        if self.timings is not None:
-            now = self._now()
-            self.timings[part] = self.timings.get(part, 0.0) + now - self.last
-            self.last = now
-
-
-class OracleMethod:
-    """Scores a proposal by its overlap with the true box (> 0 at IoU >= the threshold):
-    the closed loop with a perfect detector, what the tracker and controller alone lose."""
-
-    name = display_name = ORACLE
-    consumes = "truth"
-
-    def __init__(self, threshold: float):
-        self.threshold = float(threshold)
 
 
 # --- settings, files, resuming --------------------------------------------------------------
@@ -177,6 +73,7 @@ def settings(inputs: RunInputs, method: str, seed: int, tracker_p: TrackerParams
         "model": content_fingerprint(model, run_dir) if model else "",
         "dataset": {"preset": inputs.preset.name, "seed": inputs.dataset_seed},
         "tracker": asdict(tracker_p), "controller": asdict(controller_p), "record": bool(record),
+        "max_gap_s": inputs.max_gap_s,  # the plot marks the losses
     })
 
 
@@ -196,7 +93,7 @@ def read_trajectory(path: Path) -> pd.DataFrame:
         raise PeacError(f"unreadable trajectory ({exc})", path=path) from None
 
 
-# --- one episode in a worker ------------------------------------------------------------------
+# --- one instance's episodes in a worker --------------------------------------------------------
 _METHODS: dict = {}
 
 
@@ -211,36 +108,52 @@ def _method(inputs: RunInputs, name: str):
 
 @dataclass(frozen=True)
 class Task:
+    """The episodes of one test instance that a worker runs side by side (``run_episodes``)."""
+
     run_dir: str
     out: str
-    episode: Episode
+    episodes: tuple[Episode, ...]
     seed: int
     tracker: TrackerParams
     controller: ControllerParams
     record: str | None
-    settings: dict
+    settings: tuple[dict, ...]  # of each episode
 
 
-def run_task(task: Task) -> Episode:
-    """Run one episode and write its files (trajectory, settings, plot, recording)."""
+def run_task(task: Task) -> list[Episode]:
+    """Run the task's episodes and write each one's files (trajectory, settings, plot, recording)."""
     inputs = open_run(task.run_dir)
-    ep = task.episode
-    folder = Path(task.out) / TRAJ_DIR / ep.method
-    folder.mkdir(parents=True, exist_ok=True)
-    scratch = Path(task.out) / TRAJ_DIR / f".scratch-{os.getpid()}"
-    # the recording is built beside its place; an earlier one goes only once this one is in place
-    staging = (staged_instance(_recorded_instance(Path(task.record), ep), tables=(TRUTH_FILE,)) if task.record
-               else contextlib.nullcontext(None))
-    with staging as record_tmp:
-        try:
-            traj = run_episode(inputs, ep, _method(inputs, ep.method), task.seed, scratch, task.tracker, task.controller,
-                               record_tmp)
-        finally:
-            shutil.rmtree(scratch, ignore_errors=True)
-    write_trajectory(folder / f"{ep.stem}.csv", traj)
-    draw_episode(inputs, ep, read_trajectory(folder / f"{ep.stem}.csv"), folder / f"{ep.stem}.png")
-    write_json(folder / f"{ep.stem}.json", task.settings)  # last: the episode is complete
-    return ep
+    first = task.episodes[0]
+    methods = {ep.method: _method(inputs, ep.method) for ep in task.episodes}
+    with contextlib.ExitStack() as stack:
+        # each recording is built beside its place; an earlier one goes only once this one is in place
+        record_tmp = {ep.method: stack.enter_context(staged_instance(_recorded_instance(Path(task.record), ep),
+                                                                     tables=(TRUTH_FILE,)))
+                      for ep in task.episodes} if task.record else {}
+        trajs = run_episodes(inputs, first.scenario, first.instance, methods, task.seed, task.tracker, task.controller,
+                             record_tmp)
+    for ep, want in zip(task.episodes, task.settings):
+        folder = Path(task.out) / TRAJ_DIR / ep.method
+        folder.mkdir(parents=True, exist_ok=True)
+        write_trajectory(folder / f"{ep.stem}.csv", trajs[ep.method])
+        draw_episode(inputs, ep, read_trajectory(folder / f"{ep.stem}.csv"), folder / f"{ep.stem}.png")
+        write_json(folder / f"{ep.stem}.json", want)  # last: the episode is complete
+    return list(task.episodes)
+
+
+def tasks_for(episodes: list[Episode], jobs: int) -> list[list[Episode]]:
+    """The episodes to run side by side: those of one instance together (they share the frames
+    their robots see alike), in the order given; with fewer instances than ``jobs``, the largest
+    groups are halved until every worker has one (sharing is worth less than an idle core)."""
+    groups: dict[tuple[int, int], list[Episode]] = {}
+    for ep in episodes:
+        groups.setdefault((ep.scenario, ep.instance), []).append(ep)
+    out = list(groups.values())
+    while len(out) < jobs and max(map(len, out), default=0) > 1:
+        big = max(range(len(out)), key=lambda i: len(out[i]))
+        half = (len(out[big]) + 1) // 2
+        out[big:big + 1] = [out[big][:half], out[big][half:]]
+    return out
 
 
 def _done(out: Path, ep: Episode, want: dict, record: Path | None) -> bool:
@@ -323,14 +236,15 @@ def follow(
     # instance by instance, every method in turn: a partial run already compares the methods
     rank = {m: k for k, m in enumerate(chosen)}
     todo.sort(key=lambda e: (e.scenario, e.instance, rank[e.method]))
-    tasks = [Task(str(inputs.run_dir), str(out), ep, int(seed), tracker, controller,
-                  str(record_dir) if record_dir else None, want[ep.method]) for ep in todo]
-    with progress_bar(progress, "following", total=len(tasks)) as bar:
+    tasks = [Task(str(inputs.run_dir), str(out), tuple(group), int(seed), tracker, controller,
+                  str(record_dir) if record_dir else None, tuple(want[ep.method] for ep in group))
+             for group in tasks_for(todo, jobs)]
+    with progress_bar(progress, "following", total=len(todo)) as bar:
         if jobs == 1 or len(tasks) <= 1:
             for task in tasks:
-                bar.describe(f"following: {task.episode.method} {task.episode.stem}")
+                bar.describe(f"following: {task.episodes[0].stem} ({', '.join(e.method for e in task.episodes)})")
                 run_task(task)
-                bar.advance()
+                bar.advance(len(task.episodes))
         else:
             ctx = mp.get_context("spawn")
             workers = min(jobs, len(tasks))
@@ -338,31 +252,29 @@ def follow(
                                         initargs=(core_slots(ctx, workers), os.getpid())) as pool:
                 futures = [pool.submit(run_task, t) for t in tasks]
                 for fut in cf.as_completed(futures):
-                    fut.result()
-                    bar.advance()
+                    bar.advance(len(fut.result()))
     if record_dir is not None:
         _write_record_roots(inputs, record_dir, chosen, seed)
-    table = follow_table(out, episodes, controller)
+    table = follow_table(out, episodes, controller, inputs.max_gap_s)
     _write_outputs(out, table, chosen, not_run, inputs, seed)
     return FollowResult(out, table, ran=todo, skipped=skipped, not_run=not_run)
 
 
 def _remove_leftovers(out: Path, record: Path | None) -> None:
-    """Scratch folders and half-written recordings a killed run left behind (never read); those
-    of a follow still running (its pid alive) are left alone."""
-    remove_stale(out / TRAJ_DIR, ".scratch-")
+    """Half-written recordings a killed run left behind (never read); those of a follow still
+    running (its pid alive) are left alone."""
     if record is not None and record.is_dir():
         for folder in record.glob("*/scenario*"):
             remove_dead_stagings(folder)
 
 
-def follow_table(out: Path, episodes: list[Episode], controller: ControllerParams) -> pd.DataFrame:
+def follow_table(out: Path, episodes: list[Episode], controller: ControllerParams, max_gap_s: float) -> pd.DataFrame:
     """follow.csv's rows, from the trajectory files."""
     rows = []
     for ep in episodes:
         traj = read_trajectory(out / TRAJ_DIR / ep.method / f"{ep.stem}.csv")
         rows.append({"method": ep.method, "scenario": ep.scenario, "instance": ep.instance,
-                     **run_metrics(traj, controller.near_m, controller.far_m)})
+                     **run_metrics(traj, controller.near_m, controller.far_m, max_gap_s)})
     return pd.DataFrame(rows, columns=["method", "scenario", "instance", *METRIC_COLUMNS])
 
 
@@ -389,7 +301,8 @@ def _write_outputs(out: Path, table: pd.DataFrame, chosen, not_run, inputs: RunI
         "# Following, closed loop\n\n"
         f"Run `{inputs.run_dir.name}` (feature config {inputs.info['feature_config_hash']}), synthetic preset "
         f"`{inputs.preset.name}` (dataset seed {inputs.dataset_seed}), sensor-noise seed {int(seed)}. "
-        "Means over the runs of each scenario; definitions in docs/follow.md.\n\n"
+        f"Lost: no correct detection for more than {inputs.max_gap_s:g} s (`metrics.max_gap_s` of the run's config, the "
+        "open-loop report's losses). Means over the runs of each scenario; definitions in docs/follow.md.\n\n"
         + follow_markdown(means, not_run)
     )
     write_text(out / FOLLOW_MD, text)
