@@ -28,22 +28,17 @@ milliseconds per 640x480 frame on one core, deterministic for a given frame orde
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 from typing import Any
 
 import cv2
 import numpy as np
-import pandas as pd
 import scipy.sparse
 
-from peac.boxes import box_iou, iou_matrix
+from peac.boxes import iou_matrix
 from peac.config import from_table
-from peac.dataset import Camera, read_dataset_info
+from peac.dataset import Camera
 from peac.errors import PeacError
-from peac.index import build_index, read_color, read_depth
-from peac.layout import Layout
-from peac.progress import track
 
 VERSION = "3"
 
@@ -280,12 +275,6 @@ class ProposalGenerator:
             gx, gy = np.meshgrid(_positions(0, ww - w, max(1.0, w * 0.5)), _positions(0, wh - h, max(1.0, h * 0.25)))
             rows.append(np.stack([gx.ravel(), gy.ravel(), np.full(gx.size, w), np.full(gx.size, h)], 1))
         return np.concatenate(rows)
-
-    def reset(self) -> None:
-        """Forget the fitted ground plane (a new instance, another robot)."""
-        self.ground = self.default_ground
-        self._fits = []
-        self._pool = []
 
     # --- one frame -----------------------------------------------------------------
     def __call__(self, color: np.ndarray, depth: np.ndarray) -> np.ndarray:
@@ -562,39 +551,3 @@ def proposal_recall(keys, iou_threshold: float = 0.5, dark_below: float = DARK_L
         out[f"persons_{name}"], out[f"found_{name}"] = n, k
         out[f"recall_{name}"] = k / n if n else float("nan")
     return out
-
-
-def dataset_recall(
-    root,
-    config: ProposalConfig | dict | None = None,
-    iou_threshold: float = 0.5,
-    scenarios=None,
-    progress: bool = True,
-    layout: Layout | None = None,
-) -> tuple[pd.DataFrame, float]:
-    """Proposal recall over a dataset root, per scenario, in bright and dark frames.
-
-    Runs one generator per instance over its frames in order (as ``peac extract`` does)
-    and returns a table with one row per scenario and one for all (``persons_*``,
-    ``found_*``, ``recall_*`` for all, bright and dark frames), and the mean processor
-    seconds per frame spent in the generator alone.
-    """
-    camera = read_dataset_info(root).camera
-    index = build_index(root, layout)
-    if scenarios is not None:
-        index = index[index["scenario"].isin(list(scenarios))]
-    keys, spent = [], 0.0
-    for (s, i), rows in track(index.groupby(["scenario", "instance"], sort=True), "instances", enabled=progress, transient=False):
-        gen = ProposalGenerator(config, camera)
-        for row in rows.itertuples(index=False):
-            color, depth = read_color(row.color_path), read_depth(row.depth_path)
-            t0 = time.process_time()
-            boxes = gen(color, depth)
-            spent += time.process_time() - t0
-            iou = box_iou(boxes, (row.box_x, row.box_y, row.box_w, row.box_h)).max() if row.has_box else 0.0
-            keys.append((s, i, int(row.frame), float(iou), bool(row.has_box), float(row.lux_norm)))
-    keys = pd.DataFrame(keys, columns=["scenario", "instance", "frame", "iou", "has_person", "lux_norm"])
-    keys["frame"] = np.arange(len(keys))  # one row per frame already: a frame id unique across instances
-    table = [{"scenario": str(s)} | proposal_recall(k, iou_threshold) for s, k in keys.groupby("scenario")]
-    table.append({"scenario": "all"} | proposal_recall(keys, iou_threshold))
-    return pd.DataFrame(table), spent / max(1, len(keys))

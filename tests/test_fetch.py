@@ -21,7 +21,7 @@ from typer.testing import CliRunner
 
 from peac.cli.main import app
 from peac.errors import PeacError
-from peac.fetch import RetryPolicy, data_dir, default_root, fetch_release, load_registry, single_archive_registry, unpack
+from peac.fetch import RetryPolicy, data_dir, default_root, fetch_release, load_catalog, single_archive_catalog, unpack
 from peac.fetch import download as download_module
 from peac.fetch.destination import LOCK_NAME
 from peac.fetch.download import download
@@ -173,7 +173,7 @@ def run_cli(*args):
 
 def one(server, url_path, data, mode="range", **kw):
     url = server.add(url_path, data, mode)
-    return single_archive_registry(url, kw.pop("sha256", sha(data)), kw.pop("root", None))
+    return single_archive_catalog(url, kw.pop("sha256", sha(data)), kw.pop("root", None))
 
 
 # --- download ---------------------------------------------------------------------------
@@ -279,7 +279,7 @@ def test_disk_full_while_downloading(server, tmp_path, monkeypatch):
     assert not (tmp_path / "d.bin").exists()
 
 
-# --- fetch: registry, lock, verification ------------------------------------------------
+# --- fetch: catalog, lock, verification ------------------------------------------------
 @pytest.mark.parametrize("kind", ["tar.gz", "tar.bz2", "tar.xz", "zip"])
 def test_fetch_unpacks_each_format_and_checks(server, tmp_path, dataset_archives, kind):
     data = dataset_archives[kind]
@@ -332,8 +332,8 @@ def test_hash_mismatch_kept_aside_never_unpacked_good_root_intact(server, tmp_pa
     assert sorted(p.relative_to(tmp_path) for p in (tmp_path / "data").rglob("*")) == before
 
 
-def test_registry_with_mirrors_writes_dataset_toml(server, tmp_path, dataset_archives):
-    # an archive without dataset.toml, like a lab release; the registry supplies it
+def test_catalog_with_mirrors_writes_dataset_toml(server, tmp_path, dataset_archives):
+    # an archive without dataset.toml, like a lab release; the catalog supplies it
     src = tmp_path / "src"
     # frames of the size of the camera dataset.toml gets by default (the real PEAC's)
     write_fake_dataset(src, instances={1: 1, 2: 1, 3: 1}, n_frames=1, size=(640, 480))
@@ -345,16 +345,16 @@ def test_registry_with_mirrors_writes_dataset_toml(server, tmp_path, dataset_arc
     data = buf.getvalue()
     shutil.rmtree(src)
     server.add("/m2/all.tar.gz", data)
-    reg_file = tmp_path / "registry.toml"
+    reg_file = tmp_path / "catalog.toml"
     reg_file.write_text(
         f'[release]\nroot = "PEAC"\n[dataset]\nname = "PEAC"\nversion = "1.0"\nsource = "recorded"\n'
         f'[download]\nretries = 1\nbackoff_s = 0.01\n'
         f'[[archives]]\nname = "all"\nurls = ["{server.base}/m1/all.tar.gz", "{server.base}/m2/all.tar.gz"]\n'
         f'size = {len(data)}\nsha256 = "{sha(data)}"\n'
     )
-    result = run_cli("--registry", reg_file, "--dest", tmp_path / "dest")
+    result = run_cli("--catalog", reg_file, "--dest", tmp_path / "dest")
     assert result.exit_code == 0, result.stderr
-    assert f"all.tar.gz: downloaded, sha256 {sha(data)} (verified against the registry)" in result.stdout
+    assert f"all.tar.gz: downloaded, sha256 {sha(data)} (verified against the catalog)" in result.stdout
     assert f"dataset ready: {tmp_path / 'dest' / 'PEAC'}" in result.stdout
     assert 'source = "recorded"' in (tmp_path / "dest" / "PEAC" / "dataset.toml").read_text()
 
@@ -369,12 +369,12 @@ def test_archives_fetched_one_by_one_build_one_root(server, tmp_path):
                 tf.add(src / part, arcname=f"PEAC/{part}")
         blobs[name] = buf.getvalue()
         server.add(f"/{name}.tar.xz", blobs[name])
-    reg_file = tmp_path / "registry.toml"
+    reg_file = tmp_path / "catalog.toml"
     reg_file.write_text("".join(
         f'[[archives]]\nname = "{n}"\nurls = ["{server.base}/{n}.tar.xz"]\nsha256 = "{sha(b)}"\nscenarios = {sc}\n'
         for (n, b), sc in zip(blobs.items(), ([1], [2, 3]))
     ))
-    reg = load_registry(reg_file)
+    reg = load_catalog(reg_file)
     first = fetch_release(reg, tmp_path / "d", ["s1"], policy=FAST)
     assert first.report.ok and first.report.summary["scenario"].tolist() == [1]
     server.log.clear()
@@ -386,8 +386,8 @@ def test_archives_fetched_one_by_one_build_one_root(server, tmp_path):
     assert lock["roots"]["PEAC"] == {"s1.tar.xz": sha(blobs["s1"]), "s23.tar.xz": sha(blobs["s23"])}
 
 
-def test_shipped_registry_lists_the_release():
-    reg = load_registry()
+def test_shipped_catalog_lists_the_release():
+    reg = load_catalog()
     assert [a.name for a in reg.archives] == ["scenario1", "scenario2", "scenario3"]
     assert all(a.sha256 == "" and a.size == 0 for a in reg.archives)
     assert all(u.startswith("http://hcr.mines.edu/") for a in reg.archives for u in a.urls)
@@ -395,16 +395,16 @@ def test_shipped_registry_lists_the_release():
     assert [a.scenarios for a in reg.archives] == [(1,), (2,), (3,)]
 
 
-def test_bad_registry_is_one_line(tmp_path):
+def test_bad_catalog_is_one_line(tmp_path):
     bad = tmp_path / "r.toml"
     bad.write_text('[[archives]]\nname = "x"\nurls = ["ftp://h/x.zip"]\n')
     with pytest.raises(PeacError, match=r"r.toml: URL 'ftp://h/x.zip' is not http or https"):
-        load_registry(bad)
+        load_catalog(bad)
     bad.write_text('[[archives]]\nname = "x"\nurls = ["http://h/x.zip"]\nsha256 = "abc"\n')
     with pytest.raises(PeacError, match="sha256 'abc' is not 64 hexadecimal digits"):
-        load_registry(bad)
+        load_catalog(bad)
     with pytest.raises(PeacError, match="no archive named nope"):
-        load_registry().select(["nope"])
+        load_catalog().select(["nope"])
 
 
 def test_destination_order(tmp_path, monkeypatch):
@@ -437,7 +437,7 @@ def test_cli_html_instead_of_archive(server, tmp_path):
 def test_html_served_as_octet_stream_is_refused_at_unpack(server, tmp_path):
     url = server.add("/page.zip", HTML)
     with pytest.raises(PeacError) as err:
-        fetch_release(single_archive_registry(url, ""), tmp_path, policy=FAST, check=False)
+        fetch_release(single_archive_catalog(url, ""), tmp_path, policy=FAST, check=False)
     assert "the server answered with an HTML page, not an archive" in str(err.value)
 
 

@@ -8,21 +8,17 @@ import pandas as pd
 import pytest
 
 from peac.boxes import box_iou, iou_matrix
-from peac.dataset import Camera, read_dataset_info
+from peac.dataset import Camera
 from peac.errors import PeacError
-from peac.index import build_index, read_color, read_depth
 from peac.proposals import (
-    DARK_LUX_NORM,
     ProposalConfig,
     ProposalGenerator,
     _edge_energy,
     _greedy_nms,
     _best_first,
     _WindowSet,
-    dataset_recall,
     proposal_recall,
 )
-from tests.fakedata import write_fake_dataset
 
 CAM = Camera()
 
@@ -98,8 +94,8 @@ def test_ground_plane_is_fitted_from_depth(frames):
     gen(*frames[0][:2])
     height = 1.0 / (gen.ground.slope * CAM.fy)
     assert height == pytest.approx(0.72, abs=0.03) and abs(gen.ground.offset) < 0.01
-    gen.reset()
-    assert 1.0 / (gen.ground.slope * CAM.fy) == pytest.approx(1.5)
+    unfitted = ProposalGenerator({"camera_height_m": 1.5}, CAM).ground
+    assert 1.0 / (unfitted.slope * CAM.fy) == pytest.approx(1.5)
 
 
 def test_sparse_sunlit_depth_is_pooled_into_a_floor_fit(frames):
@@ -213,27 +209,6 @@ def test_bad_config_is_refused():
         ProposalConfig.from_dict({"boxes": 3})
     with pytest.raises(PeacError, match=r"proposals\.stride must be a number, not 'wide'"):
         ProposalConfig.from_dict({"stride": "wide"})
-
-
-@pytest.mark.slow
-def test_dataset_recall_per_scenario_matches_a_frame_by_frame_count(tmp_path):
-    root = write_fake_dataset(tmp_path / "root", n_frames=6)
-    table, seconds = dataset_recall(root, {"per_frame": 8}, progress=False)
-    assert list(table["scenario"]) == ["1", "2", "3", "all"] and seconds > 0
-    camera, index = read_dataset_info(root).camera, build_index(root)
-    for scenario, rows in [(s, index[index["scenario"] == s]) for s in (1, 2, 3)] + [("all", index)]:
-        hits, dark = [], []
-        for _, inst in rows.groupby(["scenario", "instance"]):
-            gen = ProposalGenerator({"per_frame": 8}, camera)  # a fresh generator per instance, frames in order
-            for r in inst.itertuples(index=False):
-                boxes = gen(read_color(r.color_path), read_depth(r.depth_path))
-                if r.has_box:
-                    hits.append(box_iou(boxes, (r.box_x, r.box_y, r.box_w, r.box_h)).max() >= 0.5)
-                    dark.append(r.lux_norm < DARK_LUX_NORM)
-        hits, dark = np.array(hits), np.array(dark)
-        row = table[table["scenario"] == str(scenario)].iloc[0]
-        assert (row["persons_bright"], row["persons_dark"]) == ((~dark).sum(), dark.sum())
-        assert (row["found_bright"], row["found_dark"]) == (hits[~dark].sum(), hits[dark].sum())
 
 
 def test_edge_energy_is_the_correctly_rounded_gradient_magnitude_wherever_the_image_sits():

@@ -14,9 +14,9 @@ from peac.errors import PeacError
 
 @command("fetch")
 def fetch(
-    names: Optional[List[str]] = typer.Argument(None, help="Archives to fetch, by registry name (default: all)."),
-    registry_file: Path = typer.Option(None, "--registry", help="Registry file to use instead of configs/registry.toml."),
-    url: str = typer.Option(None, "--url", help="Fetch this one archive instead of a registry's."),
+    names: Optional[List[str]] = typer.Argument(None, help="Archives to fetch, by their name in the catalog (default: all)."),
+    catalog_file: Path = typer.Option(None, "--catalog", help="Catalog file to use instead of configs/catalog.toml."),
+    url: str = typer.Option(None, "--url", help="Fetch this one archive instead of a catalog's."),
     sha256: str = typer.Option("", "--sha256", help="Expected sha256 of the --url archive."),
     name: str = typer.Option(None, "--name", help="Dataset folder under DEST for --url (default: the archive's name)."),
     dest: Path = typer.Option(None, "--dest", help="Destination folder (default: $PEAC_DATA, else the user's data dir)."),
@@ -27,29 +27,29 @@ def fetch(
 ):
     """Download a PEAC release resumably, verify its hashes, unpack it safely, and check it."""
     from peac.check import summary_table
-    from peac.fetch import data_dir, fetch_release, load_registry, single_archive_registry
+    from peac.fetch import data_dir, fetch_release, load_catalog, single_archive_catalog
     from peac.fetch.release import fetch_error_if_unusable
     from peac.layout import Layout
 
     if url is not None:
-        if names or registry_file is not None:
-            raise PeacError("--url fetches one archive; give no archive names or --registry with it", path="peac fetch")
-        registry = single_archive_registry(url, sha256, name)
+        if names or catalog_file is not None:
+            raise PeacError("--url fetches one archive; give no archive names or --catalog with it", path="peac fetch")
+        catalog = single_archive_catalog(url, sha256, name)
     else:
         if sha256 or name:
             raise PeacError("--sha256 and --name go with --url", path="peac fetch")
-        registry = load_registry(registry_file)
-    policy = registry.policy
+        catalog = load_catalog(catalog_file)
+    policy = catalog.policy
     if retries is not None:
         policy = replace(policy, retries=retries)
     if backoff is not None:
         policy = replace(policy, backoff_s=backoff)
     target = data_dir(dest)
-    console.print(f"fetching {len(registry.select(names))} archive(s) into {target}", markup=False, highlight=False)
+    console.print(f"fetching {len(catalog.select(names))} archive(s) into {target}", markup=False, highlight=False)
 
     warn = lambda text: err_console.print(f"warning: {one_line(text)}", markup=False, highlight=False, soft_wrap=True)
     result = fetch_release(
-        registry, target, names or None, layout=Layout.load(layout_file), policy=policy,
+        catalog, target, names or None, layout=Layout.load(layout_file), policy=policy,
         progress=True, warn=warn, full_check=full,
     )
     for st in result.archives:
@@ -66,7 +66,7 @@ def fetch(
 
 def _verified(source: str) -> str:
     return {
-        "registry": "verified against the registry",
+        "catalog": "verified against the catalog",
         "given": "verified against --sha256",
         "lock": "verified against the lock file",
         "computed": "NOT verified: no hash to check against",

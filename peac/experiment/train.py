@@ -42,8 +42,7 @@ from peac.experiment.data import (MethodInputs, cache_modalities, cached_instanc
 from peac.progress import progress_bar
 from peac.workers import core_slots, one_core_worker
 from peac.experiment.protocol import Protocol, make_split, method_params
-from peac.experiment.runs import (  # noqa: F401  (read_run, read_run_config: readers of what train writes)
-    CONFIG_FILE, LOG_FILE, MODELS_DIR, RUN_FILE, RUN_FORMAT, SWEEP_DIR, YOLO_PARAM, read_run, read_run_config)
+from peac.experiment.runs import CONFIG_FILE, LOG_FILE, MODELS_DIR, RUN_FILE, RUN_FORMAT, SWEEP_DIR, YOLO_PARAM
 from peac.experiment.sweep import SWEEP_FORMAT
 from ropa.statistics import GramCache
 

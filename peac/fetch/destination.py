@@ -4,7 +4,7 @@ Under the destination:
 
     DEST/downloads/<archive>          verified archives (kept so a rerun can verify instead of download)
     DEST/downloads/.<archive>.part    a download in progress (resumed on the next run)
-    DEST/peac-fetch.lock.json         hashes computed for archives the registry gives none for
+    DEST/peac-fetch.lock.json         hashes computed for archives the catalog gives none for
     DEST/<root>/                      the unpacked dataset root (e.g. DEST/PEAC)
 """
 

@@ -15,7 +15,7 @@ import urllib3
 from peac.atomic import fsync
 from peac.diskfull import is_full, reason
 from peac.errors import PeacError
-from peac.fetch.registry import RetryPolicy
+from peac.fetch.catalog import RetryPolicy
 from peac.hashing import file_sha256 as sha256_of
 from peac.progress import BYTES, progress_bar
 

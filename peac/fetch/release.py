@@ -14,7 +14,7 @@ from peac.errors import PeacError
 from peac.names import plain_component
 from peac.fetch.destination import data_dir, downloads_dir, lock_path
 from peac.fetch.download import download, rejected_path, sha256_of
-from peac.fetch.registry import Archive, Lock, Registry, RetryPolicy, load_registry
+from peac.fetch.catalog import Archive, Lock, Catalog, RetryPolicy, load_catalog
 from peac.fetch.unpack import remove_stale_unpacks, unpack_into_place
 from peac.layout import Layout
 
@@ -25,7 +25,7 @@ class ArchiveStatus:
     path: Path
     sha256: str
     downloaded: bool  # False: it was already there and verified
-    verified_by: str  # "registry", "given", "lock", or "computed" (nothing to verify against)
+    verified_by: str  # "catalog", "given", "lock", or "computed" (nothing to verify against)
 
 
 @dataclass
@@ -38,7 +38,7 @@ class FetchResult:
 
 
 def fetch_release(
-    registry: Registry,
+    catalog: Catalog,
     dest: Path,
     names: list[str] | None = None,
     *,
@@ -49,7 +49,7 @@ def fetch_release(
     check: bool = True,
     full_check: bool = False,
 ) -> FetchResult:
-    """Bring ``dest/<registry.root>`` up to date with the selected archives.
+    """Bring ``dest/<catalog.root>`` up to date with the selected archives.
 
     ``progress``: a bar per download (bytes, rate, time left) on stderr, and one while
     checking (``peac.progress``: on a terminal only). ``warn`` receives each warning as
@@ -59,7 +59,7 @@ def fetch_release(
     """
     dest = Path(dest)
     layout = layout or Layout.load()
-    policy = policy or registry.policy
+    policy = policy or catalog.policy
     warnings: list[str] = []
 
     def say(text: str) -> None:
@@ -67,24 +67,24 @@ def fetch_release(
         if warn is not None:
             warn(text)
 
-    selected = registry.select(names)
+    selected = catalog.select(names)
     dest.mkdir(parents=True, exist_ok=True)
     lock = Lock.load(dest)
-    root = dest / registry.root
+    root = dest / catalog.root
     remove_stale_unpacks(root)  # what killed fetches left here
-    if root.exists() and registry.root not in lock.roots:
+    if root.exists() and catalog.root not in lock.roots:
         raise PeacError(f"exists but was not unpacked by peac fetch (no record in {lock.path.name}); "
                         "move it away or fetch into another destination", path=root)
     session = requests.Session()
-    statuses = [_obtain(a, dest, lock, policy, session, progress, say, registry.hash_source) for a in selected]
+    statuses = [_obtain(a, dest, lock, policy, session, progress, say, catalog.hash_source) for a in selected]
 
-    built_from = dict(lock.roots.get(registry.root, {}))
+    built_from = dict(lock.roots.get(catalog.root, {}))
     wanted = _previous_still_valid(built_from, {s.archive.file for s in statuses}, dest, say)
     wanted.update({s.archive.file: s.sha256 for s in statuses})
     unpacked = not (root.is_dir() and built_from == wanted)
     if unpacked:
-        unpack_into_place([downloads_dir(dest) / f for f in sorted(wanted)], root, layout, registry.dataset)
-        lock.roots[registry.root] = wanted
+        unpack_into_place([downloads_dir(dest) / f for f in sorted(wanted)], root, layout, catalog.dataset)
+        lock.roots[catalog.root] = wanted
         lock.save()
     report = None
     if check:
@@ -140,9 +140,9 @@ def _previous_still_valid(built_from: dict[str, str], fetching: set[str], dest: 
     return keep
 
 
-def default_root(dest: Path | None = None, registry: Registry | None = None) -> Path:
-    """Where ``peac fetch`` puts the release's dataset root (``DEST/PEAC`` with the shipped registry)."""
-    return data_dir(dest) / (registry or load_registry()).root
+def default_root(dest: Path | None = None, catalog: Catalog | None = None) -> Path:
+    """Where ``peac fetch`` puts the release's dataset root (``DEST/PEAC`` with the shipped catalog)."""
+    return data_dir(dest) / (catalog or load_catalog()).root
 
 
 def fetch_error_if_unusable(result: FetchResult) -> None:

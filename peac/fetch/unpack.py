@@ -36,7 +36,7 @@ _MAGIC = (
     (b"PK\x03\x04", "zip"),
     (b"PK\x05\x06", "zip"),  # empty zip
 )
-# Archive-bomb caps, relative to the archive's size (which is the size the registry
+# Archive-bomb caps, relative to the archive's size (which is the size the catalog
 # declares, when it declares one: the download is verified against it). Recordings are
 # PNG and CSV, already compressed or nearly: they unpack to about 1-3 times the archive.
 MAX_RATIO = 100  # unpacked bytes per archive byte

@@ -25,7 +25,7 @@ from peac.cache import FeatureSet, cache_hash, iou_threshold, load_feature_confi
 from peac.dataset import Camera, read_dataset_info
 from peac.errors import PeacError
 from peac.experiment.data import dataset_layout
-from peac.experiment.train import read_run
+from peac.experiment.runs import read_run
 from peac.features import FeatureExtractor
 from peac.layout import Layout
 from peac.lux import normalize_lux

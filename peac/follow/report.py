@@ -10,7 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from peac.experiment.stamps import Stage, content_fingerprint
-from peac.experiment.train import read_run
+from peac.experiment.runs import read_run
 from peac.follow.runner import FOLLOW_CSV, follow
 from peac.report.following import FOLLOW_SUBDIR
 from peac.report.page import render_report

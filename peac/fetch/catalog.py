@@ -1,7 +1,7 @@
-"""The registry of a release's archives (``configs/registry.toml``) and the local lock file.
+"""The catalog of a release's archives (``configs/catalog.toml``) and the local lock file.
 
-The registry names each archive, its size and sha256 when known, and one or more URLs
-(mirrors, tried in order). A hash the registry leaves empty is computed on first
+The catalog names each archive, its size and sha256 when known, and one or more URLs
+(mirrors, tried in order). A hash the catalog leaves empty is computed on first
 download and kept in the lock file beside the data, so later fetches are verified
 against it.
 """
@@ -51,7 +51,7 @@ class Archive:
 
 
 @dataclass(frozen=True)
-class Registry:
+class Catalog:
     archives: tuple[Archive, ...]
     root: str  # folder under the destination that the archives unpack into
     name: str = "PEAC"
@@ -59,8 +59,8 @@ class Registry:
     page: str = ""
     dataset: DatasetInfo | None = None  # written as dataset.toml if the archives carry none
     policy: RetryPolicy = field(default_factory=RetryPolicy)
-    source: str = "<registry>"
-    hash_source: str = "registry"  # where non-empty hashes come from: "registry", or "given" (--sha256)
+    source: str = "<catalog>"
+    hash_source: str = "catalog"  # where non-empty hashes come from: "catalog", or "given" (--sha256)
 
     def select(self, names: list[str] | None) -> list[Archive]:
         if not names:
@@ -103,18 +103,18 @@ def check_sha256(value: str, source: str) -> str:
     return value
 
 
-def single_archive_registry(url: str, sha256: str = "", root: str | None = None) -> Registry:
-    """A registry of one archive, for ``peac fetch --url URL --sha256 HEX``."""
+def single_archive_catalog(url: str, sha256: str = "", root: str | None = None) -> Catalog:
+    """A catalog of one archive, for ``peac fetch --url URL --sha256 HEX``."""
     _check_url(url, url)
     file = file_name_of(url)
     root = _plain_name(root or root_name_of(file), "the dataset folder name", url)
-    return Registry((Archive(name=root_name_of(file), file=file, urls=(url,), sha256=check_sha256(sha256, "--sha256")),), root=root, source=url, hash_source="given")
+    return Catalog((Archive(name=root_name_of(file), file=file, urls=(url,), sha256=check_sha256(sha256, "--sha256")),), root=root, source=url, hash_source="given")
 
 
-def load_registry(path: str | Path | None = None) -> Registry:
-    """The shipped registry, or the user's registry file at ``path``."""
-    cfg = load_config("registry", path)
-    source = str(path) if path is not None else "configs/registry.toml"
+def load_catalog(path: str | Path | None = None) -> Catalog:
+    """The shipped catalog, or the user's catalog file at ``path``."""
+    cfg = load_config("catalog", path)
+    source = str(path) if path is not None else "configs/catalog.toml"
     release = cfg.get("release", {})
     try:
         dl = cfg.get("download", {})
@@ -146,9 +146,9 @@ def load_registry(path: str | Path | None = None) -> Registry:
                 scenarios=tuple(int(s) for s in a.get("scenarios", [])),
             ))
     except (TypeError, ValueError) as exc:
-        raise PeacError(f"bad value in registry ({exc})", path=source) from None
+        raise PeacError(f"bad value in catalog ({exc})", path=source) from None
     if not archives:
-        raise PeacError("registry lists no [[archives]]", path=source)
+        raise PeacError("catalog lists no [[archives]]", path=source)
     for attr in ("name", "file"):
         values = [getattr(a, attr) for a in archives]
         dup = sorted({v for v in values if values.count(v) > 1})
@@ -160,7 +160,7 @@ def load_registry(path: str | Path | None = None) -> Registry:
         if ds.get("source", "recorded") not in SOURCES:
             raise PeacError(f"dataset.source must be one of {SOURCES}", path=source)
         dataset = DatasetInfo(name=str(ds.get("name", "PEAC")), version=str(ds.get("version", "1.0")), source=ds.get("source", "recorded"))
-    return Registry(
+    return Catalog(
         archives=tuple(archives),
         root=_plain_name(str(release.get("root", "PEAC")), "release.root", source),
         name=str(release.get("name", "PEAC")),
