@@ -1,10 +1,14 @@
-"""Every registered method keeps the method contract (``peac.baselines.testing.check_method``),
-on fake data in the real layout; a method whose extra or weights are missing is skipped."""
+"""Every registered method keeps the method contract: one test per (method, check) of
+``peac.baselines.testing``, on fake data in the real layout; a method whose extra or weights are
+missing is skipped. Then ``check_method``, the runner: every failure at once, expected failures."""
 
 from __future__ import annotations
 
-import re
-import sys
+import atexit
+import functools
+import shutil
+import tempfile
+import unittest
 from pathlib import Path
 
 import numpy as np
@@ -12,7 +16,7 @@ import pytest
 
 from peac.baselines.base import Method
 from peac.baselines.registry import TABLE1_ORDER, load_methods, register
-from peac.baselines.testing import check_method, feature_data
+from peac.baselines.testing import CHECKS, MethodCase, check_method, feature_data, method_checks, parametrize_with_checks
 from tests.fakedata import write_fake_dataset
 from tests.methodfakes import method_data
 
@@ -28,7 +32,7 @@ PARAMS = {
 SLOW = {"mCNN", "YOLO", "SSDLite"}
 
 
-def _yolo_weights(folder) -> dict:
+def _yolo_params(folder: Path) -> dict:
     """A tiny ONNX detector (a constant YOLOv5 output) so the YOLO adapter runs without real weights."""
     pytest.importorskip("onnx")
     from tests.test_yolo import constant_detector, v5_rows
@@ -36,16 +40,18 @@ def _yolo_weights(folder) -> dict:
     return {"weights": constant_detector(folder / "tiny.onnx", v5_rows()[None]), "input_size": 64}
 
 
-@pytest.fixture(scope="module")
-def split(tmp_path_factory):
-    root = write_fake_dataset(tmp_path_factory.mktemp("contract") / "peac", instances={1: 2, 2: 1}, n_frames=6)
+@functools.cache
+def _split():
+    """A fake dataset root written on first use, shared by every method's checks, removed at exit."""
+    folder = Path(tempfile.mkdtemp(prefix="peac-contract-"))
+    atexit.register(shutil.rmtree, folder, True)
+    root = write_fake_dataset(folder / "peac", instances={1: 2, 2: 1}, n_frames=6)
     return method_data(root, seed=0, scenarios=[1]), method_data(root, seed=1, scenarios=[2])
 
 
-def _cases():
-    for name in load_methods():
-        marks = [pytest.mark.slow] if name in SLOW else []
-        yield pytest.param(name, marks=marks, id=name)
+def _cases() -> list[MethodCase]:
+    return [MethodCase(cls, params=_yolo_params if name == "YOLO" else PARAMS.get(name, {}), data=_split)
+            for name, cls in load_methods().items()]
 
 
 def test_every_table1_method_is_checked():
@@ -53,40 +59,31 @@ def test_every_table1_method_is_checked():
     assert set(SLOW) | set(PARAMS) <= set(load_methods())
 
 
-@pytest.mark.parametrize("name", list(_cases()))
-def test_method_keeps_the_contract(name, split, tmp_path):
-    cls = load_methods()[name]
-    params = dict(PARAMS.get(name, {}))
-    if name == "YOLO":
-        params.update(_yolo_weights(tmp_path))
-    reason = cls.availability({**cls.defaults, **params})
-    if reason:
-        pytest.skip(f"{name}: {reason}")
-    train, test = split
-    check_method(cls, train, test, params=params, folder=tmp_path / "models")
+@parametrize_with_checks(_cases(), marks={name: pytest.mark.slow for name in SLOW})
+def test_method_keeps_the_contract(case, check):
+    check(case)
 
 
 def test_a_features_method_is_checked_on_data_made_by_the_check():
-    check_method(load_methods()["HOG"])  # feature_data: no dataset on disk needed
+    results = check_method(load_methods()["HOG"])  # feature_data: no dataset on disk needed
+    assert [r.check for r in results] == [c.name for c in method_checks(load_methods()["HOG"])]
+    assert all(r.status == "passed" for r in results)
     data = feature_data(n_frames=8, proposals=3, width=2, modalities=("HOG",))
     assert data.features.X.shape == (24, 2) and data.features.y.sum() == 6
 
 
-def test_the_documented_plugin_keeps_the_contract(tmp_path, monkeypatch):
-    from peac.baselines import registry
+def test_checks_apply_by_what_a_method_implements():
+    names = lambda name: {c.name for c in method_checks(load_methods()[name])}
+    assert {"check_sensor_weights", "check_sensor_parts"} <= names("ROPA")
+    assert "check_sensor_weights" not in names("HOG")  # no adaptation: nothing to check
+    assert "check_refuses_a_model_of_another_feature_config" not in names("SSDLite")  # pretrained
+    assert len({c.name for c in CHECKS}) == len(CHECKS)
 
-    blocks = re.findall(r"```python\n(.*?)```", DOC.read_text(), flags=re.S)
-    (tmp_path / "mymethods.py").write_text(blocks[0])
-    (tmp_path / "test_mine.py").write_text(blocks[1])
-    monkeypatch.syspath_prepend(str(tmp_path))
-    for module in ("mymethods", "test_mine"):
-        monkeypatch.delitem(sys.modules, module, raising=False)
-    before = dict(registry.METHODS)
-    try:
-        __import__("test_mine").test_meangap_keeps_the_contract()
-    finally:
-        registry.METHODS.clear()
-        registry.METHODS.update(before)
+
+def test_the_doc_names_every_check():
+    text = DOC.read_text()
+    missing = [c.name for c in CHECKS if f"`{c.name}`" not in text]
+    assert not missing, f"docs/adding-a-method.md does not name the checks {missing}"
 
 
 class _Forgetful(Method):
@@ -134,19 +131,94 @@ class _Amnesic(_Unseeded):
         self.offset_ = 0.0
 
 
-@pytest.mark.parametrize("cls, message", [
-    (_Forgetful, r"fit added attributes that do not end in '_': \['mean'\]"),
-    (_Unseeded, "a second fit on the same data gives other scores"),
-    (_Amnesic, "the loaded method scores otherwise than the saved one"),
-])
-def test_a_broken_method_fails_with_the_rule_it_breaks(cls, message):
+@pytest.fixture
+def registered():
+    """Register test methods (load_method finds a saved model's class in the registry), then undo it."""
     from peac.baselines import registry
 
     before = dict(registry.METHODS)
-    register(cls)  # load_method finds a saved model's class in the registry
-    try:
-        with pytest.raises(AssertionError, match=message):
-            check_method(cls)
-    finally:
-        registry.METHODS.clear()
-        registry.METHODS.update(before)
+    yield lambda *classes: [register(cls) for cls in classes]
+    registry.METHODS.clear()
+    registry.METHODS.update(before)
+
+
+@pytest.mark.parametrize("cls, message", [
+    (_Forgetful, r"check_fit_adds_learned_or_private_attributes: fit added attributes that do not end in '_': \['mean'\]"),
+    (_Unseeded, "check_fit_is_deterministic: a second fit on the same data gives other scores"),
+    (_Amnesic, "check_save_load_round_trip: the loaded method scores otherwise than the saved one"),
+])
+def test_a_broken_method_fails_with_the_rule_it_breaks(cls, message, registered):
+    registered(cls)
+    with pytest.raises(AssertionError, match=message):
+        check_method(cls)
+
+
+def test_every_broken_rule_is_reported_at_once(registered):
+    registered(_Forgetful)
+    with pytest.raises(AssertionError) as info:
+        check_method(_Forgetful)
+    lines = str(info.value).splitlines()
+    # the untracked attribute, and the loaded model that forgot it: two rules, one run
+    assert lines[0] == f"check_method(Forgetful (test)): 2 of {len(list(method_checks(_Forgetful)))} checks fail:"
+    assert [ln.split(":")[0].strip() for ln in lines[1:]] == [
+        "check_fit_adds_learned_or_private_attributes", "check_save_load_round_trip"]
+
+
+class _KnownForgetful(_Forgetful):
+    """Declares what it breaks, with the reasons."""
+
+    name = "Known forgetful (test)"
+    expected_failed_checks = {
+        "check_fit_adds_learned_or_private_attributes": "keeps its mean under a public name",
+        "check_save_load_round_trip": "does not save its mean",
+    }
+
+
+def test_a_method_declares_its_expected_failures_with_reasons(registered):
+    registered(_KnownForgetful)
+    results = {r.check: r for r in check_method(_KnownForgetful)}
+    expected = {name for name, r in results.items() if r.status == "expected failure"}
+    assert expected == set(_KnownForgetful.expected_failed_checks)
+    assert "does not save its mean" in results["check_save_load_round_trip"].message
+    assert all(r.status == "passed" for name, r in results.items() if name not in expected)
+    # a declared failure that passes is an error (the list only shrinks), so is a check that does not exist
+    with pytest.raises(AssertionError, match=r"check_fit_returns_self: declared an expected failure \(habit\), but passes"):
+        check_method(_KnownForgetful, expected_failed_checks={"check_fit_returns_self": "habit"})
+    with pytest.raises(ValueError, match="do not apply to it: check_nonsense"):
+        check_method(_KnownForgetful, expected_failed_checks={"check_nonsense": "typo"})
+
+
+def test_parametrize_with_checks_gives_one_test_per_check_and_marks_expected_failures(registered):
+    registered(_KnownForgetful)
+    mark = parametrize_with_checks([_KnownForgetful], marks={"Known forgetful (test)": pytest.mark.slow})
+    assert mark.args[0] == ("case", "check")
+    params = mark.args[1]
+    assert [p.id for p in params] == [f"Known forgetful (test)-{c.name}" for c in method_checks(_KnownForgetful)]
+    for p in params:
+        case, check = p.values
+        xfail = [m for m in p.marks if m.name == "xfail"]
+        assert [m.name for m in p.marks][0] == "slow"
+        if check.name in _KnownForgetful.expected_failed_checks:
+            assert xfail[0].kwargs["reason"] == _KnownForgetful.expected_failed_checks[check.name]
+            assert xfail[0].kwargs["strict"] is True
+            with pytest.raises(AssertionError):
+                check(case)
+        else:
+            assert not xfail
+            check(case)
+    assert not case.pending and case._scratch is None  # the last check released the fits and their folder
+
+
+def test_an_unavailable_method_is_skipped_check_by_check():
+    class Unavailable(_Unseeded):
+        name = "Unavailable (test)"
+
+        @classmethod
+        def availability(cls, params=None):
+            return "pip install nothing-real"
+
+    case = MethodCase(Unavailable)
+    with pytest.raises(unittest.SkipTest, match="not available \\(pip install nothing-real\\)"):
+        CHECKS[0](case)
+    with pytest.raises(RuntimeError, match="not available"):
+        check_method(Unavailable)
