@@ -522,6 +522,26 @@ def check_method(cls: type[Method], train: MethodData | None = None, test: Metho
     return results
 
 
+def check_registered(cls: type[Method], params: dict[str, Any] | None = None) -> list[CheckResult]:
+    """``peac methods --check NAME``: every check of a method that consumes features, on ``feature_data``.
+
+    A method that reads crops or frames, or cannot run, is a PeacError saying so (it needs a
+    dataset root: ``MethodCase(cls, data=...)`` under pytest, docs/adding-a-method.md).
+    """
+    name = getattr(cls, "name", cls.__qualname__)
+    if cls.consumes != "features":
+        raise PeacError(f"{name} consumes {cls.consumes}: check it on a dataset root with "
+                        "peac.baselines.testing.MethodCase(cls, data=(train, test)) (docs/adding-a-method.md)")
+    case = MethodCase(cls, params)
+    try:
+        reason = case.unavailable()
+        if reason:
+            raise PeacError(f"{name} is not available: {reason}")
+        return run_checks(case)
+    finally:
+        case.release()
+
+
 def parametrize_with_checks(cases: Iterable[MethodCase | type[Method]], marks: dict[str, Any] | None = None):
     """A pytest decorator: one test per (case, check), with the id ``NAME-check_name``.
 
@@ -566,5 +586,5 @@ def _with_hash(features: FeatureSet, config_hash: str) -> FeatureSet:
                       config_hash=config_hash, meta=features.meta)
 
 
-__all__ = ["CHECKS", "CheckResult", "MethodCase", "MethodCheck", "check_method", "feature_data", "method_checks",
+__all__ = ["CHECKS", "CheckResult", "MethodCase", "MethodCheck", "check_method", "check_registered", "feature_data", "method_checks",
            "parametrize_with_checks", "run_checks"]

@@ -164,20 +164,22 @@ def doc_example() -> str:
 def test_documented_plugin_runs(split, tmp_path, monkeypatch, clean_registry):
     code = doc_example()
     assert len([ln for ln in code.splitlines() if ln.strip()]) <= 16
-    (tmp_path / "mymethods.py").write_text(code)
+    spec = re.search(r"export PEAC_METHODS=(\S+)", DOC.read_text()).group(1)  # module:Class
+    module, name = spec.split(":")
+    (tmp_path / f"{module}.py").write_text(code)
     monkeypatch.syspath_prepend(str(tmp_path))
-    monkeypatch.delitem(sys.modules, "mymethods", raising=False)
-    monkeypatch.setenv("PEAC_METHODS", "mymethods:MeanGap")
-    assert list(load_methods())[-1] == "MeanGap"  # plug-ins come after the Table-1 rows
+    monkeypatch.delitem(sys.modules, module, raising=False)
+    monkeypatch.setenv("PEAC_METHODS", spec)
+    assert list(load_methods())[-1] == name  # plug-ins come after the Table-1 rows
     train, test = split
-    method = get_method("MeanGap")().fit(train)
+    method = get_method(name)().fit(train)
     scores = method.score(test)
     y = test.features.y
     assert scores[y == 1].mean() > 0 > scores[y == 0].mean()
-    method.save(tmp_path / "mg")
-    np.testing.assert_array_equal(load_method(tmp_path / "mg").score(test), scores)
+    method.save(tmp_path / "mine")
+    np.testing.assert_array_equal(load_method(tmp_path / "mine").score(test), scores)
     out = run_cli(["methods", "--json"], monkeypatch)
-    row = {r["name"]: r for r in json.loads(out)}["MeanGap"]
+    row = {r["name"]: r for r in json.loads(out)}[name]
     assert row["consumes"] == "features" and row["modalities"] == ["HOG"] and row["available"]
 
 

@@ -6,7 +6,9 @@ from __future__ import annotations
 
 import atexit
 import functools
+import re
 import shutil
+import sys
 import tempfile
 import unittest
 from pathlib import Path
@@ -84,6 +86,53 @@ def test_the_doc_names_every_check():
     text = DOC.read_text()
     missing = [c.name for c in CHECKS if f"`{c.name}`" not in text]
     assert not missing, f"docs/adding-a-method.md does not name the checks {missing}"
+
+
+def test_the_documented_plugin_is_one_file_registered_and_checked_as_the_doc_says(tmp_path, monkeypatch, registered):
+    """The doc's method, written to the one file the doc names, found through PEAC_METHODS (nothing
+    installed), passes every check through `peac methods --check` and the doc's pytest example."""
+    from typer.testing import CliRunner
+
+    from peac.baselines import registry
+    from peac.cli.main import app
+
+    text = DOC.read_text()
+    files = re.findall(r"^\| `([^`]+)` \(yours", text, flags=re.M)
+    spec = re.search(r"export PEAC_METHODS=(\S+)", text).group(1)
+    module, name = spec.split(":")
+    assert files == [f"{module}.py"], "the doc's table of files names the one module PEAC_METHODS imports"
+    method_code, test_code = re.findall(r"```python\n(.*?)```", text, flags=re.S)[:2]
+    (tmp_path / files[0]).write_text(method_code)
+    (tmp_path / "test_plugin.py").write_text(test_code)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    for mod in (module, "test_plugin"):
+        monkeypatch.delitem(sys.modules, mod, raising=False)
+    monkeypatch.setenv("PEAC_METHODS", spec)
+    registered()  # undo the plug-in's registration afterwards
+
+    result = CliRunner().invoke(app, ["methods", "--check", name])
+    assert result.exit_code == 0, result.output
+    checks = [c.name for c in method_checks(registry.get_method(name))]
+    assert [ln.split(":")[0] for ln in result.output.splitlines()[:-1]] == checks
+    assert result.output.splitlines()[-1] == f"{name}: {len(checks)} of {len(checks)} checks hold"
+    # the doc's pytest example: one test per check, each of which passes
+    test = __import__("test_plugin").test_nearest_centroid
+    (params,) = [m for m in test.pytestmark if m.name == "parametrize"]
+    assert [p.id for p in params.args[1]] == [f"{name}-{c}" for c in checks]
+    for p in params.args[1]:
+        test(*p.values)
+
+
+def test_a_method_that_breaks_rules_fails_peac_methods_check(monkeypatch, registered):
+    from typer.testing import CliRunner
+
+    from peac.cli.main import app
+
+    registered(_Forgetful)
+    result = CliRunner().invoke(app, ["methods", "--check", _Forgetful.name])
+    assert result.exit_code == 1
+    assert "check_save_load_round_trip: failed: the loaded method scores otherwise than the saved one" in result.output
+    assert result.output.splitlines()[-1] == f"{_Forgetful.name}: {len(list(method_checks(_Forgetful))) - 2} of {len(list(method_checks(_Forgetful)))} checks hold"
 
 
 class _Forgetful(Method):

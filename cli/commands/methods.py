@@ -15,15 +15,26 @@ def methods(
     config: Path = typer.Option(None, "--config", help="Experiment config whose [methods.NAME] tables apply (default: configs/experiment.toml)."),
     yolo_weights: Path = typer.Option(None, "--yolo-weights", help="Another YOLO than the default YOLOv3-tiny: darknet .weights (its .cfg beside it) or a YOLOv5/YOLOv8 ONNX file."),
     as_json: bool = typer.Option(False, "--json", help="Print the table as JSON."),
+    check: str = typer.Option(None, "--check", metavar="NAME", help="Run every check of the method contract on the method NAME (one that consumes features), one line per check; exit 1 if any fails."),
 ):
-    """List every registered method (Table-1 order, then plug-ins) and why any cannot run."""
+    """List every registered method (Table-1 order, then plug-ins) and why any cannot run; or check one."""
     from rich.table import Table
     from peac.baselines.linear import ALL_MODALITIES
-    from peac.baselines.registry import load_methods, method_table
+    from peac.baselines.registry import get_method, load_methods, method_table
+    from peac.baselines.testing import check_registered
     from peac.experiment.protocol import load_experiment_config
     from peac.experiment.train import params_for
 
     cfg = load_experiment_config(config)
+    if check is not None:
+        results = check_registered(get_method(check), params_for(cfg, check, yolo_weights))
+        for r in results:
+            console.print(f"{r.check}: {r.status}" + (f": {r.message}" if r.message else ""), markup=False, highlight=False, soft_wrap=True)
+        bad = [r for r in results if not r.ok]
+        console.print(f"{check}: {len(results) - len(bad)} of {len(results)} checks hold", markup=False, highlight=False)
+        if bad:
+            raise typer.Exit(1)
+        return
     params = {name: params_for(cfg, name, yolo_weights) for name in load_methods()}
     rows = method_table(params)
     if as_json:
