@@ -107,7 +107,7 @@ class Method:
     #: fits on the X^T X of all six blocks, which methods with this flag compute once between
     #: them (``MethodData.statistics``); ``peac train --jobs`` fits them in one worker
     shares_gram: ClassVar[bool] = False
-    #: checks of the method contract (``peac.baselines.testing``) this method is known to fail,
+    #: checks of the method contract (``peac.baselines.contract``) this method is known to fail,
     #: each with the reason: ``{"check_...": "why"}``; they report as expected failures
     expected_failed_checks: ClassVar[dict[str, str]] = {}
 

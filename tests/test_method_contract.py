@@ -1,5 +1,5 @@
 """Every registered method keeps the method contract: one test per (method, check) of
-``peac.baselines.testing``, on fake data in the real layout; a method whose extra or weights are
+``peac.baselines.contract``, on fake data in the real layout; a method whose extra or weights are
 missing is skipped. Then ``check_method``, the runner: every failure at once, expected failures."""
 
 from __future__ import annotations
@@ -18,7 +18,8 @@ import pytest
 
 from peac.baselines.base import Method
 from peac.baselines.registry import TABLE1_ORDER, load_methods, register
-from peac.baselines.testing import CHECKS, MethodCase, check_method, feature_data, method_checks, parametrize_with_checks
+from peac.baselines.contract import CHECKS, MethodCase, method_checks
+from peac.baselines.testing import check_method, feature_data, feature_split, parametrize_with_checks
 from tests.fakedata import write_fake_dataset
 from tests.methodfakes import method_data
 
@@ -266,7 +267,7 @@ def test_an_unavailable_method_is_skipped_check_by_check():
         def availability(cls, params=None):
             return "pip install nothing-real"
 
-    case = MethodCase(Unavailable)
+    case = MethodCase(Unavailable, data=feature_split)
     with pytest.raises(unittest.SkipTest, match="not available \\(pip install nothing-real\\)"):
         CHECKS[0](case)
     with pytest.raises(RuntimeError, match="not available"):
