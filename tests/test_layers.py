@@ -13,7 +13,7 @@ The order, left to right (a module may import its own layer and those to its lef
 - ``peac.report``: metrics, tables, figures and the report page, from scores and CSVs.
 - ``peac.experiment``: the stages around the methods (protocol, train, evaluation, sweep),
   which write reports.
-- ``peac.follow``: the closed loop; it reads a trained run (``peac.experiment.train``) and
+- ``peac.follow``: the closed loop; it reads a trained run (``peac.experiment.runs``) and
   shares the report's names and page.
 - ``peac.experiment.reproduce``: runs every stage in order, following included.
 - ``peac.cli`` (folder ``cli/``): the command line.
