@@ -70,15 +70,13 @@ class MethodCase:
     one fit and a broken ``fit`` is reported by each check that needs it.
     """
 
-    def __init__(self, cls: type[Method], params: dict | Callable[[Path], dict] | None = None,
-                 data: tuple[MethodData, MethodData] | Callable[[], tuple[MethodData, MethodData]] | None = None,
+    def __init__(self, cls: type[Method], params: dict | Callable[[Path], dict] | None = None, *,
+                 data: tuple[MethodData, MethodData] | Callable[[], tuple[MethodData, MethodData]],
                  folder: str | Path | None = None, expected_failed_checks: dict[str, str] | None = None):
         if not (isinstance(cls, type) and issubclass(cls, Method)):
             raise TypeError(f"{cls!r} is not a peac.baselines.base.Method subclass")
         self.cls = cls
         self.name: str = getattr(cls, "name", cls.__qualname__)
-        if data is None:
-            raise TypeError(f"MethodCase({self.name}): give the train and test MethodData (or a function returning them)")
         self._params, self._data, self._folder = params, data, folder
         self.expected_failures: dict[str, str] = {**cls.expected_failed_checks, **(expected_failed_checks or {})}
         names = [check.name for check in method_checks(cls)]

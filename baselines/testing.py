@@ -72,8 +72,10 @@ def _case(cls: type[Method], params=None, train: MethodData | None = None, test:
         if getattr(cls, "consumes", None) != "features":
             raise TypeError(f"check_method({name}): a method that consumes {getattr(cls, 'consumes', None)!r} needs train "
                             "and test MethodData with the dataset root and index")
-        return MethodCase(cls, params, feature_split, folder, expected_failed_checks)
-    return MethodCase(cls, params, (train, test), folder, expected_failed_checks)
+        train_test = feature_split
+    else:
+        train_test = (train, test)
+    return MethodCase(cls, params, data=train_test, folder=folder, expected_failed_checks=expected_failed_checks)
 
 
 # --- running them ----------------------------------------------------------------------------
