@@ -112,6 +112,9 @@ class Method:
     #: reads the light level (normalized lux) as its context (ROPA's calibration, ROPA+): not run
     #: where an instance was recorded without lux, which train and eval say in one line
     needs_lux: ClassVar[bool] = False
+    #: checks of the method contract (``peac.baselines.contract``) this method is known to fail,
+    #: each with the reason: ``{"check_...": "why"}``; they report as expected failures
+    expected_failed_checks: ClassVar[dict[str, str]] = {}
 
     def __init__(self, **params):
         unknown = sorted(set(params) - set(self.defaults))
