@@ -14,15 +14,8 @@ from peac.baselines.base import Method, SensorWeights
 from peac.cache import FeatureFileWriter, instance_path, load_features
 from peac.errors import PeacError
 from peac.experiment.evaluation import evaluate
-from peac.experiment.protocol import (
-    Protocol,
-    evenly_spaced,
-    frame_quotas,
-    load_experiment_config,
-    make_split,
-    parse_override,
-    select_training_frames,
-)
+from peac.experiment.protocol import Protocol, load_experiment_config, parse_override
+from peac.split import evenly_spaced, frame_quotas, make_split, select_training_frames
 from peac.experiment.reproduce import find_data
 from peac.experiment.stamps import Stage, content_fingerprint, run_stage
 from peac.decisions import assign_folds

@@ -102,7 +102,7 @@ def make_labels(base: Path) -> Made:
 
 
 def make_fetch(base: Path, server) -> Made:  # noqa: F811
-    from peac.fetch import fetch_release, single_archive_registry
+    from peac.fetch import fetch_release, single_archive_catalog
 
     source = base.parent / "release" / "peac-fake"
     if not source.exists():
@@ -112,7 +112,7 @@ def make_fetch(base: Path, server) -> Made:  # noqa: F811
         tf.add(source, arcname="peac-fake")
     data = buf.getvalue()
     url = server.add("/peac-fake.tar.gz", data)
-    result = fetch_release(single_archive_registry(url, hashlib.sha256(data).hexdigest()), base / "fetched", check=False)
+    result = fetch_release(single_archive_catalog(url, hashlib.sha256(data).hexdigest()), base / "fetched", check=False)
     index = build_index(source)
     return Made(result.root, index[["scenario", "instance", "frame", "lux", "has_box"]].copy())
 

@@ -1,9 +1,8 @@
 """The training rows of a run, and handing features to methods.
 
 The route from ``--cache`` to the rows, in one place: the cache names the folder and lists
-what it holds (``peac.cache.naming``, ``peac.cache.load``), the protocol splits it and
-chooses the training frames (``make_split``, ``select_training_frames``), the cache reads
-those rows. ``TrainingSet`` is that route; ``MethodInputs`` turns a FeatureSet into what a
+what it holds (``peac.cache.naming``, ``peac.cache.load``), the split splits it and
+chooses the training frames (``peac.split``), the cache reads those rows. ``TrainingSet`` is that route; ``MethodInputs`` turns a FeatureSet into what a
 method consumes.
 """
 
@@ -20,9 +19,11 @@ from peac.cache.feature_set import FeatureSet
 from peac.cache.load import cached_instances, load_features
 from peac.cache.naming import resolve_cache_dir
 from peac.errors import PeacError
-from peac.experiment.protocol import Protocol, Split, make_split, select_training_frames
+from peac.experiment.protocol import Protocol
+from peac.split import Split, make_split, select_training_frames
 from peac.frames import FileFrames
 from peac.index import load_index
+from peac.lux import instances_without_lux
 from ropa.statistics import GramCache
 
 
@@ -47,11 +48,13 @@ class TrainingSet:
     max_frames: int
     keys: FeatureSet  # key columns only: what a run records of its training set
     chosen: dict[tuple[int, int], np.ndarray]  # per training instance, over its rows: its training frames'
+    without_lux: list[tuple[int, int]]  # training instances recorded without lux (no context for ROPA)
 
     @classmethod
     def open(cls, cache: str | Path, protocol: Protocol, feature_config_path: str | Path | None = None) -> "TrainingSet":
         cache_dir = resolve_cache_dir(cache, feature_config_path)
-        return cls.of(cache_dir, make_split(cached_instances(cache_dir), protocol, where=cache_dir), protocol.train_frames)
+        held = cached_instances(cache_dir)
+        return cls.of(cache_dir, make_split(held, protocol, where=cache_dir), protocol.train_frames)
 
     @classmethod
     def of(cls, cache_dir: Path, split: Split, max_frames: int) -> "TrainingSet":
@@ -60,7 +63,8 @@ class TrainingSet:
         mask = select_training_frames(every.keys, max_frames)
         rows = every.keys.groupby(["scenario", "instance"], sort=True).indices
         chosen = {(int(s), int(i)): mask[at] for (s, i), at in rows.items()}
-        return cls(cache_dir, split, max_frames, every.select_rows(mask), chosen)
+        keys = every.select_rows(mask)
+        return cls(cache_dir, split, max_frames, keys, chosen, instances_without_lux(keys.keys))
 
     @property
     def frames(self) -> int:

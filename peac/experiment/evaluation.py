@@ -59,7 +59,8 @@ from peac.report.tables import SCENARIOS, TABLE1_CAPTION, table1, table1_markdow
 from peac.experiment.data import MethodInputs
 from peac.progress import progress_bar
 from peac.workers import core_slots, one_core_worker
-from peac.experiment.protocol import Protocol, Split
+from peac.experiment.protocol import Protocol
+from peac.split import Split
 from peac.experiment.runs import MODELS_DIR, SWEEP_DIR, YOLO_PARAM, read_run, read_run_config
 from peac.experiment.training_parts import training_parts
 

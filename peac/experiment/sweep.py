@@ -36,7 +36,8 @@ from peac.cache import cached_instances, resolve_cache_dir
 from peac.experiment.data import MethodInputs, load_training_set
 from peac.experiment.evaluation import ROW_COLUMNS
 from peac.progress import progress_bar
-from peac.experiment.protocol import Protocol, make_split, method_params
+from peac.experiment.protocol import Protocol, method_params
+from peac.split import make_split
 
 
 @dataclass

@@ -36,7 +36,7 @@ from peac.baselines.registry import get_method, load_methods
 from peac.cache.naming import check_feature_config
 from peac.errors import PeacError
 from peac.lock import exclusive
-from peac.lux import context_missing, instances_without_lux
+from peac.lux import context_missing
 from peac.names import plain_component
 from peac.report.names import SWEEP_CSV, SWEEP_FOLDS_CSV, SWEEP_JSON
 from peac.experiment.data import MethodInputs, TrainingSet, load_training_set
@@ -153,7 +153,7 @@ def _train_into(stage: Path, run_dir: Path, previous: set[str], training: Traini
     features, cache_dir, split, n_frames = training.keys, training.cache_dir, training.split, training.frames
 
     choice = read_sweep_choice(sweep, features.config_hash, protocol) if sweep is not None else None
-    dark = instances_without_lux(features.keys)  # training instances recorded without lux
+    dark = training.without_lux
 
     carried = _inodes(stage)
     models = stage / MODELS_DIR

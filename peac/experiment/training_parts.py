@@ -15,7 +15,8 @@ import numpy as np
 import pandas as pd
 
 from peac.experiment.data import MethodInputs, TrainingSet
-from peac.experiment.protocol import Protocol, Split
+from peac.experiment.protocol import Protocol
+from peac.split import Split
 from peac.progress import progress_bar
 from peac.report.headroom import part_rows
 
