@@ -9,15 +9,12 @@ scenario, held-out count, test scenarios, frame budget) come from ``protocol.py`
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Iterable
+from typing import Any, Iterable
 
 import numpy as np
 import pandas as pd
 
 from peac.errors import PeacError
-
-if TYPE_CHECKING:
-    from peac.experiment.protocol import Protocol
 
 Instance = tuple[int, int]  # (scenario, instance)
 
@@ -40,8 +37,11 @@ class Split:
         return sorted({s for s, _ in self.test})
 
 
-def make_split(instances: Iterable[Instance], protocol: "Protocol", where: object = None) -> Split:
-    """Hold out the last ``held_out`` training-scenario instances (the last half when fewer
+def make_split(instances: Iterable[Instance], protocol, where: object = None) -> Split:
+    """``protocol``: its ``train_scenario``, ``held_out`` and ``test_scenarios`` (a
+    ``peac.experiment.protocol.Protocol``, which sits above this module).
+
+    Hold out the last ``held_out`` training-scenario instances (the last half when fewer
     than ``2 * held_out`` exist); every instance of the test scenarios is a test instance."""
     instances = sorted({(int(s), int(i)) for s, i in instances})
     own = [x for x in instances if x[0] == protocol.train_scenario]
