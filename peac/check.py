@@ -54,7 +54,7 @@ class Problem:
         return f"{self.path}: {self.message}"
 
 
-# The protocol trains on Scenario I and holds its last instances out (peac.experiment.protocol.make_split),
+# The protocol trains on Scenario I and holds its last instances out (peac.split.make_split),
 # so training needs two of them; Scenarios II and III are test-only.
 TRAIN_SCENARIO = 1
 MIN_TRAIN_INSTANCES = 2

@@ -1,9 +1,9 @@
 """The training rows of a run, and handing features to methods.
 
 The route from ``--cache`` to the rows, in one place: the cache names the folder and lists
-what it holds (``peac.cache.naming``, ``peac.cache.load``), the split splits it and
-chooses the training frames (``peac.split``), the cache reads those rows. ``TrainingSet`` is that route; ``MethodInputs`` turns a FeatureSet into what a
-method consumes.
+what it holds (``peac.cache.naming``, ``peac.cache.load``), ``peac.split`` splits the
+instances and chooses the training frames, the cache reads those rows. ``TrainingSet`` is
+that route; ``MethodInputs`` turns a FeatureSet into what a method consumes.
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ from ropa.statistics import GramCache
 
 
 def load_training_set(cache_dir: Path, instances, max_frames: int, modalities: list[str] | None = None) -> FeatureSet:
-    """The training frames of ``instances`` (``protocol.select_training_frames``) as one FeatureSet.
+    """The training frames of ``instances`` (``peac.split.select_training_frames``) as one FeatureSet.
 
     The frames are chosen from the key columns alone, then each instance's features are
     read and cut down in turn, so memory holds the selection, not every training row;
