@@ -177,7 +177,8 @@ class Method:
         except ValueError as exc:  # a degenerate training set (one class, constant rows): the estimator's words
             where = data.features.meta.get("cache_dir") if isinstance(data.features.meta, dict) else None
             raise PeacError(f"method {self.name} cannot be trained on this training set ({exc})", path=where) from None
-        self.log_["fit_seconds"] = time.perf_counter() - start
+        # the wall time stays out of ``log_`` (saved in method.json), so the same fit saves the same bytes
+        self.fit_seconds_ = time.perf_counter() - start
         self.log_["train_rows"] = int(len(data.features.y))
         self.config_hash_ = None if self.pretrained else data.features.config_hash
         self.fitted_ = True
@@ -208,8 +209,9 @@ class Method:
         return None
 
     def training_log(self) -> dict:
-        """JSON-able figures of the fit: time, iterations, objective per iteration, ..."""
-        return dict(self.log_)
+        """JSON-able figures of the fit: time (of a fit in this process), iterations, objective per iteration, ..."""
+        seconds = getattr(self, "fit_seconds_", None)
+        return dict(self.log_) if seconds is None else {"fit_seconds": seconds, **self.log_}
 
     def modality_weights(self) -> dict[str, float] | None:
         """Normalized weight per modality, for methods that learn one (ROPA, Fusion, SRAL)."""
@@ -273,6 +275,7 @@ class Method:
         method.config_hash_ = meta.get("config_hash")
         method.modalities_ = [tuple(m) for m in meta.get("modalities", [])]
         method.log_ = dict(meta.get("training_log", {}))
+        method.fit_seconds_ = None  # the fit's wall time is not saved (it would change the bytes of each save)
         arrays = read_npz(folder / ARRAYS_FILE) if (folder / ARRAYS_FILE).is_file() else {}
         try:
             method._set_state(arrays, meta.get("state", {}), folder)

@@ -33,7 +33,7 @@ from typing import Any, Callable, Iterator
 import numpy as np
 import pandas as pd
 
-from peac.baselines.base import METHOD_FILE, Method, MethodData, read_method_json
+from peac.baselines.base import Method, MethodData
 from peac.baselines.registry import load_method
 from peac.cache import FeatureSet
 from peac.errors import PeacError
@@ -332,14 +332,14 @@ def check_fit_is_deterministic(case: MethodCase) -> None:
 
 @_rule()
 def check_saved_files_are_deterministic(case: MethodCase) -> None:
-    """Two fits on the same data save the same files (``method.json`` beyond the training log included)."""
+    """Two fits on the same data save the same bytes, ``method.json`` and its training log included
+    (the fit's wall time is not saved), so a model's fingerprint names what it learned."""
     a, b = case.saved
     for path in sorted(a.rglob("*")):
         other = b / path.relative_to(a)
-        if path.is_file() and path.name != METHOD_FILE:
+        if path.is_file():
             _expect(other.is_file() and other.read_bytes() == path.read_bytes(),
                     f"{path.relative_to(a)} differs between two fits on the same data")
-    _expect(_stable_meta(a) == _stable_meta(b), "method.json (beyond the training log) differs between two fits")
 
 
 @_rule()
@@ -434,12 +434,6 @@ def data_digest(data: MethodData) -> str:
     h.update(pd.util.hash_pandas_object(fs.keys, index=True).to_numpy().tobytes())
     h.update(repr((fs.modalities, fs.config_hash)).encode())
     return h.hexdigest()
-
-
-def _stable_meta(folder: Path) -> dict:
-    meta = read_method_json(folder)
-    meta.pop("training_log", None)  # holds the fit's wall-clock time
-    return meta
 
 
 def _with_hash(features: FeatureSet, config_hash: str) -> FeatureSet:

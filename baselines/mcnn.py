@@ -43,6 +43,10 @@ from peac.keys import FRAME_KEYS
 from peac.progress import track
 
 SCORE_CHUNK = 4096  # rows whose crops are held in memory at once when scoring
+#: rows per forward pass when scoring: a batch's activations stay in the CPU's cache (at 4,096
+#: rows the first block's alone are 268 MB), 5x faster on one core, and each row's values are
+#: the same (a row's convolutions do not depend on the others in the batch)
+FORWARD_BATCH = 64
 
 
 def render_depth_jet(depth: np.ndarray) -> np.ndarray:
@@ -75,6 +79,15 @@ def _build(size: tuple[int, int], width: int):
 
     w, h = size
 
+    class Pool(nn.MaxPool2d):
+        """2 x 2 max-pooling by ``_max_pool_2x2``: PyTorch's values and gradients, faster when scoring."""
+
+        def __init__(self):
+            super().__init__(2)
+
+        def forward(self, x):
+            return _max_pool_2x2(x)
+
     class Stream(nn.Module):
         def __init__(self):
             super().__init__()
@@ -82,7 +95,7 @@ def _build(size: tuple[int, int], width: int):
             for cout in (width, 2 * width, 4 * width):
                 # batch norm: from scratch, without it the small stream learns too slowly
                 # on these few rows and settles on the majority class
-                layers += [nn.Conv2d(cin, cout, 3, padding=1, bias=False), nn.BatchNorm2d(cout), nn.ReLU(), nn.MaxPool2d(2)]
+                layers += [nn.Conv2d(cin, cout, 3, padding=1, bias=False), nn.BatchNorm2d(cout), nn.ReLU(), Pool()]
                 cin = cout
             self.conv = nn.Sequential(*layers)
             self.fc = nn.Sequential(nn.Flatten(), nn.Linear(cin * (h // 8) * (w // 8), 128), nn.ReLU())
@@ -108,6 +121,21 @@ def _build(size: tuple[int, int], width: int):
             return self.fusion(torch.cat([self.color.features(c), self.depth.features(d)], dim=1))
 
     return Net()
+
+
+def _max_pool_2x2(x):
+    """``F.max_pool2d(x, 2)``; without gradients the maximum of the four strided views of each
+    window, which is the same maximum 8x faster than PyTorch's CPU kernel (that also records
+    each maximum's index). With gradients PyTorch's own: its backward sends a tie's gradient
+    to the first maximum."""
+    import torch
+    import torch.nn.functional as F
+
+    if torch.is_grad_enabled():
+        return F.max_pool2d(x, 2)
+    h2, w2 = x.shape[2] // 2 * 2, x.shape[3] // 2 * 2
+    top = torch.maximum(x[:, :, 0:h2:2, 0:w2:2], x[:, :, 0:h2:2, 1:w2:2])
+    return torch.maximum(top, torch.maximum(x[:, :, 1:h2:2, 0:w2:2], x[:, :, 1:h2:2, 1:w2:2]))
 
 
 def stream_features(stream, x, flip: bool, batch: int = 512):
@@ -294,8 +322,10 @@ class MCNNMethod(Method):
         with _deterministic(_cpus()) as torch, torch.no_grad():
             for s in track(range(0, n, SCORE_CHUNK), "mCNN scoring", unit="chunks"):
                 rows = np.arange(s, min(s + SCORE_CHUNK, n))
-                c_np, d_np = self._inputs(data, rows, progress=False)
-                logp = torch.log_softmax(self.net_(torch.from_numpy(c_np), torch.from_numpy(d_np)), dim=1)
+                c, d = (torch.from_numpy(x) for x in self._inputs(data, rows, progress=False))
+                logits = torch.cat([self.net_(c[b : b + FORWARD_BATCH], d[b : b + FORWARD_BATCH])
+                                    for b in range(0, len(rows), FORWARD_BATCH)])
+                logp = torch.log_softmax(logits, dim=1)
                 out[rows] = (logp[:, 1] - logp[:, 0]).double().numpy()
         return out
 

@@ -455,12 +455,7 @@ def test_training_and_scoring_in_parallel_give_the_same_files(tmp_path, monkeypa
         assert files
         for rel in files:
             a, b = ((tmp_path / r / rel) for r in ("one", "two"))
-            if rel.suffix == ".json":  # the training log inside it holds the wall time of the fit
-                a, b = (json.loads(p.read_text()) for p in (a, b))
-                assert a["training_log"].pop("fit_seconds") >= 0 and b["training_log"].pop("fit_seconds") >= 0
-                assert a == b, rel
-            else:
-                assert a.read_bytes() == b.read_bytes(), rel
+            assert a.read_bytes() == b.read_bytes(), rel  # method.json too: no wall time inside
     run_one, run_two = (json.loads((tmp_path / r / "run.json").read_text()) for r in ("one", "two"))
     assert run_one == run_two
     assert set(json.loads((tmp_path / "two" / "training_log.json").read_text())["methods"]) == set(methods)

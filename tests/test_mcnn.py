@@ -158,3 +158,35 @@ def test_unavailable_without_torch(monkeypatch):
     real = importlib.util.find_spec
     monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "torch" else real(name, *a))
     assert "pip install 'peac[deep]'" in get_method("mCNN").availability({})
+
+
+@pytest.mark.parametrize("shape", [(3, 4, 16, 8), (2, 3, 7, 9)])
+def test_max_pool_is_pytorchs(shape):
+    """Scoring's pooling (four strided maxima) gives PyTorch's values, ties, odd sizes and NaN
+    included (a maximum is exact: the same bits on any CPU); with gradients it is PyTorch's own."""
+    from peac.baselines.mcnn import _max_pool_2x2
+
+    x = torch.relu(torch.from_numpy(np.random.default_rng(0).standard_normal(shape, dtype=np.float32)))
+    x[0, 0, :2, :2] = 0.0
+    x[1, 1, 2:4, 2:4] = 1.5
+    x[0, 1, 0, 0] = float("nan")
+    want = torch.nn.functional.max_pool2d(x, 2)
+    with torch.no_grad():
+        got = _max_pool_2x2(x)
+    assert got.shape == want.shape
+    assert np.array_equal(got.numpy(), want.numpy(), equal_nan=True)
+    grad_fn = _max_pool_2x2(x.clone().requires_grad_()).grad_fn
+    assert "MaxPool2DWithIndices" in type(grad_fn).__name__  # training keeps PyTorch's tie rule
+
+
+def test_scores_do_not_depend_on_the_forward_batch(tiny, monkeypatch):
+    """Scoring in forward passes of FORWARD_BATCH rows gives each row's score of one pass over
+    all rows (to float32 rounding: the convolution's kernels may block a batch otherwise)."""
+    from peac.baselines import mcnn
+
+    train, test = tiny
+    method = get_method("mCNN")(**TINY).fit(train)
+    monkeypatch.setattr(mcnn, "FORWARD_BATCH", 3)
+    small = method.score(test)
+    monkeypatch.setattr(mcnn, "FORWARD_BATCH", 1 << 20)
+    np.testing.assert_allclose(small, method.score(test), rtol=1e-5, atol=1e-5)
