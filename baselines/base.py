@@ -104,6 +104,9 @@ class Method:
     #: rough training time relative to a linear baseline on Scenario I; ``peac train --jobs``
     #: starts the costliest fits first, so the longest does not run alone at the end
     train_cost: ClassVar[float] = 1.0
+    #: rough scoring time relative to a linear baseline (about 0.1 s for an instance of ``small``);
+    #: ``peac eval --jobs`` starts the costliest parts first
+    score_cost: ClassVar[float] = 1.0
     #: pretrained methods learn nothing from the cache, so their files carry no feature hash
     pretrained: ClassVar[bool] = False
     #: fits on the X^T X of all six blocks, which methods with this flag compute once between

@@ -21,6 +21,7 @@ from peac.baselines.registry import register
 @register
 class HOGSVMMethod(FrameDetector):
     name = "HOG-SVM"
+    score_cost = 40  # about 4 s an instance of small on one core
     defaults = {
         "win_stride": 8, "padding": 8, "scale": 1.1, "group_threshold": 2,
         "hit_threshold": 0.0, "target_height": 100.0, "max_upscale": 3.0, "upscale": 0.0,

@@ -179,6 +179,7 @@ def depth_image_setting(data: MethodData) -> tuple[float, DepthParams]:
 @register
 class MCNNMethod(Method):
     name = "mCNN"
+    score_cost = 50  # about 5 s an instance of small on one core, reading the crops most of it
     train_cost = 3.0  # about 55-60 s on small on one core, a linear fit about 18 s
     consumes = "crops"
     defaults = {

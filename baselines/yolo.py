@@ -372,6 +372,7 @@ def load_net(model: ModelFiles, blobs: tuple[bytes, ...], floor: float):
 @register
 class YOLOMethod(FrameDetector):
     name = "YOLO"
+    score_cost = 200  # about 20 s an instance of small on one core
     defaults = {
         "weights": "", "cfg": "", "input_size": 0, "num_classes": 80, "person_class": 0,
         "conf_threshold": DARKNET_THRESHOLD, "floor": 0.01, "nms_iou": DARKNET_NMS,

@@ -557,3 +557,20 @@ def test_the_rows_sharing_x_t_x_compute_it_once_and_train_the_same_models(tmp_pa
         alone.save(tmp_path / "alone" / name)
         assert (tmp_path / "alone" / name / "ropa.npz").read_bytes() == \
             (tmp_path / "run" / "models" / name / "ropa.npz").read_bytes()
+
+
+def test_parallel_scoring_parts_start_with_the_costliest():
+    """``peac eval --jobs``: each method that reads frames is a part of its own, the feature
+    methods one part; every instance's costliest part (YOLO) is handed out first, the cheap
+    feature part last, so the workers finish together."""
+    from peac.experiment.evaluation import score_tasks
+
+    names = ["ROPA", "HOG", "mCNN", "YOLO", "SSDLite", "HOG-SVM"]
+    instances = [(1, 3), (2, 1)]
+    tasks = score_tasks(instances, names)
+    assert [(s, i) for s, i, _, _ in tasks[:2]] == instances
+    assert [names for _, _, _, names in tasks[::2]] == [["YOLO"], ["SSDLite"], ["mCNN"], ["HOG-SVM"], ["ROPA", "HOG"]]
+    # the parts are numbered in Table-1 order, so an instance joins them in that order
+    part = {tuple(n): k for _, _, k, n in tasks}
+    assert sorted(part, key=part.get) == [("ROPA", "HOG"), ("mCNN",), ("YOLO",), ("SSDLite",), ("HOG-SVM",)]
+    assert len(tasks) == 5 * len(instances)

@@ -262,17 +262,23 @@ def score(
                                          ROW_COLUMNS, progress=progress)
         else:
             ctx = mp.get_context("spawn")  # a clean interpreter per worker: no inherited threads or locks
-            workers = min(jobs, len(split.test))
+            tasks = score_tasks(split.test, trained_names(info))
+            workers = min(jobs, len(tasks))
             with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_scorer,
                                         initargs=(core_slots(ctx, workers), os.getpid(), str(run_dir), str(cache_dir),
                                                   yolo_weights and str(yolo_weights), dark)) as pool:
-                futures = [pool.submit(score_instance, s, i) for s, i in split.test]
+                futures = {pool.submit(score_instance, s, i, names=names): (s, i, k) for s, i, k, names in tasks}
                 described = pool.submit(describe_methods, None, cfg)
-                bar.describe(f"evaluating {len(futures)} test instances, {workers} at a time")
+                bar.describe(f"evaluating {len(split.test)} test instances in {len(futures)} parts, {workers} at a time")
+                per_instance = len(futures) / len(split.test)
+                done: dict[tuple[int, int], dict[int, tuple]] = {}
                 try:
-                    for fut in futures:  # in split order, so the rows are concatenated as one process would
-                        keep(fut.result())
-                        bar.advance()
+                    for fut in cf.as_completed(futures):
+                        s, i, k = futures[fut]
+                        done.setdefault((s, i), {})[k] = fut.result()
+                        bar.advance(1 / per_instance)
+                    for s, i in split.test:  # joined in split order, each instance's parts in Table-1 order
+                        keep(join_parts([done[(s, i)][k] for k in sorted(done[(s, i)])]))
                     shown = described.result()
                     # the split methods' parts on the training frames, by a worker (it holds the models)
                     train_parts = pool.submit(_worker_training_parts, list(split_parts), str(cache_dir), split,
@@ -292,6 +298,33 @@ def score(
         sensor_parts={name: pd.concat(parts, ignore_index=True) for name, parts in split_parts.items()},
         train_parts=train_parts,
     )
+
+
+def score_tasks(instances: list[tuple[int, int]], names: list[str]) -> list[tuple[int, int, int, list[str]]]:
+    """The parallel scoring's tasks (scenario, instance, part, method names), costliest first:
+    each method that reads frames (the detectors, mCNN: most of the time) is a part of its own,
+    the methods on features one part; so two workers end together, not one instance apart.
+    ``part`` numbers an instance's parts in Table-1 order."""
+    alone = [[n] for n in names if get_method(n).consumes != "features"]
+    together = [n for n in names if get_method(n).consumes == "features"]
+    groups = sorted(alone + ([together] if together else []), key=lambda g: names.index(g[0]))
+    cost = {k: sum(float(get_method(n).score_cost) for n in g) for k, g in enumerate(groups)}
+    order = sorted(range(len(groups)), key=lambda k: -cost[k])
+    return [(s, i, k, groups[k]) for k in order for s, i in instances]
+
+
+def join_parts(parts: list[tuple]) -> tuple:
+    """One instance's ``score_instance`` parts (in part order) as one: the rows of the first,
+    every part's scores, sensor rows and sensor parts in order."""
+    rows = parts[0][0]
+    scored, weights, split = {}, {}, {}
+    for part_rows_, part_scores, part_weights, part_split in parts:
+        if not part_rows_.equals(rows):
+            raise RuntimeError("the parts of one instance were scored on different rows")
+        scored.update(part_scores)
+        weights.update(part_weights)
+        split.update(part_split)
+    return rows, scored, weights, split
 
 
 def _worker_training_parts(names: list[str], cache_dir: str, split, protocol: Protocol) -> dict[str, pd.DataFrame]:
@@ -352,17 +385,22 @@ def _init_scorer(slots, parent_pid: int, run_dir: str, cache_dir: str, yolo_weig
 
 
 def score_instance(s: int, i: int, methods: dict[str, Any] | None = None, cache_dir: Path | None = None,
-                   info: dict[str, Any] | None = None, inputs: MethodInputs | None = None,
+                   info: dict[str, Any] | None = None, inputs: MethodInputs | None = None, names: list[str] | None = None,
                    ) -> tuple[pd.DataFrame, dict[str, np.ndarray], dict[str, pd.DataFrame], dict[str, pd.DataFrame]]:
     """One test instance: its ROW_COLUMNS, each method's scores, each adaptive method's
     ``sensor_rows`` and each split method's ``headroom.part_rows`` (with a scoring worker's
-    methods, cache, run and inputs when not given)."""
+    methods, cache, run and inputs when not given; of the methods ``names`` only, if given:
+    when none of them reads features, only the rows' keys are read)."""
     methods = methods if methods is not None else _WORKER["methods"]
     cache_dir = cache_dir if cache_dir is not None else _WORKER["cache_dir"]
     info = info if info is not None else _WORKER["info"]
     inputs = inputs if inputs is not None else _WORKER["inputs"]
-    fs = load_features(cache_dir, instances=[(s, i)])
-    _check_layout(fs, info, cache_dir)
+    if names is not None:
+        methods = {name: methods[name] for name in names}
+    keys_only = bool(methods) and all(m.consumes != "features" for m in methods.values())
+    fs = load_features(cache_dir, instances=[(s, i)], modalities=[] if keys_only else None)
+    if not keys_only:
+        _check_layout(fs, info, cache_dir)
     rows = fs.keys[ROW_COLUMNS].reset_index(drop=True)
     scored: dict[str, np.ndarray] = {}
     weights: dict[str, pd.DataFrame] = {}
