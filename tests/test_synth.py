@@ -353,3 +353,40 @@ def test_silhouette_count_cut_by_the_border_equals_one_virtual_image():
             assert renderer._silhouette_px(body, pc, t_body) == want
             cut += want > int(np.isfinite(t_body).sum())
     assert cut >= 8  # most of these views cut the body at the border
+
+
+def test_culled_cast_equals_casting_every_pixel():
+    """Each solid is cast only inside its screen rectangle (a cylinder's or ellipsoid's cut to its
+    box's): the distances and ids equal casting every solid on every pixel, for a body seen
+    near and far, turned and from beside, and for the trees, lamps and rocks of a scene."""
+    from peac.synth import geometry
+    from peac.synth.geometry import cast, screen_rect
+
+    scene = build_scene(3, 1, 12, 4.0, 2, np.random.default_rng([5, 3, 1]))
+    renderer = Renderer(scene, intrinsics(160, 120))
+    tr, k = scene.traj, 4
+    p = tr.person_pose(k)
+    body = scene.person.parts(p.x, p.z, p.heading, p.phase)
+    prims = scene.prims + body
+    whole = lambda prim, cam: (0, cam.height, 0, cam.width)  # noqa: E731
+    kinds = {q.kind for q in prims}
+    assert {"cylinder", "ellipsoid"} <= kinds
+    tighter = 0
+    for dist in (0.4, 1.0, 2.5, 6.0):
+        for turn in (0.0, 0.6, 1.4):
+            pc = renderer.camera_at(type(tr.robot_pose(k))(p.x + 0.3, p.z - dist, turn))
+            dirs, _ = renderer._rays(pc)
+            culled = cast(prims, pc, dirs, track_from=len(scene.prims))
+            with pytest.MonkeyPatch.context() as patch:
+                patch.setattr(geometry, "screen_rect", whole)
+                every = cast(prims, pc, dirs, track_from=len(scene.prims))
+            # the same pixels hit by the same solids (the kernels' float32 products on a smaller
+            # slice may round otherwise on another CPU's BLAS, hence the tolerance on distances)
+            np.testing.assert_array_equal(culled[1], every[1])
+            for a, b in zip(culled[::2], every[::2]):
+                np.testing.assert_array_equal(np.isfinite(a), np.isfinite(b))
+                np.testing.assert_allclose(a[np.isfinite(a)], b[np.isfinite(b)], rtol=1e-6)
+            for q in body:
+                r, s = screen_rect(q, pc), geometry.project_sphere(*q.bounding_sphere(), pc)
+                tighter += r is not None and s is not None and (r[1] - r[0]) * (r[3] - r[2]) < (s[1] - s[0]) * (s[3] - s[2])
+    assert tighter > 20  # the limbs' boxes cut their spheres' rectangles

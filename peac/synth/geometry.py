@@ -263,7 +263,11 @@ def polytope_rect(prim: Prim, cam) -> tuple[int, int, int, int] | None:
         if front[i] != front[j]:
             a, b = rel[i], rel[j]
             keep.append((a + (NEAR_M - a[2]) / (b[2] - a[2]) * (b - a))[None])
-    q = np.concatenate(keep)
+    return _rect_of(np.concatenate(keep), cam)
+
+
+def _rect_of(q: np.ndarray, cam) -> tuple[int, int, int, int] | None:
+    """The pixels (y0, y1, x0, x1) around camera-frame points (K, 3) in front of the camera."""
     z = np.maximum(q[:, 2], NEAR_M)
     u = cam.cx + cam.fx * q[:, 0] / z
     v = cam.cy - cam.fy * q[:, 1] / z
@@ -274,12 +278,40 @@ def polytope_rect(prim: Prim, cam) -> tuple[int, int, int, int] | None:
     return y0, y1, x0, x1
 
 
+def _box_corners(prim: Prim) -> np.ndarray:
+    """The 8 corners of a box holding a cylinder or an ellipsoid (computed once): the
+    ellipsoid's own axes times its radii, the cylinder's radius and height."""
+    if prim._poly is None:
+        p = prim.params
+        signs = np.array([[(i >> k & 1) * 2 - 1 for k in range(3)] for i in range(8)], float)
+        if prim.kind == "cylinder":
+            lo = np.array([p["x"] - p["r"], p["y0"], p["z"] - p["r"]])
+            hi = np.array([p["x"] + p["r"], p["y1"], p["z"] + p["r"]])
+            pts = (lo + hi) / 2 + signs * (hi - lo) / 2
+        else:
+            pts = np.asarray(p["c"], float) + (signs * np.asarray(p["radii"], float)) @ np.asarray(p["R"], float).T
+        prim._poly = (pts, [])
+    return prim._poly[0]
+
+
 def screen_rect(prim: Prim, cam) -> tuple[int, int, int, int] | None:
-    """The pixels a solid can cover (y0, y1, x0, x1), or None when it is out of view."""
+    """The pixels a solid can cover (y0, y1, x0, x1), or None when it is out of view. A
+    cylinder or ellipsoid wholly in front of the camera: its bounding sphere's rectangle cut
+    to its box's (a thin limb's sphere is many times its outline); else the sphere's alone."""
     if prim.kind in ("plane", "box"):
         return polytope_rect(prim, cam)
     sphere = prim.bounding_sphere()
-    return project_sphere(sphere[0], sphere[1], cam)
+    rect = project_sphere(sphere[0], sphere[1], cam)
+    if rect is None:
+        return None
+    rel = (_box_corners(prim) - cam.origin) @ cam.rot
+    if not np.all(rel[:, 2] > NEAR_M):
+        return rect
+    box = _rect_of(rel, cam)
+    if box is None:
+        return None
+    y0, y1, x0, x1 = max(rect[0], box[0]), min(rect[1], box[1]), max(rect[2], box[2]), min(rect[3], box[3])
+    return (y0, y1, x0, x1) if y0 < y1 and x0 < x1 else None
 
 
 def cast(prims: list[Prim], cam, dirs: np.ndarray, track_from: int | None = None):
