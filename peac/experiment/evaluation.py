@@ -269,6 +269,9 @@ def score(
                                                   yolo_weights and str(yolo_weights), dark)) as pool:
                 futures = {pool.submit(score_instance, s, i, names=names): (s, i, k) for s, i, k, names in tasks}
                 described = pool.submit(describe_methods, None, cfg)
+                # the split methods' parts on the training frames, by a worker (it holds the models),
+                # queued behind the scoring: it starts while the last parts are scored
+                trained_parts = pool.submit(_worker_training_parts, trained_names(info), str(cache_dir), split, protocol)
                 bar.describe(f"evaluating {len(split.test)} test instances in {len(futures)} parts, {workers} at a time")
                 per_instance = len(futures) / len(split.test)
                 done: dict[tuple[int, int], dict[int, tuple]] = {}
@@ -280,9 +283,7 @@ def score(
                     for s, i in split.test:  # joined in split order, each instance's parts in Table-1 order
                         keep(join_parts([done[(s, i)][k] for k in sorted(done[(s, i)])]))
                     shown = described.result()
-                    # the split methods' parts on the training frames, by a worker (it holds the models)
-                    train_parts = pool.submit(_worker_training_parts, list(split_parts), str(cache_dir), split,
-                                              protocol).result()
+                    train_parts = {name: table for name, table in trained_parts.result().items() if name in split_parts}
                 except BaseException:
                     pool.shutdown(wait=False, cancel_futures=True)
                     raise
