@@ -226,7 +226,8 @@ NEAR_M = 0.05  # the near clipping plane for screen rectangles
 
 
 def _corners(prim: Prim) -> tuple[np.ndarray, list[tuple[int, int]]]:
-    """Corners (K, 3) and edges of a bounded plane (a rectangle) or a box (computed once)."""
+    """Corners (K, 3) and edges of a bounded plane (a rectangle), a box, or the box holding a
+    cylinder or an ellipsoid (computed once)."""
     if prim._poly is None:
         prim._poly = _corners_of(prim)
     return prim._poly
@@ -243,9 +244,16 @@ def _corners_of(prim: Prim) -> tuple[np.ndarray, list[tuple[int, int]]]:
             c[ax], c[a], c[b] = p["value"], (p["lo"], p["hi"])[u][a], (p["lo"], p["hi"])[v][b]
             pts.append(c)
         return np.array(pts), [(0, 1), (1, 2), (2, 3), (3, 0)]
-    lo, hi = p["lo"], p["hi"]
-    pts = np.array([[(lo, hi)[i >> 0 & 1][0], (lo, hi)[i >> 1 & 1][1], (lo, hi)[i >> 2 & 1][2]] for i in range(8)])
     edges = [(i, i | 1 << k) for i in range(8) for k in range(3) if not i >> k & 1]
+    if prim.kind == "ellipsoid":  # its own axes times its radii
+        signs = np.array([[(i >> k & 1) * 2 - 1 for k in range(3)] for i in range(8)], float)
+        pts = np.asarray(p["c"], float) + (signs * np.asarray(p["radii"], float)) @ np.asarray(p["R"], float).T
+        return pts, edges
+    if prim.kind == "cylinder":  # vertical: its radius around (x, z), from y0 to y1
+        lo, hi = (p["x"] - p["r"], p["y0"], p["z"] - p["r"]), (p["x"] + p["r"], p["y1"], p["z"] + p["r"])
+    else:
+        lo, hi = p["lo"], p["hi"]
+    pts = np.array([[(lo, hi)[i >> 0 & 1][0], (lo, hi)[i >> 1 & 1][1], (lo, hi)[i >> 2 & 1][2]] for i in range(8)], float)
     return pts, edges
 
 
@@ -278,22 +286,6 @@ def _rect_of(q: np.ndarray, cam) -> tuple[int, int, int, int] | None:
     return y0, y1, x0, x1
 
 
-def _box_corners(prim: Prim) -> np.ndarray:
-    """The 8 corners of a box holding a cylinder or an ellipsoid (computed once): the
-    ellipsoid's own axes times its radii, the cylinder's radius and height."""
-    if prim._poly is None:
-        p = prim.params
-        signs = np.array([[(i >> k & 1) * 2 - 1 for k in range(3)] for i in range(8)], float)
-        if prim.kind == "cylinder":
-            lo = np.array([p["x"] - p["r"], p["y0"], p["z"] - p["r"]])
-            hi = np.array([p["x"] + p["r"], p["y1"], p["z"] + p["r"]])
-            pts = (lo + hi) / 2 + signs * (hi - lo) / 2
-        else:
-            pts = np.asarray(p["c"], float) + (signs * np.asarray(p["radii"], float)) @ np.asarray(p["R"], float).T
-        prim._poly = (pts, [])
-    return prim._poly[0]
-
-
 def screen_rect(prim: Prim, cam) -> tuple[int, int, int, int] | None:
     """The pixels a solid can cover (y0, y1, x0, x1), or None when it is out of view. A
     cylinder or ellipsoid wholly in front of the camera: its bounding sphere's rectangle cut
@@ -304,7 +296,7 @@ def screen_rect(prim: Prim, cam) -> tuple[int, int, int, int] | None:
     rect = project_sphere(sphere[0], sphere[1], cam)
     if rect is None:
         return None
-    rel = (_box_corners(prim) - cam.origin) @ cam.rot
+    rel = (_corners(prim)[0] - cam.origin) @ cam.rot
     if not np.all(rel[:, 2] > NEAR_M):
         return rect
     box = _rect_of(rel, cam)
