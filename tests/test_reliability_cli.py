@@ -68,6 +68,10 @@ def test_ctrl_c_while_python_imports_the_toolkit(tmp_path):
     assert (proc.returncode, err.decode()) == (130, INTERRUPTED + "\n")
 
 
+# read(2)'s number, for /proc/PID/syscall
+READ_SYSCALL = {"x86_64": 0, "aarch64": 63}.get(os.uname().machine)
+
+
 def eval_waiting_on_its_run_json(tmp_path):
     """A `peac eval` blocked in read() on its run.json (a FIFO nobody writes), and the FIFO's write end."""
     run = tmp_path / "run"
@@ -75,12 +79,31 @@ def eval_waiting_on_its_run_json(tmp_path):
     os.mkfifo(run / "run.json")
     proc = _peac(["eval", "--run", run, "--cache", tmp_path, "--out", tmp_path / "r"], tmp_path)
     deadline = time.monotonic() + 120
-    while True:  # opening the write end succeeds once eval has opened the read end; eval then waits in read()
+    while True:  # opening the write end succeeds once eval has opened the read end
         try:
-            return proc, os.open(run / "run.json", os.O_WRONLY | os.O_NONBLOCK)
+            writer = os.open(run / "run.json", os.O_WRONLY | os.O_NONBLOCK)
+            break
         except OSError:
             assert time.monotonic() < deadline and proc.poll() is None, "eval never opened run.json"
             time.sleep(0.05)
+    # then wait until it is inside read(): CPython runs a signal's Python handler between
+    # bytecodes, so a signal that lands after open() but before the read() call starts is
+    # handled only when read() returns, which here is never
+    while _syscall(proc.pid) not in (READ_SYSCALL, None):
+        assert time.monotonic() < deadline and proc.poll() is None, "eval never read run.json"
+        time.sleep(0.01)
+    return proc, writer
+
+
+def _syscall(pid: int) -> int | None:
+    """The number of the system call process ``pid`` is blocked in; None where it cannot be told."""
+    if READ_SYSCALL is None:
+        return None
+    try:
+        field = Path(f"/proc/{pid}/syscall").read_text().split()[0]
+    except (OSError, IndexError):
+        return None
+    return int(field) if field.lstrip("-").isdigit() else -1  # "running": not in a system call
 
 
 @pytest.mark.slow
